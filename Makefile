@@ -1,0 +1,38 @@
+# camnet: two commands for a new user, `make demo` and `make test`.
+# Each creates .venv and installs what it needs when it is missing.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.camnet-installed
+OUT    ?= out
+
+export RERUN_ANALYTICS := 0
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: demo test bench venv clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@# GenICam (Aravis) support needs PyGObject, which builds against Debian's
+	@# gobject-introspection; install it when those headers are present.
+	@if pkg-config --exists gobject-introspection-1.0 cairo 2>/dev/null; then \
+	  $(PY) -m pip install -q -e '.[dev,genicam]'; \
+	else echo "note: GenICam support skipped (apt-get install libgirepository1.0-dev libcairo2-dev gir1.2-aravis-0.8)"; fi
+	@$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
+	@touch $@
+
+demo: $(STAMP)
+	$(PY) -m clusterhead.demo --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) -m benchmarks
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis
