@@ -1,0 +1,582 @@
+"""The scene file (TOML): the one contract users write, calibration fills and every part reads.
+
+This module owns its schema, its loading and validation, and its writing. Lengths are in the
+file's one `units`; angles are degrees in the file and radians in the dataclasses.
+See docs/scene-file.md for the keys.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from clusterhead.errors import UserError
+
+UNITS = ("inch", "ft", "m", "cm", "mm")
+OCCLUSION_MODELS = ("exact", "paper")
+SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
+CIRCLE_POLYGON_VERTICES = 256
+
+
+class SceneError(UserError):
+    """A scene file that cannot be used: names the file, the key and the reason."""
+
+
+# ---------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class GaussianPrior:
+    """A 2-D Gaussian over floor positions (scene units)."""
+
+    mean: np.ndarray  # (2,)
+    cov: np.ndarray  # (2, 2), symmetric positive definite
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of one camera (pixels) and OpenCV distortion (k1, k2, p1, p2, k3)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @staticmethod
+    def from_fov(width: int, height: int, fov: float) -> "Intrinsics":
+        """Ideal intrinsics for a horizontal field of view `fov` (radians)."""
+        fx = (width / 2.0) / math.tan(fov / 2.0)
+        return Intrinsics(width, height, fx, fx, (width - 1) / 2.0, (height - 1) / 2.0)
+
+
+@dataclass(frozen=True)
+class Camera:
+    id: str
+    position: np.ndarray  # (2,) floor position of the optical centre
+    theta: float  # optical-axis angle, radians counter-clockwise from +x
+    fov: float  # horizontal field of view, radians, in (0, pi)
+    sigma_o: float  # noise model sigma_v^2 = sigma_o^2 + zeta * d^2 (length units)
+    zeta: float  # (dimensionless)
+    height: float | None = None  # optical centre above the floor (length units), if known
+    tilt: float = 0.0  # downward pitch, radians
+    intrinsics: Intrinsics | None = None
+
+    @property
+    def axis(self) -> np.ndarray:
+        """Unit optical axis in the floor plane."""
+        return np.array([math.cos(self.theta), math.sin(self.theta)])
+
+    @property
+    def a(self) -> np.ndarray:
+        """The paper's a_i = [-sin(theta), cos(theta)]: the image-plane (leftward) direction."""
+        return np.array([-math.sin(self.theta), math.cos(self.theta)])
+
+
+@dataclass(frozen=True)
+class Room:
+    boundary: np.ndarray  # (K, 2) polygon, counter-clockwise
+    circle: tuple[np.ndarray, float] | None = None  # (center, radius) when given as a circle
+    name: str = "lab"
+
+    @property
+    def center(self) -> np.ndarray:
+        if self.circle is not None:
+            return self.circle[0]
+        return polygon_centroid(self.boundary)
+
+    def contains(self, points: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
+        """True for points inside the room or on its boundary (within `tolerance`)."""
+        pts = np.atleast_2d(np.asarray(points, float))
+        if self.circle is not None:
+            c, r = self.circle
+            return np.linalg.norm(pts - c, axis=1) <= r * (1 + tolerance) + tolerance
+        scale = float(np.ptp(self.boundary, axis=0).max())
+        return point_in_polygon(pts, self.boundary) | (
+            distance_to_polygon_edges(pts, self.boundary) <= tolerance * max(scale, 1.0)
+        )
+
+
+@dataclass(frozen=True)
+class StaticOccluder:
+    polygon: np.ndarray  # (K, 2)
+    height: float | None = None  # for rendering; the metric treats occluders as full height
+
+
+@dataclass(frozen=True)
+class MovingOccluders:
+    diameter: float
+    priors: tuple[GaussianPrior, ...] = ()
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    k: int | None = None
+    method: str = "greedy"
+    occlusion_model: str = "exact"
+    quadrature_points: int | None = None  # None: the converged default of clusterhead.quadrature
+
+
+@dataclass(frozen=True)
+class Scene:
+    units: str
+    room: Room
+    cameras: tuple[Camera, ...]
+    static_occluders: tuple[StaticOccluder, ...]
+    target: GaussianPrior
+    moving_occluders: MovingOccluders
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    source: str = "<scene>"
+
+    @property
+    def camera_ids(self) -> tuple[str, ...]:
+        return tuple(c.id for c in self.cameras)
+
+    def camera_index(self, ids: Iterable[str]) -> list[int]:
+        lookup = {c.id: i for i, c in enumerate(self.cameras)}
+        out = []
+        for cid in ids:
+            if cid not in lookup:
+                raise UserError(f"unknown camera id {cid!r} (scene has {', '.join(lookup)})",
+                                source=self.source, field="cameras")
+            out.append(lookup[cid])
+        return out
+
+    def with_priors(self, target: GaussianPrior | None = None,
+                    moving: Iterable[GaussianPrior] | None = None) -> "Scene":
+        mo = self.moving_occluders
+        if moving is not None:
+            mo = replace(mo, priors=tuple(moving))
+        return replace(self, target=target or self.target, moving_occluders=mo)
+
+
+# ---------------------------------------------------------------------------- geometry helpers
+
+
+def polygon_centroid(poly: np.ndarray) -> np.ndarray:
+    x, y = poly[:, 0], poly[:, 1]
+    xs, ys = np.roll(x, -1), np.roll(y, -1)
+    cross = x * ys - xs * y
+    area = cross.sum() / 2.0
+    if abs(area) < 1e-12:
+        return poly.mean(axis=0)
+    return np.array([((x + xs) * cross).sum(), ((y + ys) * cross).sum()]) / (6.0 * area)
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return float((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() / 2.0)
+
+
+def point_in_polygon(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Even-odd rule, vectorised over points."""
+    px, py = points[:, 0:1], points[:, 1:2]
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    crosses = (y0 > py) != (y1 > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+    return (crosses & (px < xint)).sum(axis=1) % 2 == 1
+
+
+def distance_to_polygon_edges(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a = poly[None, :, :]
+    b = np.roll(poly, -1, axis=0)[None, :, :]
+    p = points[:, None, :]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(p - closest, axis=-1).min(axis=1)
+
+
+def circle_polygon(center: np.ndarray, radius: float, n: int = CIRCLE_POLYGON_VERTICES) -> np.ndarray:
+    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang)])
+
+
+# ---------------------------------------------------------------------------- loading
+
+
+class _Reader:
+    """Walks a parsed TOML table, checking keys and types, with the dotted path for errors."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, reason: str) -> SceneError:
+        return SceneError(reason, source=self.source, field=key)
+
+    def table(self, data: Any, key: str) -> Mapping[str, Any]:
+        if not isinstance(data, Mapping):
+            raise self.fail(key, f"must be a table, got {type(data).__name__}")
+        return data
+
+    def keys(self, data: Mapping[str, Any], key: str, allowed: Iterable[str]) -> None:
+        allowed = tuple(allowed)
+        for k in data:
+            if k not in allowed:
+                where = f"{key}.{k}" if key else k
+                raise self.fail(where, f"unknown key (expected one of: {', '.join(allowed)})")
+
+    def require(self, data: Mapping[str, Any], key: str, name: str) -> Any:
+        if name not in data:
+            raise self.fail(f"{key}.{name}" if key else name, "missing")
+        return data[name]
+
+    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(key, f"must be a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise self.fail(key, f"must be finite, got {value!r}")
+        if positive and v <= 0:
+            raise self.fail(key, f"must be > 0, got {value!r}")
+        if nonneg and v < 0:
+            raise self.fail(key, f"must be >= 0, got {value!r}")
+        return v
+
+    def integer(self, value: Any, key: str, *, minimum: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(key, f"must be an integer, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.fail(key, f"must be >= {minimum}, got {value}")
+        return int(value)
+
+    def string(self, value: Any, key: str, choices: Iterable[str] | None = None) -> str:
+        if not isinstance(value, str) or not value:
+            raise self.fail(key, f"must be a non-empty string, got {value!r}")
+        if choices is not None and value not in tuple(choices):
+            raise self.fail(key, f"must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def array(self, value: Any, key: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise self.fail(key, f"must be a numeric array of shape {_shape_str(shape)}") from None
+        if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
+            raise self.fail(key, f"must have shape {_shape_str(shape)}, got {list(arr.shape)}")
+        if not np.all(np.isfinite(arr)):
+            raise self.fail(key, "must be finite")
+        return arr
+
+    def polygon(self, value: Any, key: str) -> np.ndarray:
+        poly = self.array(value, key, (None, 2))
+        if len(poly) < 3:
+            raise self.fail(key, f"a polygon needs at least 3 vertices, got {len(poly)}")
+        area = polygon_area(poly)
+        if abs(area) < 1e-12:
+            raise self.fail(key, "polygon has zero area")
+        return poly if area > 0 else poly[::-1].copy()
+
+    def gaussian(self, data: Any, key: str) -> GaussianPrior:
+        data = self.table(data, key)
+        self.keys(data, key, ("mean", "cov"))
+        mean = self.array(self.require(data, key, "mean"), f"{key}.mean", (2,))
+        cov = self.array(self.require(data, key, "cov"), f"{key}.cov", (2, 2))
+        if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
+            raise self.fail(f"{key}.cov", "must be symmetric")
+        eig = np.linalg.eigvalsh(cov)
+        if eig.min() <= 0:
+            raise self.fail(f"{key}.cov", f"not positive definite (eigenvalues {eig[0]:.4g}, {eig[1]:.4g})")
+        return GaussianPrior(mean, 0.5 * (cov + cov.T))
+
+
+def _shape_str(shape: tuple[int | None, ...]) -> str:
+    return "[" + ", ".join("N" if s is None else str(s) for s in shape) + "]"
+
+
+_TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection")
+_CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "intrinsics")
+_INTRINSICS_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file; raises SceneError with file, key and reason."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError("no such file", source=source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"cannot read ({exc})", source=source) from None
+    return parse_scene(text, source)
+
+
+def parse_scene(text: str, source: str = "<scene>") -> Scene:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"invalid TOML: {exc}", source=source) from None
+    return scene_from_dict(data, source)
+
+
+def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
+    r = _Reader(source)
+    r.keys(data, "", _TOP_KEYS)
+    units = r.string(r.require(data, "", "units"), "units")
+    if units not in UNITS:
+        raise r.fail("units", f"unknown unit {units!r} (expected one of: {', '.join(UNITS)})")
+
+    room = _read_room(r, r.require(data, "", "room"))
+    cameras = _read_cameras(r, r.require(data, "", "cameras"), room)
+
+    static = []
+    occ_list = data.get("static_occluders", [])
+    if not isinstance(occ_list, list):
+        raise r.fail("static_occluders", "must be an array of tables ([[static_occluders]])")
+    for i, occ in enumerate(occ_list):
+        key = f"static_occluders[{i}]"
+        occ = r.table(occ, key)
+        r.keys(occ, key, ("polygon", "height"))
+        poly = r.polygon(r.require(occ, key, "polygon"), f"{key}.polygon")
+        h = r.number(occ["height"], f"{key}.height", positive=True) if "height" in occ else None
+        static.append(StaticOccluder(poly, h))
+
+    target = r.gaussian(r.require(data, "", "target"), "target")
+
+    mo_data = r.table(data.get("moving_occluders", {"diameter": 0.0}), "moving_occluders")
+    r.keys(mo_data, "moving_occluders", ("diameter", "priors"))
+    priors_data = mo_data.get("priors", [])
+    if not isinstance(priors_data, list):
+        raise r.fail("moving_occluders.priors", "must be an array of tables ([[moving_occluders.priors]])")
+    priors = tuple(r.gaussian(p, f"moving_occluders.priors[{i}]") for i, p in enumerate(priors_data))
+    if priors and "diameter" not in mo_data:
+        raise r.fail("moving_occluders.diameter", "missing")
+    diameter = r.number(mo_data.get("diameter", 0.0), "moving_occluders.diameter", nonneg=True)
+    if priors and diameter <= 0:
+        raise r.fail("moving_occluders.diameter", f"must be > 0 when priors are given, got {diameter:g}")
+
+    selection = _read_selection(r, data.get("selection", {}), len(cameras))
+    return Scene(units, room, cameras, tuple(static), target, MovingOccluders(diameter, priors),
+                 selection, source)
+
+
+def _read_room(r: _Reader, data: Any) -> Room:
+    data = r.table(data, "room")
+    r.keys(data, "room", ("boundary", "name"))
+    name = r.string(data.get("name", "lab"), "room.name")
+    if not all(ch.isalnum() or ch in "-_" for ch in name):
+        raise r.fail("room.name", f"may hold only letters, digits, '-' and '_' (it names zenoh keys), got {name!r}")
+    b = r.require(data, "room", "boundary")
+    if isinstance(b, Mapping):
+        r.keys(b, "room.boundary", ("center", "radius"))
+        center = r.array(r.require(b, "room.boundary", "center"), "room.boundary.center", (2,))
+        radius = r.number(r.require(b, "room.boundary", "radius"), "room.boundary.radius", positive=True)
+        return Room(circle_polygon(center, radius), (center, radius), name)
+    return Room(r.polygon(b, "room.boundary"), None, name)
+
+
+def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
+    if not isinstance(data, list) or not data:
+        raise r.fail("cameras", "must be a non-empty array of tables ([[cameras]])")
+    cams: list[Camera] = []
+    seen: dict[str, int] = {}
+    for i, c in enumerate(data):
+        key = f"cameras[{i}]"
+        c = r.table(c, key)
+        r.keys(c, key, _CAMERA_KEYS)
+        cid = r.string(r.require(c, key, "id"), f"{key}.id")
+        if cid in seen:
+            raise r.fail(f"{key}.id", f"duplicate camera id {cid!r} (also cameras[{seen[cid]}])")
+        seen[cid] = i
+        pos = r.array(r.require(c, key, "position"), f"{key}.position", (2,))
+        if not room.contains(pos[None, :])[0]:
+            raise r.fail(f"{key}.position", f"camera {cid!r} at {pos.tolist()} is outside the room")
+        theta_deg = r.number(r.require(c, key, "theta_deg"), f"{key}.theta_deg")
+        fov_deg = r.number(r.require(c, key, "fov_deg"), f"{key}.fov_deg")
+        if not 0.0 < fov_deg < 180.0:
+            raise r.fail(f"{key}.fov_deg", f"must be in (0, 180) degrees, got {fov_deg:g}")
+        sigma_o = r.number(r.require(c, key, "sigma_o"), f"{key}.sigma_o", nonneg=True)
+        zeta = r.number(r.require(c, key, "zeta"), f"{key}.zeta", nonneg=True)
+        if sigma_o == 0 and zeta == 0:
+            raise r.fail(f"{key}.sigma_o", "sigma_o and zeta cannot both be 0 (a noiseless camera)")
+        height = r.number(c["height"], f"{key}.height", positive=True) if "height" in c else None
+        tilt = math.radians(r.number(c.get("tilt_deg", 0.0), f"{key}.tilt_deg"))
+        if not -math.pi / 2 < tilt < math.pi / 2:
+            raise r.fail(f"{key}.tilt_deg", "must be in (-90, 90) degrees")
+        intr = _read_intrinsics(r, c["intrinsics"], f"{key}.intrinsics") if "intrinsics" in c else None
+        cams.append(Camera(cid, pos, math.radians(theta_deg), math.radians(fov_deg), sigma_o, zeta,
+                           height, tilt, intr))
+    return tuple(cams)
+
+
+def _read_intrinsics(r: _Reader, data: Any, key: str) -> Intrinsics:
+    data = r.table(data, key)
+    r.keys(data, key, _INTRINSICS_KEYS)
+    w = r.integer(r.require(data, key, "width"), f"{key}.width", minimum=1)
+    h = r.integer(r.require(data, key, "height"), f"{key}.height", minimum=1)
+    vals = [r.number(r.require(data, key, n), f"{key}.{n}", positive=n in ("fx", "fy")) for n in ("fx", "fy", "cx", "cy")]
+    dist = tuple(r.array(data.get("distortion", [0.0] * 5), f"{key}.distortion", (None,)).tolist())
+    if len(dist) not in (4, 5, 8, 12, 14):
+        raise r.fail(f"{key}.distortion", f"OpenCV takes 4, 5, 8, 12 or 14 coefficients, got {len(dist)}")
+    return Intrinsics(w, h, *vals, distortion=dist)
+
+
+def _read_selection(r: _Reader, data: Any, n_cameras: int) -> SelectionConfig:
+    data = r.table(data, "selection")
+    r.keys(data, "selection", ("k", "method", "occlusion_model", "quadrature_points"))
+    k = None
+    if "k" in data:
+        k = r.integer(data["k"], "selection.k", minimum=1)
+        if k > n_cameras:
+            raise r.fail("selection.k", f"k = {k} is larger than the number of cameras ({n_cameras})")
+    method = r.string(data.get("method", "greedy"), "selection.method", SELECTION_METHODS)
+    model = r.string(data.get("occlusion_model", "exact"), "selection.occlusion_model", OCCLUSION_MODELS)
+    q = None
+    if "quadrature_points" in data:
+        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=16)
+    return SelectionConfig(k, method, model, q)
+
+
+def check_k(scene: Scene, k: int, flag: str = "-k") -> int:
+    """Validate a subset size from the command line against the scene."""
+    if k < 1:
+        raise UserError(f"must be >= 1, got {k}", source=flag)
+    if k > len(scene.cameras):
+        raise UserError(f"k = {k} is larger than the number of cameras ({len(scene.cameras)}) in {scene.source}",
+                        source=flag)
+    return k
+
+
+# ---------------------------------------------------------------------------- writing
+
+
+def _fmt(x: float) -> str:
+    return repr(round(float(x), 10)).replace("e+", "e")
+
+
+def _vec(v: Iterable[float]) -> str:
+    return "[" + ", ".join(_fmt(x) for x in v) + "]"
+
+
+def _mat(m: np.ndarray) -> str:
+    return "[" + ", ".join(_vec(row) for row in np.asarray(m)) + "]"
+
+
+def camera_to_table(cam: Camera) -> dict[str, Any]:
+    """The TOML table of a camera, as plain Python values (degrees at the file boundary)."""
+    t: dict[str, Any] = {
+        "id": cam.id,
+        "position": [float(x) for x in cam.position],
+        "theta_deg": round(math.degrees(cam.theta), 10),
+        "fov_deg": round(math.degrees(cam.fov), 10),
+        "sigma_o": float(cam.sigma_o),
+        "zeta": float(cam.zeta),
+    }
+    if cam.height is not None:
+        t["height"] = float(cam.height)
+    if cam.tilt:
+        t["tilt_deg"] = round(math.degrees(cam.tilt), 10)
+    if cam.intrinsics is not None:
+        i = cam.intrinsics
+        t["intrinsics"] = {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx,
+                           "cy": i.cy, "distortion": [float(d) for d in i.distortion]}
+    return t
+
+
+def scene_to_toml(scene: Scene, header: str = "") -> str:
+    """Serialise a scene; `parse_scene(scene_to_toml(s))` gives back the same scene."""
+    out = [f"# {line}" for line in header.splitlines()]
+    out.append(f'units = "{scene.units}"')
+    out.append("")
+    out.append("[room]")
+    out.append(f'name = "{scene.room.name}"')
+    if scene.room.circle is not None:
+        c, rad = scene.room.circle
+        out.append(f"boundary = {{ center = {_vec(c)}, radius = {_fmt(rad)} }}")
+    else:
+        out.append(f"boundary = {_mat(scene.room.boundary)}")
+    for cam in scene.cameras:
+        t = camera_to_table(cam)
+        intr = t.pop("intrinsics", None)
+        out += ["", "[[cameras]]"]
+        for k, v in t.items():
+            out.append(f"{k} = {_toml_value(v)}")
+        if intr:
+            out.append("[cameras.intrinsics]")
+            for k, v in intr.items():
+                out.append(f"{k} = {_toml_value(v)}")
+    for occ in scene.static_occluders:
+        out += ["", "[[static_occluders]]", f"polygon = {_mat(occ.polygon)}"]
+        if occ.height is not None:
+            out.append(f"height = {_fmt(occ.height)}")
+    out += ["", "[target]", f"mean = {_vec(scene.target.mean)}", f"cov = {_mat(scene.target.cov)}"]
+    out += ["", "[moving_occluders]", f"diameter = {_fmt(scene.moving_occluders.diameter)}"]
+    for p in scene.moving_occluders.priors:
+        out += ["", "[[moving_occluders.priors]]", f"mean = {_vec(p.mean)}", f"cov = {_mat(p.cov)}"]
+    sel = scene.selection
+    out += ["", "[selection]"]
+    if sel.k is not None:
+        out.append(f"k = {sel.k}")
+    out.append(f'method = "{sel.method}"')
+    out.append(f'occlusion_model = "{sel.occlusion_model}"')
+    if sel.quadrature_points is not None:
+        out.append(f"quadrature_points = {sel.quadrature_points}")
+    return "\n".join(out) + "\n"
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return _fmt(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def save_scene(scene: Scene, path: str | Path, header: str = "") -> None:
+    from clusterhead.atomic import atomic_write_text
+
+    atomic_write_text(path, scene_to_toml(scene, header))
+
+
+def update_cameras(path: str | Path, updates: Mapping[str, Mapping[str, Any]]) -> Scene:
+    """Update camera entries of a scene file in place, keeping the user's other keys and comments.
+
+    `updates` maps camera id -> {key: value} with file-boundary values (degrees, lists; a nested
+    "intrinsics" dict replaces that sub-table). The result is validated before it replaces the
+    file, atomically; on any error the file is untouched.
+    """
+    import tomlkit
+
+    from clusterhead.atomic import atomic_write_text
+
+    path = Path(path)
+    load_scene(path)  # the file must be valid before we touch it
+    doc = tomlkit.parse(path.read_text(encoding="utf-8"))
+    by_id = {str(c["id"]): c for c in doc["cameras"]}
+    for cid, fields in updates.items():
+        if cid not in by_id:
+            raise SceneError(f"no camera {cid!r} in the scene (has {', '.join(by_id)})", source=str(path),
+                             field="cameras")
+        table = by_id[cid]
+        for key, value in fields.items():
+            if key == "intrinsics":
+                sub = tomlkit.table()
+                for ik, iv in value.items():
+                    sub[ik] = iv
+                table[key] = sub
+            else:
+                table[key] = value
+    text = tomlkit.dumps(doc)
+    scene = parse_scene(text, str(path))
+    atomic_write_text(path, text)
+    return scene
