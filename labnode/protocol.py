@@ -1,0 +1,501 @@
+"""The camnet wire contract: zenoh key expressions, payloads and session configuration.
+
+This module is the ONE owner of what travels between lab nodes and the cluster head.
+Both sides import it; nobody re-spells a key or a field. See docs/protocol.md.
+
+Payloads are UTF-8 JSON objects carrying ``"v"`` (protocol major version) and ``"type"``.
+Every payload is a frozen dataclass that validates itself on construction, so
+``from_bytes`` either returns a valid object or raises :class:`ProtocolError`.
+
+Versioning rule: a receiver accepts a payload whose ``v`` equals its own
+:data:`PROTOCOL_VERSION` and ignores fields it does not know (a sender may add optional
+fields without a version bump); removing, renaming or changing the meaning or unit of a
+field bumps ``v``, and a receiver drops payloads of any other ``v``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, ClassVar
+
+PROTOCOL_VERSION = 1
+"""Major version of the wire format; see the versioning rule in the module docstring."""
+
+KEY_PREFIX = "camnet"
+
+MAX_PAYLOAD_BYTES = 1 << 20
+"""Payloads larger than this are refused before parsing (1 MiB; a measurement is ~300 B)."""
+
+
+class ProtocolError(ValueError):
+    """A payload or key expression that does not follow the contract."""
+
+
+# --------------------------------------------------------------------------- names and keys
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
+
+
+def validate_name(name: object, what: str = "name") -> str:
+    """Room and camera ids become key-expression chunks: 1-64 chars of [A-Za-z0-9_.-], no wildcards."""
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ProtocolError(
+            f"{what} {name!r} must be 1-64 characters of letters, digits, '_', '.', '-' "
+            "and start with a letter or digit"
+        )
+    return name
+
+
+def _node_key(room: str, camera_id: str, leaf: str) -> str:
+    return f"{KEY_PREFIX}/{validate_name(room, 'room')}/node/{validate_name(camera_id, 'camera id')}/{leaf}"
+
+
+def measurement_key(room: str, camera_id: str) -> str:
+    """Where a node publishes one :class:`Measurement` per processed frame."""
+    return _node_key(room, camera_id, "measurement")
+
+
+def info_key(room: str, camera_id: str) -> str:
+    """Queryable answering with the camera's :class:`NodeInfo`."""
+    return _node_key(room, camera_id, "info")
+
+
+def query_key(room: str, camera_id: str) -> str:
+    """Queryable answering a :class:`MeasurementRequest` with one :class:`Measurement`."""
+    return _node_key(room, camera_id, "query")
+
+
+def liveliness_key(room: str, camera_id: str) -> str:
+    """Liveliness token a node holds while the camera is served (gone = node dead or stopped)."""
+    return f"{KEY_PREFIX}/{validate_name(room, 'room')}/alive/{validate_name(camera_id, 'camera id')}"
+
+
+def estimate_key(room: str) -> str:
+    """Where the cluster head publishes its :class:`Estimate` every tick."""
+    return f"{KEY_PREFIX}/{validate_name(room, 'room')}/estimate"
+
+
+def _room_or_star(room: str) -> str:
+    return "*" if room == "*" else validate_name(room, "room")
+
+
+def measurement_wildcard(room: str = "*") -> str:
+    """Subscribe to every camera's measurements in ``room`` (``"*"``: every room)."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/node/*/measurement"
+
+
+def info_wildcard(room: str = "*") -> str:
+    """Query every camera's info in ``room``."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/node/*/info"
+
+
+def query_wildcard(room: str = "*") -> str:
+    """Query every camera's measurement in ``room`` at once."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/node/*/query"
+
+
+def liveliness_wildcard(room: str = "*") -> str:
+    """Liveliness subscription / get for every camera in ``room``."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/alive/*"
+
+
+_KEY_RE = re.compile(
+    rf"^{KEY_PREFIX}/(?P<room>[^/]+)/(?:node/(?P<cam>[^/]+)/(?:measurement|info|query)|alive/(?P<alive>[^/]+))$"
+)
+
+
+def parse_key(key: object) -> tuple[str, str]:
+    """``(room, camera_id)`` of a per-camera key (measurement, info, query or liveliness)."""
+    m = _KEY_RE.match(str(key))
+    if not m:
+        raise ProtocolError(f"{str(key)!r} is not a camnet per-camera key expression")
+    room = validate_name(m["room"], "room")
+    cam = validate_name(m["cam"] or m["alive"], "camera id")
+    return room, cam
+
+
+def camera_id_from_key(key: object) -> str:
+    """Camera id of a per-camera key (``zenoh.KeyExpr`` or str), e.g. from a sample or a liveliness token."""
+    return parse_key(key)[1]
+
+
+def room_from_key(key: object) -> str:
+    return parse_key(key)[0]
+
+
+# --------------------------------------------------------------------------- field checks
+
+
+def _finite(value: object, what: str, *, minimum: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProtocolError(f"{what} must be a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ProtocolError(f"{what} must be finite, got {value!r}")
+    if minimum is not None and v < minimum:
+        raise ProtocolError(f"{what} must be >= {minimum}, got {value!r}")
+    return v
+
+
+def _int(value: object, what: str, *, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProtocolError(f"{what} must be an integer, got {type(value).__name__}")
+    if minimum is not None and value < minimum:
+        raise ProtocolError(f"{what} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _str(value: object, what: str, *, max_len: int = 1024) -> str:
+    if not isinstance(value, str):
+        raise ProtocolError(f"{what} must be a string, got {type(value).__name__}")
+    if len(value) > max_len:
+        raise ProtocolError(f"{what} is longer than {max_len} characters")
+    return value
+
+
+def _bool(value: object, what: str) -> bool:
+    if not isinstance(value, bool):
+        raise ProtocolError(f"{what} must be true or false, got {value!r}")
+    return value
+
+
+def _name_list(value: object, what: str) -> tuple[str, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ProtocolError(f"{what} must be a list of camera ids")
+    return tuple(validate_name(v, f"{what} entry") for v in value)
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+# --------------------------------------------------------------------------- payload base
+
+
+class _Payload:
+    """JSON (de)serialisation shared by all payloads; subclasses validate in ``__post_init__``."""
+
+    TYPE: ClassVar[str] = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {"v": PROTOCOL_VERSION, "type": self.TYPE}
+        d.update(asdict(self))  # type: ignore[call-overload]
+        return d
+
+    def to_bytes(self) -> bytes:
+        return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+    @classmethod
+    def from_dict(cls, d: object):
+        if not isinstance(d, dict):
+            raise ProtocolError(f"{cls.TYPE} payload must be a JSON object")
+        if d.get("v") != PROTOCOL_VERSION:
+            raise ProtocolError(f"unsupported protocol version {d.get('v')!r} (this side speaks {PROTOCOL_VERSION})")
+        if d.get("type") != cls.TYPE:
+            raise ProtocolError(f"expected a {cls.TYPE!r} payload, got type {d.get('type')!r}")
+        kwargs = {}
+        for f in fields(cls):  # type: ignore[arg-type]
+            if f.name in d:
+                kwargs[f.name] = d[f.name]
+            elif _has_default(f):
+                continue
+            else:
+                raise ProtocolError(f"{cls.TYPE} payload lacks field {f.name!r}")
+        try:
+            return cls(**kwargs)
+        except ProtocolError:
+            raise
+        except (TypeError, ValueError) as exc:  # e.g. a list where a pair was expected
+            raise ProtocolError(f"{cls.TYPE} payload: {exc}") from exc
+
+    @classmethod
+    def from_bytes(cls, data: object):
+        """Parse and validate; raises :class:`ProtocolError` on anything malformed."""
+        return cls.from_dict(_loads(data))
+
+
+def _has_default(f) -> bool:
+    from dataclasses import MISSING
+
+    return f.default is not MISSING or f.default_factory is not MISSING  # type: ignore[misc]
+
+
+def _to_raw_bytes(data: object) -> bytes:
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return bytes(data)
+    to_bytes = getattr(data, "to_bytes", None)  # zenoh.ZBytes
+    if callable(to_bytes):
+        return to_bytes()
+    raise ProtocolError(f"payload must be bytes, got {type(data).__name__}")
+
+
+def _loads(data: object) -> object:
+    raw = _to_raw_bytes(data)
+    if len(raw) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(f"payload of {len(raw)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ProtocolError(f"payload is not valid UTF-8 JSON: {exc}") from exc
+
+
+def _reject_constant(name: str):
+    raise ProtocolError(f"payload contains {name}, which JSON does not allow")
+
+
+# --------------------------------------------------------------------------- payloads
+
+
+@dataclass(frozen=True)
+class Measurement(_Payload):
+    """One camera's scan-line result for one frame (published every frame; answer to a query).
+
+    ``center_col`` is the target's centre in full-resolution image columns (pixel centres at
+    integer values, so 0 is the middle of the leftmost pixel), sub-pixel, ``None`` when not seen.
+    ``occluder_runs`` are the other foreground runs as ``(start, end)`` columns, end exclusive.
+    """
+
+    TYPE: ClassVar[str] = "measurement"
+
+    room: str
+    camera_id: str
+    frame_index: int
+    timestamp: float  # s, capture time on the node's time.time() clock
+    seen: bool
+    center_col: float | None  # px
+    width_px: float  # px, width of the target run (0 when not seen)
+    image_width: int  # px
+    occluder_runs: tuple[tuple[float, float], ...] = ()
+    node_version: str = ""
+
+    def __post_init__(self):
+        validate_name(self.room, "room")
+        validate_name(self.camera_id, "camera id")
+        _int(self.frame_index, "frame_index", minimum=0)
+        _finite(self.timestamp, "timestamp", minimum=0.0)
+        _bool(self.seen, "seen")
+        width = _int(self.image_width, "image_width", minimum=1)
+        if self.seen:
+            if self.center_col is None:
+                raise ProtocolError("center_col must be a number when seen is true")
+            c = _finite(self.center_col, "center_col")
+            if not -0.5 <= c <= width - 0.5:
+                raise ProtocolError(f"center_col {c} is outside the image (width {width})")
+            _set(self, "center_col", c)
+        elif self.center_col is not None:
+            raise ProtocolError("center_col must be null when seen is false")
+        _set(self, "width_px", _finite(self.width_px, "width_px", minimum=0.0))
+        if not isinstance(self.occluder_runs, (list, tuple)):
+            raise ProtocolError("occluder_runs must be a list of [start, end] pairs")
+        runs = []
+        for run in self.occluder_runs:
+            if not isinstance(run, (list, tuple)) or len(run) != 2:
+                raise ProtocolError(f"occluder run {run!r} must be a [start, end] pair")
+            a = _finite(run[0], "occluder run start")
+            b = _finite(run[1], "occluder run end")
+            if not 0 <= a < b <= width:
+                raise ProtocolError(f"occluder run {run!r} must satisfy 0 <= start < end <= image_width")
+            runs.append((a, b))
+        _set(self, "occluder_runs", tuple(runs))
+        _set(self, "node_version", _str(self.node_version, "node_version", max_len=64))
+        _set(self, "timestamp", float(self.timestamp))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["occluder_runs"] = [list(r) for r in self.occluder_runs]
+        return d
+
+
+@dataclass(frozen=True)
+class NodeInfo(_Payload):
+    """What a camera is: answer on :func:`info_key`."""
+
+    TYPE: ClassVar[str] = "info"
+
+    room: str
+    camera_id: str
+    resolution: tuple[int, int]  # (width, height) px
+    source: str  # the source URI, e.g. "v4l2:serial=ABC123"
+    fps: float  # frames/s the source delivers (nominal), 0 if unknown
+    version: str  # labnode version
+    hostname: str
+    scanline: dict[str, Any] = field(default_factory=dict)  # ScanlineConfig in effect (informative)
+
+    def __post_init__(self):
+        validate_name(self.room, "room")
+        validate_name(self.camera_id, "camera id")
+        res = self.resolution
+        if not isinstance(res, (list, tuple)) or len(res) != 2:
+            raise ProtocolError("resolution must be [width, height]")
+        _set(self, "resolution", (_int(res[0], "resolution width", minimum=1), _int(res[1], "resolution height", minimum=1)))
+        _str(self.source, "source")
+        _set(self, "fps", _finite(self.fps, "fps", minimum=0.0))
+        _str(self.version, "version", max_len=64)
+        _str(self.hostname, "hostname", max_len=255)
+        if not isinstance(self.scanline, dict):
+            raise ProtocolError("scanline must be an object")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["resolution"] = list(self.resolution)
+        return d
+
+
+@dataclass(frozen=True)
+class MeasurementRequest(_Payload):
+    """Query payload on :func:`query_key`: the frame nearest ``timestamp`` (s), else the latest.
+
+    ``max_dt`` (s), when given, makes the node answer with an error instead of a measurement
+    farther than that from ``timestamp`` (e.g. the ring buffer no longer holds that time).
+    An empty query payload means "latest".
+    """
+
+    TYPE: ClassVar[str] = "measurement_request"
+
+    timestamp: float | None = None
+    max_dt: float | None = None
+
+    def __post_init__(self):
+        if self.timestamp is not None:
+            _set(self, "timestamp", _finite(self.timestamp, "timestamp", minimum=0.0))
+        if self.max_dt is not None:
+            _set(self, "max_dt", _finite(self.max_dt, "max_dt", minimum=0.0))
+
+
+@dataclass(frozen=True)
+class ErrorReply(_Payload):
+    """Payload of a zenoh error reply (``Query.reply_err``) from a node."""
+
+    TYPE: ClassVar[str] = "error"
+
+    code: str  # "no_frame" | "too_far" | "bad_request"
+    message: str
+
+    def __post_init__(self):
+        _str(self.code, "code", max_len=64)
+        _str(self.message, "message")
+
+
+@dataclass(frozen=True)
+class Estimate(_Payload):
+    """The cluster head's target estimate for one tick, published on :func:`estimate_key`."""
+
+    TYPE: ClassVar[str] = "estimate"
+
+    room: str
+    tick: int
+    timestamp: float  # s, time.time() of the measurements used
+    mean: tuple[float, float]  # floor (X, Y) in scene units
+    cov: tuple[tuple[float, float], tuple[float, float]]  # scene units^2, symmetric PSD
+    cameras_asked: tuple[str, ...]
+    cameras_seen: tuple[str, ...]
+    method: str  # localization method, e.g. "linear", "bayes", "prior"
+
+    def __post_init__(self):
+        validate_name(self.room, "room")
+        _int(self.tick, "tick", minimum=0)
+        _set(self, "timestamp", _finite(self.timestamp, "timestamp", minimum=0.0))
+        if not isinstance(self.mean, (list, tuple)) or len(self.mean) != 2:
+            raise ProtocolError("mean must be [x, y]")
+        _set(self, "mean", (_finite(self.mean[0], "mean x"), _finite(self.mean[1], "mean y")))
+        c = self.cov
+        if not isinstance(c, (list, tuple)) or len(c) != 2 or any(not isinstance(r, (list, tuple)) or len(r) != 2 for r in c):
+            raise ProtocolError("cov must be a 2x2 nested list")
+        cov = tuple(tuple(_finite(v, "cov entry") for v in row) for row in c)
+        if abs(cov[0][1] - cov[1][0]) > 1e-9 * max(1.0, abs(cov[0][1])):
+            raise ProtocolError("cov must be symmetric")
+        if cov[0][0] < 0 or cov[1][1] < 0 or cov[0][0] * cov[1][1] - cov[0][1] ** 2 < -1e-9 * max(1.0, cov[0][0] * cov[1][1]):
+            raise ProtocolError("cov must be positive semi-definite")
+        _set(self, "cov", cov)
+        asked = _name_list(self.cameras_asked, "cameras_asked")
+        seen = _name_list(self.cameras_seen, "cameras_seen")
+        if not set(seen) <= set(asked):
+            raise ProtocolError("cameras_seen must be a subset of cameras_asked")
+        _set(self, "cameras_asked", asked)
+        _set(self, "cameras_seen", seen)
+        _str(self.method, "method", max_len=64)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["mean"] = list(self.mean)
+        d["cov"] = [list(r) for r in self.cov]
+        d["cameras_asked"] = list(self.cameras_asked)
+        d["cameras_seen"] = list(self.cameras_seen)
+        return d
+
+
+PAYLOAD_TYPES: dict[str, type[_Payload]] = {
+    cls.TYPE: cls for cls in (Measurement, NodeInfo, MeasurementRequest, ErrorReply, Estimate)
+}
+
+
+def decode(data: object) -> _Payload:
+    """Parse any camnet payload by its ``type`` field."""
+    d = _loads(data)
+    if not isinstance(d, dict):
+        raise ProtocolError("payload must be a JSON object")
+    cls = PAYLOAD_TYPES.get(d.get("type"))  # type: ignore[arg-type]
+    if cls is None:
+        raise ProtocolError(f"unknown payload type {d.get('type')!r}")
+    return cls.from_dict(d)
+
+
+def parse_request(payload: object | None, parameters: object = None) -> MeasurementRequest:
+    """The request carried by a query: its JSON payload, else selector parameters
+    ``?timestamp=<s>;max_dt=<s>``, else "latest"."""
+    if payload is not None:
+        raw = _to_raw_bytes(payload)
+        if raw.strip():
+            return MeasurementRequest.from_bytes(raw)
+    params = str(parameters or "")
+    if not params:
+        return MeasurementRequest()
+    values: dict[str, float] = {}
+    for part in params.split(";"):
+        if not part:
+            continue
+        name, _, value = part.partition("=")
+        if name not in ("timestamp", "max_dt"):
+            raise ProtocolError(f"unknown query parameter {name!r}")
+        try:
+            values[name] = float(value)
+        except ValueError as exc:
+            raise ProtocolError(f"query parameter {name}={value!r} is not a number") from exc
+    return MeasurementRequest(**values)
+
+
+# --------------------------------------------------------------------------- zenoh session config
+
+
+def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | tuple[str, ...] = (),
+                 multicast_scouting: bool = False):
+    """A peer-mode ``zenoh.Config`` with exactly these endpoints (e.g. ``"tcp/127.0.0.1:7447"``).
+
+    Multicast scouting is off unless asked for, so nothing leaves the configured links; gossip
+    stays on so peers that share a router/peer learn about each other. Connecting peers keep
+    retrying (a node may start before the cluster head). Listening on nothing is allowed (then
+    the session only connects). Raises :class:`ProtocolError` for a malformed endpoint.
+    """
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    for what, eps in (("connect", connect), ("listen", listen)):
+        eps = [str(e) for e in eps]
+        try:
+            conf.insert_json5(f"{what}/endpoints", json.dumps(eps))
+        except zenoh.ZError as exc:
+            bad = next((e for e in eps if "/" not in e), eps)
+            raise ProtocolError(
+                f"bad --{what} endpoint {bad!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+            ) from exc
+    conf.insert_json5("connect/exit_on_failure", "false")
+    conf.insert_json5("connect/timeout_ms", "-1")
+    conf.insert_json5(
+        "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 4000, "period_increase_factor": 2})
+    )
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    return conf
