@@ -1,0 +1,240 @@
+"""Bayesian target localization: the posterior of the floor position on an adaptive grid.
+
+The paper selects cameras with a linear model but says the queried measurements may then be fused
+by "a Bayesian estimator, which can handle a more accurate camera model" (section 2). This is it:
+
+- the prior is the tick's Gaussian target prior (clipped to the room);
+- a camera that saw the target contributes the full pinhole bearing likelihood of its reported
+  column: the floor point (at the target's height) is projected through the camera's yaw, tilt,
+  intrinsics and lens distortion, and the column noise σ_u(x) = f_x · σ_v(x) / depth(x) follows from
+  the camera's noise model σ_v² = σ_o² + ζ d(x)², times P(seen | x);
+- a camera that was asked and did not see the target contributes P(not seen | x) =
+  1 − (1 − miss) · I_i(x) · P(no moving occluder blocks | x): positions it should have seen (in its
+  FOV, not behind a static occluder) become less likely, by as much as the moving occluders make a
+  block unlikely (negative information).
+
+Cameras are treated as conditionally independent given x (one occluder blocking several cameras at
+once is ignored here; the selection metric models it). Pure functions over numpy arrays; the
+visibility probabilities come in through a callable so the caller decides how they are computed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from clusterhead.scene import Camera, GaussianPrior, Intrinsics
+
+DEFAULT_IMAGE_WIDTH = 640
+DEFAULT_IMAGE_HEIGHT = 480
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """What the bearing likelihood needs about one camera (pixels, radians, scene units)."""
+
+    position: np.ndarray  # (2,)
+    theta: float
+    tilt: float
+    height: float | None
+    intrinsics: Intrinsics
+    sigma_o: float
+    zeta: float
+
+    @staticmethod
+    def from_camera(camera: Camera, image_width: int | None = None, image_height: int | None = None) -> "CameraModel":
+        intr = camera.intrinsics
+        if intr is None:
+            intr = Intrinsics.from_fov(image_width or DEFAULT_IMAGE_WIDTH, image_height or DEFAULT_IMAGE_HEIGHT,
+                                       camera.fov)
+        return CameraModel(np.asarray(camera.position, float), float(camera.theta), float(camera.tilt),
+                           camera.height, intr, float(camera.sigma_o), float(camera.zeta))
+
+    def rotation(self) -> np.ndarray:
+        """World (X, Y floor, Z up) to OpenCV camera frame (x right, y down, z forward)."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        ct, st = math.cos(self.tilt), math.sin(self.tilt)
+        forward = np.array([c, s, 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        right = np.array([s, -c, 0.0])
+        f_t = ct * forward + st * down
+        d_t = ct * down - st * forward
+        return np.stack([right, d_t, f_t])
+
+    def project(self, points: np.ndarray, target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Image column u (pixels) and depth (scene units, along the optical axis) of floor points.
+
+        A point behind the camera gets depth <= 0 (and a meaningless column).
+        """
+        pts = np.atleast_2d(np.asarray(points, float))
+        cam_h = 0.0 if self.height is None else float(self.height)
+        z = cam_h if target_height is None else float(target_height)
+        world = np.column_stack([pts - self.position, np.full(len(pts), z - cam_h)])
+        cam = world @ self.rotation().T
+        depth = cam[:, 2]
+        safe = np.where(depth > 1e-9, depth, 1e-9)
+        xn, yn = cam[:, 0] / safe, cam[:, 1] / safe
+        k = tuple(self.intrinsics.distortion) + (0.0,) * 5
+        k1, k2, p1, p2, k3 = k[:5]
+        if any(k[:5]):
+            r2 = xn * xn + yn * yn
+            radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2**3
+            xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
+        else:
+            xd = xn
+        u = self.intrinsics.fx * xd + self.intrinsics.cx
+        return u, depth
+
+    def column_sigma(self, points: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """σ_u(x) in pixels: the noise model's lateral σ_v(x) seen at depth(x)."""
+        d = np.linalg.norm(np.atleast_2d(points) - self.position, axis=1)
+        sigma_v = np.sqrt(self.sigma_o**2 + self.zeta * d * d)
+        return self.intrinsics.fx * sigma_v / np.maximum(depth, 1e-9)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One asked camera's answer: seen with a centre column (pixels), or not seen (None)."""
+
+    camera: CameraModel
+    column: float | None
+
+    @property
+    def seen(self) -> bool:
+        return self.column is not None
+
+
+@dataclass(frozen=True)
+class BayesConfig:
+    """Grid and robustness parameters.
+
+    grid: points per axis of each of the two grids (coarse over the prior, fine over the posterior).
+    span_sigmas: the coarse grid covers ±span_sigmas prior standard deviations along each axis.
+    miss: probability that a camera which sees the target does not detect it (or its answer is lost).
+    false_seen: floor on P(seen | x): a detection where the model says none is possible (a wrong
+        FOV edge, a false run) should not zero the posterior.
+
+    gate_sigmas: a reported column farther than this many σ_u from every column the camera could
+        see on the coarse grid is an outlier (a wrong detection): it is dropped and counted.
+    """
+
+    grid: int = 41
+    span_sigmas: float = 4.5
+    miss: float = 0.05
+    false_seen: float = 1e-3
+    gate_sigmas: float = 8.0
+
+
+@dataclass(frozen=True)
+class BayesResult:
+    mean: np.ndarray  # (2,)
+    cov: np.ndarray  # (2, 2)
+    n_seen: int  # observations with a column that were used
+    rejected: tuple[int, ...] = ()  # indices of observations dropped as outliers
+
+
+VisibilityFn = Callable[[np.ndarray], np.ndarray]
+"""points (G, 2) -> (n_obs, G): P(camera of observation j sees a target at x), FOV, walls, static
+and moving occluders included; rows in the order of the observations."""
+
+
+def _grid(center: np.ndarray, cov: np.ndarray, n: int, span: float) -> tuple[np.ndarray, float]:
+    """n×n points over ±span σ of cov, in its eigenbasis; returns the points and the cell area."""
+    w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+    sd = np.sqrt(np.maximum(w, 1e-18))
+    t = np.linspace(-span, span, n)
+    a, b = np.meshgrid(t, t, indexing="ij")
+    local = np.column_stack([a.ravel() * sd[0], b.ravel() * sd[1]])
+    step = (2 * span / (n - 1)) ** 2 * sd[0] * sd[1]
+    return center + local @ v.T, step
+
+
+def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
+                   config: BayesConfig, target_height: float | None = None) -> np.ndarray:
+    """Σ_j log p(answer_j | x) over grid points (G,)."""
+    out = np.zeros(len(points))
+    for j, obs in enumerate(observations):
+        ps = np.clip((1.0 - config.miss) * p_seen[j], 0.0, 1.0)
+        if obs.seen:
+            u, depth = obs.camera.project(points, target_height)
+            sig = obs.camera.column_sigma(points, depth)
+            r = (obs.column - u) / sig
+            ll = -0.5 * r * r - np.log(sig) - 0.5 * math.log(2 * math.pi)
+            ll = np.where(depth > 0, ll, -np.inf)
+            out += np.log(np.maximum(ps, config.false_seen)) + ll
+        else:
+            out += np.log(np.maximum(1.0 - ps, 1e-300))
+    return out
+
+
+def _plausible(obs: Observation, points: np.ndarray, config: BayesConfig, target_height: float | None) -> bool:
+    u, depth = obs.camera.project(points, target_height)
+    ok = depth > 0
+    if not ok.any():
+        return False
+    sig = obs.camera.column_sigma(points, depth)
+    return bool(np.min(np.abs(obs.column - u[ok]) / sig[ok]) <= config.gate_sigmas)
+
+
+def _posterior(points, log_post, step):
+    finite = np.isfinite(log_post)
+    if not finite.any():
+        return None
+    lp = np.where(finite, log_post, -np.inf)
+    w = np.exp(lp - lp.max())
+    total = w.sum()
+    w /= total
+    mean = w @ points
+    d = points - mean
+    cov = (d * w[:, None]).T @ d
+    # A cell of the grid is the resolution limit: add its own second moment (uniform cell).
+    cov = cov + np.eye(2) * step / 12.0
+    return mean, 0.5 * (cov + cov.T), w
+
+
+def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], visibility: VisibilityFn,
+                   config: BayesConfig | None = None, inside_room: Callable[[np.ndarray], np.ndarray] | None = None,
+                   target_height: float | None = None) -> BayesResult:
+    """Posterior mean and covariance of the target position (scene units).
+
+    Two passes: a coarse grid over the prior, then a fine grid over the coarse posterior. With no
+    camera seen, the result is the prior reshaped by the negative information. A column no point
+    of the coarse grid explains is dropped as an outlier; if every grid point is ruled out, the
+    prior is returned.
+    """
+    cfg = config or BayesConfig()
+    mu = np.asarray(prior.mean, float)
+    sx = np.asarray(prior.cov, float)
+    sx_inv = np.linalg.inv(sx)
+    pts, step = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
+    rejected = tuple(j for j, o in enumerate(observations) if o.seen and not _plausible(o, pts, cfg, target_height))
+    keep = [j for j in range(len(observations)) if j not in rejected]
+    observations = [observations[j] for j in keep]
+    n_seen = sum(o.seen for o in observations)
+
+    def log_post(points):
+        d = points - mu
+        lp = -0.5 * np.einsum("gi,ij,gj->g", d, sx_inv, d)
+        if inside_room is not None:
+            lp = np.where(inside_room(points), lp, -np.inf)
+        if observations:
+            lp = lp + log_likelihood(points, observations, visibility(points)[keep], cfg, target_height)
+        return lp
+
+    first = _posterior(pts, log_post(pts), step)
+    if first is None:
+        return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
+    mean, cov, _ = first
+    # Refine where the posterior is: ±5 of its σ, but never finer than needed to hold a coarse cell.
+    w, v = np.linalg.eigh(cov)
+    coarse_cell = math.sqrt(step)
+    w = np.maximum(w, (coarse_cell / 2.0) ** 2)
+    pts2, step2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
+    second = _posterior(pts2, log_post(pts2), step2)
+    if second is None:
+        return BayesResult(mean, cov, n_seen, rejected)
+    mean2, cov2, _ = second
+    return BayesResult(mean2, cov2, n_seen, rejected)
