@@ -1,0 +1,202 @@
+"""What only the room decides: camera arrays, and the static visibility I_i(x) (limited FOV,
+static occluders, walls), precomputed once per scene as a per-camera depth map over bearing.
+
+Also the ground truth used by simulations: whether a camera really sees a point given the
+static geometry and the positions of disc-shaped moving occluders.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from clusterhead.scene import Scene
+
+DEFAULT_BEARING_RESOLUTION = math.radians(0.02)
+
+
+@dataclass(frozen=True)
+class CameraArray:
+    """The cameras of a scene as arrays (index i = scene.cameras[i])."""
+
+    ids: tuple[str, ...]
+    position: np.ndarray  # (N, 2)
+    theta: np.ndarray  # (N,) radians
+    fov: np.ndarray  # (N,) radians
+    sigma_o: np.ndarray  # (N,)
+    zeta: np.ndarray  # (N,)
+
+    @property
+    def n(self) -> int:
+        return len(self.ids)
+
+    @property
+    def axis(self) -> np.ndarray:
+        return np.column_stack([np.cos(self.theta), np.sin(self.theta)])
+
+    @property
+    def a(self) -> np.ndarray:
+        """The paper's a_i = [-sin θ_i, cos θ_i] (N, 2)."""
+        return np.column_stack([-np.sin(self.theta), np.cos(self.theta)])
+
+    def noise_variance(self, point: np.ndarray) -> np.ndarray:
+        """σ_v² = σ_o² + ζ·d², d the distance from each camera to `point` (the prior mean)."""
+        d2 = ((self.position - point) ** 2).sum(axis=1)
+        return self.sigma_o**2 + self.zeta * d2
+
+    @staticmethod
+    def from_scene(scene: Scene) -> "CameraArray":
+        cams = scene.cameras
+        return CameraArray(
+            tuple(c.id for c in cams),
+            np.array([c.position for c in cams], float).reshape(-1, 2),
+            np.array([c.theta for c in cams], float),
+            np.array([c.fov for c in cams], float),
+            np.array([c.sigma_o for c in cams], float),
+            np.array([c.zeta for c in cams], float),
+        )
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def scene_segments(scene: Scene) -> np.ndarray:
+    """All line-of-sight blockers as segments (E, 2, 2): static occluder edges and walls."""
+    polys = [o.polygon for o in scene.static_occluders]
+    if scene.room.circle is None:
+        polys.append(scene.room.boundary)  # walls block sight in a non-convex room
+    if not polys:
+        return np.zeros((0, 2, 2))
+    return np.concatenate([np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in polys])
+
+
+def ray_segment_distance(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray,
+                         min_t: float) -> np.ndarray:
+    """Distance along each ray to the first segment it hits (inf if none); rays (R,2), segments (E,2,2).
+
+    Hits closer than `min_t` are ignored so that a camera standing on a wall sees past it.
+    """
+    if len(segments) == 0:
+        return np.full(len(origins), np.inf)
+    p = segments[None, :, 0, :]
+    e = segments[None, :, 1, :] - p
+    o = origins[:, None, :]
+    d = directions[:, None, :]
+    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+    op = p - o
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (op[..., 0] * e[..., 1] - op[..., 1] * e[..., 0]) / denom
+        s = (op[..., 0] * d[..., 1] - op[..., 1] * d[..., 0]) / denom
+    hit = (np.abs(denom) > 1e-15) & (t > min_t) & (s >= 0.0) & (s <= 1.0)
+    return np.where(hit, t, np.inf).min(axis=1)
+
+
+def segments_cross(a0: np.ndarray, a1: np.ndarray, segments: np.ndarray, eps: float) -> np.ndarray:
+    """Whether the segments a0→a1 (broadcast shape (..., 2)) cross any of `segments` (E, 2, 2).
+
+    Touching within `eps` of the a0 end (a camera on a wall) does not count.
+    """
+    shape = np.broadcast_shapes(a0.shape, a1.shape)[:-1]
+    if len(segments) == 0:
+        return np.zeros(shape, bool)
+    a0 = np.broadcast_to(a0, shape + (2,))[..., None, :]
+    d = np.broadcast_to(a1, shape + (2,))[..., None, :] - a0
+    p = segments[:, 0, :]
+    e = segments[:, 1, :] - p
+    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+    op = p - a0
+    length = np.sqrt((d**2).sum(-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (op[..., 0] * e[..., 1] - op[..., 1] * e[..., 0]) / denom
+        s = (op[..., 0] * d[..., 1] - op[..., 1] * d[..., 0]) / denom
+    hit = (np.abs(denom) > 1e-15) & (t * length > eps) & (t <= 1.0) & (s >= 0.0) & (s <= 1.0)
+    return hit.any(axis=-1)
+
+
+class RoomModel:
+    """The fixed part of the metric: cameras and a depth map of static blockers per camera.
+
+    `static_visibility(points)` is the paper's I_i(x): inside the FOV and in front of the first
+    static blocker along the bearing. The depth map is sampled at `bearing_resolution` over each
+    camera's FOV, so a point's error is at most half a bin in bearing (0.01° by default).
+    """
+
+    def __init__(self, scene: Scene, bearing_resolution: float = DEFAULT_BEARING_RESOLUTION):
+        self.scene = scene
+        self.cameras = CameraArray.from_scene(scene)
+        self.segments = scene_segments(scene)
+        self.bearing_resolution = bearing_resolution
+        scale = float(np.ptp(scene.room.boundary, axis=0).max())
+        self.eps = 1e-9 * max(scale, 1.0)
+        cams = self.cameras
+        self.n_bins = np.maximum(1, np.ceil(cams.fov / bearing_resolution).astype(int))
+        self.bin_width = cams.fov / self.n_bins
+        offsets = np.concatenate([[0], np.cumsum(self.n_bins)])
+        self.bin_offset = offsets[:-1]
+        cam_of_bin = np.repeat(np.arange(cams.n), self.n_bins)
+        local = np.arange(offsets[-1]) - self.bin_offset[cam_of_bin]
+        bearing = cams.theta[cam_of_bin] - cams.fov[cam_of_bin] / 2 + (local + 0.5) * self.bin_width[cam_of_bin]
+        dirs = np.column_stack([np.cos(bearing), np.sin(bearing)])
+        depth = np.empty(offsets[-1])
+        step = 4096
+        for s in range(0, len(depth), step):
+            sl = slice(s, s + step)
+            depth[sl] = ray_segment_distance(cams.position[cam_of_bin[sl]], dirs[sl], self.segments, self.eps)
+        self.depth = depth
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> "RoomModel":
+        return cls(scene)
+
+    @property
+    def n(self) -> int:
+        return self.cameras.n
+
+    def static_visibility(self, points: np.ndarray, cams: np.ndarray | None = None) -> np.ndarray:
+        """I_i(x) for cameras `cams` (default all) and points (L, 2): bool (n, L)."""
+        idx = np.arange(self.n) if cams is None else np.asarray(cams)
+        pos = self.cameras.position[idx]
+        rel = points[None, :, :] - pos[:, None, :]
+        dist = np.sqrt((rel**2).sum(-1))
+        phi = wrap_angle(np.arctan2(rel[..., 1], rel[..., 0]) - self.cameras.theta[idx, None])
+        half = self.cameras.fov[idx, None] / 2
+        in_fov = np.abs(phi) <= half
+        b = np.floor((phi + half) / self.bin_width[idx, None]).astype(np.int64)
+        b = np.clip(b, 0, self.n_bins[idx, None] - 1) + self.bin_offset[idx, None]
+        return in_fov & (dist < self.depth[b]) & (dist > self.eps)
+
+    def sees_region(self, center: np.ndarray, radius: float) -> np.ndarray:
+        """Cameras whose FOV cone can reach a disc (a cheap superset test used for pruning)."""
+        rel = center - self.cameras.position
+        dist = np.linalg.norm(rel, axis=1)
+        phi = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - self.cameras.theta))
+        slack = np.arcsin(np.clip(radius / np.maximum(dist, 1e-300), 0.0, 1.0))
+        return (dist <= radius) | (phi <= self.cameras.fov / 2 + slack)
+
+
+def true_visibility(room: RoomModel, targets: np.ndarray, occluders: np.ndarray, diameter: float,
+                    cams: np.ndarray | None = None) -> np.ndarray:
+    """Ground truth: which cameras see each target, with exact geometry (no depth map).
+
+    targets (T, 2); occluders (T, M, 2) disc centres of diameter `diameter`; returns (T, n) bool.
+    A camera sees a target when the target is in its FOV, the line of sight crosses no static
+    blocker, and no disc comes within D/2 of the line of sight.
+    """
+    idx = np.arange(room.n) if cams is None else np.asarray(cams)
+    pos = room.cameras.position[idx]
+    rel = targets[:, None, :] - pos[None, :, :]  # (T, n, 2)
+    phi = wrap_angle(np.arctan2(rel[..., 1], rel[..., 0]) - room.cameras.theta[idx])
+    vis = np.abs(phi) <= room.cameras.fov[idx] / 2
+    vis &= ~segments_cross(pos[None, :, :], targets[:, None, :], room.segments, room.eps)
+    if occluders.size and diameter > 0:
+        r = diameter / 2
+        seg_len2 = np.maximum((rel**2).sum(-1), 1e-300)  # (T, n)
+        oc = occluders[:, None, :, :] - pos[None, :, None, :]  # (T, n, M, 2)
+        t = np.clip((oc * rel[:, :, None, :]).sum(-1) / seg_len2[..., None], 0.0, 1.0)
+        closest = t[..., None] * rel[:, :, None, :]
+        d2 = ((oc - closest) ** 2).sum(-1)
+        vis &= ~(d2 < r * r).any(axis=-1)
+    return vis

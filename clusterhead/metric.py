@@ -1,0 +1,239 @@
+"""The selection metric: minimum MSE of the best linear estimate of the target position from the
+measurements of a camera subset, with limited FOV, static and moving occluders (eqs. 1-7, with
+eq. 3 corrected; derivation in docs/math.md).
+
+With x~ = x - mu, y_i = eta_i a_i^T x~ and n_i = E[p_ii] sigma_i^2 (eta_i v_i is white noise):
+
+    Sigma_xz[:, i] = E[p_ii(x) x~ x~^T] a_i                                   (B_i)
+    Sigma_z[i, j]  = a_i^T E[p_ij(x) x~ x~^T] a_j - rho_i rho_j + [i = j] n_i,  rho_i = a_i^T E[p_ii(x) x~]
+    MSE(S)         = Tr(Sigma_x - Sigma_xz,S Sigma_z,S^-1 Sigma_xz,S^T)
+
+`Metric` holds everything one tick's priors decide; entries of Sigma_z between different cameras
+are computed lazily, column by column, because the greedy selector needs only k columns.
+Pure numpy; no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from clusterhead.geometry import RoomModel
+from clusterhead.occlusion import (
+    MODELS,
+    OccluderPriors,
+    cover_probability,
+    density,
+    lens_area,
+    stadium_probability,
+)
+from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_POINTS, place_rule, unit_rule
+from clusterhead.scene import GaussianPrior
+
+_LOG_FLOOR = np.log(1e-12)
+
+
+@dataclass(frozen=True)
+class MetricConfig:
+    occlusion_model: str = "exact"
+    quadrature_points: int = DEFAULT_POINTS
+    coarse_nodes: int = DEFAULT_COARSE  # 0: occluder factors at every quadrature point
+
+    def __post_init__(self):
+        if self.occlusion_model not in MODELS:
+            raise ValueError(f"unknown occlusion model {self.occlusion_model!r}")
+
+
+class Metric:
+    """One tick's tables for MSE(S): all that the target and moving-occluder priors decide."""
+
+    def __init__(self, room: RoomModel, target: GaussianPrior, occluders: OccluderPriors,
+                 config: MetricConfig = MetricConfig()):
+        self.room = room
+        self.config = config
+        self.target = target
+        self.occluders = occluders
+        self.sigma_x = np.asarray(target.cov, float)
+        self.prior_trace = float(np.trace(self.sigma_x))
+        cams = room.cameras
+        n = cams.n
+        rule = unit_rule(config.quadrature_points, config.coarse_nodes)
+        self.rule = rule
+        points, offsets, coarse = place_rule(rule, np.asarray(target.mean, float), self.sigma_x)
+        self.points, self.offsets, self.coarse = points, offsets, coarse
+        self.noise_variance = cams.noise_variance(np.asarray(target.mean, float))
+
+        # Prune cameras whose FOV cone cannot reach the prior's support.
+        support = float(np.sqrt((offsets**2).sum(1)).max())
+        reach = np.flatnonzero(room.sees_region(np.asarray(target.mean, float), float(support)))
+        visible = room.static_visibility(points, reach)
+        keep = visible.any(axis=1)
+        self.active = reach[keep]  # global indices of cameras that can see the prior
+        visible = visible[keep]
+        pos = cams.position[self.active]
+
+        # Moving-occluder factors on the coarse lattice, interpolated (in log) to the fine points.
+        self.m = occluders.m
+        if self.m:
+            q = stadium_probability(pos[:, None, :], coarse[None, :, :], occluders, config.occlusion_model)
+            self._q = q  # (n_active, Lc, M)
+            log_v = np.log(np.maximum(1.0 - q, 1e-12)).sum(-1)
+            vis_factor = np.exp(log_v @ rule.interpolation.T)
+            if config.occlusion_model == "exact":
+                self._cover = cover_probability(coarse, occluders)  # (Lc, M)
+                self._density = density(coarse, occluders)
+                rel = coarse[None, :, :] - pos[:, None, :]
+                self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lc)
+                self._unit = rel / np.maximum(self._length, 1e-300)[..., None]
+        else:
+            vis_factor = np.ones(visible.shape)
+
+        w = rule.weights
+        y = visible * vis_factor  # p_ii at the fine points (eq. 6)
+        proj = offsets @ cams.a[self.active].T  # a_i^T x~, (L, n_active)
+        self._g = y * proj.T  # p_ii a_i^T x~
+        self._wg = self._g * w
+        self.visibility_active = y @ w  # E[p_ii]
+        mean_off = (y * w) @ offsets  # E[p_ii x~]  (n_active, 2)
+        second = np.einsum("il,la,lb->iab", y * w, offsets, offsets)  # E[p_ii x~ x~^T]
+        a = cams.a[self.active]
+        self._rho = (mean_off * a).sum(-1)
+        self._b = np.einsum("iab,ib->ia", second, a)
+        self._kdiag = np.einsum("ia,ia->i", self._b, a) - self._rho**2 + self.visibility_active * \
+            self.noise_variance[self.active]
+        self._local = np.full(n, -1)
+        self._local[self.active] = np.arange(len(self.active))
+        self._columns: dict[int, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ per-camera quantities
+
+    @property
+    def n(self) -> int:
+        return self.room.n
+
+    def visibility_probability(self) -> np.ndarray:
+        """E_x[p_ii(x)] for every camera (0 for cameras that cannot see the prior)."""
+        out = np.zeros(self.n)
+        out[self.active] = self.visibility_active
+        return out
+
+    def cross_covariance(self, idx) -> np.ndarray:
+        """Sigma_xz columns B_i as rows (len(idx), 2); zero for inactive cameras."""
+        idx = np.asarray(idx, int)
+        out = np.zeros((len(idx), 2))
+        loc = self._local[idx]
+        ok = loc >= 0
+        out[ok] = self._b[loc[ok]]
+        return out
+
+    def z_variance(self, idx) -> np.ndarray:
+        idx = np.asarray(idx, int)
+        loc = self._local[idx]
+        return np.where(loc >= 0, self._kdiag[np.maximum(loc, 0)], 0.0)
+
+    def white_noise(self, idx) -> np.ndarray:
+        """n_i = E[p_ii] sigma_i^2: the part of Var(z_i) no other measurement explains."""
+        idx = np.asarray(idx, int)
+        return self.visibility_probability()[idx] * self.noise_variance[idx]
+
+    def z_mean_offset(self, idx) -> np.ndarray:
+        """rho_i = E[z_i] - a_i^T mu (the visibility-weighted mean offset)."""
+        idx = np.asarray(idx, int)
+        loc = self._local[idx]
+        return np.where(loc >= 0, self._rho[np.maximum(loc, 0)], 0.0)
+
+    # ------------------------------------------------------------------ Sigma_z entries
+
+    def _column_active(self, j: int) -> np.ndarray:
+        """Sigma_z[active, j] for an active local index j."""
+        col = self._columns.get(j)
+        if col is not None:
+            return col
+        g, wg = self._g, self._wg
+        base = wg @ g[j]  # a_i^T E[p_i p_j-ish x~x~^T] a_j with no pair correction
+        if self.m:
+            log_f = self._pair_log_factor(j)  # (n_active, Lc)
+            rows = np.flatnonzero(np.abs(log_f).max(axis=1) > 1e-9)
+            rows = rows[rows != j]
+            if len(rows):
+                f = np.exp(log_f[rows] @ self.rule.interpolation.T)
+                base[rows] = (wg[rows] * f) @ g[j]
+        col = base - self._rho * self._rho[j]
+        col[j] = self._kdiag[j]
+        self._columns[j] = col
+        return col
+
+    def _pair_log_factor(self, j: int) -> np.ndarray:
+        """log of p_ij / (p_ii p_jj) at the coarse points for all active i, camera j (local)."""
+        q = self._q
+        qj = q[j][None]
+        if self.config.occlusion_model == "paper":
+            union = q + qj  # approximation (c)
+        else:
+            cos_angle = (self._unit * self._unit[j][None]).sum(-1)
+            shorter = np.minimum(self._length, self._length[j][None])
+            lens = lens_area(cos_angle, shorter, self.occluders.diameter / 2)
+            both = self._cover[None] + self._density[None] * lens[..., None]
+            both = np.minimum(both, np.minimum(q, qj))
+            union = q + qj - both
+        joint = np.log(np.maximum(1.0 - union, 1e-12))
+        single = np.log(np.maximum(1.0 - q, 1e-12)) + np.log(np.maximum(1.0 - qj, 1e-12))
+        return np.maximum(joint, _LOG_FLOOR).sum(-1) - single.sum(-1)
+
+    def z_covariance(self, idx) -> np.ndarray:
+        """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""
+        idx = np.asarray(idx, int)
+        loc = self._local[idx]
+        out = np.zeros((len(idx), len(idx)))
+        ok = np.flatnonzero(loc >= 0)
+        for a in ok:
+            col = self._column_active(loc[a])
+            out[ok, a] = col[loc[ok]]
+        return 0.5 * (out + out.T)
+
+    def z_column(self, j: int) -> np.ndarray:
+        """Sigma_z[:, j] over all cameras (global); zeros where a camera cannot see the prior."""
+        out = np.zeros(self.n)
+        lj = self._local[j]
+        if lj >= 0:
+            out[self.active] = self._column_active(lj)
+        return out
+
+    # ------------------------------------------------------------------ the metric
+
+    def posterior_covariance(self, subset) -> np.ndarray:
+        """Sigma_x - Sigma_xz Sigma_z^-1 Sigma_xz^T for a subset (falls back to the prior)."""
+        idx = np.asarray(list(subset), int)
+        if len(idx) == 0:
+            return self.sigma_x.copy()
+        b = self.cross_covariance(idx)
+        k = self.z_covariance(idx)
+        gain = solve_psd(k, b)  # K^-1 B
+        return self.sigma_x - b.T @ gain
+
+    def mse(self, subset) -> float:
+        return float(np.trace(self.posterior_covariance(subset)))
+
+
+def solve_psd(k: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """K^-1 B for a PSD K that may be singular (cameras that never see the target): the
+    minimum-norm solution, so a useless camera simply adds nothing."""
+    scale = max(float(np.abs(np.diag(k)).max(initial=0.0)), 1e-300)
+    try:
+        chol = np.linalg.cholesky(k + np.eye(len(k)) * scale * 1e-13)
+        return np.linalg.solve(chol.T, np.linalg.solve(chol, b))
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(k, rcond=1e-12, hermitian=True) @ b
+
+
+def prepare_metric(room: RoomModel, target: GaussianPrior, occluder_priors, diameter: float,
+                   config: MetricConfig = MetricConfig()) -> Metric:
+    """Build one tick's metric from the priors (a list of GaussianPrior for the occluders)."""
+    return Metric(room, target, OccluderPriors.from_priors(occluder_priors, diameter), config)
+
+
+def information_form_mse(sigma_x: np.ndarray, a: np.ndarray, noise_variance: np.ndarray) -> float:
+    """Tr((Sigma_x^-1 + sum a_i a_i^T / sigma_i^2)^-1): the metric with no occlusion at all."""
+    info = np.linalg.inv(sigma_x) + (a.T / noise_variance) @ a
+    return float(np.trace(np.linalg.inv(info)))

@@ -1,0 +1,94 @@
+"""Quadrature over a 2-D Gaussian prior whose mean and covariance match the prior exactly.
+
+The paper integrates on a plain grid over the 3-σ ellipse; truncating there keeps only 0.95 of
+the prior's second moment, which biases the MSE by several percent. We use a square lattice in
+whitened coordinates over a disc of radius `RADIUS` σ, Gaussian weights, and rescale the lattice
+so that the weighted second moment is exactly the identity (the mean is zero by symmetry). The
+expectation of a function of x is then sum_l w_l f(mu + C xi_l) with C C^T = Sigma.
+
+A coarse lattice over the same disc carries the smooth moving-occluder factors; `interpolation`
+maps coarse values to the fine points bilinearly (in whitened coordinates), so the expensive
+occluder probabilities are evaluated at ~50-80 points instead of ~1000.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+RADIUS = 4.0  # whitened radius covered (the Gaussian tail beyond it holds 3e-4 of the mass)
+DEFAULT_POINTS = 1024  # converged to well under 1 % on the paper's rooms: see docs/math.md
+DEFAULT_COARSE = 9  # coarse lattice nodes per axis for the occluder factors
+
+
+@dataclass(frozen=True)
+class UnitRule:
+    """A rule for the standard normal in 2-D: points (L, 2), weights (L,) summing to 1."""
+
+    points: np.ndarray
+    weights: np.ndarray
+    spacing: float
+    coarse_points: np.ndarray  # (Lc, 2)
+    interpolation: np.ndarray  # (L, Lc) bilinear weights, rows sum to 1
+
+    @property
+    def size(self) -> int:
+        return len(self.weights)
+
+
+@lru_cache(maxsize=16)
+def unit_rule(n_points: int = DEFAULT_POINTS, coarse: int = DEFAULT_COARSE) -> UnitRule:
+    """Lattice rule with about `n_points` points inside the whitened disc of radius RADIUS."""
+    if n_points < 16:
+        raise ValueError("quadrature needs at least 16 points")
+    h = RADIUS * math.sqrt(math.pi / n_points)
+    m = int(math.ceil(RADIUS / h))
+    axis = (np.arange(-m, m + 1)) * h
+    gx, gy = np.meshgrid(axis, axis, indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    keep = (pts**2).sum(1) <= RADIUS**2 + 1e-12
+    pts = pts[keep]
+    w = np.exp(-0.5 * (pts**2).sum(1))
+    w /= w.sum()
+    second = float((w * pts[:, 0] ** 2).sum())  # = E[xi_2^2] by symmetry
+    pts = pts / math.sqrt(second)
+    scale = 1.0 / math.sqrt(second)
+    cpts, interp = _coarse_lattice(pts, RADIUS * scale, coarse)
+    for a in (pts, w, cpts, interp):
+        a.setflags(write=False)
+    return UnitRule(pts, w, h * scale, cpts, interp)
+
+
+def _coarse_lattice(points: np.ndarray, radius: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    if n <= 0:  # occluder factors at every point: the interpolation is the identity
+        return points, np.eye(len(points))
+    axis = np.linspace(-radius, radius, n)
+    step = axis[1] - axis[0]
+    fx = np.clip((points[:, 0] + radius) / step, 0, n - 1 - 1e-9)
+    fy = np.clip((points[:, 1] + radius) / step, 0, n - 1 - 1e-9)
+    ix, iy = np.floor(fx).astype(int), np.floor(fy).astype(int)
+    tx, ty = fx - ix, fy - iy
+    full = np.zeros((len(points), n * n))
+    rows = np.arange(len(points))
+    for dx, dy, wt in ((0, 0, (1 - tx) * (1 - ty)), (1, 0, tx * (1 - ty)), (0, 1, (1 - tx) * ty), (1, 1, tx * ty)):
+        np.add.at(full, (rows, (ix + dx) * n + (iy + dy)), wt)
+    used = np.flatnonzero(np.abs(full).sum(0) > 0)
+    gx, gy = np.meshgrid(axis, axis, indexing="ij")
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    return grid[used], full[:, used]
+
+
+def prior_sqrt(cov: np.ndarray) -> np.ndarray:
+    """Symmetric square root C of a 2x2 covariance (C C^T = cov)."""
+    vals, vecs = np.linalg.eigh(cov)
+    return (vecs * np.sqrt(np.maximum(vals, 0.0))) @ vecs.T
+
+
+def place_rule(rule: UnitRule, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points of `rule` for N(mean, cov): fine points (L, 2), their offsets x - mean, coarse points."""
+    c = prior_sqrt(cov)
+    offsets = rule.points @ c.T
+    return mean + offsets, offsets, mean + rule.coarse_points @ c.T

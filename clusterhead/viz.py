@@ -1,0 +1,251 @@
+"""Rerun streaming of the cluster head: the room map, the priors, the selection, the estimate, the errors.
+
+Entity layout (all lengths in the scene's units):
+
+    map/room/walls, map/room/static_occluders, map/room/cameras, map/room/fov   static room map
+    map/room/selected            FOV cones of the cameras asked at this tick (highlighted)
+    map/room/target_prior        2σ ellipse of the tick's target prior
+    map/room/occluder_priors     2σ ellipses of the moving-occluder priors
+    map/room/occluders           drawn (virtual or tracked) moving occluders, when known
+    map/room/estimate[/cov]      the estimate and its 2σ covariance ellipse
+    map/room/truth               ground truth, when known
+    error/predicted_rmse, error/actual   time series (scene units)
+    visibility                   bar chart: per-camera probability of seeing the target (scene order)
+    log                          text log: nodes appearing/lost, dropped messages
+
+`map/room` carries a transform flipping Y, because Rerun's 2-D views draw +Y downward and the
+scene's floor plan has +Y up (so the map looks like the scene file's drawing). A blueprint sent at
+set-up lays these out: the map on the left, errors, visibility and log on the right.
+
+Sinks: `save:FILE.rrd`, `serve` (gRPC server, port from `serve:PORT`) or `connect[:URL]` (a running
+viewer). Nothing here spawns a viewer. Analytics are switched off through RERUN_ANALYTICS=0.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+from clusterhead.errors import UserError  # noqa: E402
+from clusterhead.scene import Camera, GaussianPrior, Scene  # noqa: E402
+
+APPLICATION_ID = "camnet"
+ELLIPSE_SIGMAS = 2.0
+
+WALL = (170, 170, 170)
+STATIC = (90, 90, 110)
+CAMERA = (200, 200, 200)
+FOV = (120, 120, 120, 90)
+SELECTED = (255, 200, 0)
+TARGET_PRIOR = (60, 200, 60)
+OCCLUDER_PRIOR = (240, 140, 40)
+OCCLUDER = (200, 80, 40)
+ESTIMATE = (60, 140, 255)
+TRUTH = (40, 230, 40)
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    kind: str  # "save" | "serve" | "connect"
+    target: str | None = None  # file, port or URL
+
+
+def parse_sink(text: str) -> SinkSpec:
+    """`save:FILE.rrd`, `serve[:PORT]` or `connect[:URL]`; anything else is a UserError."""
+    kind, _, rest = text.partition(":")
+    if kind == "save":
+        if not rest:
+            raise UserError("save needs a file: save:FILE.rrd", field="--rerun")
+        return SinkSpec("save", rest)
+    if kind == "serve":
+        if rest and not rest.isdigit():
+            raise UserError(f"serve takes a port number, got {rest!r}", field="--rerun")
+        return SinkSpec("serve", rest or None)
+    if kind == "connect":
+        return SinkSpec("connect", rest or None)
+    raise UserError(f"unknown sink {text!r} (expected save:FILE.rrd, serve[:PORT] or connect[:URL])",
+                    field="--rerun")
+
+
+def ellipse(prior: GaussianPrior, sigmas: float = ELLIPSE_SIGMAS, n: int = 72) -> np.ndarray:
+    """Closed polyline of the `sigmas`-σ contour of a 2-D Gaussian."""
+    w, v = np.linalg.eigh(0.5 * (np.asarray(prior.cov) + np.asarray(prior.cov).T))
+    t = np.linspace(0.0, 2 * math.pi, n)
+    circle = np.stack([np.cos(t), np.sin(t)], axis=1) * (sigmas * np.sqrt(np.maximum(w, 0.0)))
+    return np.asarray(prior.mean) + circle @ v.T
+
+
+def fov_cone(camera: Camera, reach: float) -> np.ndarray:
+    c = np.asarray(camera.position, float)
+    left = camera.theta + camera.fov / 2
+    right = camera.theta - camera.fov / 2
+    arc = np.linspace(right, left, 12)
+    pts = c + reach * np.stack([np.cos(arc), np.sin(arc)], axis=1)
+    return np.vstack([c, pts, c])
+
+
+def disc(center: np.ndarray, radius: float, n: int = 24) -> np.ndarray:
+    t = np.linspace(0.0, 2 * math.pi, n)
+    return np.asarray(center) + radius * np.stack([np.cos(t), np.sin(t)], axis=1)
+
+
+def _reach(scene: Scene) -> float:
+    span = np.ptp(scene.room.boundary, axis=0)
+    return float(0.45 * np.hypot(*span))
+
+
+def blueprint(scene: Scene) -> rrb.Blueprint:
+    """The layout a new user sees: the room on the left, errors / visibility / log on the right."""
+    lo = scene.room.boundary.min(axis=0)
+    hi = scene.room.boundary.max(axis=0)
+    pad = 0.06 * float(np.max(hi - lo))
+    bounds = rrb.VisualBounds2D(x_range=[lo[0] - pad, hi[0] + pad], y_range=[-hi[1] - pad, -lo[1] + pad])
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/map", name="Room (floor plan)", visual_bounds=bounds),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/error", name=f"Localization error ({scene.units})"),
+                rrb.BarChartView(origin="/visibility", name="P(camera sees target)"),
+                rrb.TextLogView(origin="/log", name="Events"),
+                row_shares=[3, 2, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+class RoomViz:
+    """One Rerun recording of one cluster-head run."""
+
+    def __init__(self, scene: Scene, sink: SinkSpec | str, *, recording_id: str | None = None,
+                 application_id: str = APPLICATION_ID):
+        self.scene = scene
+        self.sink = parse_sink(sink) if isinstance(sink, str) else sink
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        self.url: str | None = None
+        bp = blueprint(scene)
+        if self.sink.kind == "save":
+            Path(self.sink.target).parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(self.sink.target, default_blueprint=bp)
+        elif self.sink.kind == "serve":
+            port = int(self.sink.target) if self.sink.target else None
+            self.url = self.rec.serve_grpc(grpc_port=port, default_blueprint=bp)
+        else:
+            self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
+        self.rec.send_blueprint(bp)
+        self._log_room()
+
+    # ------------------------------------------------------------------ static map
+
+    def _log_room(self) -> None:
+        rec, scene = self.rec, self.scene
+        rec.log("map/room", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        walls = np.vstack([scene.room.boundary, scene.room.boundary[:1]])
+        rec.log("map/room/walls", rr.LineStrips2D([walls], colors=[WALL], radii=[0.8], draw_order=1.0), static=True)
+        if scene.static_occluders:
+            rec.log("map/room/static_occluders", rr.LineStrips2D(
+                [np.vstack([o.polygon, o.polygon[:1]]) for o in scene.static_occluders], colors=[STATIC],
+                radii=[1.5], draw_order=2.0), static=True)
+        pos = np.array([c.position for c in scene.cameras])
+        rec.log("map/room/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[3.0],
+                                               show_labels=True, draw_order=5.0), static=True)
+        reach = _reach(scene)
+        rec.log("map/room/fov", rr.LineStrips2D([fov_cone(c, reach) for c in scene.cameras], colors=[FOV],
+                                               radii=[0.3], draw_order=0.5), static=True)
+        rec.log("error/predicted_rmse", rr.SeriesLines(colors=[[255, 160, 0]], names=["predicted RMSE"]), static=True)
+        rec.log("error/actual", rr.SeriesPoints(colors=[[60, 140, 255]], names=["actual error"], marker_sizes=[2.0]),
+                static=True)
+        rec.log("log", rr.TextLog(f"room {scene.room.name}: {len(scene.cameras)} cameras, "
+                                  f"{len(scene.static_occluders)} static occluders, units {scene.units}",
+                                  level="INFO"), static=True)
+
+    # ------------------------------------------------------------------ per tick
+
+    def set_time(self, tick: int, timestamp: float | None = None, **sequences: int) -> None:
+        self.rec.set_time("tick", sequence=int(tick))
+        if timestamp is not None:
+            self.rec.set_time("time", timestamp=float(timestamp))
+        for name, value in sequences.items():
+            self.rec.set_time(name, sequence=int(value))
+
+    def log_priors(self, target: GaussianPrior, occluders: Sequence[GaussianPrior]) -> None:
+        self.rec.log("map/room/target_prior", rr.LineStrips2D([ellipse(target)], colors=[TARGET_PRIOR], radii=[0.6],
+                                                             labels=["target prior 2σ"], draw_order=3.0))
+        self.rec.log("map/room/occluder_priors", rr.LineStrips2D([ellipse(p) for p in occluders] or [],
+                                                                colors=[OCCLUDER_PRIOR], radii=[0.4], draw_order=3.0))
+
+    def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
+                      label: str = "") -> None:
+        """Highlight the asked cameras; `visibility` maps camera id -> P(sees target) for the bar chart."""
+        idx = {c.id: c for c in self.scene.cameras}
+        reach = _reach(self.scene)
+        cones = [fov_cone(idx[c], reach) for c in camera_ids if c in idx]
+        self.rec.log("map/room/selected", rr.LineStrips2D(cones, colors=[SELECTED], radii=[0.9], draw_order=4.0,
+                                                         labels=[label] * len(cones) if label else None))
+        if visibility is not None:
+            self.rec.log("visibility", rr.BarChart([float(visibility.get(c, 0.0)) for c in self.scene.camera_ids]))
+
+    def log_occluders(self, centers: np.ndarray | None, diameter: float) -> None:
+        strips = [disc(c, diameter / 2) for c in (centers if centers is not None else [])]
+        self.rec.log("map/room/occluders", rr.LineStrips2D(strips, colors=[OCCLUDER], radii=[0.7], draw_order=3.5))
+
+    def log_estimate(self, mean: np.ndarray, cov: np.ndarray, method: str = "") -> None:
+        self.rec.log("map/room/estimate", rr.Points2D([mean], colors=[ESTIMATE], radii=[2.5], draw_order=6.0,
+                                                     labels=[method] if method else None))
+        self.rec.log("map/room/estimate/cov", rr.LineStrips2D([ellipse(GaussianPrior(np.asarray(mean), np.asarray(cov)))],
+                                                             colors=[ESTIMATE], radii=[0.5], draw_order=6.0))
+
+    def log_truth(self, position: np.ndarray | None) -> None:
+        if position is None:
+            return
+        self.rec.log("map/room/truth", rr.Points2D([position], colors=[TRUTH], radii=[2.0], labels=["truth"],
+                                                  draw_order=7.0))
+
+    def log_errors(self, predicted_mse: float | None, actual_error: float | None) -> None:
+        if predicted_mse is not None and math.isfinite(predicted_mse):
+            self.rec.log("error/predicted_rmse", rr.Scalars([math.sqrt(max(predicted_mse, 0.0))]))
+        if actual_error is not None and math.isfinite(actual_error):
+            self.rec.log("error/actual", rr.Scalars([float(actual_error)]))
+
+    def log_series(self, path: str, value: float) -> None:
+        self.rec.log(path, rr.Scalars([float(value)]))
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        self.rec.log("log", rr.TextLog(text, level=level))
+
+    def log_document(self, path: str, markdown: str) -> None:
+        self.rec.log(path, rr.TextDocument(markdown, media_type="text/markdown"), static=True)
+
+    def close(self) -> None:
+        self.rec.flush(timeout_sec=10.0)
+        self.rec.disconnect()
+
+
+def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, str]:
+    """Run `rerun rrd verify FILE`; (ok, output)."""
+    import shutil
+    import subprocess
+    import sys
+
+    exe = rerun_exe or str(Path(sys.executable).with_name("rerun"))
+    if not Path(exe).exists():
+        exe = shutil.which("rerun") or exe
+    proc = subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True,
+                          env={**os.environ, "RERUN_ANALYTICS": "0"}, timeout=120)
+    return proc.returncode == 0, (proc.stdout + proc.stderr).strip()
+
+
+def visibility_bars(ids: Iterable[str], values: Iterable[float]) -> dict[str, float]:
+    return dict(zip(ids, (float(v) for v in values)))
