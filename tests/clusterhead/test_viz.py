@@ -1,0 +1,66 @@
+"""The Rerun recording: a valid .rrd with the room map, priors, estimate, errors and a blueprint."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clusterhead.errors import UserError
+from clusterhead.presets import paper_fig9_scene
+from clusterhead.viz import RoomViz, ellipse, parse_sink, verify_rrd
+
+RERUN = str(Path(sys.executable).with_name("rerun"))
+
+
+def rrd_print(path):
+    out = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True,
+                         env={**os.environ, "RERUN_ANALYTICS": "0"}, timeout=60)
+    return out.stdout + out.stderr
+
+
+def test_recording_holds_the_room_the_tick_and_a_blueprint(tmp_path):
+    scene = paper_fig9_scene()
+    path = tmp_path / "run.rrd"
+    viz = RoomViz(scene, f"save:{path}")
+    for tick in range(3):
+        viz.set_time(tick, 1_700_000_000.0 + tick / 15)
+        viz.log_priors(scene.target, scene.moving_occluders.priors)
+        viz.log_selection(["cam03", "cam09"], {c.id: 0.4 for c in scene.cameras})
+        viz.log_occluders(np.array([[60.0, 60.0]]), scene.moving_occluders.diameter)
+        viz.log_estimate(scene.target.mean + tick, scene.target.cov / 10, "bayes")
+        viz.log_truth(scene.target.mean)
+        viz.log_errors(25.0, 3.0 + tick)
+    viz.log_event("node cam03 lost", level="WARN")
+    viz.log_document("summary", "| k | greedy |\n|---|---|\n| 2 | 5.0 |")
+    viz.close()
+    ok, msg = verify_rrd(path)
+    assert ok, msg
+    text = rrd_print(path)
+    for entity in ("/map/room/walls", "/map/room/cameras", "/map/room/fov", "/map/room/static_occluders",
+                   "/map/room/selected", "/map/room/target_prior", "/map/room/occluder_priors",
+                   "/map/room/estimate", "/map/room/estimate/cov", "/map/room/truth", "/error/predicted_rmse",
+                   "/error/actual", "/visibility", "/log", "/summary"):
+        assert f"- {entity} -" in text, entity
+    assert "Blueprint" in text and "/viewport" in text
+
+
+def test_sink_specs():
+    assert parse_sink("save:out/a.rrd").target == "out/a.rrd"
+    assert parse_sink("serve").kind == "serve" and parse_sink("serve:9877").target == "9877"
+    assert parse_sink("connect:rerun+http://127.0.0.1:9876/proxy").target.startswith("rerun+http")
+    for bad in ("save:", "spawn", "serve:abc"):
+        with pytest.raises(UserError):
+            parse_sink(bad)
+
+
+def test_ellipse_is_the_two_sigma_contour():
+    from clusterhead.scene import GaussianPrior
+
+    prior = GaussianPrior(np.array([1.0, 2.0]), np.array([[4.0, 1.0], [1.0, 2.0]]))
+    pts = ellipse(prior)
+    d = pts - prior.mean
+    maha = np.einsum("ni,ij,nj->n", d, np.linalg.inv(prior.cov), d)
+    assert np.allclose(maha, 4.0)
