@@ -1,0 +1,353 @@
+"""Camera intrinsics from views of a chessboard or ChArUco board (OpenCV).
+
+Each view is detected (chessboard: `findChessboardCorners` + `cornerSubPix`, falling back on
+`findChessboardCornersSB`; ChArUco: `cv2.aruco.CharucoDetector`), judged (blurred, partial,
+duplicate) and the kept views go to `cv2.calibrateCameraExtended`; views whose reprojection
+error is far above the others are dropped and the calibration is run once more.
+Arrays in, dataclasses out: no file I/O here.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from clusterhead.errors import UserError
+from clusterhead.scene import Intrinsics
+
+MIN_VIEWS = 4
+"""Views with the board found that a calibration needs (OpenCV runs with fewer, but the
+principal point and distortion are then not determined)."""
+MAX_BLUR_FRACTION = 0.15
+"""A chessboard view is blurred when its black-to-white edge is wider than this fraction of a square."""
+MIN_CHARUCO_FRACTION = 0.5
+"""A ChArUco view is partial when fewer than this fraction of the board's corners are found."""
+MIN_RELATIVE_SHARPNESS = 0.35
+"""A ChArUco view is blurred when its Laplacian variance is below this fraction of the views' median."""
+OUTLIER_FACTOR = 3.0
+OUTLIER_MIN_PX = 2.0
+"""A view is an outlier when its reprojection error exceeds OUTLIER_FACTOR times the median and
+OUTLIER_MIN_PX: a wrongly ordered or misdetected board is off by many pixels, while a good view
+near the image edge may be 1 px off (OpenCV's own left02.jpg is 1.18 px) and must stay."""
+
+
+@dataclass(frozen=True)
+class Board:
+    kind: str  # "chessboard" or "charuco"
+    cols: int  # chessboard: inner corners across; charuco: squares across
+    rows: int
+    square: float  # side of a square (any length unit; reported views' distances use it)
+    marker: float = 0.0  # charuco marker side
+    dictionary: str = ""  # charuco: e.g. DICT_4X4_1000
+    inverted: bool = False  # charuco printed white-on-black
+    legacy: bool = False  # charuco made by OpenCV < 4.6 (even row counts differ)
+
+    @property
+    def n_corners(self) -> int:
+        if self.kind == "chessboard":
+            return self.cols * self.rows
+        return (self.cols - 1) * (self.rows - 1)
+
+    def object_points(self) -> np.ndarray:
+        """Board-frame corner coordinates (chessboard, row-major as OpenCV returns them)."""
+        grid = np.mgrid[0:self.cols, 0:self.rows].T.reshape(-1, 2)
+        return np.column_stack([grid * self.square, np.zeros(len(grid))]).astype(np.float32)
+
+    def describe(self) -> str:
+        if self.kind == "chessboard":
+            return f"chessboard {self.cols}x{self.rows} inner corners, square {self.square:g}"
+        return (f"ChArUco {self.cols}x{self.rows} squares, square {self.square:g}, marker {self.marker:g}, "
+                f"{self.dictionary}" + (", inverted" if self.inverted else ""))
+
+
+_BOARD_HELP = ("chessboard:COLSxROWS:SQUARE (inner corners) or "
+               "charuco:COLSxROWS:SQUARE:MARKER:DICT[:inverted][:legacy] (squares)")
+
+
+def parse_board(spec: str) -> Board:
+    """Parse the --board option."""
+    parts = spec.strip().split(":")
+    fail = UserError(f"cannot read {spec!r}; expected {_BOARD_HELP}", source="--board")
+    if len(parts) < 3:
+        raise fail
+    m = re.fullmatch(r"(\d+)[xX](\d+)", parts[1])
+    if not m:
+        raise fail
+    cols, rows = int(m[1]), int(m[2])
+    try:
+        square = float(parts[2])
+    except ValueError:
+        raise fail from None
+    if square <= 0 or not math.isfinite(square):
+        raise UserError(f"square size must be > 0, got {parts[2]}", source="--board")
+    kind = parts[0].lower()
+    if kind == "chessboard":
+        if len(parts) != 3:
+            raise fail
+        if cols < 2 or rows < 2:
+            raise UserError(f"a chessboard needs at least 2x2 inner corners, got {cols}x{rows}", source="--board")
+        return Board("chessboard", cols, rows, square)
+    if kind == "charuco":
+        if len(parts) < 5:
+            raise fail
+        try:
+            marker = float(parts[3])
+        except ValueError:
+            raise fail from None
+        if not 0 < marker < square:
+            raise UserError(f"marker side must be in (0, square = {square:g}), got {parts[3]}", source="--board")
+        dictionary = parts[4].upper()
+        if not dictionary.startswith("DICT_"):
+            dictionary = "DICT_" + dictionary
+        if not hasattr(cv2.aruco, dictionary):
+            known = [n for n in dir(cv2.aruco) if n.startswith("DICT_")]
+            raise UserError(f"unknown ArUco dictionary {parts[4]!r} (e.g. {', '.join(known[:6])}, ...)",
+                            source="--board")
+        flags = {p.lower() for p in parts[5:]}
+        unknown = flags - {"inverted", "legacy"}
+        if unknown:
+            raise UserError(f"unknown ChArUco option(s) {', '.join(sorted(unknown))} (inverted, legacy)",
+                            source="--board")
+        if cols < 3 or rows < 3:
+            raise UserError(f"a ChArUco board needs at least 3x3 squares, got {cols}x{rows}", source="--board")
+        return Board("charuco", cols, rows, square, marker, dictionary, "inverted" in flags, "legacy" in flags)
+    raise fail
+
+
+# ---------------------------------------------------------------------------- detection
+
+
+@dataclass(frozen=True)
+class ViewDetection:
+    name: str  # image file name or "frame N"
+    image_points: np.ndarray | None  # (K, 1, 2) float32
+    object_points: np.ndarray | None  # (K, 3) float32
+    reason: str = ""  # why the view is not used ("" = kept)
+    sharpness: float = float("nan")  # chessboard: edge width / square; charuco: Laplacian variance
+
+    @property
+    def found(self) -> bool:
+        return self.image_points is not None
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return image
+
+
+def _charuco_detector(board: Board):
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+    cb = cv2.aruco.CharucoBoard((board.cols, board.rows), board.square, board.marker, dictionary)
+    if board.legacy:
+        cb.setLegacyPattern(True)
+    params = cv2.aruco.DetectorParameters()
+    params.detectInvertedMarker = board.inverted
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    return cb, cv2.aruco.CharucoDetector(cb, cv2.aruco.CharucoParameters(), params)
+
+
+class BoardDetector:
+    """Finds the board in one view and says why a view cannot be used."""
+
+    def __init__(self, board: Board):
+        self.board = board
+        if board.kind == "charuco":
+            self._cb, self._detector = _charuco_detector(board)
+
+    def detect(self, image: np.ndarray, name: str) -> ViewDetection:
+        gray = _gray(np.asarray(image))
+        if self.board.kind == "chessboard":
+            return self._chessboard(gray, name)
+        return self._charuco(gray, name)
+
+    def _chessboard(self, gray: np.ndarray, name: str) -> ViewDetection:
+        b = self.board
+        size = (b.cols, b.rows)
+        ok, corners = cv2.findChessboardCorners(
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+        if ok:
+            square_px = _mean_square_px(corners.reshape(-1, 2), size)
+            win = int(np.clip(0.4 * square_px, 3, 11))  # OpenCV samples use 11; stay inside a square
+            corners = cv2.cornerSubPix(gray, corners, (win, win), (-1, -1),
+                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        else:
+            ok, corners = cv2.findChessboardCornersSB(
+                gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        if not ok:
+            return ViewDetection(name, None, None, "board not found (or not wholly in view)")
+        corners = corners.astype(np.float32).reshape(-1, 1, 2)
+        square_px = _mean_square_px(corners.reshape(-1, 2), size)
+        edge = float(cv2.estimateChessboardSharpness(gray, size, corners)[0][0])
+        blur = edge / max(square_px, 1e-9)
+        det = ViewDetection(name, corners, b.object_points(), "", blur)
+        if blur > MAX_BLUR_FRACTION:
+            return _reject(det, f"blurred (edge {edge:.1f} px = {blur:.0%} of a square, limit {MAX_BLUR_FRACTION:.0%})")
+        return det
+
+    def _charuco(self, gray: np.ndarray, name: str) -> ViewDetection:
+        corners, ids, _, marker_ids = self._detector.detectBoard(gray)
+        n = 0 if ids is None else len(ids)
+        if n == 0:
+            markers = 0 if marker_ids is None else len(marker_ids)
+            hint = f" ({markers} markers, check the dictionary and 'inverted')" if markers else ""
+            return ViewDetection(name, None, None, "board not found" + hint)
+        obj = self._cb.getChessboardCorners()[ids.ravel()].astype(np.float32)
+        corners = corners.astype(np.float32).reshape(-1, 1, 2)
+        hull = cv2.convexHull(corners)
+        mask = np.zeros(gray.shape, np.uint8)
+        cv2.fillConvexPoly(mask, hull.astype(np.int32), 255)
+        lap = cv2.Laplacian(gray, cv2.CV_64F)
+        sharp = float(lap[mask > 0].var()) if mask.any() else 0.0
+        det = ViewDetection(name, corners, obj, "", sharp)
+        need = max(6, int(math.ceil(MIN_CHARUCO_FRACTION * self.board.n_corners)))
+        if n < need:
+            return _reject(det, f"partial view ({n} of {self.board.n_corners} corners, need {need})")
+        if _collinear(obj):
+            return _reject(det, "partial view (corners on one line)")
+        return det
+
+
+def _reject(det: ViewDetection, reason: str) -> ViewDetection:
+    return ViewDetection(det.name, det.image_points, det.object_points, reason, det.sharpness)
+
+
+def _collinear(obj: np.ndarray) -> bool:
+    xy = obj[:, :2] - obj[:, :2].mean(axis=0)
+    s = np.linalg.svd(xy, compute_uv=False)
+    return len(s) < 2 or s[1] < 1e-6 * max(s[0], 1e-12)
+
+
+def _mean_square_px(corners: np.ndarray, size: tuple[int, int]) -> float:
+    grid = corners.reshape(size[1], size[0], 2)
+    dx = np.linalg.norm(np.diff(grid, axis=1), axis=-1).mean()
+    dy = np.linalg.norm(np.diff(grid, axis=0), axis=-1).mean()
+    return float((dx + dy) / 2)
+
+
+def judge_views(views: list[ViewDetection], board: Board, image_size: tuple[int, int],
+                min_motion: float = 0.0) -> list[ViewDetection]:
+    """Cross-view checks: ChArUco blur relative to the other views, and near-duplicate views.
+
+    `min_motion` (fraction of the image diagonal): a view whose corners moved less than this
+    from the last kept view is a duplicate (a video holds many copies of one pose).
+    """
+    out = list(views)
+    if board.kind == "charuco":
+        kept = [v.sharpness for v in out if v.found and not v.reason]
+        if kept:
+            med = float(np.median(kept))
+            for i, v in enumerate(out):
+                if v.found and not v.reason and v.sharpness < MIN_RELATIVE_SHARPNESS * med:
+                    out[i] = _reject(v, f"blurred (sharpness {v.sharpness:.0f} < {MIN_RELATIVE_SHARPNESS:.0%} "
+                                        f"of the median {med:.0f})")
+    if min_motion > 0:
+        diag = math.hypot(*image_size)
+        last: ViewDetection | None = None
+        for i, v in enumerate(out):
+            if not v.found or v.reason:
+                continue
+            if last is not None and _same_corners(last, v):
+                a = _corner_map(last)
+                b = _corner_map(v)
+                common = sorted(set(a) & set(b))
+                motion = float(np.mean([np.linalg.norm(a[k] - b[k]) for k in common]))
+                if motion < min_motion * diag:
+                    out[i] = _reject(v, f"duplicate of {last.name} (board moved {motion:.1f} px)")
+                    continue
+            last = v
+    return out
+
+
+def _corner_map(v: ViewDetection) -> dict[tuple, np.ndarray]:
+    return {tuple(np.round(o, 6)): p for o, p in zip(v.object_points, v.image_points.reshape(-1, 2))}
+
+
+def _same_corners(a: ViewDetection, b: ViewDetection) -> bool:
+    return len(set(_corner_map(a)) & set(_corner_map(b))) >= 4
+
+
+# ---------------------------------------------------------------------------- calibration
+
+
+@dataclass(frozen=True)
+class IntrinsicsFit:
+    intrinsics: Intrinsics
+    rms: float  # px, over the used views
+    views: tuple[ViewDetection, ...]  # every view, with its reason when not used
+    view_errors: dict[str, float]  # px RMS per used view
+    std: dict[str, float] = field(default_factory=dict)  # 1-sigma of fx, fy, cx, cy (px)
+
+    @property
+    def used(self) -> list[ViewDetection]:
+        return [v for v in self.views if v.found and not v.reason]
+
+
+def calibration_flags(fix_aspect: bool = False, zero_tangent: bool = False, fix_k3: bool = False,
+                      rational: bool = False) -> int:
+    flags = 0
+    if fix_aspect:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if zero_tangent:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    if fix_k3:
+        flags |= cv2.CALIB_FIX_K3
+    if rational:
+        flags |= cv2.CALIB_RATIONAL_MODEL
+    return flags
+
+
+def calibrate(views: list[ViewDetection], image_size: tuple[int, int], flags: int = 0,
+              camera_id: str = "camera", source: str | None = None, drop_outliers: bool = True) -> IntrinsicsFit:
+    """Calibrate from the kept views; `image_size` is (width, height)."""
+    views = list(views)
+    used = [i for i, v in enumerate(views) if v.found and not v.reason]
+    if len(used) < MIN_VIEWS:
+        found = sum(v.found for v in views)
+        raise UserError(f"camera {camera_id!r}: {len(used)} usable views of the board ({found} found in "
+                        f"{len(views)} images); calibration needs at least {MIN_VIEWS}"
+                        + _reasons_hint(views), source=source)
+    result = _run(views, used, image_size, flags)
+    errors = result[4]
+    if drop_outliers and len(used) > MIN_VIEWS:
+        med = float(np.median(errors))
+        bad = [i for i, e in zip(used, errors) if e > max(OUTLIER_FACTOR * med, OUTLIER_MIN_PX)]
+        if bad and len(used) - len(bad) >= MIN_VIEWS:
+            for i in bad:
+                e = errors[used.index(i)]
+                views[i] = _reject(views[i], f"outlier (reprojection {e:.2f} px, median {med:.2f})")
+            used = [i for i in used if i not in bad]
+            result = _run(views, used, image_size, flags)
+    rms, k, dist, std_intr, errors = result
+    w, h = image_size
+    intr = Intrinsics(int(w), int(h), float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
+                      tuple(float(x) for x in dist.ravel()))
+    std = {n: float(s) for n, s in zip(("fx", "fy", "cx", "cy"), std_intr.ravel()[:4])}
+    return IntrinsicsFit(intr, float(rms), tuple(views), {views[i].name: float(e) for i, e in zip(used, errors)}, std)
+
+
+def _run(views, used, image_size, flags):
+    obj = [views[i].object_points for i in used]
+    img = [views[i].image_points for i in used]
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-9)
+    k0 = np.eye(3)
+    if flags & cv2.CALIB_FIX_ASPECT_RATIO:
+        k0 = np.eye(3)  # aspect ratio fx/fy = 1 taken from the initial matrix
+    rms, k, dist, _, _, std_intr, _, errors = cv2.calibrateCameraExtended(
+        obj, img, tuple(int(x) for x in image_size), k0, None, flags=flags, criteria=criteria)
+    return rms, k, dist, std_intr, np.asarray(errors).ravel()
+
+
+def _reasons_hint(views: list[ViewDetection]) -> str:
+    reasons: dict[str, int] = {}
+    for v in views:
+        if v.reason:
+            key = v.reason.split(" (")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    if not reasons:
+        return ""
+    return " (" + ", ".join(f"{n} {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1])) + ")"

@@ -1,0 +1,107 @@
+"""The paper's noise model sigma_v^2 = sigma_o^2 + zeta * d^2, fitted to measurement residuals.
+
+The measurement z_i of the paper is in length units: the target's lateral offset a_i . (x - c_i)
+read from the image, i.e. depth * tan(bearing) with the depth along the optical axis. Its
+residual against the known floor point is v_i; d is the distance from the camera to the point.
+
+The fit is maximum likelihood for Gaussian v with a variance linear in (sigma_o^2, zeta); its
+score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, so it is
+solved by iterating non-negative weighted least squares. The 95 % intervals come from a seeded
+bootstrap that resamples placements (frames of one placement share their error).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from calibration.pose import bearings
+from clusterhead.errors import UserError
+from clusterhead.scene import Camera, Intrinsics
+
+MIN_NOISE_POINTS = 8
+"""Distinct floor points a camera must see to fit two noise parameters with a usable interval."""
+DEFAULT_BOOTSTRAP = 300
+
+
+def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr: Intrinsics,
+                      rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(residual z_measured - a.(p - c), distance d) per measurement, both in length units."""
+    rel = np.asarray(points, float) - cam.position
+    depth = rel @ cam.axis
+    phi = bearings(columns, intr, cam.tilt, rows)
+    z = depth * np.tan(phi)
+    return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
+
+
+@dataclass(frozen=True)
+class NoiseFit:
+    label: str  # camera id or "pooled"
+    sigma_o: float
+    zeta: float
+    sigma_o_ci: tuple[float, float]  # 95 %
+    zeta_ci: tuple[float, float]
+    n_points: int  # distinct placements (groups)
+    n_measurements: int
+    bias: float  # mean residual (length units): a pose error shows here
+    d_range: tuple[float, float]
+    log_likelihood: float
+
+    def as_dict(self) -> dict:
+        return {"camera": self.label, "sigma_o": self.sigma_o, "zeta": self.zeta,
+                "sigma_o_ci95": list(self.sigma_o_ci), "zeta_ci95": list(self.zeta_ci),
+                "points": self.n_points, "measurements": self.n_measurements, "bias": self.bias,
+                "d_min": self.d_range[0], "d_max": self.d_range[1]}
+
+
+def ml_variance_fit(r: np.ndarray, d: np.ndarray, iterations: int = 100) -> tuple[float, float]:
+    """(sigma_o^2, zeta) maximising the Gaussian likelihood of residuals r at distances d, both >= 0."""
+    r2, d2 = np.asarray(r, float) ** 2, np.asarray(d, float) ** 2
+    design = np.column_stack([np.ones_like(d2), d2])
+    scale = np.array([1.0, 1.0 / max(float(d2.mean()), 1e-300)])  # conditions the columns
+    x = nnls(design * scale, r2)[0] * scale
+    for _ in range(iterations):
+        var = np.maximum(design @ x, 1e-12 * max(float(r2.mean()), 1e-300))
+        w = 1.0 / var
+        new = nnls(design * scale * w[:, None], r2 * w)[0] * scale
+        if np.allclose(new, x, rtol=1e-10, atol=1e-300):
+            x = new
+            break
+        x = new
+    if x[0] == 0 and x[1] == 0:  # all residuals zero: nothing to fit
+        x[0] = 1e-300
+    return float(x[0]), float(x[1])
+
+
+def log_likelihood(r: np.ndarray, d: np.ndarray, s: float, zeta: float) -> float:
+    var = np.maximum(s + zeta * np.asarray(d) ** 2, 1e-300)
+    return float(-0.5 * np.sum(np.log(2 * np.pi * var) + np.asarray(r) ** 2 / var))
+
+
+def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, bootstrap: int = DEFAULT_BOOTSTRAP,
+              seed: int = 0, source: str | None = None) -> NoiseFit:
+    """Fit sigma_o and zeta with 95 % cluster-bootstrap intervals (seeded: reruns agree)."""
+    r, d, groups = np.asarray(r, float), np.asarray(d, float), np.asarray(groups)
+    uniq, inverse = np.unique(groups, return_inverse=True)
+    if len(uniq) < MIN_NOISE_POINTS:
+        raise UserError(f"{label}: {len(uniq)} distinct floor points with the target seen; fitting sigma_o and zeta "
+                        f"needs at least {MIN_NOISE_POINTS}", source=source)
+    s, zeta = ml_variance_fit(r, d)
+    rng = np.random.default_rng(seed)
+    members = [np.flatnonzero(inverse == g) for g in range(len(uniq))]
+    boot = []
+    for _ in range(bootstrap):
+        pick = rng.integers(0, len(uniq), len(uniq))
+        idx = np.concatenate([members[g] for g in pick])
+        boot.append(ml_variance_fit(r[idx], d[idx]))
+    if boot:
+        b = np.array(boot)
+        so_ci = tuple(float(x) for x in np.sqrt(np.percentile(b[:, 0], [2.5, 97.5])))
+        z_ci = tuple(float(x) for x in np.percentile(b[:, 1], [2.5, 97.5]))
+    else:
+        so_ci = z_ci = (float("nan"), float("nan"))
+    return NoiseFit(label, math.sqrt(s), zeta, so_ci, z_ci, len(uniq), len(r), float(np.mean(r)),
+                    (float(d.min()), float(d.max())), log_likelihood(r, d, s, zeta))

@@ -1,0 +1,286 @@
+"""Room pose of a camera from its measured centre columns of a target at known floor points.
+
+A measured column u becomes a horizontal bearing phi (radians, counter-clockwise = to the image's
+left, 0 on the optical axis) once the intrinsics are applied and the lens distortion removed
+(`cv2.undistortPoints`). A floor point p seen from a camera at c with yaw theta has the bearing
+angle(p - c) - theta, so theta follows from the bearings by robust nonlinear least squares
+(`scipy.optimize.least_squares`, soft-L1 loss by default: a few wrong detections do not pull it).
+The position and the focal length can be refined too when there are enough well-spread points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from clusterhead.errors import UserError
+from clusterhead.scene import Intrinsics
+
+REFINABLE = ("position", "focal")
+LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
+MIN_POINTS_THETA = 3
+"""Distinct floor points a camera must see for theta alone (one would do in theory; three give
+a residual to judge the fit by)."""
+EXTRA_POINTS = {"position": 3, "focal": 2}
+
+
+def wrap(angle):
+    """Angles into (-pi, pi]."""
+    return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def undistort_normalized(columns: np.ndarray, rows: np.ndarray, intr: Intrinsics,
+                         focal_scale: float = 1.0) -> np.ndarray:
+    """Normalized, undistorted image coordinates (x right, y down) of pixel positions, (N, 2)."""
+    k = intr.matrix.copy()
+    k[0, 0] *= focal_scale
+    k[1, 1] *= focal_scale
+    pts = np.column_stack([np.asarray(columns, float), np.asarray(rows, float)]).reshape(-1, 1, 2)
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    dist = np.asarray(intr.distortion, float)
+    out = cv2.undistortPoints(pts, k, dist, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+    return out.reshape(-1, 2)
+
+
+def horizontal_row(intr: Intrinsics, tilt: float) -> float:
+    """The image row where a horizontal ray lands for a camera pitched down by `tilt` (radians).
+
+    The scan-line gives only a column; calibration targets are set at about the cameras' height
+    (docs/calibration.md), so their rays are horizontal and this row is where to undistort them.
+    """
+    return intr.cy - intr.fy * math.tan(tilt)
+
+
+def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None, focal_scale: float = 1.0) -> np.ndarray:
+    """Horizontal bearings (radians, positive to the image's left) of measured centre columns."""
+    u = np.asarray(columns, float).ravel()
+    v = (np.full_like(u, horizontal_row(intr, tilt)) if rows is None else np.asarray(rows, float).ravel())
+    xy = undistort_normalized(u, v, intr, focal_scale)
+    # camera ray (x, y, 1) pitched down by tilt: horizontal forward part cos t - y sin t, right part x
+    forward = math.cos(tilt) - xy[:, 1] * math.sin(tilt)
+    return np.arctan2(-xy[:, 0], forward)
+
+
+def predicted_bearings(points: np.ndarray, position: np.ndarray, theta: float) -> np.ndarray:
+    """Bearings at which a camera at `position` with yaw `theta` sees floor `points` (N, 2)."""
+    d = np.asarray(points, float) - np.asarray(position, float)
+    return wrap(np.arctan2(d[:, 1], d[:, 0]) - theta)
+
+
+def project_image(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
+                  tilt: float = 0.0, height: float | None = None,
+                  target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distorted image (columns, rows) of floor points (NaN behind the camera).
+
+    With `height` or `target_height` unknown the target is taken at the camera's height.
+    """
+    p = np.asarray(points, float).reshape(-1, 2) - np.asarray(position, float)
+    axis = np.array([math.cos(theta), math.sin(theta)])
+    left = np.array([-math.sin(theta), math.cos(theta)])
+    fwd, lat = p @ axis, p @ left
+    up = np.zeros_like(fwd) if height is None or target_height is None else np.full_like(fwd, target_height - height)
+    # world (forward, left, up) -> camera (x right, y down, z forward), pitched down by tilt
+    ct, st = math.cos(tilt), math.sin(tilt)
+    xc = -lat
+    zc = fwd * ct - up * st
+    yc = -fwd * st - up * ct
+    cols = np.full(len(p), np.nan)
+    rows = np.full(len(p), np.nan)
+    front = zc > 1e-9
+    if front.any():
+        obj = np.column_stack([xc[front], yc[front], zc[front]]).reshape(-1, 1, 3)
+        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), intr.matrix, np.asarray(intr.distortion, float))
+        cols[front], rows[front] = img.reshape(-1, 2).T
+    return cols, rows
+
+
+def project_columns(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
+                    tilt: float = 0.0, height: float | None = None, target_height: float | None = None) -> np.ndarray:
+    """Distorted image columns of floor points (NaN behind the camera)."""
+    return project_image(points, position, theta, intr, tilt, height, target_height)[0]
+
+
+def expected_rows(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics, tilt: float,
+                  height: float | None, target_height: float | None) -> np.ndarray | None:
+    """Rows where the target's centre appears (for undistorting its column), None when unknown."""
+    if height is None or target_height is None:
+        return None
+    rows = project_image(points, position, theta, intr, tilt, height, target_height)[1]
+    return np.where(np.isfinite(rows), rows, horizontal_row(intr, tilt))
+
+
+def in_view(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics, tilt: float = 0.0,
+            margin_px: float = 0.0) -> np.ndarray:
+    """True where a floor point projects inside the image width (with `margin_px` to spare)."""
+    cols = project_columns(points, position, theta, intr, tilt)
+    # a strongly distorted lens folds points far outside the FOV back into the image: check the bearing too
+    half = horizontal_fov_edges(intr, tilt)
+    phi = predicted_bearings(points, position, theta)
+    ok = np.isfinite(cols) & (cols >= margin_px) & (cols <= intr.width - 1 - margin_px)
+    return ok & (phi <= half[0] + 1e-9) & (phi >= half[1] - 1e-9)
+
+
+def horizontal_fov_edges(intr: Intrinsics, tilt: float = 0.0) -> tuple[float, float]:
+    """Bearings of the left (first) and right (last) image columns (radians)."""
+    b = bearings([0.0, intr.width - 1.0], intr, tilt)
+    return float(b[0]), float(b[1])
+
+
+def horizontal_fov(intr: Intrinsics, tilt: float = 0.0) -> float:
+    """Horizontal field of view (radians) with the distortion taken into account."""
+    left, right = horizontal_fov_edges(intr, tilt)
+    return left - right
+
+
+# ---------------------------------------------------------------------------- the fit
+
+
+@dataclass(frozen=True)
+class PoseFit:
+    camera_id: str
+    theta: float  # radians
+    position: np.ndarray  # (2,)
+    focal_scale: float  # multiply fx and fy by this
+    theta_std: float  # radians, from the Jacobian at the solution and the robust residual scale
+    position_std: np.ndarray | None  # (2,) when refined
+    residuals: np.ndarray  # (N,) bearing residuals, radians (measured - predicted)
+    lateral_residuals: np.ndarray  # (N,) the same in length units: d * sin(residual)
+    outliers: np.ndarray  # (N,) bool, beyond 3 robust sigmas
+    n_points: int  # distinct floor points used
+    n_measurements: int
+    refined: tuple[str, ...]
+
+    @property
+    def rms_deg(self) -> float:
+        r = self.residuals[~self.outliers]
+        return math.degrees(float(np.sqrt(np.mean(r ** 2)))) if len(r) else float("nan")
+
+    @property
+    def rms_lateral(self) -> float:
+        r = self.lateral_residuals[~self.outliers]
+        return float(np.sqrt(np.mean(r ** 2))) if len(r) else float("nan")
+
+
+def distinct_points(points: np.ndarray, tolerance: float = 1e-6) -> int:
+    """How many distinct floor points (repeated placements count once)."""
+    if len(points) == 0:
+        return 0
+    scale = max(float(np.abs(points).max()), 1.0)
+    return len(np.unique(np.round(np.asarray(points) / (tolerance * scale)), axis=0))
+
+
+def min_points(refine: tuple[str, ...]) -> int:
+    return MIN_POINTS_THETA + sum(EXTRA_POINTS[r] for r in refine)
+
+
+def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intrinsics,
+             position: np.ndarray, theta0: float | None = None, tilt: float = 0.0,
+             refine: tuple[str, ...] = (), loss: str = "soft_l1", rows: np.ndarray | None = None,
+             source: str | None = None) -> PoseFit:
+    """Fit theta (and, if asked, position and focal length) to the bearings of known floor points.
+
+    `points` (N, 2) are the target's floor positions where the camera saw it and `columns` (N,)
+    the measured (distorted) centre columns.
+    """
+    points = np.asarray(points, float).reshape(-1, 2)
+    columns = np.asarray(columns, float).ravel()
+    position = np.asarray(position, float)
+    refine = tuple(r for r in REFINABLE if r in refine)
+    if loss not in LOSSES:
+        raise UserError(f"unknown loss {loss!r} (one of {', '.join(LOSSES)})", source="--loss")
+    n_distinct = distinct_points(points)
+    need = min_points(refine)
+    if n_distinct < need:
+        what = "theta" + "".join(f" + {r}" for r in refine)
+        raise UserError(f"camera {camera_id!r} saw the target at {n_distinct} distinct floor points; "
+                        f"fitting {what} needs at least {need}", source=source)
+
+    phi_meas = bearings(columns, intr, tilt, rows)
+    if theta0 is None:
+        d = points - position
+        theta0 = float(np.angle(np.mean(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - phi_meas)))))
+
+    def unpack(x):
+        theta = x[0]
+        pos = x[1:3] if "position" in refine else position
+        fs = math.exp(x[-1]) if "focal" in refine else 1.0
+        return theta, pos, fs
+
+    def residual(x):
+        theta, pos, fs = unpack(x)
+        phi = phi_meas if fs == 1.0 else bearings(columns, intr, tilt, rows, fs)
+        return wrap(phi - predicted_bearings(points, pos, theta))
+
+    x0 = [theta0] + (list(position) if "position" in refine else []) + ([0.0] if "focal" in refine else [])
+    x0 = np.array(x0, float)
+    # robust scale: MAD of the residuals after a plain fit (the scale the loss switches at)
+    plain = least_squares(residual, x0, method="lm" if len(points) >= len(x0) else "trf")
+    r0 = plain.fun
+    f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-5)
+    sol = least_squares(residual, plain.x, loss=loss, f_scale=f_scale, method="trf", x_scale="jac")
+    theta, pos, fs = unpack(sol.x)
+    res = sol.fun
+    robust_sigma = max(1.4826 * float(np.median(np.abs(res))), 1e-12)
+    try:
+        cov = np.linalg.inv(sol.jac.T @ sol.jac) * robust_sigma ** 2
+    except np.linalg.LinAlgError:
+        raise UserError(f"camera {camera_id!r}: the floor points do not constrain "
+                        f"{', '.join(('theta',) + refine)} (spread them over the field of view)",
+                        source=source) from None
+    d = np.linalg.norm(points - pos, axis=1)
+    return PoseFit(
+        camera_id=camera_id,
+        theta=float(wrap(theta)),
+        position=np.asarray(pos, float).copy(),
+        focal_scale=float(fs),
+        theta_std=float(math.sqrt(max(cov[0, 0], 0.0))),
+        position_std=np.sqrt(np.clip(np.diag(cov)[1:3], 0, None)) if "position" in refine else None,
+        residuals=res,
+        lateral_residuals=d * np.sin(res),
+        outliers=np.abs(res) > 3 * robust_sigma,
+        n_points=n_distinct,
+        n_measurements=len(points),
+        refined=refine,
+    )
+
+
+# ---------------------------------------------------------------------------- missed detections
+
+
+def segment_hits_polygon(a: np.ndarray, b: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """True where segment a[k]-b (b one point or (N,2)) crosses or lies inside polygon `poly`."""
+    a = np.atleast_2d(np.asarray(a, float))
+    b = np.broadcast_to(np.asarray(b, float), a.shape)
+    p, q = poly, np.roll(poly, -1, axis=0)
+
+    def orient(o, s, t):
+        return (s[..., 0] - o[..., 0]) * (t[..., 1] - o[..., 1]) - (s[..., 1] - o[..., 1]) * (t[..., 0] - o[..., 0])
+
+    A, B = a[:, None, :], b[:, None, :]
+    P, Q = p[None], q[None]
+    d1, d2 = orient(A, B, P), orient(A, B, Q)
+    d3, d4 = orient(P, Q, A), orient(P, Q, B)
+    crosses = ((d1 * d2) < 0) & ((d3 * d4) < 0)
+    from clusterhead.scene import point_in_polygon
+
+    inside = point_in_polygon(a, poly) | point_in_polygon(b, poly)
+    return crosses.any(axis=1) | inside
+
+
+def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
+                  tilt: float = 0.0, occluders: tuple[np.ndarray, ...] = (), margin_px: float = 5.0) -> np.ndarray:
+    """Indices of measurements where the camera should have seen the target but did not.
+
+    "Should have": the point projects inside the image (with a margin), in front of the camera,
+    and no static occluder of the scene lies between them.
+    """
+    points = np.asarray(points, float).reshape(-1, 2)
+    expected = in_view(points, position, theta, intr, tilt, margin_px)
+    for poly in occluders:
+        expected &= ~segment_hits_polygon(points, position, poly)
+    return np.flatnonzero(expected & ~np.asarray(seen, bool))
