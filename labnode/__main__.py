@@ -1,0 +1,3 @@
+from labnode.cli import main
+import sys
+sys.exit(main())

@@ -1,0 +1,351 @@
+"""Scan-line extraction (paper section 2, Fig. 2): background subtraction, vertical sums,
+threshold, runs; the target told apart from occluders by its colour.
+
+Pure numpy/OpenCV over arrays, no I/O. Everything works on a row-subsampled view of the
+frame (every ``row_step``-th row of the region of interest): the scan-line only needs
+column counts, and keeping 1 row in 4 cuts the cost four-fold while keeping full column
+resolution, so the centre stays sub-pixel.
+
+Columns are full-resolution image columns with pixel centres at integers (column 0 spans
+[-0.5, 0.5)); runs are ``(start, end)`` with ``end`` exclusive, in the same units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ScanlineConfig:
+    """Scan-line parameters; defaults suit a 640x480 webcam and the green tripod marker.
+
+    Colour bounds are OpenCV HSV (H 0-180, S and V 0-255). If ``target_hsv_low[0] >
+    target_hsv_high[0]`` the hue range wraps through 180 (e.g. red: low H 170, high H 10).
+    """
+
+    # Region and sampling
+    row_step: int = 4  # use every row_step-th row (1 = all rows)
+    roi_rows: tuple[int, int] | None = None  # (top, bottom) rows to scan, bottom exclusive; None = all
+    # Background subtraction
+    diff_threshold: int = 30  # a pixel is foreground when any channel differs from background by > this (0-255)
+    learn_frames: int = 10  # frames averaged into the initial background
+    update_rate: float = 0.02  # background blend factor per update, outside the foreground (0 = frozen)
+    update_every: int = 4  # frames between background updates
+    # Occluder runs (foreground)
+    occluder_min_fraction: float = 0.10  # a column is occupied when >= this fraction of scanned rows is foreground
+    # Target (appearance)
+    target_hsv_low: tuple[int, int, int] = (45, 100, 60)
+    target_hsv_high: tuple[int, int, int] = (75, 255, 255)
+    target_min_rows: int = 1  # a column belongs to the target when >= this many scanned rows match the colour
+    target_min_pixels: int = 4  # fewer matching scanned pixels in the best run = not seen
+    subpixel: bool = True  # refine the centre from the anti-aliased marker edges (else mask centroid)
+    # Runs
+    merge_gap_px: int = 2  # runs separated by <= this many empty columns are merged
+    min_run_px: int = 2  # shorter runs are noise and dropped
+
+    def __post_init__(self):
+        if self.row_step < 1:
+            raise ValueError("row_step must be >= 1")
+        if self.roi_rows is not None:
+            top, bottom = self.roi_rows
+            if not 0 <= top < bottom:
+                raise ValueError("roi_rows must be (top, bottom) with 0 <= top < bottom")
+            object.__setattr__(self, "roi_rows", (int(top), int(bottom)))
+        if not 0 <= self.diff_threshold <= 255:
+            raise ValueError("diff_threshold must be in 0..255")
+        if self.learn_frames < 1:
+            raise ValueError("learn_frames must be >= 1")
+        if not 0.0 <= self.update_rate <= 1.0:
+            raise ValueError("update_rate must be in [0, 1]")
+        if self.update_every < 1:
+            raise ValueError("update_every must be >= 1")
+        if not 0.0 < self.occluder_min_fraction <= 1.0:
+            raise ValueError("occluder_min_fraction must be in (0, 1]")
+        for name in ("target_hsv_low", "target_hsv_high"):
+            v = tuple(int(x) for x in getattr(self, name))
+            if len(v) != 3 or not (0 <= v[0] <= 180 and 0 <= v[1] <= 255 and 0 <= v[2] <= 255):
+                raise ValueError(f"{name} must be (H 0-180, S 0-255, V 0-255)")
+            object.__setattr__(self, name, v)
+        if self.target_min_rows < 1 or self.target_min_pixels < 1:
+            raise ValueError("target_min_rows and target_min_pixels must be >= 1")
+        if self.merge_gap_px < 0 or self.min_run_px < 1:
+            raise ValueError("merge_gap_px must be >= 0 and min_run_px >= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScanlineConfig":
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown scan-line parameter(s): {', '.join(sorted(unknown))}")
+        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        return cls(**kwargs)
+
+
+Run = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    """One frame's scan-line outcome; ``center_col`` is None exactly when ``seen`` is False."""
+
+    frame_index: int
+    timestamp: float  # s, capture time
+    seen: bool
+    center_col: float | None  # px, sub-pixel, full-resolution columns
+    width_px: float  # px, target run width (0 when not seen)
+    occluder_runs: tuple[Run, ...]
+    image_width: int
+    background_ready: bool  # False while the initial background is being learned (no occluders yet)
+    target_pixels: int = 0  # matching scanned pixels in the target run (a confidence hint)
+
+
+# --------------------------------------------------------------------------- pure stages
+
+
+def sample_rows(image: np.ndarray, config: ScanlineConfig) -> np.ndarray:
+    """The scanned rows as a (strided) view: ROI, every ``row_step``-th row."""
+    top, bottom = config.roi_rows if config.roi_rows is not None else (0, image.shape[0])
+    return image[top:min(bottom, image.shape[0]):config.row_step]
+
+
+def foreground_mask(rows_bgr: np.ndarray, background_bgr: np.ndarray, diff_threshold: int) -> np.ndarray:
+    """uint8 mask (255 = foreground) where any channel differs from the background by > threshold.
+
+    Per-channel threshold to 0/255, then BGR->gray: with 0/255 inputs the gray value is
+    non-zero exactly when some channel is (weights 29, 150, 76 after rounding), a fast OR."""
+    diff = cv2.absdiff(rows_bgr, background_bgr)
+    h, w = diff.shape[:2]
+    per_channel = cv2.threshold(diff.reshape(h, w * 3), diff_threshold, 255, cv2.THRESH_BINARY)[1]
+    any_channel = cv2.cvtColor(per_channel.reshape(h, w, 3), cv2.COLOR_BGR2GRAY)
+    return cv2.threshold(any_channel, 0, 255, cv2.THRESH_BINARY)[1]
+
+
+def target_mask(rows_bgr: np.ndarray, config: ScanlineConfig) -> np.ndarray:
+    """uint8 mask (255 = target colour) from the HSV range, hue wrapping when low H > high H."""
+    hsv = cv2.cvtColor(rows_bgr, cv2.COLOR_BGR2HSV)
+    lo, hi = config.target_hsv_low, config.target_hsv_high
+    if lo[0] <= hi[0]:
+        return cv2.inRange(hsv, lo, hi)
+    return cv2.bitwise_or(cv2.inRange(hsv, lo, (180, hi[1], hi[2])), cv2.inRange(hsv, (0, lo[1], lo[2]), hi))
+
+
+def column_sums(mask: np.ndarray) -> np.ndarray:
+    """Vertical count of set pixels of a 0/255 mask: the scan-line before thresholding, int32 (W,)."""
+    return cv2.reduce(mask, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() // 255
+
+
+def find_runs(on: np.ndarray, merge_gap: int = 0, min_width: int = 1) -> list[tuple[int, int]]:
+    """Maximal runs of True in a 1-D boolean array as (start, end) index pairs, end exclusive;
+    runs separated by <= ``merge_gap`` False entries are merged, runs shorter than ``min_width`` dropped."""
+    on = np.asarray(on, dtype=bool)
+    if not on.any():
+        return []
+    d = np.diff(np.concatenate(([0], on.view(np.int8), [0])))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)
+    runs: list[tuple[int, int]] = []
+    for s, e in zip(starts.tolist(), ends.tolist()):
+        if runs and s - runs[-1][1] <= merge_gap:
+            runs[-1] = (runs[-1][0], e)
+        else:
+            runs.append((s, e))
+    return [(s, e) for s, e in runs if e - s >= min_width]
+
+
+def locate_target(target_cols: np.ndarray, config: ScanlineConfig) -> tuple[int, int, int] | None:
+    """(start, end, pixels) of the strongest target-colour run (most matching scanned pixels),
+    or None when it has fewer than ``target_min_pixels``."""
+    runs = find_runs(target_cols >= config.target_min_rows, config.merge_gap_px, 1)
+    best: tuple[int, int, int] | None = None
+    for s, e in runs:
+        pixels = int(target_cols[s:e].sum())
+        if best is None or pixels > best[2]:
+            best = (s, e, pixels)
+    if best is None or best[2] < config.target_min_pixels:
+        return None
+    return best
+
+
+def binary_centroid(target_cols: np.ndarray, start: int, end: int) -> float:
+    """Count-weighted centroid of the run's columns (sub-pixel, but steps with the mask edges)."""
+    weights = target_cols[start:end].astype(np.float64)
+    return float(np.dot(np.arange(start, end, dtype=np.float64), weights) / weights.sum())
+
+
+def refine_center(rows_bgr: np.ndarray, tmask: np.ndarray, start: int, end: int, pad: int = 2,
+                  background_rows: np.ndarray | None = None) -> float | None:
+    """Sub-pixel centre from the colour itself: each pixel near the run gets its fractional
+    target coverage alpha = ((p - b) . (t - b)) / |t - b|^2 (clipped to [0, 1]), where t is the
+    mean target colour and b the background: the background model's pixel when given and
+    distinct from the target there (the target was not learned into it), else the pixels just
+    left and right of the run, interpolated per row. Anti-aliased edges then move the centre smoothly instead of in
+    whole-pixel steps. None when there is no usable contrast (falls back to the binary centroid)."""
+    h, w = tmask.shape
+    a, b = max(0, start - pad), min(w, end + pad)
+    left, right = a - 1, b  # background reference columns
+    if left < 0 or right >= w:
+        return None
+    hit_rows = np.flatnonzero(cv2.reduce(tmask[:, start:end], 1, cv2.REDUCE_MAX).ravel())
+    if hit_rows.size == 0:
+        return None
+    patch = rows_bgr[hit_rows, a:b].astype(np.float32)  # (r, n, 3)
+    target = patch[tmask[hit_rows, a:b] > 0].mean(axis=0)  # (3,)
+    denom = None
+    if background_rows is not None:
+        back = background_rows[hit_rows, a:b].astype(np.float32)
+        contrast = target[None, None, :] - back
+        denom = (contrast * contrast).sum(axis=2)
+        if float(denom.min()) < 400.0:  # the target is part of the learned background
+            denom = None
+    if denom is None:
+        bl = rows_bgr[hit_rows, left].astype(np.float32)[:, None, :]
+        br = rows_bgr[hit_rows, right].astype(np.float32)[:, None, :]
+        f = ((np.arange(a, b, dtype=np.float32) - left) / (right - left))[None, :, None]
+        back = bl + (br - bl) * f  # (r, n, 3)
+        contrast = target[None, None, :] - back
+        denom = (contrast * contrast).sum(axis=2)
+        if float(denom.min()) < 400.0:  # background too close to the target colour somewhere
+            return None
+    alpha = np.clip(((patch - back) * contrast).sum(axis=2) / denom, 0.0, 1.0)
+    weights = alpha.sum(axis=0)
+    total = float(weights.sum())
+    if total <= 0:
+        return None
+    return float(np.dot(np.arange(a, b, dtype=np.float64), weights) / total)
+
+
+def occluder_runs(fg_cols: np.ndarray, scanned_rows: int, config: ScanlineConfig,
+                  target_run: tuple[float, float] | None = None) -> tuple[Run, ...]:
+    """Foreground runs that are not the target: columns with enough foreground rows, grouped.
+
+    A run lying within the target's own run (the tripod and marker themselves when they
+    were not in the background) is not an occluder."""
+    min_count = max(1, int(np.ceil(config.occluder_min_fraction * scanned_rows)))
+    runs = find_runs(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
+    out = []
+    for s, e in runs:
+        if target_run is not None and s >= target_run[0] - config.merge_gap_px and e <= target_run[1] + config.merge_gap_px:
+            continue
+        out.append((float(s), float(e)))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- background
+
+
+class BackgroundModel:
+    """Running-average background of the scanned rows (float32 inside, uint8 for differencing).
+
+    Learned from the first ``learn_frames`` frames (or given as an image), then blended
+    slowly (``update_rate``) only where the frame is NOT foreground, so a person standing
+    still is not absorbed at once while lighting drift is followed.
+    """
+
+    def __init__(self, config: ScanlineConfig, background_bgr: np.ndarray | None = None):
+        self.config = config
+        self._acc: np.ndarray | None = None
+        self._u8: np.ndarray | None = None
+        self._learned = 0
+        self._since_update = 0
+        if background_bgr is not None:
+            rows = np.ascontiguousarray(sample_rows(_as_bgr(background_bgr), config))
+            self._acc = rows.astype(np.float32)
+            self._u8 = rows.copy()
+            self._learned = config.learn_frames
+
+    @property
+    def ready(self) -> bool:
+        return self._learned >= self.config.learn_frames
+
+    @property
+    def image(self) -> np.ndarray | None:
+        """Current background of the scanned rows (uint8), None before the first frame."""
+        return self._u8
+
+    def matches(self, rows: np.ndarray) -> bool:
+        return self._u8 is not None and self._u8.shape == rows.shape
+
+    def learn(self, rows: np.ndarray) -> None:
+        """Fold one frame into the initial average."""
+        if not self.matches(rows):
+            self._acc = rows.astype(np.float32)
+            self._learned = 1
+        else:
+            self._learned += 1
+            cv2.accumulateWeighted(rows, self._acc, 1.0 / self._learned)
+        self._u8 = cv2.convertScaleAbs(self._acc)
+
+    def update(self, rows: np.ndarray, fg_mask: np.ndarray) -> None:
+        """Blend the frame into the background outside the foreground, every ``update_every`` frames."""
+        cfg = self.config
+        self._since_update += 1
+        if cfg.update_rate <= 0 or self._since_update < cfg.update_every:
+            return
+        self._since_update = 0
+        outside = cv2.compare(fg_mask, 0, cv2.CMP_EQ)
+        cv2.accumulateWeighted(rows, self._acc, cfg.update_rate, mask=outside)
+        self._u8 = cv2.convertScaleAbs(self._acc)
+
+
+def _as_bgr(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"frames must be uint8, got {image.dtype}")
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"frames must be (H, W, 3) BGR, got shape {image.shape}")
+    return image
+
+
+# --------------------------------------------------------------------------- per camera
+
+
+class CameraProcessor:
+    """Stateful scan-line for one camera: owns its background model, one call per frame."""
+
+    def __init__(self, config: ScanlineConfig | None = None, background_bgr: np.ndarray | None = None):
+        self.config = config or ScanlineConfig()
+        self.background = BackgroundModel(self.config, background_bgr)
+
+    def process(self, image_bgr: np.ndarray, frame_index: int, timestamp: float) -> ScanResult:
+        cfg = self.config
+        image = _as_bgr(image_bgr)
+        rows = sample_rows(image, cfg)
+        if rows.shape[0] == 0:
+            raise ValueError(f"roi_rows {cfg.roi_rows} select no rows of a {image.shape[0]}-row frame")
+        width = image.shape[1]
+
+        tmask = target_mask(rows, cfg)
+        tgt_cols = column_sums(tmask)
+        located = locate_target(tgt_cols, cfg)
+        target_run = None
+        if located is not None:
+            start, end, pixels = located
+            center = None
+            if cfg.subpixel:
+                ready = self.background.ready and self.background.matches(rows)
+                center = refine_center(rows, tmask, start, end, background_rows=self.background.image if ready else None)
+            if center is None:
+                center = binary_centroid(tgt_cols, start, end)
+            run_width = float(end - start)
+            target_run = (float(start), float(end))
+
+        bg = self.background
+        occluders: tuple[Run, ...] = ()
+        if not bg.ready or not bg.matches(rows):
+            bg.learn(rows)
+        else:
+            fg = foreground_mask(rows, bg.image, cfg.diff_threshold)
+            occluders = occluder_runs(column_sums(fg), rows.shape[0], cfg, target_run)
+            bg.update(rows, fg)
+
+        if located is None:
+            return ScanResult(frame_index, float(timestamp), False, None, 0.0, occluders, width, bg.ready, 0)
+        return ScanResult(frame_index, float(timestamp), True, center, run_width, occluders, width, bg.ready, pixels)
