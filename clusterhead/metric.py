@@ -78,14 +78,16 @@ class Metric:
         if self.m:
             q = stadium_probability(pos[:, None, :], coarse[None, :, :], occluders, config.occlusion_model)
             self._q = q  # (n_active, Lc, M)
-            log_v = np.log(np.maximum(1.0 - q, 1e-12)).sum(-1)
-            vis_factor = np.exp(log_v @ rule.interpolation.T)
+            self._log_keep = np.log(np.maximum(1.0 - q, 1e-12))  # log(1 - q_i^s)
+            vis_factor = np.exp(self._log_keep.sum(-1) @ rule.interpolation.T)
+            self._relevant = (q > 1e-12).any(axis=1)  # (n_active, M): s can block camera i
             if config.occlusion_model == "exact":
                 self._cover = cover_probability(coarse, occluders)  # (Lc, M)
                 self._density = density(coarse, occluders)
                 rel = coarse[None, :, :] - pos[:, None, :]
                 self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lc)
                 self._unit = rel / np.maximum(self._length, 1e-300)[..., None]
+                self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
         else:
             vis_factor = np.ones(visible.shape)
 
@@ -165,8 +167,15 @@ class Metric:
         return col
 
     def _pair_log_factor(self, j: int) -> np.ndarray:
-        """log of p_ij / (p_ii p_jj) at the coarse points for all active i, camera j (local)."""
-        q = self._q
+        """log of p_ij / (p_ii p_jj) at the coarse points for all active i, camera j (local).
+
+        Only occluders that can block camera j (or cover the target) change the factor from 1.
+        """
+        relevant = self._relevant[j]
+        out = np.zeros((len(self.active), len(self.coarse)))
+        if not relevant.any():
+            return out
+        q = self._q[:, :, relevant]
         qj = q[j][None]
         if self.config.occlusion_model == "paper":
             union = q + qj  # approximation (c)
@@ -174,12 +183,11 @@ class Metric:
             cos_angle = (self._unit * self._unit[j][None]).sum(-1)
             shorter = np.minimum(self._length, self._length[j][None])
             lens = lens_area(cos_angle, shorter, self.occluders.diameter / 2)
-            both = self._cover[None] + self._density[None] * lens[..., None]
+            both = self._cover[None, :, relevant] + self._density[None, :, relevant] * lens[..., None]
             both = np.minimum(both, np.minimum(q, qj))
             union = q + qj - both
-        joint = np.log(np.maximum(1.0 - union, 1e-12))
-        single = np.log(np.maximum(1.0 - q, 1e-12)) + np.log(np.maximum(1.0 - qj, 1e-12))
-        return np.maximum(joint, _LOG_FLOOR).sum(-1) - single.sum(-1)
+        joint = np.maximum(np.log(np.maximum(1.0 - union, 1e-12)), _LOG_FLOOR).sum(-1)
+        return joint - self._log_keep[:, :, relevant].sum(-1) - self._log_keep[j][None, :, relevant].sum(-1)
 
     def z_covariance(self, idx) -> np.ndarray:
         """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""

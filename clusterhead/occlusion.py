@@ -22,8 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-LEGENDRE_NODES = 6
-_GL_T, _GL_W = np.polynomial.legendre.leggauss(LEGENDRE_NODES)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 MODELS = ("exact", "paper")
 
@@ -82,35 +80,68 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors,
     safe = np.maximum(length, 1e-300)[..., None]
     direction = np.where(length[..., None] > 0, seg / safe, np.array([1.0, 0.0]))
     m_u, m_w, s_uu, s_uw, s_ww = _frame_moments(start, direction, occ)
-    ell = length[..., None]
+    ell = np.broadcast_to(length[..., None], m_u.shape)
     r = occ.diameter / 2.0
+    # Screen: the stadium lies within r / sigma_min of the segment in whitened coordinates, so an
+    # occluder whose Mahalanobis distance to the segment exceeds that by 5 blocks with P < 4e-6.
+    det = s_uu * s_ww - s_uw * s_uw
+    t_star = np.clip(m_u - s_uw * m_w / s_ww, 0.0, ell)
+    du = t_star - m_u
+    maha2 = (s_ww * du * du + 2 * s_uw * du * m_w + s_uu * m_w * m_w) / det
+    reach = r / np.sqrt(np.linalg.eigvalsh(occ.covs)[:, 0]) + 5.0
+    near = maha2 < reach * reach
     sd_w = np.sqrt(s_ww)
+    q = np.zeros(m_u.shape)
+    if not near.any():
+        return q
+    m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w = (a[near] for a in (m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w))
     slope = s_uw / s_ww
     sd_c = np.sqrt(np.maximum(s_uu - s_uw * slope, 1e-300))
     if model == "paper":
         pdf_w0 = _INV_SQRT_2PI / sd_w * np.exp(-0.5 * (m_w / sd_w) ** 2)
         mc = m_u - slope * m_w
-        q = occ.diameter * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
+        q[near] = occ.diameter * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
         return np.clip(q, 0.0, 1.0)
     if model != "exact":
         raise ValueError(f"unknown occlusion model {model!r}")
-    # Integrate across the stadium over w in [-r, r] ∩ [m_w - 7 sd_w, m_w + 7 sd_w], with w = r sin t.
-    lo = np.clip((m_w - 7 * sd_w) / r, -1.0, 1.0)
-    hi = np.clip((m_w + 7 * sd_w) / r, -1.0, 1.0)
+    # Integrate across the stadium over w in [-r, r] ∩ [m_w - 6 sd_w, m_w + 6 sd_w], with w = r sin t.
+    lo = np.clip((m_w - 6 * sd_w) / r, -1.0, 1.0)
+    hi = np.clip((m_w + 6 * sd_w) / r, -1.0, 1.0)
     t_lo, t_hi = np.arcsin(lo), np.arcsin(hi)
     half = 0.5 * (t_hi - t_lo)
     mid = 0.5 * (t_hi + t_lo)
-    total = np.zeros(np.broadcast_shapes(m_u.shape, ell.shape))
-    for node, weight in zip(_GL_T, _GL_W):
-        t = mid + half * node
+    # The integrand varies across w on the scales sd_w (the Gaussian) and sd_c / |slope| (where
+    # the conditional along-segment mean sweeps past the ends): nodes follow the window in those units.
+    scale = np.minimum(sd_w, sd_c / np.maximum(np.abs(slope), 1e-12))
+    narrow = (t_hi - t_lo) * r / scale  # window width in t, in units of scale / r
+    out = np.empty(len(m_u))
+    for n_nodes, sel in _node_groups(narrow):
+        if not sel.any():
+            continue
+        nodes, weights = _LEGENDRE[n_nodes]
+        t = mid[sel, None] + half[sel, None] * nodes[None, :]
         w = r * np.sin(t)
         h = r * np.cos(t)
-        zw = (w - m_w) / sd_w
-        mc = m_u + slope * (w - m_w)
-        along = ndtr((ell + h - mc) / sd_c) - ndtr((-h - mc) / sd_c)
-        total += weight * h * np.exp(-0.5 * zw * zw) * along
-    q = total * half * _INV_SQRT_2PI / sd_w
+        dw = w - m_w[sel, None]
+        zw = dw / sd_w[sel, None]
+        mc = m_u[sel, None] + slope[sel, None] * dw
+        inv = 1.0 / sd_c[sel, None]
+        along = ndtr((ell[sel, None] + h - mc) * inv) - ndtr((-h - mc) * inv)
+        out[sel] = ((h * np.exp(-0.5 * zw * zw) * along) @ weights) * half[sel] * _INV_SQRT_2PI / sd_w[sel]
+    q[near] = out
     return np.clip(q, 0.0, 1.0)
+
+
+_LEGENDRE = {n: np.polynomial.legendre.leggauss(n) for n in (3, 4, 6, 8, 12)}
+NODE_THRESHOLDS = ((1.0, 3), (2.5, 4), (5.0, 6), (8.0, 8))  # (max window/scale, nodes); beyond: 12
+
+
+def _node_groups(narrow: np.ndarray):
+    lower = 0.0
+    for upper, n in NODE_THRESHOLDS:
+        yield n, (narrow >= lower) & (narrow < upper)
+        lower = upper
+    yield 12, narrow >= lower
 
 
 def cover_probability(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:

@@ -20,8 +20,8 @@ from functools import lru_cache
 import numpy as np
 
 RADIUS = 4.0  # whitened radius covered (the Gaussian tail beyond it holds 3e-4 of the mass)
-DEFAULT_POINTS = 1024  # converged to well under 1 % on the paper's rooms: see docs/math.md
-DEFAULT_COARSE = 9  # coarse lattice nodes per axis for the occluder factors
+DEFAULT_POINTS = 512  # with DEFAULT_COARSE: within 1 % of a 16k-point rule (docs/math.md)
+DEFAULT_COARSE = 13  # coarse lattice nodes per axis for the occluder factors
 
 
 @dataclass(frozen=True)

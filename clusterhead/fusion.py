@@ -1,0 +1,167 @@
+"""One tick's localization from the answers of the asked cameras, with any of the three localizers.
+
+- `linear`: the paper's best linear estimator under the occlusion-aware model (eq. 1): a camera
+  that did not see the target reports a_iᵀμ; gain and error covariance come from the tick's
+  metric tables, so the covariance is the predicted MSE matrix.
+- `visibility`: the linear estimator over the cameras that actually saw the target.
+- `bayes`: the grid posterior of clusterhead.bayes with the full pinhole model and negative
+  information, its visibility probabilities from the room model and the occluder priors.
+
+Columns become the paper's z_i (length units) at the depth of the prior mean.
+Pure functions; the service and the replay call them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from clusterhead.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
+from clusterhead.geometry import RoomModel
+from clusterhead.metric import Metric
+from clusterhead.occlusion import OccluderPriors, stadium_probability
+from clusterhead.scene import GaussianPrior
+
+LOCALIZERS = ("linear", "visibility", "bayes")
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A camera's answer at one tick: its centre column (pixels) or None (not seen / no reply)."""
+
+    camera: int  # index into the room's cameras
+    column: float | None
+    image_width: int | None = None
+    image_height: int | None = None
+
+
+@dataclass(frozen=True)
+class Fix:
+    mean: np.ndarray
+    cov: np.ndarray
+    seen: tuple[int, ...]  # camera indices whose column was used
+    localizer: str
+
+    @property
+    def informative(self) -> bool:
+        return bool(self.seen)
+
+
+def camera_models(room: RoomModel, widths: Mapping[int, tuple[int, int]] | None = None) -> dict[int, CameraModel]:
+    widths = widths or {}
+    out = {}
+    for i, cam in enumerate(room.scene.cameras):
+        w, h = widths.get(i, (None, None))
+        out[i] = CameraModel.from_camera(cam, w, h)
+    return out
+
+
+def z_from_column(camera, column: float, depth: float, intrinsics) -> float:
+    """The paper's z_i = a_iᵀx (length units) of a target seen at image `column`, placed at `depth`
+    along the optical axis (the prior mean's depth: the paper's linearization)."""
+    import cv2
+
+    fx, cx = intrinsics.fx, intrinsics.cx
+    if any(intrinsics.distortion):
+        pt = np.array([[[float(column), float(intrinsics.cy)]]])
+        xn = float(cv2.undistortPoints(pt, intrinsics.matrix, np.asarray(intrinsics.distortion, float))[0, 0, 0])
+    else:
+        xn = (float(column) - cx) / fx
+    return float(np.dot(camera.a, camera.position)) - xn * float(depth)
+
+
+def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
+                   models: Mapping[int, CameraModel]) -> np.ndarray:
+    """z_i (length units) for the seen answers, at the depth of the prior mean along each axis."""
+    out = np.full(len(answers), np.nan)
+    for j, ans in enumerate(answers):
+        if ans.column is None:
+            continue
+        cam = room.scene.cameras[ans.camera]
+        depth = float(np.dot(cam.axis, np.asarray(prior.mean) - cam.position))
+        out[j] = z_from_column(cam, ans.column, max(depth, 1e-6), models[ans.camera].intrinsics)
+    return out
+
+
+def visibility_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
+    """points -> (len(cams), G): I_i(x) · Π_s (1 − q_i^s(x)) for Bayes."""
+    cams = np.asarray(cams, int)
+
+    def vis(points: np.ndarray) -> np.ndarray:
+        if len(cams) == 0:
+            return np.zeros((0, len(points)))
+        static = room.static_visibility(points, cams).astype(float)
+        if occluders.m == 0:
+            return static
+        pos = room.cameras.position[cams]
+        q = stadium_probability(pos[:, None, :], points[None, :, :], occluders, model)  # (n, G, M)
+        return static * np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1))
+
+    return vis
+
+
+def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[Answer],
+             models: Mapping[int, CameraModel], bayes_config: BayesConfig | None = None,
+             target_height: float | None = None) -> Fix:
+    """Estimate the target position from the answers (scene units), under the metric's priors."""
+    prior = metric.target
+    idx = [a.camera for a in answers]
+    seen_mask = np.array([a.column is not None for a in answers], bool)
+    if localizer in ("linear", "visibility"):
+        z = measurements_z(room, prior, answers, models)
+        if localizer == "linear":
+            mean, cov = linear_batch(metric, idx, z[None], seen_mask[None])
+        else:
+            mean, cov = visibility_batch(room, prior, idx, z[None], seen_mask[None])
+        return Fix(mean[0], cov[0], tuple(i for i, s in zip(idx, seen_mask) if s), localizer)
+    if localizer == "bayes":
+        obs = [Observation(models[a.camera], a.column) for a in answers]
+        vis = visibility_fn(room, metric.occluders, idx, metric.config.occlusion_model)
+        res = bayes_estimate(prior, obs, vis, bayes_config, inside_room=room.scene.room.contains,
+                             target_height=target_height)
+        used = tuple(i for j, (i, s) in enumerate(zip(idx, seen_mask)) if s and j not in res.rejected)
+        return Fix(res.mean, res.cov, used, "bayes")
+    raise ValueError(f"unknown localizer {localizer!r} (expected one of {', '.join(LOCALIZERS)})")
+
+
+def linear_batch(metric: Metric, cams: Sequence[int], z: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's best linear estimate for many draws of one subset: z, seen (T, |S|).
+
+    x̂ = μ + Σ_xz Σ_z⁻¹ (z − E z), z_i = a_iᵀμ for a camera that did not see (eq. 1), E z_i = a_iᵀμ + ρ_i.
+    The error covariance is the metric's (the same for every draw): returns means (T, 2), covs (T, 2, 2).
+    """
+    from clusterhead.metric import solve_psd
+
+    mu = np.asarray(metric.target.mean, float)
+    idx = np.asarray(list(cams), int)
+    t = len(z)
+    if len(idx) == 0:
+        return np.tile(mu, (t, 1)), np.tile(metric.sigma_x, (t, 1, 1))
+    a = metric.room.cameras.a[idx]
+    b = metric.cross_covariance(idx)  # (S, 2)
+    gain = solve_psd(metric.z_covariance(idx), b).T  # (2, S) = Σ_xz Σ_z⁻¹
+    amu = a @ mu
+    zz = np.where(seen, np.nan_to_num(z), amu[None, :])
+    innov = zz - (amu + metric.z_mean_offset(idx))[None, :]
+    mean = mu[None, :] + innov @ gain.T
+    cov = metric.sigma_x - gain @ b
+    return mean, np.broadcast_to(0.5 * (cov + cov.T), (t, 2, 2)).copy()
+
+
+def visibility_batch(room: RoomModel, prior: GaussianPrior, cams: Sequence[int], z: np.ndarray,
+                     seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The linear (Gaussian) estimate from the cameras that saw, per draw: information form."""
+    mu = np.asarray(prior.mean, float)
+    idx = np.asarray(list(cams), int)
+    t = len(z)
+    info0 = np.linalg.inv(prior.cov)
+    if len(idx) == 0:
+        return np.tile(mu, (t, 1)), np.tile(np.asarray(prior.cov, float), (t, 1, 1))
+    a = room.cameras.a[idx]
+    w = seen / room.cameras.noise_variance(mu)[idx][None, :]  # (T, S)
+    info = info0[None] + np.einsum("ts,si,sj->tij", w, a, a)
+    vec = (info0 @ mu)[None] + np.einsum("ts,si->ti", w * np.nan_to_num(z), a)
+    cov = np.linalg.inv(info)
+    return np.einsum("tij,tj->ti", cov, vec), cov

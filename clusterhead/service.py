@@ -1,0 +1,570 @@
+"""The cluster head service: discover nodes, select, query only the selected, localize, track, publish.
+
+`clusterhead run --scene SCENE.toml` runs it live. One tick:
+
+1. the target prior comes from the tracker (scene `[target]` prior before the first fix);
+   the moving-occluder priors from the scene, or from `camnet/<room>/occluders` when another
+   tracker publishes them there (a JSON list of {"mean", "cov"});
+2. the candidates are the cameras that are alive (liveliness tokens) and in the scene;
+3. select k of them (greedy / optimal / closest / uniform) with the occlusion-aware metric;
+4. query only those nodes, all at once, with a timeout: a node that does not answer in time, or
+   answers with something malformed, counts as not seeing; a tick never waits longer than the timeout;
+5. localize (linear / visibility / bayes), update the tracker, publish the Estimate, log to Rerun.
+
+The brain (`Head`) is free of I/O; `NodeLink` is the zenoh edge; `run_live` is the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from clusterhead.errors import UserError
+from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize
+from clusterhead.geometry import RoomModel
+from clusterhead.metric import Metric, MetricConfig, prepare_metric
+from clusterhead.scene import GaussianPrior, Scene, load_scene
+from clusterhead.selection import METHODS, Selection, select
+from clusterhead.tracker import Tracker, TrackerConfig
+from labnode import protocol as P
+
+log = logging.getLogger("clusterhead")
+
+DEFAULT_QUERY_TIMEOUT = 0.030  # s: a tick never waits longer for its answers
+DEFAULT_MAX_AGE = 0.5  # s: an answer older than this (stale frame) counts as not seen
+
+
+# ============================================================================ the brain (no I/O)
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    k: int = 3
+    method: str = "greedy"
+    localizer: str = "bayes"
+    occlusion_model: str = "exact"
+    quadrature_points: int | None = None
+    track: bool = True  # False: every tick uses the scene prior (placements, not motion)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise UserError(f"unknown method {self.method!r} (expected one of {', '.join(METHODS)})", field="--method")
+        if self.localizer not in LOCALIZERS:
+            raise UserError(f"unknown localizer {self.localizer!r} (expected one of {', '.join(LOCALIZERS)})",
+                            field="--localizer")
+        if self.k < 1:
+            raise UserError(f"k must be >= 1, got {self.k}", field="--k")
+
+    def metric_config(self) -> MetricConfig:
+        if self.quadrature_points is None:
+            return MetricConfig(occlusion_model=self.occlusion_model)
+        return MetricConfig(occlusion_model=self.occlusion_model, quadrature_points=self.quadrature_points)
+
+
+class Candidates:
+    """Room models of the sub-scenes made of the alive cameras (cached: the alive set rarely changes)."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self._cache: dict[tuple[str, ...], RoomModel] = {}
+        self._index = {c.id: i for i, c in enumerate(scene.cameras)}
+
+    def room(self, alive: Iterable[str]) -> RoomModel:
+        ids = tuple(c for c in self.scene.camera_ids if c in set(alive))
+        room = self._cache.get(ids)
+        if room is None:
+            sub = replace(self.scene, cameras=tuple(self.scene.cameras[self._index[c]] for c in ids))
+            room = RoomModel.from_scene(sub)
+            if len(self._cache) > 32:
+                self._cache.clear()
+            self._cache[ids] = room
+        return room
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a tick decided before asking anybody."""
+
+    time: float
+    room: RoomModel  # the alive cameras
+    metric: Metric
+    selection: Selection
+    camera_ids: tuple[str, ...]  # selected, in the order chosen
+
+    @property
+    def prior(self) -> GaussianPrior:
+        return self.metric.target
+
+    @property
+    def predicted_mse(self) -> float:
+        return float(self.selection.mse)
+
+    def visibility(self) -> dict[str, float]:
+        """Camera id -> E_x[P(sees target)] under this tick's priors."""
+        return dict(zip(self.room.cameras.ids, (float(v) for v in self.metric.visibility_probability())))
+
+
+def plan_tick(candidates: Candidates, alive: Iterable[str], target: GaussianPrior,
+              occluders: Sequence[GaussianPrior], diameter: float, method: str, k: int,
+              metric_config: MetricConfig, time_s: float = 0.0) -> Plan | None:
+    """Select among the alive cameras; None when no camera is alive."""
+    room = candidates.room(alive)
+    if room.n == 0:
+        return None
+    metric = prepare_metric(room, target, list(occluders), diameter, metric_config)
+    sel = select(method, metric, min(k, room.n))
+    return Plan(time_s, room, metric, sel, tuple(room.cameras.ids[i] for i in sel.cameras))
+
+
+def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str,
+         image_sizes: Mapping[str, tuple[int, int]] | None = None, target_height: float | None = None) -> Fix:
+    """Localize from the selected cameras' answers (None = not seen / no answer)."""
+    room = plan.room
+    index = {cid: i for i, cid in enumerate(room.cameras.ids)}
+    sizes = {}
+    for cid, m in answers.items():
+        if cid in index:
+            if image_sizes and cid in image_sizes:
+                sizes[index[cid]] = image_sizes[cid]
+            elif m is not None:
+                sizes[index[cid]] = (m.image_width, None)
+    models = camera_models(room, sizes)
+    ans = []
+    for cid in plan.camera_ids:
+        m = answers.get(cid)
+        col = m.center_col if (m is not None and m.seen) else None
+        ans.append(Answer(index[cid], col))
+    return localize(localizer, room, plan.metric, ans, models, target_height=target_height)
+
+
+class Head:
+    """Per-tick decisions for the live service: tracker prior, selection, fusion, tracker update."""
+
+    def __init__(self, scene: Scene, config: HeadConfig):
+        self.scene = scene
+        self.config = config
+        self.candidates = Candidates(scene)
+        self.tracker = Tracker(scene.target, config.tracker)
+        self.occluder_priors: tuple[GaussianPrior, ...] = scene.moving_occluders.priors
+
+    def plan(self, time_s: float, alive: Iterable[str]) -> Plan | None:
+        prior = self.tracker.prior(time_s) if self.config.track else self.scene.target
+        return plan_tick(self.candidates, alive, prior, self.occluder_priors, self.scene.moving_occluders.diameter,
+                         self.config.method, self.config.k, self.config.metric_config(), time_s)
+
+    def finish(self, plan: Plan, answers: Mapping[str, P.Measurement | None],
+               image_sizes: Mapping[str, tuple[int, int]] | None = None) -> Fix:
+        fix = fuse(plan, answers, self.config.localizer, image_sizes)
+        if self.config.track:
+            self.tracker.update(plan.time, GaussianPrior(fix.mean, fix.cov), fix.informative)
+        return fix
+
+
+# ============================================================================ the zenoh edge
+
+
+@dataclass
+class LinkStats:
+    queries: int = 0
+    answers: int = 0
+    seen: int = 0
+    timeouts: int = 0  # no reply in time
+    error_replies: int = 0  # the node answered with an ErrorReply (no frame, too far, ...)
+    stale: int = 0
+    malformed: int = 0  # dropped: not a valid payload, or not what was asked
+    by_reason: Counter = field(default_factory=Counter)
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "by_reason"}
+        d["malformed_by_reason"] = dict(self.by_reason)
+        return d
+
+
+@dataclass(frozen=True)
+class NodeEvent:
+    time: float  # time.time()
+    camera_id: str
+    kind: str  # "appeared" | "lost"
+
+
+class NodeLink:
+    """Discovery by liveliness, parallel queries with a deadline, estimate publication."""
+
+    def __init__(self, session, room: str, scene_ids: Iterable[str] = (),
+                 on_event: Callable[[NodeEvent], None] | None = None):
+        self.session = session
+        self.room = room
+        self.scene_ids = set(scene_ids)
+        self.stats = LinkStats()
+        self.events: list[NodeEvent] = []
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._on_event = on_event
+        self._changed = threading.Event()
+        self.infos: dict[str, P.NodeInfo] = {}
+        self._estimates = session.declare_publisher(P.estimate_key(room))
+        self._sub = session.liveliness().declare_subscriber(P.liveliness_wildcard(room), self._on_liveliness,
+                                                            history=True)
+
+    # --- discovery
+    def _on_liveliness(self, sample) -> None:
+        import zenoh
+
+        try:
+            room, cam = P.parse_key(sample.key_expr)
+        except P.ProtocolError as exc:
+            self._drop("bad liveliness key", exc)
+            return
+        if room != self.room:
+            return
+        if self.scene_ids and cam not in self.scene_ids:
+            with self._lock:
+                self.stats.by_reason["node not in scene"] += 1
+            log.warning("node %s is alive but not in the scene: ignored", cam)
+            return
+        kind = "appeared" if sample.kind == zenoh.SampleKind.PUT else "lost"
+        with self._lock:
+            before = cam in self._alive
+            if kind == "appeared":
+                self._alive.add(cam)
+            else:
+                self._alive.discard(cam)
+            changed = before != (kind == "appeared")
+        if changed:
+            ev = NodeEvent(time.time(), cam, kind)
+            self.events.append(ev)
+            (log.info if kind == "appeared" else log.warning)("node %s %s", cam, kind)
+            self._changed.set()
+            if self._on_event:
+                self._on_event(ev)
+
+    def alive(self) -> set[str]:
+        with self._lock:
+            return set(self._alive)
+
+    def wait_for(self, ids: Iterable[str], timeout: float) -> set[str]:
+        """Block until all `ids` are alive or `timeout` passes; returns the alive set."""
+        want = set(ids)
+        deadline = time.monotonic() + timeout
+        while True:
+            alive = self.alive()
+            if want <= alive or time.monotonic() >= deadline:
+                return alive
+            self._changed.wait(min(0.05, max(0.0, deadline - time.monotonic())))
+            self._changed.clear()
+
+    def fetch_info(self, ids: Iterable[str], timeout: float = 1.0) -> dict[str, P.NodeInfo]:
+        pending = {cid: self.session.get(P.info_key(self.room, cid), timeout=timeout)
+                   for cid in ids if cid not in self.infos}
+        for cid, replies in pending.items():
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    info = P.NodeInfo.from_bytes(reply.ok.payload)
+                except P.ProtocolError as exc:
+                    self._drop(f"info from {cid}", exc)
+                    continue
+                if info.camera_id == cid:
+                    self.infos[cid] = info
+        return dict(self.infos)
+
+    # --- queries
+    def _drop(self, what: str, exc: Exception | str) -> None:
+        with self._lock:
+            self.stats.malformed += 1
+            self.stats.by_reason[what.split(" from ")[0]] += 1
+            n = self.stats.malformed
+        if n & (n - 1) == 0 or n % 1000 == 0:
+            log.warning("dropped %s: %s (%d dropped so far)", what, exc, n)
+
+    def query(self, requests: Mapping[str, P.MeasurementRequest], timeout: float,
+              max_age: float | None = None) -> dict[str, P.Measurement | None]:
+        """Ask each camera at once; wait at most `timeout` in total. Missing/bad answers are None."""
+        handles = {}
+        for cid, req in requests.items():
+            self.stats.queries += 1
+            handles[cid] = self.session.get(P.query_key(self.room, cid), payload=req.to_bytes(), timeout=timeout)
+        out: dict[str, P.Measurement | None] = {}
+        for cid, replies in handles.items():
+            # Every get carries the same zenoh timeout, issued together: iterating ends by the deadline.
+            out[cid] = None
+            got_reply = False
+            for reply in replies:
+                got_reply = True
+                if reply.ok is None:
+                    got_reply = self._error_reply(cid, reply)
+                    continue
+                m = self._parse_measurement(cid, reply.ok.payload)
+                if m is None:
+                    continue
+                if max_age is not None and time.time() - m.timestamp > max_age:
+                    self.stats.stale += 1
+                    continue
+                out[cid] = m
+            if out[cid] is not None:
+                self.stats.answers += 1
+                self.stats.seen += int(out[cid].seen)
+            elif not got_reply:
+                self.stats.timeouts += 1
+        return out
+
+    def _error_reply(self, cid: str, reply) -> bool:
+        """Count an error reply; False when it is zenoh's own timeout (no node answered)."""
+        raw = reply.err.payload
+        try:
+            err = P.ErrorReply.from_bytes(raw)
+            self.stats.error_replies += 1
+            log.debug("node %s: %s: %s", cid, err.code, err.message)
+        except P.ProtocolError:
+            text = raw.to_bytes()[:40]
+            if text.lower() == b"timeout":  # zenoh's own timeout reply
+                return False
+            self._drop(f"error reply from {cid}", text)
+        return True
+
+    def _parse_measurement(self, cid: str, payload) -> P.Measurement | None:
+        try:
+            m = P.Measurement.from_bytes(payload)
+        except P.ProtocolError as exc:
+            self._drop(f"malformed measurement from {cid}", exc)
+            return None
+        if m.camera_id != cid or m.room != self.room:
+            self._drop(f"unexpected measurement from {cid}", f"it is for {m.room}/{m.camera_id}")
+            return None
+        return m
+
+    def publish(self, estimate: P.Estimate) -> None:
+        self._estimates.put(estimate.to_bytes())
+
+    def close(self) -> None:
+        for h in (self._sub, self._estimates):
+            try:
+                h.undeclare()
+            except Exception:  # noqa: BLE001 - session already closed
+                pass
+
+
+class OccluderPriorFeed:
+    """Moving-occluder priors published by another tracker on camnet/<room>/occluders (optional)."""
+
+    def __init__(self, session, room: str, link: NodeLink):
+        self.priors: tuple[GaussianPrior, ...] | None = None
+        self.link = link
+        self._sub = session.declare_subscriber(f"{P.KEY_PREFIX}/{room}/occluders", self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        try:
+            data = json.loads(sample.payload.to_bytes())
+            priors = []
+            for p in data:
+                mean = np.asarray(p["mean"], float).reshape(2)
+                cov = np.asarray(p["cov"], float).reshape(2, 2)
+                if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))
+                        and np.allclose(cov, cov.T) and np.linalg.eigvalsh(cov).min() > 0):
+                    raise ValueError("cov must be symmetric positive definite")
+                priors.append(GaussianPrior(mean, cov))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.link._drop("malformed occluder priors", exc)
+            return
+        self.priors = tuple(priors)
+
+
+# ============================================================================ the live loop
+
+
+@dataclass
+class TickRecord:
+    tick: int
+    capture_ts: float | None  # newest capture timestamp used
+    published_ts: float
+    compute_s: float  # selection + localization
+    asked: tuple[str, ...]
+    seen: tuple[str, ...]
+
+
+def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, answers, timestamp: float) -> P.Estimate:
+    cov = 0.5 * (fix.cov + fix.cov.T)
+    seen_ids = tuple(plan.room.cameras.ids[i] for i in fix.seen)
+    return P.Estimate(room=room, tick=tick, timestamp=timestamp, mean=(float(fix.mean[0]), float(fix.mean[1])),
+                      cov=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
+                      cameras_asked=plan.camera_ids, cameras_seen=seen_ids,
+                      method=fix.localizer if fix.informative else "prior")
+
+
+def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: Sequence[str], *,
+             rate: float = 15.0, query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
+             rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
+             multicast_scouting: bool = False, stop: threading.Event | None = None,
+             on_tick: Callable[[TickRecord], None] | None = None) -> dict:
+    """Run the head until `stop`, Ctrl-C, `duration` seconds or `max_ticks`; returns a summary."""
+    import zenoh
+
+    from clusterhead.viz import RoomViz
+
+    room_name = scene.room.name
+    stop = stop or threading.Event()
+    head = Head(scene, config)
+    viz = RoomViz(scene, rerun) if rerun else None
+    records: list[TickRecord] = []
+
+    def on_event(ev: NodeEvent):
+        if viz is not None:
+            viz.log_event(f"node {ev.camera_id} {ev.kind}", level="INFO" if ev.kind == "appeared" else "WARN")
+
+    try:
+        conf = P.zenoh_config(list(connect), list(listen), multicast_scouting)
+    except P.ProtocolError as exc:
+        raise UserError(str(exc), field="--connect/--listen") from None
+    period = 1.0 / rate
+    t_start = time.monotonic()
+    with zenoh.open(conf) as session:
+        link = NodeLink(session, room_name, scene.camera_ids, on_event)
+        feed = OccluderPriorFeed(session, room_name, link)
+        tick = 0
+        next_t = time.monotonic()
+        last_alive: set[str] = set()
+        try:
+            while not stop.is_set():
+                if duration is not None and time.monotonic() - t_start >= duration:
+                    break
+                if max_ticks is not None and tick >= max_ticks:
+                    break
+                now = time.time()
+                alive = link.alive()
+                if alive != last_alive:
+                    log.info("candidates: %s", ", ".join(sorted(alive)) or "none")
+                    last_alive = alive
+                    link.fetch_info(alive, timeout=0.2)
+                if feed.priors is not None:
+                    head.occluder_priors = feed.priors
+                t0 = time.perf_counter()
+                plan = head.plan(now, alive)
+                t_plan = time.perf_counter() - t0
+                if plan is not None:
+                    reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
+                    answers = link.query(reqs, query_timeout, max_age)
+                    t1 = time.perf_counter()
+                    sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
+                    fix = head.finish(plan, answers, sizes)
+                    compute = t_plan + time.perf_counter() - t1
+                    stamps = [m.timestamp for m in answers.values() if m is not None]
+                    capture = max(stamps) if stamps else None
+                    est = make_estimate(room_name, tick, plan, fix, answers, capture or now)
+                    link.publish(est)
+                    rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen)
+                    records.append(rec)
+                    if on_tick:
+                        on_tick(rec)
+                    if viz is not None:
+                        viz.set_time(tick, now)
+                        viz.log_priors(plan.prior, head.occluder_priors)
+                        viz.log_selection(plan.camera_ids, plan.visibility())
+                        viz.log_estimate(fix.mean, fix.cov, est.method)
+                        viz.log_errors(plan.predicted_mse, None)
+                    tick += 1
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay < -period:  # fell behind (overload): skip ticks rather than burst
+                    next_t = time.monotonic()
+                    delay = 0.0
+                if delay > 0:
+                    stop.wait(delay)
+        finally:
+            link.close()
+            if viz is not None:
+                viz.close()
+    return summarize(records, link.stats, link.events)
+
+
+def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[NodeEvent]) -> dict:
+    lat = np.array([r.published_ts - r.capture_ts for r in records if r.capture_ts is not None])
+    comp = np.array([r.compute_s for r in records])
+
+    def pct(a, q):
+        return float(np.percentile(a, q) * 1e3) if len(a) else None
+
+    return {
+        "ticks": len(records),
+        "latency_ms": {"p50": pct(lat, 50), "p99": pct(lat, 99)},
+        "compute_ms": {"p50": pct(comp, 50), "p99": pct(comp, 99)},
+        "link": stats.as_dict(),
+        "node_events": [{"time": e.time, "camera": e.camera_id, "event": e.kind} for e in events],
+    }
+
+
+# ============================================================================ command line
+
+
+def add_head_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--k", type=int, default=None, help="cameras to ask per tick (default: the scene's [selection] k, else 3)")
+    p.add_argument("--method", choices=METHODS, default=None, help="selection method (default: the scene's, else greedy)")
+    p.add_argument("--localizer", choices=LOCALIZERS, default="bayes", help="localizer (default bayes)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to listen on")
+    p.add_argument("--multicast-scouting", action="store_true", help="let zenoh discover peers by multicast (off by default)")
+
+
+def head_config_from_args(scene: Scene, args, **extra) -> HeadConfig:
+    sel = scene.selection
+    k = args.k if args.k is not None else (sel.k or 3)
+    if k > len(scene.cameras):
+        raise UserError(f"k = {k} is larger than the number of cameras ({len(scene.cameras)})", field="--k")
+    return HeadConfig(k=k, method=args.method or sel.method, localizer=args.localizer,
+                      occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points, **extra)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run the cluster head live: discover nodes, select, query, localize, publish",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", required=True, help="scene file (TOML)")
+    add_head_options(p)
+    p.add_argument("--rate", type=float, default=15.0, help="ticks per second (default 15)")
+    p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3, help="query timeout per tick (default 30 ms)")
+    p.add_argument("--rerun", default=None, metavar="SINK", help="save:FILE.rrd | serve[:PORT] | connect[:URL]")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--no-track", action="store_true", help="use the scene's target prior every tick (no tracker)")
+    p.add_argument("--summary-json", default=None, help="write a run summary (latency, counters, node events) here")
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_run(args) -> int:
+    from clusterhead.atomic import atomic_write_text
+    from clusterhead.viz import parse_sink
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    scene = load_scene(args.scene)
+    config = head_config_from_args(scene, args, track=not args.no_track)
+    if args.rate <= 0:
+        raise UserError(f"must be > 0, got {args.rate}", field="--rate")
+    if args.rerun:
+        parse_sink(args.rerun)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        summary = run_live(scene, config, args.connect, args.listen, rate=args.rate, query_timeout=args.timeout_ms / 1e3,
+                           rerun=args.rerun, duration=args.duration, multicast_scouting=args.multicast_scouting,
+                           stop=stop)
+    except KeyboardInterrupt:
+        return 130
+    if args.summary_json:
+        atomic_write_text(args.summary_json, json.dumps(summary, indent=2) + "\n")
+    lat = summary["latency_ms"]
+    print(f"{summary['ticks']} ticks; capture->estimate latency p50 {_ms(lat['p50'])}, p99 {_ms(lat['p99'])}; "
+          f"dropped {summary['link']['malformed']} malformed, {summary['link']['timeouts']} timeouts")
+    return 0
+
+
+def _ms(v) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.1f} ms"
