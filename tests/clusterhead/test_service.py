@@ -1,0 +1,103 @@
+"""The head's tick: selection among alive cameras, fusion, and the zenoh edge with bad nodes."""
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from clusterhead.bayes import CameraModel
+from clusterhead.presets import paper_fig9_scene
+from clusterhead.service import Head, HeadConfig, NodeLink
+from labnode import protocol as P
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def measurement(scene, cid, truth, rng=None, width=640):
+    cam = next(c for c in scene.cameras if c.id == cid)
+    m = CameraModel.from_camera(cam, width, 480)
+    u, depth = m.project(truth[None])
+    col = float(u[0] + (rng.normal(0, 0.5) if rng is not None else 0.0))
+    seen = depth[0] > 0 and -0.5 <= col <= width - 0.5
+    return P.Measurement(room=scene.room.name, camera_id=cid, frame_index=1, timestamp=time.time(), seen=bool(seen),
+                         center_col=col if seen else None, width_px=6.0 if seen else 0.0, image_width=width)
+
+
+@pytest.mark.parametrize("localizer", ["linear", "visibility", "bayes"])
+def test_a_tick_selects_among_alive_cameras_and_localizes(localizer):
+    scene = paper_fig9_scene(np.random.default_rng(2))
+    head = Head(scene, HeadConfig(k=3, method="greedy", localizer=localizer))
+    alive = set(scene.camera_ids) - {"cam05", "cam06"}
+    truth = scene.target.mean + np.array([3.0, -6.0])
+    plan = head.plan(0.0, alive)
+    assert len(plan.camera_ids) == 3 and set(plan.camera_ids) <= alive
+    answers = {cid: measurement(scene, cid, truth) for cid in plan.camera_ids}
+    fix = head.finish(plan, answers)
+    err = np.linalg.norm(fix.mean - truth)
+    prior_err = np.linalg.norm(scene.target.mean - truth)
+    assert err < 0.5 * prior_err
+    # The tracker now centres the next prior on the fix.
+    nxt = head.tracker.prior(1 / 15)
+    assert np.linalg.norm(nxt.mean - fix.mean) < 1.0
+    assert np.trace(nxt.cov) < np.trace(scene.target.cov)
+
+
+def test_no_camera_alive_means_no_plan():
+    scene = paper_fig9_scene()
+    assert Head(scene, HeadConfig()).plan(0.0, set()) is None
+
+
+def test_nobody_seeing_keeps_the_prior_mean():
+    scene = paper_fig9_scene()
+    head = Head(scene, HeadConfig(k=2, localizer="visibility"))
+    plan = head.plan(0.0, scene.camera_ids)
+    fix = head.finish(plan, {cid: None for cid in plan.camera_ids})
+    assert np.allclose(fix.mean, scene.target.mean) and np.allclose(fix.cov, scene.target.cov)
+    assert not fix.informative and not head.tracker.tracking
+
+
+def test_link_counts_and_drops_bad_answers_without_blocking():
+    import zenoh
+
+    scene = paper_fig9_scene()
+    room = scene.room.name
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    truth = scene.target.mean
+    with zenoh.open(P.zenoh_config(listen=[ep])) as head_s, zenoh.open(P.zenoh_config(connect=[ep])) as node_s:
+        link = NodeLink(head_s, room, scene.camera_ids)
+        replies = {
+            "cam01": lambda q: q.reply(P.query_key(room, "cam01"), measurement(scene, "cam01", truth).to_bytes()),
+            "cam02": lambda q: q.reply(P.query_key(room, "cam02"), b"\xff{not json"),
+            "cam03": lambda q: q.reply(P.query_key(room, "cam03"), measurement(scene, "cam04", truth).to_bytes()),
+            "cam04": lambda q: time.sleep(0.5),  # never answers in time
+            "cam07": lambda q: q.reply_err(P.ErrorReply(code="no_frame", message="none yet").to_bytes()),
+        }
+        handles = [node_s.declare_queryable(P.query_key(room, cid), cb) for cid, cb in replies.items()]
+        tokens = [node_s.liveliness().declare_token(P.liveliness_key(room, cid)) for cid in replies]
+        tokens.append(node_s.liveliness().declare_token(P.liveliness_key(room, "intruder")))
+        alive = link.wait_for(replies, timeout=5.0)
+        assert alive == set(replies)  # the intruder is not in the scene
+        t0 = time.monotonic()
+        out = link.query({cid: P.MeasurementRequest() for cid in replies}, timeout=0.1)
+        assert time.monotonic() - t0 < 0.45  # bounded by the timeout, not by the slow node
+        assert out["cam01"] is not None and out["cam01"].camera_id == "cam01"
+        assert out["cam02"] is None and out["cam03"] is None and out["cam04"] is None and out["cam07"] is None
+        assert link.stats.malformed == 2 and link.stats.timeouts == 1 and link.stats.error_replies == 1
+        assert link.stats.by_reason["malformed measurement"] == 1
+        assert link.stats.by_reason["unexpected measurement"] == 1
+        tokens[0].undeclare()
+        deadline = time.monotonic() + 5
+        while "cam01" in link.alive() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert "cam01" not in link.alive()
+        assert [(e.camera_id, e.kind) for e in link.events if e.camera_id == "cam01"][-1] == ("cam01", "lost")
+        link.close()
+        for h in handles + tokens[1:]:
+            h.undeclare()
