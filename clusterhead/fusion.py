@@ -7,22 +7,25 @@
 - `bayes`: the grid posterior of clusterhead.bayes with the full pinhole model and negative
   information, its visibility probabilities from the room model and the occluder priors.
 
-Columns become the paper's z_i (length units) at the depth of the prior mean.
+Columns become the paper's z_i (length units) with clusterhead.localization.measurement_from_column;
+`linear_batch` / `visibility_batch` are the same estimators as clusterhead.localization's, vectorized
+over many draws of one subset (the replay evaluates thousands per placement).
 Pure functions; the service and the replay call them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from clusterhead import localization
 from clusterhead.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric
 from clusterhead.occlusion import OccluderPriors, stadium_probability
-from clusterhead.scene import GaussianPrior
+from clusterhead.scene import Camera, GaussianPrior
 
 LOCALIZERS = ("linear", "visibility", "bayes")
 
@@ -58,30 +61,22 @@ def camera_models(room: RoomModel, widths: Mapping[int, tuple[int, int]] | None 
     return out
 
 
-def z_from_column(camera, column: float, depth: float, intrinsics) -> float:
-    """The paper's z_i = a_iᵀx (length units) of a target seen at image `column`, placed at `depth`
-    along the optical axis (the prior mean's depth: the paper's linearization)."""
-    import cv2
-
-    fx, cx = intrinsics.fx, intrinsics.cx
-    if any(intrinsics.distortion):
-        pt = np.array([[[float(column), float(intrinsics.cy)]]])
-        xn = float(cv2.undistortPoints(pt, intrinsics.matrix, np.asarray(intrinsics.distortion, float))[0, 0, 0])
-    else:
-        xn = (float(column) - cx) / fx
-    return float(np.dot(camera.a, camera.position)) - xn * float(depth)
+def with_intrinsics(camera: Camera, model: CameraModel) -> Camera:
+    """The camera with the intrinsics the bearing model uses (derived from its FOV when absent)."""
+    return camera if camera.intrinsics is not None else replace(camera, intrinsics=model.intrinsics)
 
 
 def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
                    models: Mapping[int, CameraModel]) -> np.ndarray:
-    """z_i (length units) for the seen answers, at the depth of the prior mean along each axis."""
+    """The paper's z_i = a_iᵀ(x − c_i) (length units) of the seen answers, NaN for the others,
+    linearized at the depth of the prior mean along each optical axis."""
     out = np.full(len(answers), np.nan)
     for j, ans in enumerate(answers):
         if ans.column is None:
             continue
-        cam = room.scene.cameras[ans.camera]
-        depth = float(np.dot(cam.axis, np.asarray(prior.mean) - cam.position))
-        out[j] = z_from_column(cam, ans.column, max(depth, 1e-6), models[ans.camera].intrinsics)
+        cam = with_intrinsics(room.scene.cameras[ans.camera], models[ans.camera])
+        depth = max(localization.axis_depth(cam, prior.mean), 1e-6)
+        out[j] = float(localization.measurement_from_column(cam, ans.column, depth))
     return out
 
 
@@ -129,7 +124,8 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
 def linear_batch(metric: Metric, cams: Sequence[int], z: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The paper's best linear estimate for many draws of one subset: z, seen (T, |S|).
 
-    x̂ = μ + Σ_xz Σ_z⁻¹ (z − E z), z_i = a_iᵀμ for a camera that did not see (eq. 1), E z_i = a_iᵀμ + ρ_i.
+    x̂ = μ + Σ_xz Σ_z⁻¹ (z − E z), with z_i = a_iᵀ(μ − c_i) for a camera that did not see (eq. 1) and
+    E z_i = a_iᵀ(μ − c_i) + ρ_i; z in localization.measurement_from_column's convention.
     The error covariance is the metric's (the same for every draw): returns means (T, 2), covs (T, 2, 2).
     """
     from clusterhead.metric import solve_psd
@@ -139,10 +135,11 @@ def linear_batch(metric: Metric, cams: Sequence[int], z: np.ndarray, seen: np.nd
     t = len(z)
     if len(idx) == 0:
         return np.tile(mu, (t, 1)), np.tile(metric.sigma_x, (t, 1, 1))
-    a = metric.room.cameras.a[idx]
+    cams_ = metric.room.cameras
+    a = cams_.a[idx]
     b = metric.cross_covariance(idx)  # (S, 2)
     gain = solve_psd(metric.z_covariance(idx), b).T  # (2, S) = Σ_xz Σ_z⁻¹
-    amu = a @ mu
+    amu = ((mu - cams_.position[idx]) * a).sum(1)
     zz = np.where(seen, np.nan_to_num(z), amu[None, :])
     innov = zz - (amu + metric.z_mean_offset(idx))[None, :]
     mean = mu[None, :] + innov @ gain.T
@@ -160,8 +157,9 @@ def visibility_batch(room: RoomModel, prior: GaussianPrior, cams: Sequence[int],
     if len(idx) == 0:
         return np.tile(mu, (t, 1)), np.tile(np.asarray(prior.cov, float), (t, 1, 1))
     a = room.cameras.a[idx]
+    offset = (room.cameras.position[idx] * a).sum(1)  # a_iᵀc_i: z + a_iᵀc_i = a_iᵀx + v_i
     w = seen / room.cameras.noise_variance(mu)[idx][None, :]  # (T, S)
     info = info0[None] + np.einsum("ts,si,sj->tij", w, a, a)
-    vec = (info0 @ mu)[None] + np.einsum("ts,si->ti", w * np.nan_to_num(z), a)
+    vec = (info0 @ mu)[None] + np.einsum("ts,si->ti", w * (np.nan_to_num(z) + offset[None, :]), a)
     cov = np.linalg.inv(info)
     return np.einsum("tij,tj->ti", cov, vec), cov

@@ -101,3 +101,27 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
         link.close()
         for h in handles + tokens[1:]:
             h.undeclare()
+
+
+def test_batch_estimators_equal_the_selection_cores_estimators():
+    from clusterhead import localization
+    from clusterhead.fusion import linear_batch, visibility_batch
+    from clusterhead.geometry import RoomModel
+    from clusterhead.metric import prepare_metric
+
+    scene = paper_fig9_scene(np.random.default_rng(4))
+    room = RoomModel.from_scene(scene)
+    metric = prepare_metric(room, scene.target, scene.moving_occluders.priors, scene.moving_occluders.diameter)
+    cams = [2, 6, 9, 13]
+    rng = np.random.default_rng(0)
+    z = rng.normal(0, 20, (5, 4))
+    seen = rng.random((5, 4)) > 0.4
+    means, covs = linear_batch(metric, cams, z, seen)
+    vmeans, vcovs = visibility_batch(room, scene.target, cams, z, seen)
+    ca = room.cameras
+    for t in range(5):
+        ref = localization.linear_estimate(metric, cams, z[t], seen[t])
+        assert np.allclose(means[t], ref.mean) and np.allclose(covs[t], ref.cov)
+        vref = localization.visibility_aware_estimate(ca.position[cams], ca.a[cams], ca.noise_variance(scene.target.mean)[cams],
+                                                      scene.target, z[t], seen[t])
+        assert np.allclose(vmeans[t], vref.mean) and np.allclose(vcovs[t], vref.cov)
