@@ -22,8 +22,11 @@ from clusterhead.scene import Intrinsics
 MIN_VIEWS = 4
 """Views with the board found that a calibration needs (OpenCV runs with fewer, but the
 principal point and distortion are then not determined)."""
-MAX_BLUR_FRACTION = 0.15
-"""A chessboard view is blurred when its black-to-white edge is wider than this fraction of a square."""
+MAX_BLUR_FRACTION = 0.18
+MAX_BLUR_PX = 3.0
+"""A chessboard view is blurred when its black-to-white edge (cv2.estimateChessboardSharpness)
+is wider than MAX_BLUR_PX (OpenCV's guidance) and than MAX_BLUR_FRACTION of a square: a board
+filling a tall image has wide edges in pixels yet sharp corners."""
 MIN_CHARUCO_FRACTION = 0.5
 """A ChArUco view is partial when fewer than this fraction of the board's corners are found."""
 MIN_RELATIVE_SHARPNESS = 0.35
@@ -185,7 +188,7 @@ class BoardDetector:
         edge = float(cv2.estimateChessboardSharpness(gray, size, corners)[0][0])
         blur = edge / max(square_px, 1e-9)
         det = ViewDetection(name, corners, b.object_points(), "", blur)
-        if blur > MAX_BLUR_FRACTION:
+        if blur > MAX_BLUR_FRACTION and edge > MAX_BLUR_PX:
             return _reject(det, f"blurred (edge {edge:.1f} px = {blur:.0%} of a square, limit {MAX_BLUR_FRACTION:.0%})")
         return det
 

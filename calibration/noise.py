@@ -25,6 +25,9 @@ from clusterhead.scene import Camera, Intrinsics
 MIN_NOISE_POINTS = 8
 """Distinct floor points a camera must see to fit two noise parameters with a usable interval."""
 DEFAULT_BOOTSTRAP = 300
+DEFAULT_CLIP = 5.0
+"""Residuals beyond this many sigma_v of a first fit are gross detection errors (another green
+thing, a half-occluded marker), not the Gaussian noise the model describes; they are dropped."""
 
 
 def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr: Intrinsics,
@@ -49,12 +52,13 @@ class NoiseFit:
     bias: float  # mean residual (length units): a pose error shows here
     d_range: tuple[float, float]
     log_likelihood: float
+    n_clipped: int = 0  # measurements dropped as gross errors
 
     def as_dict(self) -> dict:
         return {"camera": self.label, "sigma_o": self.sigma_o, "zeta": self.zeta,
                 "sigma_o_ci95": list(self.sigma_o_ci), "zeta_ci95": list(self.zeta_ci),
                 "points": self.n_points, "measurements": self.n_measurements, "bias": self.bias,
-                "d_min": self.d_range[0], "d_max": self.d_range[1]}
+                "d_min": self.d_range[0], "d_max": self.d_range[1], "clipped": self.n_clipped}
 
 
 def ml_variance_fit(r: np.ndarray, d: np.ndarray, iterations: int = 100) -> tuple[float, float]:
@@ -82,14 +86,22 @@ def log_likelihood(r: np.ndarray, d: np.ndarray, s: float, zeta: float) -> float
 
 
 def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, bootstrap: int = DEFAULT_BOOTSTRAP,
-              seed: int = 0, source: str | None = None) -> NoiseFit:
+              seed: int = 0, source: str | None = None, clip: float = DEFAULT_CLIP) -> NoiseFit:
     """Fit sigma_o and zeta with 95 % cluster-bootstrap intervals (seeded: reruns agree)."""
     r, d, groups = np.asarray(r, float), np.asarray(d, float), np.asarray(groups)
-    uniq, inverse = np.unique(groups, return_inverse=True)
+    uniq = np.unique(groups)
     if len(uniq) < MIN_NOISE_POINTS:
         raise UserError(f"{label}: {len(uniq)} distinct floor points with the target seen; fitting sigma_o and zeta "
                         f"needs at least {MIN_NOISE_POINTS}", source=source)
     s, zeta = ml_variance_fit(r, d)
+    n_clipped = 0
+    if clip and clip > 0:
+        keep = np.abs(r) <= clip * np.sqrt(s + zeta * d ** 2)
+        n_clipped = int((~keep).sum())
+        if n_clipped:
+            r, d, groups = r[keep], d[keep], groups[keep]
+            s, zeta = ml_variance_fit(r, d)
+    uniq, inverse = np.unique(groups, return_inverse=True)
     rng = np.random.default_rng(seed)
     members = [np.flatnonzero(inverse == g) for g in range(len(uniq))]
     boot = []
@@ -104,4 +116,4 @@ def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, b
     else:
         so_ci = z_ci = (float("nan"), float("nan"))
     return NoiseFit(label, math.sqrt(s), zeta, so_ci, z_ci, len(uniq), len(r), float(np.mean(r)),
-                    (float(d.min()), float(d.max())), log_likelihood(r, d, s, zeta))
+                    (float(d.min()), float(d.max())), log_likelihood(r, d, s, zeta), n_clipped)
