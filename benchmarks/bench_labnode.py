@@ -1,0 +1,217 @@
+"""Lab-node benchmark: scan-line cost vs MOG2, node CPU with 2 cameras x 30 fps, zenoh latency.
+
+Run: ``.venv/bin/python -m benchmarks.bench_labnode`` (or ``python benchmarks/bench_labnode.py``).
+Add ``--quick`` for a shorter run. Figures go to docs/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _frames(n: int = 200) -> tuple[np.ndarray, list[np.ndarray]]:
+    from labnode import synthetic as S
+
+    base = S.background(640, 480, seed=1)
+    cols = S.target_path(n)
+    frames = [S.render(base, float(c), occluders=(S.Occluder(500 - 2 * i, 60),), seed=i) for i, c in enumerate(cols)]
+    return base, frames
+
+
+def bench_scanline(n: int = 300) -> dict[str, float]:
+    """Median ms per 640x480 frame on one OpenCV thread; MOG2 at one thread and at OpenCV's default."""
+    import cv2
+
+    from labnode.scanline import CameraProcessor
+
+    base, frames = _frames(200)
+    default_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    proc = CameraProcessor()
+    for i in range(proc.config.learn_frames):
+        proc.process(base, i, 0.0)
+    times = []
+    for k in range(n):
+        f = frames[k % len(frames)]
+        t0 = time.perf_counter()
+        proc.process(f, k, 0.0)
+        times.append(time.perf_counter() - t0)
+
+    def mog2(threads: int) -> float:
+        cv2.setNumThreads(threads)
+        m = cv2.createBackgroundSubtractorMOG2()
+        for f in frames[:20]:
+            m.apply(f)
+        ts = []
+        for k in range(min(n, 200)):
+            f = frames[k % len(frames)]
+            t0 = time.perf_counter()
+            m.apply(f)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts) * 1e3
+
+    mog_1 = mog2(1)
+    mog_default = mog2(default_threads)
+    cv2.setNumThreads(default_threads)
+    med = statistics.median(times) * 1e3
+    return {"scanline_median_ms": med, "scanline_mean_ms": statistics.fmean(times) * 1e3,
+            "scanline_p99_ms": float(np.percentile(times, 99)) * 1e3,
+            "mog2_1thread_median_ms": mog_1, "mog2_default_median_ms": mog_default,
+            "mog2_default_threads": float(default_threads),
+            "ratio_mog2_1thread": mog_1 / med, "ratio_mog2_default": mog_default / med}
+
+
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a process from /proc/<pid>/stat (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks
+
+
+def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
+    """One `labnode run` process, two file: cameras paced at 30 fps; CPU % of one core, and the
+    frames per second it actually published (a subscriber in this process counts them)."""
+    import zenoh
+
+    from labnode import protocol as P
+    from labnode import synthetic as S
+
+    with tempfile.TemporaryDirectory() as tmp:
+        videos = []
+        for k in range(2):
+            v = Path(tmp) / f"cam{k}.avi"
+            S.write_video(v, n_frames=90, fps=30.0, empty_frames=10, seed=k)
+            videos.append(v)
+        port = _free_port()
+        args = [sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--room", "bench",
+                "--listen", f"tcp/127.0.0.1:{port}", "--loop"]
+        for k, v in enumerate(videos):
+            args += ["--camera", f"cam{k}", "--source", f"file:{v}"]
+        proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL)
+        counts = {"cam0": 0, "cam1": 0}
+        lock = threading.Lock()
+
+        def on_sample(sample):
+            cam = P.camera_id_from_key(sample.key_expr)
+            with lock:
+                counts[cam] += 1
+
+        try:
+            with zenoh.open(P.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+                s.declare_subscriber(P.measurement_wildcard("bench"), on_sample)
+                deadline = time.monotonic() + 30
+                while sum(counts.values()) < 60 and time.monotonic() < deadline:
+                    time.sleep(0.1)
+                time.sleep(1.0)  # warm-up: imports done, backgrounds learned
+                c0, t0 = _cpu_seconds(proc.pid), time.monotonic()
+                with lock:
+                    n0 = dict(counts)
+                time.sleep(seconds)
+                c1, t1 = _cpu_seconds(proc.pid), time.monotonic()
+                with lock:
+                    n1 = dict(counts)
+        finally:
+            proc.terminate()
+            proc.wait(10)
+    wall = t1 - t0
+    return {"node_cpu_percent_of_one_core": 100.0 * (c1 - c0) / wall,
+            "cam0_fps": (n1["cam0"] - n0["cam0"]) / wall, "cam1_fps": (n1["cam1"] - n0["cam1"]) / wall,
+            "window_s": wall}
+
+
+_PUBLISHER = r"""
+import sys, time, zenoh
+sys.path.insert(0, sys.argv[1])
+from labnode import protocol as P
+port, n, rate = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+with zenoh.open(P.zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s:
+    pub = s.declare_publisher(P.measurement_key("bench", "lat"), express=True)
+    while not pub.matching_status.matching:
+        time.sleep(0.01)
+    time.sleep(0.5)
+    for i in range(n):
+        m = P.Measurement(room="bench", camera_id="lat", frame_index=i, timestamp=time.time(), seen=True,
+                          center_col=320.5, width_px=14.0, image_width=640, occluder_runs=[(10.0, 70.0)],
+                          node_version="bench")
+        pub.put(m.to_bytes())
+        time.sleep(1.0 / rate)
+    time.sleep(0.5)
+"""
+
+
+def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
+    """Publish (another process, Measurement stamped just before put) to receive (this process)
+    on loopback, including JSON encode + decode and validation."""
+    import zenoh
+
+    from labnode import protocol as P
+
+    port = _free_port()
+    lat: list[float] = []
+    done = threading.Event()
+
+    def on_sample(sample):
+        t = time.time()
+        m = P.Measurement.from_bytes(sample.payload.to_bytes())
+        lat.append(t - m.timestamp)
+        if m.frame_index == n - 1:
+            done.set()
+
+    with zenoh.open(P.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        s.declare_subscriber(P.measurement_key("bench", "lat"), on_sample)
+        pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(REPO), str(port), str(n), str(rate)])
+        try:
+            done.wait(n / rate + 30)
+        finally:
+            pub.wait(30)
+    arr = np.array(lat) * 1e3
+    return {"latency_p50_ms": float(np.percentile(arr, 50)), "latency_p99_ms": float(np.percentile(arr, 99)),
+            "latency_max_ms": float(arr.max()), "latency_samples": float(arr.size), "latency_lost": float(n - arr.size)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="shorter run")
+    args = ap.parse_args(argv)
+    print("labnode benchmark (2-core machine shared with other work: figures are indicative)")
+    s = bench_scanline(150 if args.quick else 600)
+    print(f"scan-line 640x480, 1 thread: median {s['scanline_median_ms']:.3f} ms "
+          f"(mean {s['scanline_mean_ms']:.3f}, p99 {s['scanline_p99_ms']:.3f})  target <= 0.5 ms")
+    print(f"MOG2 640x480: median {s['mog2_1thread_median_ms']:.3f} ms on 1 thread "
+          f"-> ratio {s['ratio_mog2_1thread']:.1f}x; {s['mog2_default_median_ms']:.3f} ms on "
+          f"{int(s['mog2_default_threads'])} threads -> ratio {s['ratio_mog2_default']:.1f}x")
+    c = bench_node_cpu(4.0 if args.quick else 10.0)
+    print(f"node, 2 cameras x 30 fps (file: MJPEG 640x480, decode included): "
+          f"{c['node_cpu_percent_of_one_core']:.1f} % of one core over {c['window_s']:.1f} s; "
+          f"published {c['cam0_fps']:.1f} + {c['cam1_fps']:.1f} fps  target < 25 %")
+    lat = bench_latency(500 if args.quick else 2000)
+    print(f"publish->receive on loopback (JSON Measurement, other process): p50 {lat['latency_p50_ms']:.3f} ms, "
+          f"p99 {lat['latency_p99_ms']:.3f} ms, max {lat['latency_max_ms']:.3f} ms, "
+          f"{int(lat['latency_samples'])} samples, {int(lat['latency_lost'])} lost  target p99 <= 2 ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
