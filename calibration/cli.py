@@ -229,7 +229,7 @@ def _session_inputs(args, need: str):
 def cmd_pose(args) -> int:
     from dataclasses import replace
 
-    from calibration.pose import REFINABLE, expected_rows, fit_pose, horizontal_fov, missed_points, predicted_bearings
+    from calibration.pose import REFINABLE, fit_pose, horizontal_fov, missed_points, predicted_bearings
 
     refine = tuple(_ids(args.refine) or ())
     bad = [r for r in refine if r not in REFINABLE]
@@ -242,12 +242,11 @@ def cmd_pose(args) -> int:
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
         vis = m.visible()
-        r = expected_rows(vis.points, cam.position, cam.theta, k, cam.tilt, cam.height, marker_h)
         if vis.n_seen == 0:
             raise UserError(f"camera {cid!r} never saw the target in {len(m.frames)} frames with a known position; "
                             f"pose needs at least {3} distinct floor points", source=str(session.path))
-        fit = fit_pose(cid, vis.points, vis.columns, k, cam.position, cam.theta, cam.tilt, refine, args.loss, r,
-                       source=str(session.path))
+        fit = fit_pose(cid, vis.points, vis.columns, k, cam.position, cam.theta, cam.tilt, refine, args.loss,
+                       cam.height, marker_h, source=str(session.path))
         fits.append(fit)
         predicted[cid] = predicted_bearings(vis.points, fit.position, fit.theta)
         k_new = replace(k, fx=k.fx * fit.focal_scale, fy=k.fy * fit.focal_scale)
@@ -264,13 +263,13 @@ def cmd_pose(args) -> int:
                        "theta_before_deg": math.degrees(cam.theta), "position": fit.position,
                        "position_std": fit.position_std, "focal_scale": fit.focal_scale,
                        "points": fit.n_points, "measurements": fit.n_measurements, "rms_deg": fit.rms_deg,
-                       "rms_lateral": fit.rms_lateral, "outliers": int(fit.outliers.sum()),
+                       "rms_lateral": fit.rms_lateral, "outliers": int(fit.outliers.sum()), "edge": int(fit.edge.sum()),
                        "outlier_frames": vis.frames[fit.outliers], "missed": len(missed),
                        "missed_frames": m.frames[missed], "missed_groups": missed_placements})
         rows.append([cid, f"{math.degrees(cam.theta):.3f}", f"{math.degrees(fit.theta):.3f} ±{math.degrees(fit.theta_std):.3f}",
                      f"{fit.position[0]:.2f}, {fit.position[1]:.2f}" if "position" in refine else "-",
                      f"{k_new.fx:.1f}" if "focal" in refine else "-", fit.n_points, fit.n_measurements,
-                     fit.rms_deg, fit.rms_lateral, int(fit.outliers.sum()), len(missed)])
+                     fit.rms_deg, fit.rms_lateral, int(fit.outliers.sum()), int(fit.edge.sum()), len(missed)])
     written = _write(scene_path, updates, args.dry_run)
     if args.plot:
         from calibration.plots import plot_pose
@@ -281,7 +280,7 @@ def cmd_pose(args) -> int:
                     "refine": list(refine), "loss": args.loss, "units": scene.units, "cameras": report})
         return 0
     _print_table(["camera", "θ before", "θ after (deg)", "position", "fx", "points", "meas", "rms deg",
-                  f"rms {scene.units}", "outliers", "missed"], rows)
+                  f"rms {scene.units}", "outliers", "edge", "missed"], rows)
     for rep in report:
         if rep["missed"]:
             g = rep["missed_groups"]

@@ -16,9 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from calibration.pose import bearings
+from calibration.variance import ml_variance_fit
 from clusterhead.errors import UserError
 from clusterhead.scene import Camera, Intrinsics
 
@@ -59,25 +59,6 @@ class NoiseFit:
                 "sigma_o_ci95": list(self.sigma_o_ci), "zeta_ci95": list(self.zeta_ci),
                 "points": self.n_points, "measurements": self.n_measurements, "bias": self.bias,
                 "d_min": self.d_range[0], "d_max": self.d_range[1], "clipped": self.n_clipped}
-
-
-def ml_variance_fit(r: np.ndarray, d: np.ndarray, iterations: int = 100) -> tuple[float, float]:
-    """(sigma_o^2, zeta) maximising the Gaussian likelihood of residuals r at distances d, both >= 0."""
-    r2, d2 = np.asarray(r, float) ** 2, np.asarray(d, float) ** 2
-    design = np.column_stack([np.ones_like(d2), d2])
-    scale = np.array([1.0, 1.0 / max(float(d2.mean()), 1e-300)])  # conditions the columns
-    x = nnls(design * scale, r2)[0] * scale
-    for _ in range(iterations):
-        var = np.maximum(design @ x, 1e-12 * max(float(r2.mean()), 1e-300))
-        w = 1.0 / var
-        new = nnls(design * scale * w[:, None], r2 * w)[0] * scale
-        if np.allclose(new, x, rtol=1e-10, atol=1e-300):
-            x = new
-            break
-        x = new
-    if x[0] == 0 and x[1] == 0:  # all residuals zero: nothing to fit
-        x[0] = 1e-300
-    return float(x[0]), float(x[1])
 
 
 def log_likelihood(r: np.ndarray, d: np.ndarray, s: float, zeta: float) -> float:

@@ -11,12 +11,13 @@ The position and the focal length can be refined too when there are enough well-
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from calibration.variance import ml_variance_fit
 from clusterhead.errors import UserError
 from clusterhead.scene import Intrinsics
 
@@ -59,8 +60,23 @@ def horizontal_row(intr: Intrinsics, tilt: float) -> float:
 def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None, focal_scale: float = 1.0) -> np.ndarray:
     """Horizontal bearings (radians, positive to the image's left) of measured centre columns."""
     u = np.asarray(columns, float).ravel()
-    v = (np.full_like(u, horizontal_row(intr, tilt)) if rows is None else np.asarray(rows, float).ravel())
-    xy = undistort_normalized(u, v, intr, focal_scale)
+    if rows is not None:
+        xy = undistort_normalized(u, np.asarray(rows, float).ravel(), intr, focal_scale)
+    else:
+        # the row of a horizontal ray at this column: y_n = -tan(tilt) once undistorted; the lens
+        # moves it, so alternate undistorting the column and distorting the row (converges in 2-3)
+        v = np.full_like(u, horizontal_row(intr, tilt))
+        k = intr.matrix.copy()
+        k[0, 0] *= focal_scale
+        k[1, 1] *= focal_scale
+        dist = np.asarray(intr.distortion, float)
+        for _ in range(4):
+            xy = undistort_normalized(u, v, intr, focal_scale)
+            if len(u) == 0 or not np.any(dist):
+                break
+            obj = np.column_stack([xy[:, 0], np.full(len(u), -math.tan(tilt)), np.ones(len(u))]).reshape(-1, 1, 3)
+            v = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, dist)[0].reshape(-1, 2)[:, 1]
+        xy = np.column_stack([xy[:, 0], np.full(len(u), -math.tan(tilt))]) if len(u) else xy
     # camera ray (x, y, 1) pitched down by tilt: horizontal forward part cos t - y sin t, right part x
     forward = math.cos(tilt) - xy[:, 1] * math.sin(tilt)
     return np.arctan2(-xy[:, 0], forward)
@@ -149,8 +165,9 @@ class PoseFit:
     theta_std: float  # radians, from the Jacobian at the solution and the robust residual scale
     position_std: np.ndarray | None  # (2,) when refined
     residuals: np.ndarray  # (N,) bearing residuals, radians (measured - predicted)
-    lateral_residuals: np.ndarray  # (N,) the same in length units: d * sin(residual)
+    lateral_residuals: np.ndarray  # (N,) the paper's z residual (length units): depth * (tan measured - tan predicted)
     outliers: np.ndarray  # (N,) bool, beyond 3 robust sigmas
+    edge: np.ndarray  # (N,) bool, left out: so near the image edge that its error could take it out of view
     n_points: int  # distinct floor points used
     n_measurements: int
     refined: tuple[str, ...]
@@ -180,12 +197,18 @@ def min_points(refine: tuple[str, ...]) -> int:
 
 def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intrinsics,
              position: np.ndarray, theta0: float | None = None, tilt: float = 0.0,
-             refine: tuple[str, ...] = (), loss: str = "soft_l1", rows: np.ndarray | None = None,
-             source: str | None = None) -> PoseFit:
-    """Fit theta (and, if asked, position and focal length) to the bearings of known floor points.
+             refine: tuple[str, ...] = (), loss: str = "soft_l1", height: float | None = None,
+             target_height: float | None = None, source: str | None = None, weighted: bool = True,
+             edge_sigmas: float = 3.0) -> PoseFit:
+    """Fit theta (and, if asked, position and focal length) to measured columns of known floor points.
 
     `points` (N, 2) are the target's floor positions where the camera saw it and `columns` (N,)
-    the measured (distorted) centre columns.
+    the measured (distorted) centre columns. The residual is the reprojection error in pixels
+    (the measurement's own domain: a residual in bearings would scale its noise with the focal
+    length, and the fit would lengthen the focal length to shrink it). Pass 1 is unweighted;
+    pass 2 (`weighted`) weights each point by the noise model sigma_o^2 + zeta d^2 fitted to
+    pass 1's residuals, and leaves out points whose predicted column lies within `edge_sigmas`
+    of the image edge (there only the errors pointing inward are seen: a bias).
     """
     points = np.asarray(points, float).reshape(-1, 2)
     columns = np.asarray(columns, float).ravel()
@@ -200,10 +223,13 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
         raise UserError(f"camera {camera_id!r} saw the target at {n_distinct} distinct floor points; "
                         f"fitting {what} needs at least {need}", source=source)
 
+    rows = expected_rows(points, position, theta0 or 0.0, intr, tilt, height, target_height)
     phi_meas = bearings(columns, intr, tilt, rows)
     if theta0 is None:
         d = points - position
         theta0 = float(np.angle(np.mean(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - phi_meas)))))
+        rows = expected_rows(points, position, theta0, intr, tilt, height, target_height)
+        phi_meas = bearings(columns, intr, tilt, rows)
 
     def unpack(x):
         theta = x[0]
@@ -211,28 +237,66 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
         fs = math.exp(x[-1]) if "focal" in refine else 1.0
         return theta, pos, fs
 
-    def residual(x):
-        theta, pos, fs = unpack(x)
-        phi = phi_meas if fs == 1.0 else bearings(columns, intr, tilt, rows, fs)
-        return wrap(phi - predicted_bearings(points, pos, theta))
+    far = 4.0 * intr.width
 
+    def predicted_columns(x, idx):
+        theta, pos, fs = unpack(x)
+        k = intr if fs == 1.0 else replace(intr, fx=intr.fx * fs, fy=intr.fy * fs)
+        cols = project_columns(points[idx], pos, theta, k, tilt, height, target_height)
+        return np.where(np.isfinite(cols), cols, -far)  # behind the camera: a large residual
+
+    def residual_px(x, idx):
+        return columns[idx] - predicted_columns(x, idx)
+
+    everything = np.arange(len(points))
     x0 = [theta0] + (list(position) if "position" in refine else []) + ([0.0] if "focal" in refine else [])
     x0 = np.array(x0, float)
-    # robust scale: MAD of the residuals after a plain fit (the scale the loss switches at)
-    plain = least_squares(residual, x0, method="lm" if len(points) >= len(x0) else "trf")
+    # pass 1: unweighted; the robust scale is the MAD of a plain fit's residuals
+    plain = least_squares(residual_px, x0, args=(everything,), method="lm" if len(points) > len(x0) else "trf")
     r0 = plain.fun
-    f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-5)
-    sol = least_squares(residual, plain.x, loss=loss, f_scale=f_scale, method="trf", x_scale="jac")
+    f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-3)
+    sol = least_squares(residual_px, plain.x, args=(everything,), loss=loss, f_scale=f_scale, method="trf",
+                        x_scale="jac")
+    sigma_px = np.full(len(points), f_scale)
+    used = np.ones(len(points), bool)
+    if weighted or edge_sigmas > 0:
+        theta, pos, fs = unpack(sol.x)
+        rel = points - pos
+        depth = np.maximum(rel @ np.array([math.cos(theta), math.sin(theta)]), 1e-9)
+        fx = intr.fx * fs
+        lat_res = sol.fun * depth / fx
+        ok = np.abs(sol.fun) < 3 * 1.4826 * np.median(np.abs(sol.fun)) + 1e-300
+        s2, zeta = ml_variance_fit(lat_res[ok], np.linalg.norm(rel[ok], axis=1))
+        s_px = fx * np.sqrt(np.maximum(s2 + zeta * (rel ** 2).sum(axis=1), 1e-300)) / depth
+        s_px = np.maximum(s_px, 0.05)  # the scan-line's own resolution floor
+        if weighted:
+            sigma_px = s_px
+        if edge_sigmas > 0:
+            cols = predicted_columns(sol.x, everything)
+            margin = edge_sigmas * s_px
+            inside = (cols - margin >= 0) & (cols + margin <= intr.width - 1)
+            if distinct_points(points[inside]) >= need:
+                used = inside
+        idx = np.flatnonzero(used)
+        norm = sigma_px[idx]
+        sol = least_squares(lambda x: residual_px(x, idx) / norm, sol.x, loss=loss,
+                            f_scale=2.0 if weighted else f_scale, method="trf", x_scale="jac")
     theta, pos, fs = unpack(sol.x)
-    res = sol.fun
-    robust_sigma = max(1.4826 * float(np.median(np.abs(res))), 1e-12)
+    robust_sigma = max(1.4826 * float(np.median(np.abs(sol.fun))), 1e-12)
     try:
         cov = np.linalg.inv(sol.jac.T @ sol.jac) * robust_sigma ** 2
     except np.linalg.LinAlgError:
         raise UserError(f"camera {camera_id!r}: the floor points do not constrain "
                         f"{', '.join(('theta',) + refine)} (spread them over the field of view)",
                         source=source) from None
-    d = np.linalg.norm(points - pos, axis=1)
+    res_px = residual_px(sol.x, everything)
+    norm_all = res_px / (sigma_px if weighted else 1.0)
+    rows = expected_rows(points, pos, theta, intr, tilt, height, target_height)
+    k_final = intr if fs == 1.0 else replace(intr, fx=intr.fx * fs, fy=intr.fy * fs)
+    phi_final = bearings(columns, k_final, tilt, rows)
+    rel = points - pos
+    depth = rel @ np.array([math.cos(theta), math.sin(theta)])
+    lateral = depth * np.tan(phi_final) - rel @ np.array([-math.sin(theta), math.cos(theta)])
     return PoseFit(
         camera_id=camera_id,
         theta=float(wrap(theta)),
@@ -240,9 +304,10 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
         focal_scale=float(fs),
         theta_std=float(math.sqrt(max(cov[0, 0], 0.0))),
         position_std=np.sqrt(np.clip(np.diag(cov)[1:3], 0, None)) if "position" in refine else None,
-        residuals=res,
-        lateral_residuals=d * np.sin(res),
-        outliers=np.abs(res) > 3 * robust_sigma,
+        residuals=wrap(phi_final - predicted_bearings(points, pos, theta)),
+        lateral_residuals=lateral,
+        outliers=np.abs(norm_all) > 3 * robust_sigma,
+        edge=~used,
         n_points=n_distinct,
         n_measurements=len(points),
         refined=refine,

@@ -42,10 +42,12 @@ def synthetic_measurements(cameras: tuple[Camera, ...], noise: dict[str, TrueNoi
         intr = cam.intrinsics
         assert intr is not None, "synthetic cameras need intrinsics"
         nz = noise[cam.id]
-        visible = in_view(points, cam.position, cam.theta, intr, cam.tilt, margin_px=1.0)
         d = np.linalg.norm(points - cam.position, axis=1)
         v = rng.normal(size=len(points)) * np.sqrt(nz.sigma_o ** 2 + nz.zeta * d ** 2)
         shifted = points + v[:, None] * cam.a  # the lateral error moves the point along a_i at its depth
+        # seen where the (noisy) image of the target is in the frame, as with a real camera: using
+        # the true point instead would keep only inward errors at the edges (a bias)
+        visible = in_view(shifted, cam.position, cam.theta, intr, cam.tilt, margin_px=1.0)
         cols = project_columns(shifted, cam.position, cam.theta, intr, cam.tilt)
         idx = np.repeat(np.arange(len(points)), frames_per_point)
         col = cols[idx] + rng.normal(scale=pixel_noise, size=len(idx))
