@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ring-size", type=int, default=None, help="measurements kept per camera for queries (default 64)")
     run.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     run.add_argument("--stats", action="store_true", help="print per-camera counters as JSON on exit")
+    run.add_argument("--report-every", type=float, default=60.0, metavar="S",
+                     help="log each camera's frame rate, seen ratio and failures every S seconds (0 = never)")
     run.set_defaults(func=cmd_run)
 
     lc = sub.add_parser("list-cameras", help="list USB video devices (and GenICam cameras with --aravis)")
@@ -151,14 +153,16 @@ def cmd_run(args) -> int:
         except P.ProtocolError as exc:
             raise UserError(str(exc), field="--connect/--listen") from None
         except Exception as exc:  # zenoh cannot bind/listen: port in use, bad address
-            raise UserError(f"cannot open the zenoh session: {exc}", field="--connect/--listen") from None
+            raise UserError(f"cannot open the zenoh session: {_zenoh_reason(exc)}", field="--connect/--listen") from None
         deadline = None if args.duration is None else time.monotonic() + args.duration
+        report = _Reporter(node, args.report_every)
         while not stop.is_set():
             if node.wait(timeout=0.2):
                 log.info("every source has ended; exiting")
                 break
             if deadline is not None and time.monotonic() >= deadline:
                 break
+            report.maybe()
     finally:
         node.stop()
         for s, h in old.items():
@@ -166,6 +170,36 @@ def cmd_run(args) -> int:
     if args.stats:
         print(json.dumps(node.stats(), indent=1))
     return 0
+
+
+class _Reporter:
+    """Periodic one-line health log per camera (what a lab reads in journalctl)."""
+
+    def __init__(self, node, every_s: float):
+        self.node, self.every = node, every_s
+        self.last_t = time.monotonic()
+        self.last = node.stats()
+
+    def maybe(self) -> None:
+        if self.every <= 0 or time.monotonic() - self.last_t < self.every:
+            return
+        now, stats = time.monotonic(), self.node.stats()
+        dt = now - self.last_t
+        for cam, st in stats.items():
+            prev = self.last.get(cam, {})
+            frames = st["frames"] - prev.get("frames", 0)
+            seen = st["seen"] - prev.get("seen", 0)
+            log.info("camera %s: %.1f fps, target seen in %d%% of frames, %s, %d source failure(s), "
+                     "%d malformed queries in total", cam, frames / dt, 100 * seen // max(1, frames),
+                     st["source_state"], st["source_failures"], st["malformed_queries"])
+        self.last_t, self.last = now, stats
+
+
+def _zenoh_reason(exc: BaseException) -> str:
+    """zenoh's message without the Rust source locations it appends."""
+    import re
+
+    return re.sub(r"\s+at /\S+?\.rs:\d+\.?", "", str(exc)).strip(" .[]") or type(exc).__name__
 
 
 # --------------------------------------------------------------------------- list-cameras

@@ -301,3 +301,46 @@ def test_cli_config_errors_name_the_field(tmp_path):
                          text=True, cwd=REPO, timeout=60)
     assert run.returncode == 2
     assert run.stderr.strip() == f"error: {bad}: camera[0].scanline: row_step must be >= 1"
+
+
+def test_port_in_use_is_a_one_line_error(video, start_node, client_session):
+    path, _ = video
+    port = free_port()
+    first = start_node("run", "--camera", "c1", "--source", f"file:{path}", "--loop", "--room", "busy",
+                       "--listen", endpoint(port))
+    s = client_session([endpoint(port)])
+    wait_for(lambda: "c1" in alive_cameras(s, "busy"), what="first node up")
+    run = subprocess.run([sys.executable, "-m", "labnode", "run", "--camera", "c2", "--source", f"file:{path}",
+                          "--listen", endpoint(port)], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert run.returncode == 2
+    lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Address already in use" in lines[0] and ".rs:" not in lines[0]
+    assert first.alive()
+
+
+def test_every_subcommand_dispatches_through_func_and_record_is_registered(monkeypatch):
+    """`labnode record` comes from labnode/record.py's register(subparsers) when that module exists."""
+    import importlib.machinery
+    import importlib.util
+    import types
+
+    from labnode import cli
+
+    called = {}
+    if importlib.util.find_spec("labnode.record") is None:
+        fake = types.ModuleType("labnode.record")
+        fake.__spec__ = importlib.machinery.ModuleSpec("labnode.record", None)
+
+        def register(subparsers):
+            p = subparsers.add_parser("record", help="record a session")
+            p.add_argument("--out")
+            p.set_defaults(func=lambda args: called.setdefault("out", args.out) and 0)
+
+        fake.register = register
+        monkeypatch.setitem(sys.modules, "labnode.record", fake)
+        assert cli.main(["record", "--out", "x"]) == 0 and called == {"out": "x"}
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    assert {"run", "list-cameras", "query", "record"} <= set(sub.choices)
+    for name, p in sub.choices.items():
+        assert callable(p.get_default("func")), name
