@@ -24,8 +24,7 @@ from clusterhead.occlusion import (
     MODELS,
     OccluderPriors,
     cover_probability,
-    density,
-    lens_area,
+    lens_probability,
     stadium_probability,
 )
 from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_POINTS, place_rule, unit_rule
@@ -83,10 +82,9 @@ class Metric:
             self._relevant = (q > 1e-12).any(axis=1)  # (n_active, M): s can block camera i
             if config.occlusion_model == "exact":
                 self._cover = cover_probability(coarse, occluders)  # (Lc, M)
-                self._density = density(coarse, occluders)
                 rel = coarse[None, :, :] - pos[:, None, :]
                 self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lc)
-                self._unit = rel / np.maximum(self._length, 1e-300)[..., None]
+                self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
                 self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
         else:
             vis_factor = np.ones(visible.shape)
@@ -180,14 +178,20 @@ class Metric:
         if self.config.occlusion_model == "paper":
             union = q + qj  # approximation (c)
         else:
-            cos_angle = (self._unit * self._unit[j][None]).sum(-1)
+            occ = self._relevant_occluders(relevant)
             shorter = np.minimum(self._length, self._length[j][None])
-            lens = lens_area(cos_angle, shorter, self.occluders.diameter / 2)
-            both = self._cover[None, :, relevant] + self._density[None, :, relevant] * lens[..., None]
-            both = np.minimum(both, np.minimum(q, qj))
+            toward_j = np.broadcast_to(self._toward[j][None], self._toward.shape)
+            lens = lens_probability(self.coarse[None], self._toward, toward_j, shorter, occ)
+            both = np.minimum(self._cover[None, :, relevant] + lens, np.minimum(q, qj))
             union = q + qj - both
         joint = np.maximum(np.log(np.maximum(1.0 - union, 1e-12)), _LOG_FLOOR).sum(-1)
-        return joint - self._log_keep[:, :, relevant].sum(-1) - self._log_keep[j][None, :, relevant].sum(-1)
+        out = joint - self._log_keep[:, :, relevant].sum(-1) - self._log_keep[j][None, :, relevant].sum(-1)
+        out[np.abs(out) < 1e-12] = 0.0  # no denormals into the interpolation product
+        return out
+
+    def _relevant_occluders(self, mask: np.ndarray) -> OccluderPriors:
+        o = self.occluders
+        return OccluderPriors(o.means[mask], o.covs[mask], o.diameter)
 
     def z_covariance(self, idx) -> np.ndarray:
         """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""

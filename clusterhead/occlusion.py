@@ -46,13 +46,14 @@ class OccluderPriors:
         return OccluderPriors(np.array([p.mean for p in priors], float), np.array([p.cov for p in priors], float),
                               float(diameter))
 
-    @property
-    def inv_covs(self) -> np.ndarray:
-        return np.linalg.inv(self.covs)
-
-    @property
-    def det_covs(self) -> np.ndarray:
-        return np.linalg.det(self.covs)
+    def __post_init__(self):
+        # Precomputed once per tick: precision entries, density normaliser, smallest std.
+        c = self.covs
+        det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] ** 2 if len(c) else np.zeros(0)
+        object.__setattr__(self, "_precision", (c[:, 1, 1] / det, -c[:, 0, 1] / det, c[:, 0, 0] / det) if len(c)
+                           else (np.zeros(0),) * 3)
+        object.__setattr__(self, "_norm", 1.0 / (2 * math.pi * np.sqrt(det)) if len(c) else np.zeros(0))
+        object.__setattr__(self, "min_std", np.sqrt(np.linalg.eigvalsh(c)[:, 0]) if len(c) else np.zeros(0))
 
 
 def _frame_moments(start: np.ndarray, direction: np.ndarray, occ: OccluderPriors):
@@ -70,10 +71,12 @@ def _frame_moments(start: np.ndarray, direction: np.ndarray, occ: OccluderPriors
     return m_u, m_w, s_uu, s_uw, s_ww
 
 
-def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors, model: str = "exact") -> np.ndarray:
+def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors, model: str = "exact",
+                        radius: float | np.ndarray | None = None) -> np.ndarray:
     """P(occluder centre within D/2 of segment start→end) for each segment and occluder.
 
     start, end broadcast to (..., 2); returns (..., M). `paper` uses the rectangle of eq. (b).
+    `radius` (default D/2) may be an array broadcasting to the segments' shape (...).
     """
     seg = end - start
     length = np.sqrt((seg**2).sum(-1))
@@ -81,26 +84,26 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors,
     direction = np.where(length[..., None] > 0, seg / safe, np.array([1.0, 0.0]))
     m_u, m_w, s_uu, s_uw, s_ww = _frame_moments(start, direction, occ)
     ell = np.broadcast_to(length[..., None], m_u.shape)
-    r = occ.diameter / 2.0
+    r = np.broadcast_to(np.asarray(occ.diameter / 2.0 if radius is None else radius, float)[..., None], m_u.shape)
     # Screen: the stadium lies within r / sigma_min of the segment in whitened coordinates, so an
     # occluder whose Mahalanobis distance to the segment exceeds that by 5 blocks with P < 4e-6.
     det = s_uu * s_ww - s_uw * s_uw
     t_star = np.clip(m_u - s_uw * m_w / s_ww, 0.0, ell)
     du = t_star - m_u
     maha2 = (s_ww * du * du + 2 * s_uw * du * m_w + s_uu * m_w * m_w) / det
-    reach = r / np.sqrt(np.linalg.eigvalsh(occ.covs)[:, 0]) + 5.0
-    near = maha2 < reach * reach
+    reach = r / occ.min_std + 5.0
+    near = (maha2 < reach * reach) & (r > 0)
     sd_w = np.sqrt(s_ww)
     q = np.zeros(m_u.shape)
     if not near.any():
         return q
-    m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w = (a[near] for a in (m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w))
+    m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w, r = (a[near] for a in (m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w, r))
     slope = s_uw / s_ww
     sd_c = np.sqrt(np.maximum(s_uu - s_uw * slope, 1e-300))
     if model == "paper":
         pdf_w0 = _INV_SQRT_2PI / sd_w * np.exp(-0.5 * (m_w / sd_w) ** 2)
         mc = m_u - slope * m_w
-        q[near] = occ.diameter * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
+        q[near] = 2 * r * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
         return np.clip(q, 0.0, 1.0)
     if model != "exact":
         raise ValueError(f"unknown occlusion model {model!r}")
@@ -120,8 +123,8 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors,
             continue
         nodes, weights = _LEGENDRE[n_nodes]
         t = mid[sel, None] + half[sel, None] * nodes[None, :]
-        w = r * np.sin(t)
-        h = r * np.cos(t)
+        w = r[sel, None] * np.sin(t)
+        h = r[sel, None] * np.cos(t)
         dw = w - m_w[sel, None]
         zw = dw / sd_w[sel, None]
         mc = m_u[sel, None] + slope[sel, None] * dw
@@ -150,10 +153,12 @@ def cover_probability(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
 
 
 def density(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
-    """Occluder centre densities at points: (P, M)."""
-    rel = points[:, None, :] - occ.means[None, :, :]
-    maha = np.einsum("pma,mab,pmb->pm", rel, occ.inv_covs, rel)
-    return np.exp(-0.5 * maha) / (2 * math.pi * np.sqrt(occ.det_covs))
+    """Occluder centre densities at points (..., 2): (..., M)."""
+    dx = points[..., 0, None] - occ.means[:, 0]
+    dy = points[..., 1, None] - occ.means[:, 1]
+    pxx, pxy, pyy = occ._precision
+    maha = pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy
+    return np.exp(-0.5 * maha) * occ._norm
 
 
 def lens_area(cos_angle: np.ndarray, min_length: np.ndarray, radius: float) -> np.ndarray:
@@ -171,3 +176,56 @@ def lens_area(cos_angle: np.ndarray, min_length: np.ndarray, radius: float) -> n
     tail = r * r * (np.cos(beta0) / np.maximum(np.sin(beta0), 1e-12) + beta0 - math.pi / 2)
     strip = (ell * ell - r * r) * np.maximum(0.0, beta_star - half)
     return np.maximum(strip + tail, 0.0)
+
+
+SMALL_ANGLE_COS = math.cos(math.radians(45.0))
+
+
+def lens_probability(points: np.ndarray, toward_i: np.ndarray, toward_j: np.ndarray, shorter: np.ndarray,
+                     occ: OccluderPriors) -> np.ndarray:
+    """P(occluder centre in the lens between two sight lines that meet at x, outside x's disc).
+
+    toward_i, toward_j: unit vectors from x to each camera (..., 2); shorter: the shorter sight
+    line (...). Returns (..., M). The lens lies along the bisector, from the disc's edge out to
+    where the two strips part (or to the nearer camera when the cameras are close together).
+    Wide lenses (> 45°) are small: their area times the density at their centroid. Narrow ones
+    are long slivers: their width times the density, integrated along the bisector.
+    """
+    r = occ.diameter / 2.0
+    shape = np.broadcast_shapes(toward_i.shape, toward_j.shape)[:-1]
+    cos_angle = (toward_i * toward_j).sum(-1)
+    area = lens_area(cos_angle, shorter, r)
+    bis = toward_i + toward_j
+    bis = bis / np.maximum(np.linalg.norm(bis, axis=-1, keepdims=True), 1e-300)
+    half = 0.5 * np.arccos(np.clip(cos_angle, -1.0, 1.0))
+    reach = np.minimum(shorter, r / np.maximum(np.sin(half), 1e-12))
+    x = np.broadcast_to(points, shape + (2,))
+    out = np.zeros(shape + (occ.m,))
+    if occ.m == 0:
+        return out
+    small = cos_angle > SMALL_ANGLE_COS
+    wide = ~small & (area > 0)
+    if wide.any():
+        centroid = x[wide] + (0.5 * (r + reach[wide]))[:, None] * bis[wide]
+        out[wide] = density(centroid, occ) * area[wide][:, None]
+    if small.any():
+        # At distance t along the bisector the lens spans |y| < (r - t sin(φ/2)) / cos(φ/2),
+        # less the disc around x (|y| < sqrt(r² - t²) for t < r); integrate on [0, r] and [r, reach].
+        sin_h, cos_h = np.sin(half[small]), np.cos(half[small])
+        xs, bs = x[small], bis[small]
+        far = np.maximum(reach[small], r)
+        acc = np.zeros((len(xs), occ.m))
+        nodes, weights = _LEGENDRE[LENS_NODES]
+        for t0, t1 in ((np.zeros(len(xs)), np.full(len(xs), r)), (np.full(len(xs), r), far)):
+            mid, span = 0.5 * (t0 + t1), 0.5 * (t1 - t0)
+            for node, weight in zip(nodes, weights):
+                t = mid + span * node
+                strip = np.maximum(r - t * sin_h, 0.0) / cos_h
+                disc = np.sqrt(np.maximum(r * r - t * t, 0.0))
+                width = 2.0 * np.maximum(strip - disc, 0.0)
+                acc += (weight * width * span)[:, None] * density(xs + t[:, None] * bs, occ)
+        out[small] = acc
+    return out
+
+
+LENS_NODES = 4

@@ -182,10 +182,13 @@ class Selections:
         if out is None:
             t0 = time.perf_counter()
             base = next((v for (t, a), v in self._cache.items() if t == trial and alive < a), None)
-            out = self._derive(trial, alive, base) if base is not None else self._compute(trial, alive)
+            if base is not None:
+                out = self._derive(trial, alive, base)
+            else:
+                out = self._compute(trial, alive)
+                self.count += len(out)
             self._cache[key] = out
             self.elapsed_s += time.perf_counter() - t0
-            self.count += len(out)
         return out
 
     def _derive(self, trial: int, alive: frozenset, base: dict) -> dict[tuple[str, int], Plan]:
@@ -203,6 +206,7 @@ class Selections:
                 fresh = self._compute(trial, alive)
             if (method, k) in fresh:
                 out[(method, k)] = fresh[(method, k)]
+                self.count += 1
         return out
 
     def _compute(self, trial: int, alive: frozenset) -> dict[tuple[str, int], Plan]:
@@ -524,6 +528,8 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     events_log: list[dict] = []
     clock = FrameClock(fps, session.n_frames)
     frame_mismatch = 0
+    reselections: list[dict] = []
+    asked_log: list[list[str]] = []
     t_start_wall = time.time()
 
     with tempfile.TemporaryDirectory(prefix="camnet-replay-") as tmp, \
@@ -568,8 +574,14 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
                     back = sorted(alive_now - last_alive)
                     log.warning("placement %d: candidates changed (lost %s, back %s): reselecting", j,
                                 ", ".join(lost) or "-", ", ".join(back) or "-")
+                    before = selections.count
+                    selections.union(alive_now)
+                    reselections.append({"placement": j, "lost": lost, "back": back,
+                                         "plans_reselected": selections.count - before,
+                                         "time_s": round(time.time() - t_start_wall, 3)})
                     last_alive = alive_now
                 asked = selections.union(alive_now) if alive_now else set()
+                asked_log.append(sorted(asked))
                 # Wait until every asked node has captured this frame at least once.
                 now = time.time()
                 due = [clock.due(c, frame, now, margin) for c in asked if clock.known(c)]
@@ -639,6 +651,8 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
         "seen_fraction": float((~np.isnan(z)).sum() / max(answered.sum(), 1)),
         "nodes": {"started": sorted(nodes), "external": list(options.external), "events": node_events,
                   "lost": lost},
+        "reselections": reselections,
+        "asked": asked_log,
         "dropped": stats,
         "frame_requeries": frame_mismatch,
         "timing_s": {"total": round(time.monotonic() - t_wall, 2), "selection": round(selections.elapsed_s, 2),

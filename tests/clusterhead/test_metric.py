@@ -1,0 +1,93 @@
+"""The metric: closed form without occlusion, and agreement with Monte Carlo of the same linear
+estimator under true geometric occlusion (discs, polygons, FOV)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from clusterhead.geometry import RoomModel
+from clusterhead.metric import MetricConfig, information_form_mse, prepare_metric
+from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
+
+from .helpers import empirical_mse, ring_scene
+
+
+def test_no_occluders_unlimited_fov_equals_information_form():
+    scene = ring_scene(n=7, fov_deg=179.9, target_cov=((80.0, 25.0), (25.0, 30.0)))
+    room = RoomModel(scene)
+    metric = prepare_metric(room, scene.target, (), 0.0)
+    for subset in ([0], [1, 4], [0, 2, 3, 6], list(range(7))):
+        expected = information_form_mse(scene.target.cov, room.cameras.a[subset],
+                                        room.cameras.noise_variance(scene.target.mean)[subset])
+        assert metric.mse(subset) == pytest.approx(expected, rel=1e-9)
+
+
+def test_empty_subset_and_blind_cameras_fall_back_to_the_prior():
+    scene = ring_scene(n=4, fov_deg=10.0, target_mean=(0.0, 60.0), target_cov=((4.0, 0.0), (0.0, 4.0)))
+    room = RoomModel(scene)
+    metric = prepare_metric(room, scene.target, (), 0.0)
+    prior = float(np.trace(scene.target.cov))
+    assert metric.mse([]) == pytest.approx(prior)
+    blind = [i for i in range(4) if metric.visibility_probability()[i] == 0]
+    assert blind, "some camera must be unable to see this prior"
+    assert metric.mse(blind) == pytest.approx(prior)  # singular Sigma_z: no crash, the prior
+
+
+@lru_cache(maxsize=None)
+def _relative_errors(make, model, seeds, drops=30_000):
+    rng = np.random.default_rng(11)
+    errors = []
+    for seed in seeds:
+        scene = make(np.random.default_rng(seed))
+        room = RoomModel(scene)
+        metric = prepare_metric(room, scene.target, scene.moving_occluders.priors, scene.moving_occluders.diameter,
+                                MetricConfig(model))
+        for k in (2, 4, 6):
+            subset = rng.choice(room.n, k, replace=False)
+            emp = empirical_mse(room, scene, metric, subset, drops, rng)
+            errors.append(metric.mse(subset) / emp - 1.0)
+    return tuple(errors)
+
+
+@pytest.mark.parametrize("make", [paper_fig6_scene, paper_fig9_scene], ids=["fig6-D2", "fig9-D12"])
+def test_exact_model_predicts_the_real_mse_within_3_percent(make):
+    errors = np.array(_relative_errors(make, "exact", seeds=tuple(range(300, 306))))
+    assert np.abs(errors).mean() < 0.03, errors
+
+
+def test_paper_model_is_accurate_for_small_discs_only():
+    small = np.array(_relative_errors(paper_fig6_scene, "paper", seeds=tuple(range(310, 314))))
+    assert np.abs(small).mean() < 0.03, small
+    large = np.array(_relative_errors(paper_fig9_scene, "paper", seeds=tuple(range(300, 306))))
+    exact = np.array(_relative_errors(paper_fig9_scene, "exact", seeds=tuple(range(300, 306))))
+    # approximation (c) ignores that one occluder can block two cameras: it underestimates
+    assert large.mean() < exact.mean() - 0.01
+
+
+def test_quadrature_default_is_converged():
+    scene = paper_fig9_scene(np.random.default_rng(21))
+    room = RoomModel(scene)
+    args = (room, scene.target, scene.moving_occluders.priors, scene.moving_occluders.diameter)
+    ref = prepare_metric(*args, MetricConfig(quadrature_points=8192, coarse_nodes=25))
+    default = prepare_metric(*args)
+    for subset in ([0, 5], [2, 7, 11], [1, 4, 9, 13, 15]):
+        assert default.mse(subset) == pytest.approx(ref.mse(subset), rel=0.01)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(1, 8))
+def test_adding_a_camera_never_raises_the_mse(seed, k):
+    rng = np.random.default_rng(seed)
+    scene = paper_fig9_scene(rng)
+    room = RoomModel(scene)
+    metric = prepare_metric(room, scene.target, scene.moving_occluders.priors, scene.moving_occluders.diameter)
+    order = rng.permutation(room.n)
+    subset = list(order[:k])
+    extra = int(order[k])
+    assert metric.mse(subset + [extra]) <= metric.mse(subset) + 1e-9 * metric.prior_trace
+    assert 0.0 <= metric.mse(subset) <= metric.prior_trace + 1e-9

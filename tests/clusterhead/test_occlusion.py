@@ -1,0 +1,77 @@
+"""Moving-occluder probabilities against Monte Carlo and closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from clusterhead.occlusion import OccluderPriors, lens_area, stadium_probability
+from clusterhead.presets import rotated_cov
+
+
+def _mc_stadium(start, end, mean, cov, r, n, rng):
+    c = rng.multivariate_normal(mean, cov, n)
+    d = end - start
+    t = np.clip(((c - start) @ d) / (d @ d), 0, 1)
+    return float((np.linalg.norm(c - (start + t[:, None] * d), axis=1) < r).mean())
+
+
+@pytest.mark.parametrize("diameter,eigs", [(12.0, (100.0, 5.0)), (12.0, (100.0, 80.0)), (2.0, (100.0, 3.0))])
+def test_exact_stadium_probability_matches_monte_carlo(diameter, eigs):
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        mean = rng.uniform(-10, 10, 2)
+        cov = rotated_cov(eigs, rng.uniform(0, math.pi))
+        occ = OccluderPriors(mean[None], cov[None], diameter)
+        start = rng.uniform(-40, 40, 2)
+        end = mean + rng.uniform(-8, 8, 2)
+        q = stadium_probability(start, end, occ)[0]
+        mc = _mc_stadium(start, end, mean, cov, diameter / 2, 200_000, rng)
+        assert q == pytest.approx(mc, abs=4 * math.sqrt(mc * (1 - mc) / 200_000) + 1e-4)
+
+
+def test_paper_model_is_eq_b_and_matches_for_small_discs():
+    """Eq. (b): D x the Gaussian integrated along the segment; close to exact when D << sigma."""
+    rng = np.random.default_rng(3)
+    mean = np.array([3.0, 1.0])
+    cov = rotated_cov((100.0, 40.0), 0.7)
+    start, end = np.array([-60.0, -20.0]), np.array([30.0, 15.0])
+    occ = OccluderPriors(mean[None], cov[None], 0.5)
+    paper = stadium_probability(start, end, occ, "paper")[0]
+    # direct numeric version of eq. (b): D * integral of the pdf along the segment
+    t = np.linspace(0, 1, 20001)
+    pts = start + t[:, None] * (end - start)
+    inv = np.linalg.inv(cov)
+    rel = pts - mean
+    pdf = np.exp(-0.5 * np.einsum("ia,ab,ib->i", rel, inv, rel)) / (2 * math.pi * math.sqrt(np.linalg.det(cov)))
+    line = np.trapezoid(pdf, t) * np.linalg.norm(end - start)
+    assert paper == pytest.approx(0.5 * line, rel=1e-6)
+    exact = stadium_probability(start, end, occ, "exact")[0]
+    assert exact == pytest.approx(paper, rel=0.02)
+
+
+def test_far_occluders_contribute_nothing():
+    occ = OccluderPriors(np.array([[500.0, 500.0]]), np.eye(2)[None] * 100.0, 12.0)
+    assert stadium_probability(np.zeros(2), np.array([10.0, 0.0]), occ)[0] == 0.0
+
+
+@pytest.mark.parametrize("phi_deg,length", [(20.0, 50.0), (30.0, 40.0), (60.0, 50.0), (120.0, 50.0), (179.0, 40.0)])
+def test_lens_area_closed_form(phi_deg, length):
+    r = 6.0
+    phi = math.radians(phi_deg)
+    u1 = np.array([1.0, 0.0])
+    u2 = np.array([math.cos(phi), math.sin(phi)])
+    h = 0.05
+    g = np.arange(-length - r, length + r, h)
+    xx, yy = np.meshgrid(g, g)
+    p = np.column_stack([xx.ravel(), yy.ravel()])
+
+    def dist(u):
+        t = np.clip(p @ u, 0, length)
+        return np.linalg.norm(p - t[:, None] * u, axis=1)
+
+    inside = (dist(u1) < r) & (dist(u2) < r) & (np.linalg.norm(p, axis=1) >= r)
+    numeric = inside.sum() * h * h
+    assert lens_area(np.cos(phi), np.array(length), r) == pytest.approx(numeric, rel=0.02, abs=0.5)

@@ -1,0 +1,149 @@
+"""The scene file: loading, validation errors (file, key, reason), round trip, in-place update."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
+from clusterhead.scene import SceneError, load_scene, parse_scene, save_scene, scene_to_toml, update_cameras
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
+
+GOOD = """
+units = "inch"
+[room]
+boundary = [[0,0],[264,0],[264,228],[0,228]]
+[[cameras]]
+id = "cam01"
+position = [0.0, 114.0]
+theta_deg = 0.0
+fov_deg = 47.0
+sigma_o = 1.0
+zeta = 0.0012
+[[cameras]]
+id = "cam02"
+position = [132.0, 0.0]
+theta_deg = 90.0
+fov_deg = 47.0
+sigma_o = 1.0
+zeta = 0.0012
+[[static_occluders]]
+polygon = [[100,100],[120,100],[120,110],[100,110]]
+[target]
+mean = [163.8, 111.4]
+cov = [[35.5,-43.5],[-43.5,126.5]]
+[moving_occluders]
+diameter = 12.0
+[[moving_occluders.priors]]
+mean = [80.0, 60.0]
+cov = [[100.0, 0.0],[0.0, 40.0]]
+"""
+
+
+def test_issue_example_loads_with_units_and_radians():
+    s = parse_scene(GOOD, "room.toml")
+    assert s.units == "inch"
+    assert s.camera_ids == ("cam01", "cam02")
+    assert s.cameras[1].theta == pytest.approx(np.pi / 2)
+    assert s.cameras[0].fov == pytest.approx(np.radians(47.0))
+    assert s.moving_occluders.diameter == 12.0
+    np.testing.assert_allclose(s.target.mean, [163.8, 111.4])
+
+
+def test_circle_room():
+    text = GOOD.replace("boundary = [[0,0],[264,0],[264,228],[0,228]]", "boundary = {center=[132,114], radius=140}")
+    s = parse_scene(text, "c.toml")
+    assert s.room.circle is not None and s.room.circle[1] == 140
+
+
+@pytest.mark.parametrize(
+    "old,new,key,reason",
+    [
+        ("cov = [[35.5,-43.5],[-43.5,126.5]]", "cov = [[35.5,-80],[-80,126.5]]", "target.cov", "not positive definite"),
+        ("fov_deg = 47.0\nsigma_o = 1.0\nzeta = 0.0012\n[[cameras]]", "fov_deg = 180.0\nsigma_o = 1.0\nzeta = 0.0012\n[[cameras]]",
+         "cameras[0].fov_deg", "(0, 180)"),
+        ('id = "cam02"', 'id = "cam01"', "cameras[1].id", "duplicate camera id"),
+        ("position = [0.0, 114.0]", "position = [-5.0, 114.0]", "cameras[0].position", "outside the room"),
+        ('units = "inch"', 'units = "furlong"', "units", "unknown unit"),
+        ("theta_deg = 0.0", "theta_deg = 0.0\ncolour = 'red'", "cameras[0].colour", "unknown key"),
+        ("[moving_occluders]", "[selection]\nk = 3\n[moving_occluders]", "selection.k", "larger than the number of cameras"),
+        ("diameter = 12.0", "diameter = -1.0", "moving_occluders.diameter", ">= 0"),
+        ("polygon = [[100,100],[120,100],[120,110],[100,110]]", "polygon = [[100,100],[120,100]]",
+         "static_occluders[0].polygon", "at least 3 vertices"),
+        ("mean = [163.8, 111.4]", "mean = [163.8]", "target.mean", "shape [2]"),
+        ('units = "inch"', 'units = "inch"\nunits2 = 3', "units2", "unknown key"),
+    ],
+)
+def test_bad_scene_names_file_key_and_reason(old, new, key, reason):
+    assert old in GOOD
+    with pytest.raises(SceneError) as info:
+        parse_scene(GOOD.replace(old, new, 1), "room.toml")
+    msg = str(info.value)
+    assert msg.startswith(f"room.toml: {key}: "), msg
+    assert reason in msg
+    assert "\n" not in msg
+
+
+def test_camera_standing_on_the_boundary_is_fine():
+    s = parse_scene(GOOD.replace("position = [0.0, 114.0]", "position = [0.0, 0.0]"), "r.toml")
+    assert s.cameras[0].position.tolist() == [0.0, 0.0]
+
+
+def test_invalid_toml_is_one_line():
+    with pytest.raises(SceneError) as info:
+        parse_scene("units = \n", "bad.toml")
+    assert str(info.value).startswith("bad.toml: invalid TOML")
+
+
+@pytest.mark.parametrize("make", [paper_fig6_scene, paper_fig9_scene])
+def test_round_trip(make, tmp_path):
+    scene = make(np.random.default_rng(4))
+    path = tmp_path / "s.toml"
+    save_scene(scene, path)
+    back = load_scene(path)
+    assert back.camera_ids == scene.camera_ids
+    for a, b in zip(back.cameras, scene.cameras):
+        np.testing.assert_allclose(a.position, b.position, atol=1e-9)
+        assert a.theta == pytest.approx(b.theta, abs=1e-9)
+    np.testing.assert_allclose(back.target.cov, scene.target.cov, atol=1e-9)
+    assert len(back.moving_occluders.priors) == len(scene.moving_occluders.priors)
+    assert scene_to_toml(back) == scene_to_toml(load_scene(path))
+
+
+def test_update_cameras_keeps_comments_and_is_atomic(tmp_path):
+    path = tmp_path / "room.toml"
+    path.write_text("# my lab, do not lose this comment\n" + GOOD)
+    update_cameras(path, {"cam01": {"theta_deg": 3.5, "intrinsics": {"width": 640, "height": 480, "fx": 500.0,
+                                                                        "fy": 500.0, "cx": 320.0, "cy": 240.0}}})
+    text = path.read_text()
+    assert "do not lose this comment" in text
+    s = load_scene(path)
+    assert s.cameras[0].theta == pytest.approx(np.radians(3.5))
+    assert s.cameras[0].intrinsics.fx == 500.0
+    before = path.read_bytes()
+    with pytest.raises(SceneError):
+        update_cameras(path, {"cam01": {"fov_deg": 200.0}})
+    with pytest.raises(SceneError):
+        update_cameras(path, {"nope": {"fov_deg": 20.0}})
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["room.toml"]  # no temporary left behind
+
+
+def test_cli_bad_scene_exits_2_with_one_line(tmp_path):
+    path = tmp_path / "room.toml"
+    path.write_text(GOOD.replace("fov_deg = 47.0", "fov_deg = 0.0", 1))
+    r = subprocess.run([sys.executable, "-m", "clusterhead.cli", "select", str(path), "-k", "1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0
+    assert "cameras[0].fov_deg" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_example_scene_is_valid():
+    s = load_scene(EXAMPLE)
+    assert len(s.cameras) == 16 and s.units == "inch"
