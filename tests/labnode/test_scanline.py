@@ -190,9 +190,11 @@ def test_stages_on_a_known_frame():
 
 def test_real_video_person_on_treadmill(data_dir):
     """Pose2Sim cam03 (1088x1920): the man starts upright on the treadmill and bends to his left
-    (image left) by frame 50. Checked by eye: at frame 50 his body spans columns ~340-710 and the
-    rest of the view (windows, box, mats, treadmill) is static. The foreground run must cover his
-    body and nothing else may be called an occluder."""
+    (image left) by frame 50. Checked by eye on frame 50 with a column grid: cap ~230-330, torso
+    ~330-600, right foot out to ~710; the rest of the view (windows, box, mats, treadmill) is
+    static. The foreground run must cover his torso and legs (the thin cap/arm rows stay below the
+    10 % column threshold), and nothing in the static room may be called an occluder. The run may
+    reach a little past his foot: where he stood during the first (learning) frames fades slowly."""
     from labnode.sources import open_source
 
     video = data_dir / "pose2sim-4cam-person" / "videos" / "cam03.mp4"
