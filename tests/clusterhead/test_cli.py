@@ -1,0 +1,46 @@
+"""`clusterhead select` and `clusterhead evaluate` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "clusterhead.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("method", ["greedy", "optimal", "closest", "uniform"])
+def test_select_json_is_one_object(method):
+    r = _run("select", str(EXAMPLE), "-k", "3", "--method", method, "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)  # exactly one JSON document on stdout
+    assert set(out) == {"method", "k", "cameras", "mse", "elapsed_ms"}
+    assert out["method"] == method and out["k"] == 3 and len(set(out["cameras"])) == 3
+    assert 0 < out["mse"] < 162.0 and out["elapsed_ms"] >= 0
+
+
+def test_evaluate_agrees_with_select():
+    sel = json.loads(_run("select", str(EXAMPLE), "-k", "4", "--json").stdout)
+    ev = _run("evaluate", str(EXAMPLE), "--cameras", ",".join(sel["cameras"]), "--json")
+    assert ev.returncode == 0, ev.stderr
+    assert json.loads(ev.stdout)["mse"] == pytest.approx(sel["mse"], rel=1e-9)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("select", str(EXAMPLE), "-k", "17"), "larger than the number of cameras"),
+    (("select", str(EXAMPLE), "-k", "0"), "must be >= 1"),
+    (("evaluate", str(EXAMPLE), "--cameras", "cam01,cam99"), "unknown camera id 'cam99'"),
+    (("select", "missing.toml", "-k", "2"), "missing.toml: no such file"),
+])
+def test_user_errors_are_one_line_exit_2(args, needle):
+    r = _run(*args)
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
