@@ -131,8 +131,9 @@ def target_mask(rows_bgr: np.ndarray, config: ScanlineConfig) -> np.ndarray:
     hsv = cv2.cvtColor(rows_bgr, cv2.COLOR_BGR2HSV)
     lo, hi = config.target_hsv_low, config.target_hsv_high
     if lo[0] <= hi[0]:
-        return cv2.inRange(hsv, lo, hi)
-    return cv2.bitwise_or(cv2.inRange(hsv, lo, (180, hi[1], hi[2])), cv2.inRange(hsv, (0, lo[1], lo[2]), hi))
+        return cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8))  # arrays: faster than tuples
+    upper = cv2.inRange(hsv, np.array(lo, np.uint8), np.array((180, hi[1], hi[2]), np.uint8))
+    return cv2.bitwise_or(upper, cv2.inRange(hsv, np.array((0, lo[1], lo[2]), np.uint8), np.array(hi, np.uint8)))
 
 
 def column_sums(mask: np.ndarray) -> np.ndarray:
