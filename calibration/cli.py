@@ -294,28 +294,27 @@ def cmd_pose(args) -> int:
 
 
 def cmd_noise(args) -> int:
-    from calibration.noise import fit_noise, lateral_residuals
-    from calibration.pose import expected_rows
+    from calibration.noise import camera_residuals, fit_noise
 
     if args.bootstrap < 0:
         raise UserError(f"must be >= 0, got {args.bootstrap}", source="--bootstrap")
     scene_path, scene, session, ids, intr, meas = _session_inputs(args, "noise")
     marker_h = session.ground_truth.marker_height
-    fits, data, groups_all, r_all, d_all = [], {}, [], [], []
+    fits, data, groups_all, r_all, d_all, edge = [], {}, [], [], [], {}
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
         vis = m.visible()
         if vis.n_seen == 0:
             raise UserError(f"camera {cid!r} never saw the target in {len(m.frames)} frames with a known position; "
                             f"the noise fit needs at least 8 distinct floor points", source=str(session.path))
-        rows = expected_rows(vis.points, cam.position, cam.theta, k, cam.tilt, cam.height, marker_h)
-        r, d = lateral_residuals(vis.points, vis.columns, cam, k, rows)
-        fits.append(fit_noise(cid, r, d, vis.groups, bootstrap=args.bootstrap, seed=args.seed,
+        cr = camera_residuals(cid, vis.points, vis.columns, vis.groups, cam, k, marker_h)
+        fits.append(fit_noise(cid, cr.residuals, cr.distances, cr.groups, bootstrap=args.bootstrap, seed=args.seed,
                               source=str(session.path), clip=args.clip))
-        data[cid] = (r, d)
-        r_all.append(r)
-        d_all.append(d)
-        groups_all.append(np.array([f"{cid}/{g}" for g in vis.groups]))
+        edge[cid] = cr.n_edge
+        data[cid] = (cr.residuals, cr.distances)
+        r_all.append(cr.residuals)
+        d_all.append(cr.distances)
+        groups_all.append(np.array([f"{cid}/{g}" for g in cr.groups]))
     pooled = fit_noise("pooled", np.concatenate(r_all), np.concatenate(d_all), np.concatenate(groups_all),
                        bootstrap=args.bootstrap, seed=args.seed, source=str(session.path), clip=args.clip)
     if args.pooled:
@@ -334,14 +333,15 @@ def cmd_noise(args) -> int:
     if args.json:
         _emit_json({"command": "noise", "scene": str(scene_path), "session": str(session.path), "written": written,
                     "units": scene.units, "wrote_pooled": bool(args.pooled), "bootstrap": args.bootstrap,
-                    "seed": args.seed, "cameras": [f.as_dict() for f in fits], "pooled": pooled.as_dict()})
+                    "seed": args.seed, "cameras": [dict(f.as_dict(), edge=edge[f.label]) for f in fits],
+                    "pooled": pooled.as_dict()})
         return 0
     u = scene.units
-    _print_table(["camera", f"σo ({u})", "95% CI", "ζ", "95% CI", "points", "meas", "clipped",
+    _print_table(["camera", f"σo ({u})", "95% CI", "ζ", "95% CI", "points", "meas", "clipped", "edge",
                   f"d range ({u})", f"bias ({u})"],
                  [[f.label, f.sigma_o, f"{f.sigma_o_ci[0]:.3g} – {f.sigma_o_ci[1]:.3g}", f.zeta,
                    f"{f.zeta_ci[0]:.3g} – {f.zeta_ci[1]:.3g}", f.n_points, f.n_measurements, f.n_clipped,
-                   f"{f.d_range[0]:.0f} – {f.d_range[1]:.0f}", f.bias] for f in fits + [pooled]])
+                   edge.get(f.label, sum(edge.values())), f"{f.d_range[0]:.0f} – {f.d_range[1]:.0f}", f.bias] for f in fits + [pooled]])
     print(f"{'wrote' if written else 'dry run, not written:'} {scene_path}"
           + (" (pooled values for every camera)" if args.pooled and written else ""))
     return 0

@@ -161,8 +161,21 @@ def _vec3(text: str, flag: str) -> np.ndarray:
     return v
 
 
-FLOOR_HELP = ("xy (world z = 0, +z up) | xz | yz | point:X,Y,Z:normal:NX,NY,NZ | "
-              "points:X,Y,Z;X,Y,Z;X,Y,Z | fit:HEIGHT (a plane through the camera centres, HEIGHT above the floor)")
+FLOOR_HELP = ("xy (world z = 0, +z up) | xz | yz | point:X,Y,Z:normal:NX,NY,NZ | points:X,Y,Z;X,Y,Z;X,Y,Z | "
+              "level:HEIGHT (up = the cameras' mean image-up direction, floor HEIGHT below their mean centre) | "
+              "fit:HEIGHT (the plane through the camera centres is HEIGHT above the floor)")
+
+
+def image_up(cam: "WorldCamera") -> np.ndarray:
+    """World direction of the camera's image up (-y): the room's up for a camera mounted level."""
+    return -cam.rotation.T @ np.array([0.0, 1.0, 0.0])
+
+
+def mean_image_up(cams: list["WorldCamera"]) -> np.ndarray:
+    up = np.mean([image_up(c) for c in cams], axis=0)
+    if np.linalg.norm(up) < 1e-6:
+        raise UserError("the cameras' up directions cancel out; give the floor explicitly", source="--floor")
+    return up / np.linalg.norm(up)
 
 
 def floor_from_spec(spec: str, cams: list[WorldCamera], x_direction: str | None = None,
@@ -201,11 +214,26 @@ def floor_from_spec(spec: str, cams: list[WorldCamera], x_direction: str | None 
             raise UserError("the camera centres are on one line: give the floor as points: or point:...:normal:",
                             source="--floor")
         n = vt[2]
-        # point the normal up: image "up" (-y of each camera) on average
-        up = np.mean([-c.rotation.T @ np.array([0.0, 1.0, 0.0]) for c in cams], axis=0)
+        up = mean_image_up(cams)
         if n @ up < 0:
             n = -n
+        angle = math.degrees(math.acos(float(np.clip(n @ up / np.linalg.norm(up), -1, 1))))
+        if angle > 30:
+            raise UserError(f"the plane through the camera centres is {angle:.0f}° from the cameras' up direction: "
+                            "the cameras are not at one height; use level:HEIGHT or give the floor", source="--floor")
         point = c0 - height * n
+    elif spec.startswith("level:"):
+        try:
+            height = float(spec[6:])
+        except ValueError:
+            raise UserError(f"cannot read {spec!r}; expected level:HEIGHT (world units)", source="--floor") from None
+        n = mean_image_up(cams)
+        spread = max(math.degrees(math.acos(float(np.clip(u @ n / np.linalg.norm(n), -1, 1))))
+                     for u in (image_up(c) for c in cams))
+        if spread > 20:
+            raise UserError(f"the cameras' up directions differ by up to {spread:.0f}° from their mean: some camera is "
+                            "rolled or upside down; give the floor as points: or point:...:normal:", source="--floor")
+        point = centers.mean(axis=0) - height * n / np.linalg.norm(n)
     else:
         raise UserError(f"cannot read {spec!r}; expected {FLOOR_HELP}", source="--floor")
     if np.linalg.norm(n) < 1e-12:

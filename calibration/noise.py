@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.pose import bearings
+from calibration.pose import bearings, expected_rows, project_columns
 from calibration.variance import ml_variance_fit
 from clusterhead.errors import UserError
 from clusterhead.scene import Camera, Intrinsics
@@ -38,6 +38,38 @@ def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr
     phi = bearings(columns, intr, cam.tilt, rows)
     z = depth * np.tan(phi)
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
+
+
+@dataclass(frozen=True)
+class CameraResiduals:
+    camera_id: str
+    residuals: np.ndarray  # (M,) length units
+    distances: np.ndarray  # (M,)
+    groups: np.ndarray  # (M,) placement of each measurement
+    n_edge: int  # measurements left out near the image edges
+
+
+def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, groups: np.ndarray, cam: Camera,
+                     intr: Intrinsics, target_height: float | None = None,
+                     edge_sigmas: float = 3.0) -> CameraResiduals:
+    """Residuals of the frames where the camera saw the target, without those near the image edges.
+
+    Near an edge only the errors pointing inward are seen (the others take the target out of the
+    image), so those frames would make the noise look smaller: frames whose true column is within
+    `edge_sigmas` sigma_v (from a first fit) of the edge are left out.
+    """
+    points = np.asarray(points, float)
+    rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
+    r, d = lateral_residuals(points, columns, cam, intr, rows)
+    keep = np.ones(len(r), bool)
+    if edge_sigmas > 0 and len(r) >= 2:
+        s2, zeta = ml_variance_fit(r, d)
+        depth = np.maximum((points - cam.position) @ cam.axis, 1e-9)
+        margin = edge_sigmas * intr.fx * np.sqrt(s2 + zeta * d ** 2) / depth
+        cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
+        keep = np.isfinite(cols) & (cols - margin >= 0) & (cols + margin <= intr.width - 1)
+    groups = np.asarray(groups)
+    return CameraResiduals(camera_id, r[keep], d[keep], groups[keep], int((~keep).sum()))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calibration.noise import fit_noise, lateral_residuals, ml_variance_fit
+from calibration.noise import camera_residuals, fit_noise, lateral_residuals
+from calibration.variance import ml_variance_fit
 from calibration.pose import bearings, fit_pose, missed_points, project_columns
 from calibration.synthetic import TrueNoise, synthetic_measurements
 from clusterhead.errors import UserError
@@ -139,24 +140,25 @@ def test_variance_fit_is_maximum_likelihood():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_sigma_o_and_zeta_within_20_percent_from_4000_points(seed):
-    """4000 placements, 2 frames each (about 2200 placements seen per camera): sigma_o and zeta
+def test_sigma_o_and_zeta_within_20_percent_from_6000_points(seed):
+    """6000 placements, 2 frames each (about 3300 placements seen per camera): sigma_o and zeta
     of every camera within 20 %, the pooled fit within 10 %, and the 95 % intervals hold the truth."""
-    cams, meas = _measure(seed, 4000, MODERN, frames=2)
+    cams, meas = _measure(seed, 6000, MODERN, frames=2)
     rs, ds, gs = [], [], []
     covered = 0
     for cam in cams:
         m = meas[cam.id].visible()
-        r, d = lateral_residuals(m.points, m.columns, cam, cam.intrinsics)
-        fit = fit_noise(cam.id, r, d, m.groups, bootstrap=60, seed=seed)
-        assert fit.n_points > 2000
+        cr = camera_residuals(cam.id, m.points, m.columns, m.groups, cam, cam.intrinsics)
+        r, d = cr.residuals, cr.distances
+        fit = fit_noise(cam.id, r, d, cr.groups, bootstrap=60, seed=seed)
+        assert fit.n_points > 3000
         assert fit.sigma_o == pytest.approx(MODERN.sigma_o, rel=0.2), fit
         assert fit.zeta == pytest.approx(MODERN.zeta, rel=0.2), fit
         covered += fit.sigma_o_ci[0] <= MODERN.sigma_o <= fit.sigma_o_ci[1]
         covered += fit.zeta_ci[0] <= MODERN.zeta <= fit.zeta_ci[1]
         rs.append(r)
         ds.append(d)
-        gs.append(np.char.add(cam.id, m.groups.astype(str)))
+        gs.append(np.char.add(cam.id, cr.groups.astype(str)))
     assert covered >= 6  # of 8 intervals (95 % each)
     pooled = fit_noise("pooled", np.concatenate(rs), np.concatenate(ds), np.concatenate(gs), bootstrap=0)
     assert pooled.sigma_o == pytest.approx(MODERN.sigma_o, rel=0.1)
