@@ -646,8 +646,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
         "virtual_occluders": {"static": [p.tolist() for p in virtual.static], "moving": options.moving_occluders,
                               "diameter": virtual.diameter},
         "seed": options.seed,
-        "answered_fraction": float(answered[:, [index[c] for c in session.camera_ids if c in index]].mean())
-        if n_place else 0.0,
+        "answered_fraction": float(answered.sum() / max(sum(len(a) for a in asked_log), 1)),
         "seen_fraction": float((~np.isnan(z)).sum() / max(answered.sum(), 1)),
         "nodes": {"started": sorted(nodes), "external": list(options.external), "events": node_events,
                   "lost": lost},
