@@ -83,7 +83,7 @@ class MjpegAviWriter:
     def encode(self, image: np.ndarray) -> bytes:
         if image.shape[:2] != (self.height, self.width):
             raise ValueError(f"frame is {image.shape[1]}x{image.shape[0]}, video is {self.width}x{self.height}")
-        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality, cv2.IMWRITE_JPEG_OPTIMIZE, 1])
         if not ok:
             raise ValueError("JPEG encoding failed")
         return buf.tobytes()

@@ -67,6 +67,7 @@ class GroundTruth:
     placement: np.ndarray  # (F,) int, index into `placements`, -1 = none (background, between placements)
     placements: np.ndarray  # (P, 2) the placements' floor positions (empty (0, 2) for a free trajectory)
     marker_height: float | None = None  # centre of the marker above the floor, scene units
+    marker_diameter: float | None = None  # scene units
     noise_sigma_o: float | None = None  # synthetic measurement noise injected per camera (paper's model)
     noise_zeta: float | None = None
     offsets: np.ndarray | None = None  # (F, C) injected lateral offset along a_i per camera, scene units
@@ -201,7 +202,8 @@ class _Check:
 _TOP_KEYS = ("format_version", "kind", "status", "end_reason", "fps", "scene", "time_origin", "meta", "cameras",
              "ground_truth")
 _CAMERA_KEYS = ("id", "video", "timestamps", "n_frames", "width", "height", "background")
-_GT_KEYS = ("placements", "frame_placement", "positions", "marker_height", "noise", "offsets", "people",
+_GT_KEYS = ("placements", "frame_placement", "positions", "marker_height", "marker_diameter", "noise", "offsets",
+            "people",
             "real_static_occluders")
 
 
@@ -284,7 +286,8 @@ def _cut(cam: CameraRecording, n: int) -> CameraRecording:
 
 
 def _cut_gt(gt: GroundTruth, n: int) -> GroundTruth:
-    return GroundTruth(gt.positions[:n], gt.placement[:n], gt.placements, gt.marker_height, gt.noise_sigma_o,
+    return GroundTruth(gt.positions[:n], gt.placement[:n], gt.placements, gt.marker_height, gt.marker_diameter,
+                       gt.noise_sigma_o,
                        gt.noise_zeta, None if gt.offsets is None else gt.offsets[:n],
                        tuple(Person(p.positions[:n], p.diameter, p.height) for p in gt.people),
                        gt.real_static_occluders)
@@ -400,6 +403,7 @@ def _read_ground_truth(c: _Check, d: Mapping[str, Any], cameras: list[CameraReco
         raise c.fail(f"{k}.positions", f"has {len(positions)} frames, frame_placement has {len(placement)}")
     F = len(placement)
     mh = c.number(d["marker_height"], f"{k}.marker_height", positive=True) if "marker_height" in d else None
+    md = c.number(d["marker_diameter"], f"{k}.marker_diameter", positive=True) if "marker_diameter" in d else None
     sig = zeta = None
     if "noise" in d:
         nd = c.table(d["noise"], f"{k}.noise")
@@ -433,7 +437,7 @@ def _read_ground_truth(c: _Check, d: Mapping[str, Any], cameras: list[CameraReco
         if not 0 <= v < n_static:
             raise c.fail(f"{k}.real_static_occluders", f"{v} is not an index into the scene's {n_static} "
                                                        "static occluders")
-    return GroundTruth(positions, placement, placements, mh, sig, zeta, offsets, tuple(people), tuple(real))
+    return GroundTruth(positions, placement, placements, mh, md, sig, zeta, offsets, tuple(people), tuple(real))
 
 
 # ---------------------------------------------------------------------------- frames
@@ -509,6 +513,8 @@ def ground_truth_to_toml(gt: GroundTruth, camera_ids: list[str], n: int | None =
         out.append(f"positions = {_toml_value(gt.positions[:n])}")
     if gt.marker_height is not None:
         out.append(f"marker_height = {_fmt(gt.marker_height)}")
+    if gt.marker_diameter is not None:
+        out.append(f"marker_diameter = {_fmt(gt.marker_diameter)}")
     out.append(f"real_static_occluders = {_toml_value(list(gt.real_static_occluders))}")
     if gt.noise_sigma_o is not None:
         out += ["", "[ground_truth.noise]", f"sigma_o = {_fmt(gt.noise_sigma_o)}", f"zeta = {_fmt(gt.noise_zeta)}"]
@@ -631,12 +637,18 @@ class SessionWriter:
                 self.sync()
             return index
 
-    def set_background(self, camera_id: str, image: np.ndarray) -> None:
+    def set_background(self, camera_id: str, image: np.ndarray, jpeg_quality: int | None = None) -> None:
+        """An image of the empty scene: PNG (lossless), or JPEG when `jpeg_quality` is given."""
         sink = self._sinks[camera_id]
-        ok, buf = cv2.imencode(".png", image)
+        if jpeg_quality is None:
+            ok, buf = cv2.imencode(".png", image)
+            name = f"{camera_id}.background.png"
+        else:
+            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality),
+                                                   cv2.IMWRITE_JPEG_OPTIMIZE, 1])
+            name = f"{camera_id}.background.jpg"
         if not ok:
-            raise ValueError("PNG encoding failed")
-        name = f"{camera_id}.background.png"
+            raise ValueError("background image encoding failed")
         atomic_write_bytes(self.folder / name, buf.tobytes())
         with self._lock:
             sink.background_name = name
@@ -656,6 +668,13 @@ class SessionWriter:
             self._write_toml("recording")
             self._since_sync = 0
             self._last_sync = time.monotonic()
+
+    def sync_if_due(self) -> None:
+        """Checkpoint when frames are pending and the interval has passed (for slow sources)."""
+        with self._lock:
+            if (not self._closed and self._since_sync and self.sync_every_seconds is not None
+                    and time.monotonic() - self._last_sync >= self.sync_every_seconds):
+                self.sync()
 
     def close(self, end_reason: str | None = None) -> None:
         with self._lock:
