@@ -588,22 +588,14 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
                 if due and max(due) > now:
                     time.sleep(max(due) - now)
                 now = time.time()
-                reqs = {c: (P.MeasurementRequest(timestamp=clock.request_time(c, frame, now, margin),
-                                                 max_dt=0.45 / fps) if clock.known(c) else P.MeasurementRequest())
-                        for c in asked}
+                reqs = {c: (P.MeasurementRequest(timestamp=clock.request_time(c, frame, now, margin))
+                            if clock.known(c) else P.MeasurementRequest()) for c in asked}
                 answers = link.query(reqs, options.query_timeout) if reqs else {}
                 for c, m in answers.items():
-                    for _attempt in range(2):  # the clock guess was off (jitter, a loop boundary): ask again
-                        if m is None or m.frame_index == frame:
-                            break
+                    if m is not None and m.frame_index != frame:
                         frame_mismatch += 1
-                        clock.observe(m)
-                        ts = m.timestamp + (frame - m.frame_index) / fps
-                        if ts > time.time() - margin:
-                            ts -= clock.period
-                        m = link.query({c: P.MeasurementRequest(timestamp=ts, max_dt=0.45 / fps)},
-                                       options.query_timeout).get(c)
-                    if m is None or m.frame_index != frame:
+                        m = _fetch_frame(link, clock, c, frame, m, fps, margin, options.query_timeout)
+                    if m is None:
                         continue
                     clock.observe(m)
                     answered[j, index[c]] = True
@@ -665,6 +657,22 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
 
         atomic_write_text(options.json_path, json.dumps(report, indent=1) + "\n")
     return report
+
+
+def _fetch_frame(link: NodeLink, clock: FrameClock, camera_id: str, frame: int, m: P.Measurement, fps: float,
+                 margin: float, timeout: float, attempts: int = 4) -> P.Measurement | None:
+    """The clock's guess returned another frame (jitter, a loop boundary, an overloaded node that
+    fell behind its pace): step from that answer to the wanted frame, waiting if it is still due."""
+    for _ in range(attempts):
+        clock.observe(m)
+        ts = m.timestamp + (frame - m.frame_index) / fps
+        wait = ts + margin - time.time()
+        if wait > 0:
+            time.sleep(min(wait, 1.0))
+        m = link.query({camera_id: P.MeasurementRequest(timestamp=ts)}, timeout).get(camera_id)
+        if m is None or m.frame_index == frame:
+            return m
+    return None
 
 
 def _z(scene: Scene, i: int, m: P.Measurement, session) -> float:

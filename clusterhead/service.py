@@ -184,10 +184,12 @@ class LinkStats:
     stale: int = 0
     malformed: int = 0  # dropped: not a valid payload, or not what was asked
     by_reason: Counter = field(default_factory=Counter)
+    error_codes: Counter = field(default_factory=Counter)
 
     def as_dict(self) -> dict:
-        d = {k: v for k, v in self.__dict__.items() if k != "by_reason"}
+        d = {k: v for k, v in self.__dict__.items() if k not in ("by_reason", "error_codes")}
         d["malformed_by_reason"] = dict(self.by_reason)
+        d["error_replies_by_code"] = dict(self.error_codes)
         return d
 
 
@@ -326,6 +328,7 @@ class NodeLink:
         try:
             err = P.ErrorReply.from_bytes(raw)
             self.stats.error_replies += 1
+            self.stats.error_codes[err.code] += 1
             log.debug("node %s: %s: %s", cid, err.code, err.message)
         except P.ProtocolError:
             text = raw.to_bytes()[:40]
