@@ -107,6 +107,14 @@ def _write(scene_path: Path, updates: dict, dry_run: bool, hint: str = "") -> bo
     return True
 
 
+def _nearest_on_boundary(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-300), 0, 1)
+    q = a + t[:, None] * ab
+    return q[np.argmin(np.linalg.norm(q - p, axis=1))]
+
+
 def _ids(value: str | None) -> list[str] | None:
     if not value:
         return None
@@ -252,22 +260,27 @@ def cmd_pose(args) -> int:
         k_new = replace(k, fx=k.fx * fit.focal_scale, fy=k.fy * fit.focal_scale)
         missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, occluders)
         upd: dict[str, Any] = {"theta_deg": round(math.degrees(fit.theta), 6)}
+        clamped, pos = None, fit.position
         if "position" in refine:
-            upd["position"] = [round(float(x), 6) for x in fit.position]
+            if not scene.room.contains(pos[None, :])[0]:
+                # a camera on a wall comes out a little outside about half the time: put it on the wall
+                clamped, pos = pos, _nearest_on_boundary(pos, scene.room.boundary)
+            upd["position"] = [round(float(x), 6) for x in pos]
         if "focal" in refine:
             upd["intrinsics"] = _intrinsics_table(k_new)
             upd["fov_deg"] = round(math.degrees(horizontal_fov(k_new, cam.tilt)), 6)
         updates[cid] = upd
         missed_placements = sorted({int(g) for g in m.groups[missed]})
         report.append({"camera": cid, "theta_deg": math.degrees(fit.theta), "theta_std_deg": math.degrees(fit.theta_std),
-                       "theta_before_deg": math.degrees(cam.theta), "position": fit.position,
+                       "theta_before_deg": math.degrees(cam.theta), "position": pos,
                        "position_std": fit.position_std, "focal_scale": fit.focal_scale,
+                       "position_clamped_from": clamped,
                        "points": fit.n_points, "measurements": fit.n_measurements, "rms_deg": fit.rms_deg,
                        "rms_lateral": fit.rms_lateral, "outliers": int(fit.outliers.sum()), "edge": int(fit.edge.sum()),
                        "outlier_frames": vis.frames[fit.outliers], "missed": len(missed),
                        "missed_frames": m.frames[missed], "missed_groups": missed_placements})
         rows.append([cid, f"{math.degrees(cam.theta):.3f}", f"{math.degrees(fit.theta):.3f} ±{math.degrees(fit.theta_std):.3f}",
-                     f"{fit.position[0]:.2f}, {fit.position[1]:.2f}" if "position" in refine else "-",
+                     f"{pos[0]:.2f}, {pos[1]:.2f}" if "position" in refine else "-",
                      f"{k_new.fx:.1f}" if "focal" in refine else "-", fit.n_points, fit.n_measurements,
                      fit.rms_deg, fit.rms_lateral, int(fit.outliers.sum()), int(fit.edge.sum()), len(missed)])
     written = _write(scene_path, updates, args.dry_run)
@@ -282,6 +295,9 @@ def cmd_pose(args) -> int:
     _print_table(["camera", "θ before", "θ after (deg)", "position", "fx", "points", "meas", "rms deg",
                   f"rms {scene.units}", "outliers", "edge", "missed"], rows)
     for rep in report:
+        if rep["position_clamped_from"] is not None:
+            x, y = rep["position_clamped_from"]
+            print(f"  {rep['camera']}: fitted position ({x:.2f}, {y:.2f}) is outside the room; put on the wall")
         if rep["missed"]:
             g = rep["missed_groups"]
             print(f"  {rep['camera']}: should have seen the target but did not in {rep['missed']} frames "
