@@ -52,31 +52,38 @@ def bench_scanline(n: int = 300) -> dict[str, float]:
     proc = CameraProcessor()
     for i in range(proc.config.learn_frames):
         proc.process(base, i, 0.0)
-    times = []
+    times, cpu = [], []
     for k in range(n):
         f = frames[k % len(frames)]
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         proc.process(f, k, 0.0)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
 
     def mog2(threads: int) -> float:
         cv2.setNumThreads(threads)
         m = cv2.createBackgroundSubtractorMOG2()
         for f in frames[:20]:
             m.apply(f)
-        ts = []
+        ts, cs = [], []
         for k in range(min(n, 200)):
             f = frames[k % len(frames)]
+            c0 = time.process_time()
             t0 = time.perf_counter()
             m.apply(f)
             ts.append(time.perf_counter() - t0)
-        return statistics.median(ts) * 1e3
+            cs.append(time.process_time() - c0)
+        return statistics.median(ts) * 1e3, statistics.median(cs) * 1e3
 
-    mog_1 = mog2(1)
-    mog_default = mog2(default_threads)
+    (mog_1, mog_1_cpu) = mog2(1)
+    (mog_default, _) = mog2(default_threads)
     cv2.setNumThreads(default_threads)
     med = statistics.median(times) * 1e3
-    return {"scanline_median_ms": med, "scanline_mean_ms": statistics.fmean(times) * 1e3,
+    med_cpu = statistics.median(cpu) * 1e3
+    return {"scanline_median_ms": med, "scanline_cpu_median_ms": med_cpu,
+            "mog2_1thread_cpu_median_ms": mog_1_cpu, "ratio_mog2_1thread_cpu": mog_1_cpu / med_cpu,
+            "scanline_mean_ms": statistics.fmean(times) * 1e3,
             "scanline_p99_ms": float(np.percentile(times, 99)) * 1e3,
             "mog2_1thread_median_ms": mog_1, "mog2_default_median_ms": mog_default,
             "mog2_default_threads": float(default_threads),
@@ -195,13 +202,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter run")
     args = ap.parse_args(argv)
-    print("labnode benchmark (2-core machine shared with other work: figures are indicative)")
+    print(f"labnode benchmark; load average before: {_loadavg()} on {os.cpu_count()} CPUs "
+          "(wall-clock figures suffer when the machine is shared; CPU-time figures much less)")
     s = bench_scanline(150 if args.quick else 600)
-    print(f"scan-line 640x480, 1 thread: median {s['scanline_median_ms']:.3f} ms "
-          f"(mean {s['scanline_mean_ms']:.3f}, p99 {s['scanline_p99_ms']:.3f})  target <= 0.5 ms")
-    print(f"MOG2 640x480: median {s['mog2_1thread_median_ms']:.3f} ms on 1 thread "
-          f"-> ratio {s['ratio_mog2_1thread']:.1f}x; {s['mog2_default_median_ms']:.3f} ms on "
-          f"{int(s['mog2_default_threads'])} threads -> ratio {s['ratio_mog2_default']:.1f}x")
+    print(f"scan-line 640x480, 1 thread: median {s['scanline_median_ms']:.3f} ms wall, "
+          f"{s['scanline_cpu_median_ms']:.3f} ms CPU (mean wall {s['scanline_mean_ms']:.3f}, "
+          f"p99 wall {s['scanline_p99_ms']:.3f})  target <= 0.5 ms")
+    print(f"MOG2 640x480, 1 thread: median {s['mog2_1thread_median_ms']:.3f} ms wall, "
+          f"{s['mog2_1thread_cpu_median_ms']:.3f} ms CPU -> MOG2/scan-line {s['ratio_mog2_1thread']:.1f}x wall, "
+          f"{s['ratio_mog2_1thread_cpu']:.1f}x CPU; on {int(s['mog2_default_threads'])} threads "
+          f"{s['mog2_default_median_ms']:.3f} ms wall -> {s['ratio_mog2_default']:.1f}x")
     c = bench_node_cpu(4.0 if args.quick else 10.0)
     print(f"node, 2 cameras x 30 fps (file: MJPEG 640x480, decode included): "
           f"{c['node_cpu_percent_of_one_core']:.1f} % of one core over {c['window_s']:.1f} s; "
@@ -210,7 +220,15 @@ def main(argv=None) -> int:
     print(f"publish->receive on loopback (JSON Measurement, other process): p50 {lat['latency_p50_ms']:.3f} ms, "
           f"p99 {lat['latency_p99_ms']:.3f} ms, max {lat['latency_max_ms']:.3f} ms, "
           f"{int(lat['latency_samples'])} samples, {int(lat['latency_lost'])} lost  target p99 <= 2 ms")
+    print(f"load average after: {_loadavg()}")
     return 0
+
+
+def _loadavg() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -83,6 +83,7 @@ class CameraStats:
     queries: int = 0
     info_queries: int = 0
     malformed_queries: int = 0
+    frame_errors: int = 0  # frames that could not be processed or published (logged, rate-limited)
     process_time_s: float = 0.0  # total scan-line time
 
     def as_dict(self) -> dict[str, Any]:
@@ -158,6 +159,7 @@ class CameraWorker:
         self._token = None
         self._token_lock = threading.Lock()
         self._bad_query_log = _RateLimitedLog()
+        self._frame_error_log = _RateLimitedLog()
         self._thread = threading.Thread(target=self._run, name=f"camera-{spec.camera_id}", daemon=True)
         self._publisher = None
         self._queryables: list = []
@@ -205,10 +207,15 @@ class CameraWorker:
                 frame = self.source.read()
                 if frame is None:
                     break
-                t0 = time.perf_counter()
-                result = self.processor.process(frame.image, frame.index, frame.timestamp)
-                self.stats.process_time_s += time.perf_counter() - t0
-                self._publish(result)
+                try:
+                    t0 = time.perf_counter()
+                    result = self.processor.process(frame.image, frame.index, frame.timestamp)
+                    self.stats.process_time_s += time.perf_counter() - t0
+                    self._publish(result)
+                except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the camera
+                    self.stats.frame_errors += 1
+                    self._frame_error_log("camera %s: frame %d dropped: %s: %s", self.spec.camera_id,
+                                          frame.index, type(exc).__name__, exc)
         except Exception:  # a bug must not hang the node silently
             log.exception("camera %s: worker stopped by an unexpected error", self.spec.camera_id)
         finally:

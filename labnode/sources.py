@@ -482,7 +482,7 @@ class SourceStatus:
 class ResilientSource(FrameSource):
     """Opens a source through ``factory`` and keeps it going: a failure is logged and counted,
     the source closed and reopened after a back-off (``backoff_s`` doubling up to
-    ``backoff_max_s``), until ``stop()``. ``read()`` returns None only when stopped or when
+    ``backoff_max_s``; back to ``backoff_s`` once the source has run for 2 s), until ``stop()``. ``read()`` returns None only when stopped or when
     the stream ended cleanly (a non-looping file)."""
 
     def __init__(self, factory: Callable[[], FrameSource], *, name: str = "source",
@@ -509,6 +509,8 @@ class ResilientSource(FrameSource):
 
     _last_fps = 0.0
     _last_size = (0, 0)
+    _opened_at = 0.0
+    HEALTHY_AFTER_S = 2.0  # back-off resets once a reopened source has run this long
 
     def _set_state(self, state: str) -> None:
         if state != self.status.state:
@@ -542,6 +544,7 @@ class ResilientSource(FrameSource):
                 except Exception as exc:  # noqa: BLE001 - SourceError, OpenCV/GLib errors
                     self._fail(exc)
                     continue
+                self._opened_at = time.monotonic()
                 if self.status.frames or self.status.failures:
                     self.status.reopens += 1
                 self._last_fps, self._last_size = self._src.fps, self._src.size
@@ -555,7 +558,8 @@ class ResilientSource(FrameSource):
                 self._set_state("ended")
                 return None
             self.status.frames += 1
-            self._delay = self.backoff_s
+            if time.monotonic() - self._opened_at >= self.HEALTHY_AFTER_S:
+                self._delay = self.backoff_s  # only a source that kept working earns a quick retry
             self._set_state("running")
             return frame
         self._set_state("stopped")

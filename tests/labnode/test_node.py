@@ -111,7 +111,7 @@ def test_node_shares_a_given_session(video, client_session):
     try:
         assert node.wait(timeout=20), "a non-looping file ends"
         assert node.stats()["c1"]["frames"] == 60
-        ok, _ = get_one(client, P.query_key("lab2", "c1"))
+        ok = wait_for(lambda: get_one(client, P.query_key("lab2", "c1"))[0], what="a reply via the shared session")
         assert P.Measurement.from_bytes(ok).frame_index == 59  # the last frame stays queryable
     finally:
         node.stop()
