@@ -98,7 +98,7 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
         n_before = stats["camA"]["frames"]
         wait_for(lambda: node.stats()["camA"]["frames"] > n_before + 5, what="frames after bad queries")
         sub.undeclare()
-    assert alive_cameras(s, "testlab") == set()  # tokens gone after stop
+    wait_for(lambda: alive_cameras(s, "testlab") == set(), what="tokens gone after stop")
 
 
 def test_node_shares_a_given_session(video, client_session):
