@@ -119,6 +119,7 @@ class BayesConfig:
 
     gate_sigmas: a reported column farther than this many σ_u from every column the camera could
         see on the coarse grid is an outlier (a wrong detection): it is dropped and counted.
+    smooth_nodes: lattice nodes per axis on which the smooth visibility factor is evaluated.
     """
 
     grid: int = 41
@@ -126,6 +127,7 @@ class BayesConfig:
     miss: float = 0.05
     false_seen: float = 1e-3
     gate_sigmas: float = 8.0
+    smooth_nodes: int = 7
 
 
 @dataclass(frozen=True)
@@ -141,15 +143,48 @@ VisibilityFn = Callable[[np.ndarray], np.ndarray]
 and moving occluders included; rows in the order of the observations."""
 
 
-def _grid(center: np.ndarray, cov: np.ndarray, n: int, span: float) -> tuple[np.ndarray, float]:
-    """n×n points over ±span σ of cov, in its eigenbasis; returns the points and the cell area."""
+@dataclass(frozen=True)
+class _Grid:
+    points: np.ndarray  # (n*n, 2), row-major over (a, b)
+    step: float  # cell area
+    center: np.ndarray
+    axes: np.ndarray  # (2, 2) columns: the unit axes, scaled by sd
+    span: float
+    n: int
+
+    def lattice(self, m: int) -> np.ndarray:
+        t = np.linspace(-self.span, self.span, m)
+        a, b = np.meshgrid(t, t, indexing="ij")
+        return self.center + np.column_stack([a.ravel(), b.ravel()]) @ self.axes.T
+
+    def interpolation(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per axis: lower lattice index and weight of each grid coordinate (separable bilinear)."""
+        t = np.linspace(0.0, m - 1.0, self.n)
+        lo = np.minimum(np.floor(t).astype(int), m - 2)
+        return lo, t - lo, np.arange(self.n)
+
+
+def _grid(center: np.ndarray, cov: np.ndarray, n: int, span: float) -> _Grid:
+    """n×n points over ±span σ of cov, in its eigenbasis."""
     w, v = np.linalg.eigh(0.5 * (cov + cov.T))
     sd = np.sqrt(np.maximum(w, 1e-18))
     t = np.linspace(-span, span, n)
     a, b = np.meshgrid(t, t, indexing="ij")
-    local = np.column_stack([a.ravel() * sd[0], b.ravel() * sd[1]])
+    axes = v * sd  # columns: sd_k * e_k
+    pts = center + np.column_stack([a.ravel(), b.ravel()]) @ axes.T
     step = (2 * span / (n - 1)) ** 2 * sd[0] * sd[1]
-    return center + local @ v.T, step
+    return _Grid(pts, step, np.asarray(center, float), axes, span, n)
+
+
+def _smooth_on_grid(grid: _Grid, fn: VisibilityFn, m: int) -> np.ndarray:
+    """fn on an m×m lattice spanning the grid, bilinearly interpolated in log to the grid: (J, n*n)."""
+    vals = fn(grid.lattice(m))  # (J, m*m)
+    logv = np.log(np.maximum(vals, 1e-12)).reshape(len(vals), m, m)
+    lo, w, _ = grid.interpolation(m)
+    # along a (first axis), then b
+    la = logv[:, lo, :] * (1 - w)[None, :, None] + logv[:, lo + 1, :] * w[None, :, None]  # (J, n, m)
+    lb = la[:, :, lo] * (1 - w)[None, None, :] + la[:, :, lo + 1] * w[None, None, :]  # (J, n, n)
+    return np.exp(lb.reshape(len(vals), -1))
 
 
 def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
@@ -197,8 +232,13 @@ def _posterior(points, log_post, step):
 
 def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], visibility: VisibilityFn,
                    config: BayesConfig | None = None, inside_room: Callable[[np.ndarray], np.ndarray] | None = None,
-                   target_height: float | None = None) -> BayesResult:
+                   target_height: float | None = None, smooth_visibility: VisibilityFn | None = None) -> BayesResult:
     """Posterior mean and covariance of the target position (scene units).
+
+    `visibility` is evaluated at every grid point (sharp: FOV edges, static occluders);
+    `smooth_visibility`, when given, multiplies it but is evaluated on a coarse lattice
+    (`BayesConfig.smooth_nodes`² points) and interpolated bilinearly in log: the moving occluders'
+    blocking probabilities vary slowly with x and are the expensive part.
 
     Two passes: a coarse grid over the prior, then a fine grid over the coarse posterior. With no
     camera seen, the result is the prior reshaped by the negative information. A column no point
@@ -209,22 +249,27 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     mu = np.asarray(prior.mean, float)
     sx = np.asarray(prior.cov, float)
     sx_inv = np.linalg.inv(sx)
-    pts, step = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
+    grid = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
+    pts, step = grid.points, grid.step
     rejected = tuple(j for j, o in enumerate(observations) if o.seen and not _plausible(o, pts, cfg, target_height))
     keep = [j for j in range(len(observations)) if j not in rejected]
     observations = [observations[j] for j in keep]
     n_seen = sum(o.seen for o in observations)
 
-    def log_post(points):
+    def log_post(g: _Grid):
+        points = g.points
         d = points - mu
         lp = -0.5 * np.einsum("gi,ij,gj->g", d, sx_inv, d)
         if inside_room is not None:
             lp = np.where(inside_room(points), lp, -np.inf)
         if observations:
-            lp = lp + log_likelihood(points, observations, visibility(points)[keep], cfg, target_height)
+            p_seen = visibility(points)[keep]
+            if smooth_visibility is not None:
+                p_seen = p_seen * _smooth_on_grid(g, smooth_visibility, cfg.smooth_nodes)[keep]
+            lp = lp + log_likelihood(points, observations, p_seen, cfg, target_height)
         return lp
 
-    first = _posterior(pts, log_post(pts), step)
+    first = _posterior(pts, log_post(grid), step)
     if first is None:
         return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
     mean, cov, _ = first
@@ -232,8 +277,8 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     w, v = np.linalg.eigh(cov)
     coarse_cell = math.sqrt(step)
     w = np.maximum(w, (coarse_cell / 2.0) ** 2)
-    pts2, step2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
-    second = _posterior(pts2, log_post(pts2), step2)
+    grid2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
+    second = _posterior(grid2.points, log_post(grid2), grid2.step)
     if second is None:
         return BayesResult(mean, cov, n_seen, rejected)
     mean2, cov2, _ = second

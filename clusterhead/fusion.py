@@ -52,12 +52,13 @@ class Fix:
         return bool(self.seen)
 
 
-def camera_models(room: RoomModel, widths: Mapping[int, tuple[int, int]] | None = None) -> dict[int, CameraModel]:
+def camera_models(room: RoomModel, widths: Mapping[int, tuple[int, int]] | None = None,
+                  only: Sequence[int] | None = None) -> dict[int, CameraModel]:
     widths = widths or {}
     out = {}
-    for i, cam in enumerate(room.scene.cameras):
+    for i in (range(len(room.scene.cameras)) if only is None else only):
         w, h = widths.get(i, (None, None))
-        out[i] = CameraModel.from_camera(cam, w, h)
+        out[i] = CameraModel.from_camera(room.scene.cameras[i], w, h)
     return out
 
 
@@ -80,21 +81,43 @@ def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answ
     return out
 
 
-def visibility_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
-    """points -> (len(cams), G): I_i(x) · Π_s (1 − q_i^s(x)) for Bayes."""
+def static_visibility_fn(room: RoomModel, cams: Sequence[int]):
+    """points -> (len(cams), G): I_i(x), the FOV and the static occluders (sharp, cheap)."""
     cams = np.asarray(cams, int)
 
     def vis(points: np.ndarray) -> np.ndarray:
         if len(cams) == 0:
             return np.zeros((0, len(points)))
-        static = room.static_visibility(points, cams).astype(float)
-        if occluders.m == 0:
-            return static
-        pos = room.cameras.position[cams]
-        q = stadium_probability(pos[:, None, :], points[None, :, :], occluders, model)  # (n, G, M)
-        return static * np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1))
+        return room.static_visibility(points, cams).astype(float)
 
     return vis
+
+
+def unoccluded_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
+    """points -> (len(cams), G): Π_s (1 − q_i^s(x)), no moving occluder blocks (smooth, costly)."""
+    cams = np.asarray(cams, int)
+
+    def vis(points: np.ndarray) -> np.ndarray:
+        if len(cams) == 0 or occluders.m == 0:
+            return np.ones((len(cams), len(points)))
+        pos = room.cameras.position[cams]
+        q = stadium_probability(pos[:, None, :], points[None, :, :], occluders, model)  # (n, G, M)
+        return np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1))
+
+    return vis
+
+
+def visibility_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
+    """points -> (len(cams), G): I_i(x) · Π_s (1 − q_i^s(x)), evaluated exactly at every point."""
+    static, free = static_visibility_fn(room, cams), unoccluded_fn(room, occluders, cams, model)
+    return lambda points: static(points) * free(points)
+
+
+def inside_polygon_fn(scene):
+    from clusterhead.scene import point_in_polygon
+
+    boundary = scene.room.boundary
+    return lambda points: point_in_polygon(points, boundary)
 
 
 def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[Answer],
@@ -113,9 +136,10 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
         return Fix(mean[0], cov[0], tuple(i for i, s in zip(idx, seen_mask) if s), localizer)
     if localizer == "bayes":
         obs = [Observation(models[a.camera], a.column) for a in answers]
-        vis = visibility_fn(room, metric.occluders, idx, metric.config.occlusion_model)
-        res = bayes_estimate(prior, obs, vis, bayes_config, inside_room=room.scene.room.contains,
-                             target_height=target_height)
+        res = bayes_estimate(prior, obs, static_visibility_fn(room, idx), bayes_config,
+                             inside_room=inside_polygon_fn(room.scene), target_height=target_height,
+                             smooth_visibility=unoccluded_fn(room, metric.occluders, idx,
+                                                             metric.config.occlusion_model))
         used = tuple(i for j, (i, s) in enumerate(zip(idx, seen_mask)) if s and j not in res.rejected)
         return Fix(res.mean, res.cov, used, "bayes")
     raise ValueError(f"unknown localizer {localizer!r} (expected one of {', '.join(LOCALIZERS)})")

@@ -139,7 +139,7 @@ def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str
                 sizes[index[cid]] = image_sizes[cid]
             elif m is not None:
                 sizes[index[cid]] = (m.image_width, None)
-    models = camera_models(room, sizes)
+    models = camera_models(room, sizes, only=[index[c] for c in plan.camera_ids])
     ans = []
     for cid in plan.camera_ids:
         m = answers.get(cid)
@@ -387,6 +387,48 @@ class OccluderPriorFeed:
 # ============================================================================ the live loop
 
 
+class FrameLock:
+    """Schedules ticks just after the asked nodes' frames are captured (and processed).
+
+    From each answer it knows a camera's last capture time; the next frame of camera c is due at
+    last_c + period. The tick waits for the latest of them plus a margin for the node's scan-line,
+    which adapts: an answer that turns out to be the previous frame (we asked too early) widens
+    it, answers on time narrow it slowly.
+    """
+
+    def __init__(self, period: float, margin: float = 0.004, max_margin: float = 0.025):
+        self.period = period
+        self.margin = margin
+        self.max_margin = max_margin
+        self.last: dict[str, float] = {}
+
+    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], period: float) -> float | None:
+        now = time.time()
+        late = False
+        for cid in asked:
+            m = answers.get(cid)
+            if m is None:
+                continue
+            prev = self.last.get(cid)
+            if prev is not None and m.timestamp <= prev + 1e-6:
+                late = True  # the same frame again: the new one was not ready when we asked
+            self.last[cid] = m.timestamp
+        self.margin = min(self.max_margin, self.margin * 1.5 + 0.001) if late else max(0.002, self.margin * 0.97)
+        due = []
+        for cid in asked:
+            t = self.last.get(cid)
+            if t is None:
+                return None
+            nxt = t + period
+            while nxt + self.margin < now:
+                nxt += period
+            due.append(nxt)
+        if not due:
+            return None
+        return min(max(due) + self.margin, now + 1.5 * period)
+
+
+
 @dataclass
 class TickRecord:
     tick: int
@@ -410,8 +452,13 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
              rate: float = 15.0, query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
              rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
              multicast_scouting: bool = False, stop: threading.Event | None = None,
-             on_tick: Callable[[TickRecord], None] | None = None) -> dict:
-    """Run the head until `stop`, Ctrl-C, `duration` seconds or `max_ticks`; returns a summary."""
+             on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame") -> dict:
+    """Run the head until `stop`, Ctrl-C, `duration` seconds or `max_ticks`; returns a summary.
+
+    tick_mode "frame": each tick is scheduled just after the asked nodes' next frames are due
+    (phase-locked to their capture clocks, learned from the answers), so an estimate follows its
+    frames by milliseconds; "timer": a fixed-rate clock at `rate`.
+    """
     import zenoh
 
     from clusterhead.viz import RoomViz
@@ -431,6 +478,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
     period = 1.0 / rate
+    locker = FrameLock(period)
     t_start = time.monotonic()
     with zenoh.open(conf) as session:
         link = NodeLink(session, room_name, scene.camera_ids, on_event)
@@ -477,11 +525,19 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         viz.log_estimate(fix.mean, fix.cov, est.method)
                         viz.log_errors(plan.predicted_mse, None)
                     tick += 1
-                next_t += period
-                delay = next_t - time.monotonic()
-                if delay < -period:  # fell behind (overload): skip ticks rather than burst
-                    next_t = time.monotonic()
-                    delay = 0.0
+                if tick_mode == "frame" and plan is not None:
+                    wake = locker.next_tick(plan.camera_ids, answers, period)
+                else:
+                    wake = None
+                if wake is None:
+                    next_t += period
+                    delay = next_t - time.monotonic()
+                    if delay < -period:  # fell behind (overload): skip ticks rather than burst
+                        next_t = time.monotonic()
+                        delay = 0.0
+                else:
+                    delay = wake - time.time()
+                    next_t = time.monotonic() + max(delay, 0.0)
                 if delay > 0:
                     stop.wait(delay)
         finally:
@@ -533,7 +589,9 @@ def register(subparsers) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")
     add_head_options(p)
-    p.add_argument("--rate", type=float, default=15.0, help="ticks per second (default 15)")
+    p.add_argument("--rate", type=float, default=15.0, help="ticks per second: the nodes' frame rate (default 15)")
+    p.add_argument("--tick", choices=("frame", "timer"), default="frame",
+                   help="frame: tick just after the asked nodes' frames are captured (default); timer: fixed rate")
     p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3, help="query timeout per tick (default 30 ms)")
     p.add_argument("--rerun", default=None, metavar="SINK", help="save:FILE.rrd | serve[:PORT] | connect[:URL]")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
@@ -558,7 +616,7 @@ def _cmd_run(args) -> int:
     try:
         summary = run_live(scene, config, args.connect, args.listen, rate=args.rate, query_timeout=args.timeout_ms / 1e3,
                            rerun=args.rerun, duration=args.duration, multicast_scouting=args.multicast_scouting,
-                           stop=stop)
+                           stop=stop, tick_mode=args.tick)
     except KeyboardInterrupt:
         return 130
     if args.summary_json:

@@ -40,3 +40,35 @@ def popen_cli(*args) -> subprocess.Popen:
     env = {**os.environ, "RERUN_ANALYTICS": "0", "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "clusterhead.cli", *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+
+
+def static_clip(session, camera_ids, placement: int, out_dir: Path, repeat: int = 45) -> dict:
+    """Per camera, a video of one placement's frame repeated (a target standing still), MJPG."""
+    import cv2
+    import numpy as np
+
+    from recordings.session import iter_frames
+
+    frame = int(np.flatnonzero(session.ground_truth.placement == placement)[0])
+    out = {}
+    for cid in camera_ids:
+        _, _, img = next(iter_frames(session, cid, frame, frame + 1))
+        path = out_dir / f"{cid}.avi"
+        w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), session.fps, (img.shape[1], img.shape[0]))
+        for _ in range(repeat):
+            w.write(img)
+        w.release()
+        out[cid] = (path, session.camera(cid).background)
+    return out
+
+
+def start_node(camera_id: str, video: Path, background, room: str, connect: str, workdir: Path,
+               fps: float = 15.0) -> subprocess.Popen:
+    from clusterhead.replay import node_toml
+
+    cfg = workdir / f"node-{camera_id}.toml"
+    cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    log = open(workdir / f"node-{camera_id}.log", "wb")
+    return subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
+                            stdout=log, stderr=subprocess.STDOUT, env=env)

@@ -1,0 +1,62 @@
+"""`clusterhead run` live against real lab-node processes: estimates on zenoh, a Rerun recording."""
+
+import json
+import signal
+import time
+
+import numpy as np
+
+from clusterhead.viz import verify_rrd
+from labnode import protocol as P
+
+from .conftest import free_port, popen_cli, start_node, static_clip
+
+CAMERAS = ["cam03", "cam07", "cam11", "cam15"]
+
+
+def test_live_head_localizes_a_still_target_and_publishes_estimates(session_path, tmp_path):
+    import zenoh
+
+    from recordings.session import load_session
+
+    session = load_session(session_path, check_videos=False)
+    room = session.scene.room.name
+    placement = 3
+    truth = session.ground_truth.placements[placement]
+    clips = static_clip(session, CAMERAS, placement, tmp_path)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    rrd, summary = tmp_path / "live.rrd", tmp_path / "summary.json"
+    estimates = []
+    head = popen_cli("run", "--scene", session_path / "scene.toml", "--k", 2, "--localizer", "bayes",
+                     "--listen", ep, "--duration", 9, "--rerun", f"save:{rrd}", "--summary-json", summary)
+    nodes = []
+    try:
+        with zenoh.open(P.zenoh_config(connect=[ep])) as client:
+            sub = client.declare_subscriber(P.estimate_key(room),
+                                            lambda s: estimates.append(P.Estimate.from_bytes(s.payload)))
+            nodes = [start_node(c, v, bg, room, ep, tmp_path) for c, (v, bg) in clips.items()]
+            stdout, stderr = head.communicate(timeout=60)
+            sub.undeclare()
+    finally:
+        for n in nodes:
+            n.send_signal(signal.SIGTERM)
+        for n in nodes:
+            n.wait(10)
+        if head.poll() is None:
+            head.kill()
+    assert head.returncode == 0, stderr[-3000:]
+    informative = [e for e in estimates if e.cameras_seen]
+    assert len(informative) >= 20, (len(estimates), stderr[-2000:])
+    for e in estimates:
+        assert set(e.cameras_asked) <= set(CAMERAS) and len(e.cameras_asked) == 2
+    # The tracked estimate settles on the still target, with a covariance that covers the error.
+    last = informative[-10:]
+    errs = [np.linalg.norm(np.array(e.mean) - truth) for e in last]
+    assert np.median(errs) < 4.0, errs
+    spread = [np.sqrt(np.trace(np.array(e.cov))) for e in last]
+    assert np.median(spread) < 6.0
+    report = json.loads(summary.read_text())
+    assert report["ticks"] >= len(estimates) - 1 and report["link"]["malformed"] == 0
+    assert {e["camera"] for e in report["node_events"] if e["event"] == "appeared"} == set(CAMERAS)
+    ok, msg = verify_rrd(rrd)
+    assert ok, msg
