@@ -1,3 +1,5 @@
 """camnet lab node: capture frames, reduce each to a scan-line measurement, serve it over zenoh."""
 
-__version__ = "0.1.0"
+from labnode._version import __version__
+
+__all__ = ["__version__"]

@@ -14,7 +14,7 @@ import time
 
 from clusterhead.errors import UserError, run_cli
 
-from labnode import __version__
+from labnode._version import __version__
 from labnode import protocol as P
 
 log = logging.getLogger("labnode")

@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from labnode import __version__
+from labnode._version import __version__
 from labnode import protocol as P
 from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult
 from labnode.sources import ResilientSource, SourceStatus, open_source

@@ -202,15 +202,16 @@ def test_list_cameras_from_sysfs(tmp_path):
         resolve_v4l2_device("serial=NOPE", tmp_path)
 
 
-def test_list_cameras_cli_on_this_machine():
-    """No camera here: the command says so plainly and exits 0 (with --json too)."""
+def test_list_cameras_cli_on_this_machine(tmp_path):
+    """No camera here: the command says so plainly and exits 0 (with --json too). Run from outside
+    the repository, as an installed command is."""
     run = subprocess.run([sys.executable, "-m", "labnode", "list-cameras", "--aravis", "--fake"],
-                         capture_output=True, text=True, cwd=REPO, timeout=60)
+                         capture_output=True, text=True, cwd=tmp_path, timeout=60)
     assert run.returncode == 0, run.stderr
     if not Path("/sys/class/video4linux").is_dir():
         assert "no USB video devices found" in run.stdout
     js = subprocess.run([sys.executable, "-m", "labnode", "list-cameras", "--json"], capture_output=True, text=True,
-                        cwd=REPO, timeout=60)
+                        cwd=tmp_path, timeout=60)
     assert js.returncode == 0
     import json
 
