@@ -485,6 +485,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
         feed = OccluderPriorFeed(session, room_name, link)
         tick = 0
         next_t = time.monotonic()
+        query_at: float | None = None  # frame mode: when the next frames will be there (time.time())
+        plan_cost = 0.01  # s, running mean of the selection time
         last_alive: set[str] = set()
         try:
             while not stop.is_set():
@@ -501,8 +503,11 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
                 t0 = time.perf_counter()
-                plan = head.plan(now, alive)
+                plan = head.plan(query_at if query_at is not None else now, alive)
                 t_plan = time.perf_counter() - t0
+                plan_cost = 0.8 * plan_cost + 0.2 * t_plan
+                if query_at is not None and query_at > time.time():
+                    stop.wait(query_at - time.time())  # selected ahead of the frames: now ask
                 if plan is not None:
                     reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
                     answers = link.query(reqs, query_timeout, max_age)
@@ -530,13 +535,16 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 else:
                     wake = None
                 if wake is None:
+                    query_at = None
                     next_t += period
                     delay = next_t - time.monotonic()
                     if delay < -period:  # fell behind (overload): skip ticks rather than burst
                         next_t = time.monotonic()
                         delay = 0.0
                 else:
-                    delay = wake - time.time()
+                    # Select before the frames are due, so the query goes out the moment they are.
+                    query_at = wake
+                    delay = wake - 1.5 * plan_cost - 0.002 - time.time()
                     next_t = time.monotonic() + max(delay, 0.0)
                 if delay > 0:
                     stop.wait(delay)
