@@ -221,3 +221,16 @@ def test_list_cameras_cli_on_this_machine(tmp_path):
 def test_v4l2_missing_device_is_a_source_error():
     with pytest.raises(SourceError):
         open_source("v4l2:/dev/video99")
+
+
+@pytest.mark.parametrize("required, expected_rc, words", [("1", 1, ("error", "failed")), ("0", 0, ("skipped",))])
+def test_aravis_gate_fails_in_ci_and_skips_elsewhere(required, expected_rc, words):
+    """With gi unavailable, CAMNET_REQUIRE_ARAVIS=1 (CI) turns the GenICam tests into failures."""
+    code = ("import sys; sys.modules['gi'] = None; import pytest; "
+            "sys.exit(pytest.main(['-q', '-p', 'no:cacheprovider', "
+            "'tests/labnode/test_sources.py::test_aravis_fake_camera_frames']))")
+    env = dict(os.environ, CAMNET_REQUIRE_ARAVIS=required)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    assert run.returncode == expected_rc, run.stdout[-2000:]
+    last = run.stdout.splitlines()[-1]
+    assert any(w in last for w in words) and "passed" not in last
