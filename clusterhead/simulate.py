@@ -81,6 +81,8 @@ class SceneResult:
     mse_visibility_aware: dict[str, np.ndarray] = field(default_factory=dict)
     seen_fraction: dict[str, np.ndarray] = field(default_factory=dict)  # of the selected cameras
     selection_s: dict[str, np.ndarray] = field(default_factory=dict)  # wall time of the selector
+    setup_s: float = 0.0  # room model and metric
+    monte_carlo_s: float = 0.0  # drops, visibility, localization
 
     def rms(self, method: str) -> np.ndarray:
         return np.sqrt(self.mse[method])
@@ -152,10 +154,12 @@ def localization_errors(sub: _Subset, offsets: np.ndarray, seen: np.ndarray, noi
 def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, ks: Sequence[int],
                    methods: Sequence[str], metric_config: MetricConfig, drops: int) -> SceneResult:
     """Select with every method and k, then Monte-Carlo the localization error of each subset."""
+    t0 = time.perf_counter()
     room = RoomModel(scene)
     mo = scene.moving_occluders
     metric = prepare_metric(room, scene.target, mo.priors, mo.diameter, metric_config)
     result = SceneResult(index, tuple(c.id for c in scene.cameras), scene.units, metric.prior_trace)
+    result.setup_s = time.perf_counter() - t0
     for method in methods:
         picks, times = [], []
         for k in ks:
@@ -175,6 +179,7 @@ def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, 
             if key not in subsets:
                 subsets[key] = _subset(metric, key, np.array([column[c] for c in key], int))
 
+    t0 = time.perf_counter()
     rng = np.random.default_rng(drop_seed)
     mean = np.asarray(scene.target.mean, float)
     prior_information = np.linalg.inv(np.asarray(scene.target.cov, float))
@@ -203,6 +208,7 @@ def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, 
         result.mse_visibility_aware[method] = acc[:, 2] / drops
         result.seen_fraction[method] = acc[:, 3] / drops
         result.predicted_mse[method] = np.array([metric.mse(s) for s in picks])
+    result.monte_carlo_s = time.perf_counter() - t0
     return result
 
 

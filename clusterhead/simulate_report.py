@@ -79,6 +79,9 @@ def summary_json(result: SimulationResult) -> dict[str, Any]:
         "elapsed_s": result.elapsed_s,
         "selection_ms_median": {m: _floats(np.median([s.selection_s[m] for s in scenes], axis=0) * 1e3)
                                 for m in cfg.methods},
+        "worker_s": {"setup": float(sum(s.setup_s for s in scenes)),
+                  "monte_carlo": float(sum(s.monte_carlo_s for s in scenes)),
+                  **{f"select_{m}": float(sum(s.selection_s[m].sum() for s in scenes)) for m in cfg.methods}},
     }
     return out
 
@@ -114,10 +117,10 @@ def format_report(summary: dict[str, Any]) -> str:
         lines.append(f"{k:>2}  " + "".join(f"{methods[n]['rms_visibility_aware'][i]:<{width}.3f}" for n in names))
     if summary["greedy_excess_over_optimal"] is not None:
         exc, same = summary["greedy_excess_over_optimal"], summary["greedy_equals_optimal"]
-        lines += ["", "greedy vs optimal:  same subset   RMS excess measured   predicted"]
+        lines += ["", "greedy vs optimal (same subset: fraction of scenes; excess: greedy's RMS over optimal's)",
+                  " k  same subset  excess measured  excess predicted"]
         for i, k in enumerate(ks):
-            lines.append(f"  k = {k:<2}            {same[i]:>6.0%}        {exc['rms'][i]:>+8.2%}   "
-                         f"{exc['predicted_rms'][i]:>+8.2%}")
+            lines.append(f"{k:>2}  {same[i]:>11.0%}  {exc['rms'][i]:>+15.2%}  {exc['predicted_rms'][i]:>+16.2%}")
     ref = "optimal" if "optimal" in methods else ("greedy" if "greedy" in methods else None)
     if ref is not None and len(names) > 1:
         base = np.array(methods[ref]["rms"])
@@ -125,7 +128,7 @@ def format_report(summary: dict[str, Any]) -> str:
         lines += ["", f"mean RMS excess over {ref} (over k): " + ", ".join(parts)]
     if summary["prior_rms"] is not None:
         lines.append(f"no camera at all (predict the prior mean): RMS {summary['prior_rms']:.3f} {units}")
-    return "\n".join(lines)
+    return "\n".join(line.rstrip() for line in lines)
 
 
 COLORS = {"greedy": "tab:blue", "optimal": "black", "closest": "tab:red", "uniform": "tab:green"}
