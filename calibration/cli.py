@@ -345,7 +345,7 @@ def cmd_noise(args) -> int:
     if args.plot:
         from calibration.plots import plot_noise
 
-        plot_noise(fits + [pooled], data, args.plot, scene.units)
+        plot_noise(fits + [pooled], data, args.plot, scene.units, args.clip)
     if args.json:
         _emit_json({"command": "noise", "scene": str(scene_path), "session": str(session.path), "written": written,
                     "units": scene.units, "wrote_pooled": bool(args.pooled), "bootstrap": args.bootstrap,
@@ -358,6 +358,10 @@ def cmd_noise(args) -> int:
                  [[f.label, f.sigma_o, f"{f.sigma_o_ci[0]:.3g} – {f.sigma_o_ci[1]:.3g}", f.zeta,
                    f"{f.zeta_ci[0]:.3g} – {f.zeta_ci[1]:.3g}", f.n_points, f.n_measurements, f.n_clipped,
                    edge.get(f.label, sum(edge.values())), f"{f.d_range[0]:.0f} – {f.d_range[1]:.0f}", f.bias] for f in fits + [pooled]])
+    wide = [f.label for f in fits if f.sigma_o_ci[0] == 0.0 or f.zeta_ci[0] == 0.0]
+    if wide and not args.pooled:
+        print(f"note: {len(wide)} of {len(fits)} cameras have too few points to tell sigma_o from zeta (an interval "
+              f"reaches 0): more placements near and far, or --pooled ({pooled.n_points} points)")
     print(f"{'wrote' if written else 'dry run, not written:'} {scene_path}"
           + (" (pooled values for every camera)" if args.pooled and written else ""))
     return 0

@@ -40,6 +40,23 @@ def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
 
 
+def robust_variance_fit(r: np.ndarray, d: np.ndarray, clip: float = DEFAULT_CLIP,
+                        rounds: int = 4) -> tuple[float, float]:
+    """ml_variance_fit after dropping residuals beyond `clip` sigma_v, repeated: a few wrong
+    detections (hundreds of length units off) would otherwise set sigma_o alone."""
+    r, d = np.asarray(r, float), np.asarray(d, float)
+    # start from a scale the gross errors cannot move: the median absolute residual
+    keep = np.abs(r) <= clip * 1.4826 * max(float(np.median(np.abs(r))), 1e-300)
+    s2, zeta = ml_variance_fit(r[keep], d[keep]) if keep.sum() >= 2 else ml_variance_fit(r, d)
+    for _ in range(rounds):
+        new = np.abs(r) <= clip * np.sqrt(s2 + zeta * d ** 2)
+        if new.sum() < 2 or np.array_equal(new, keep):
+            break
+        keep = new
+        s2, zeta = ml_variance_fit(r[keep], d[keep])
+    return s2, zeta
+
+
 @dataclass(frozen=True)
 class CameraResiduals:
     camera_id: str
@@ -62,13 +79,15 @@ def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, gr
     rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
     r, d = lateral_residuals(points, columns, cam, intr, rows)
     keep = np.ones(len(r), bool)
+    groups = np.asarray(groups)
     if edge_sigmas > 0 and len(r) >= 2:
-        s2, zeta = ml_variance_fit(r, d)
+        s2, zeta = robust_variance_fit(r, d)
         depth = np.maximum((points - cam.position) @ cam.axis, 1e-9)
         margin = edge_sigmas * intr.fx * np.sqrt(s2 + zeta * d ** 2) / depth
         cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
         keep = np.isfinite(cols) & (cols - margin >= 0) & (cols + margin <= intr.width - 1)
-    groups = np.asarray(groups)
+        if len(np.unique(groups[keep])) < MIN_NOISE_POINTS:
+            keep[:] = True  # too few left: better slightly low than nothing (the count is reported)
     return CameraResiduals(camera_id, r[keep], d[keep], groups[keep], int((~keep).sum()))
 
 
@@ -106,14 +125,14 @@ def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, b
     if len(uniq) < MIN_NOISE_POINTS:
         raise UserError(f"{label}: {len(uniq)} distinct floor points with the target seen; fitting sigma_o and zeta "
                         f"needs at least {MIN_NOISE_POINTS}", source=source)
-    s, zeta = ml_variance_fit(r, d)
     n_clipped = 0
     if clip and clip > 0:
+        s, zeta = robust_variance_fit(r, d, clip)
         keep = np.abs(r) <= clip * np.sqrt(s + zeta * d ** 2)
         n_clipped = int((~keep).sum())
         if n_clipped:
             r, d, groups = r[keep], d[keep], groups[keep]
-            s, zeta = ml_variance_fit(r, d)
+    s, zeta = ml_variance_fit(r, d)
     uniq, inverse = np.unique(groups, return_inverse=True)
     rng = np.random.default_rng(seed)
     members = [np.flatnonzero(inverse == g) for g in range(len(uniq))]
