@@ -115,6 +115,7 @@ def cmd_record(args) -> int:
     # leaves no half-made folder; the session lists cameras in command-line order.
     from labnode.sources import SourceError
 
+    t_origin = time.time()  # timestamps in the session count from here
     first = {}
     try:
         for cam in cams:
@@ -144,7 +145,6 @@ def cmd_record(args) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, on_signal)
-    t_origin = time.time()
     deadline = time.monotonic() + args.seconds if args.seconds else None
     writer = None
     try:

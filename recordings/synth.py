@@ -44,7 +44,7 @@ class RenderOptions:
     fps: float = 15.0
     quality: int = 50  # JPEG quality of the MJPG video (small enough to keep sessions in git)
     supersample: int = 3  # rays per pixel side
-    marker_diameter: float = 0.1016  # 4 in
+    marker_diameter: float = 0.1524  # 6 in: >= 6 px across at 8 m on a 320-px-wide webcam
     marker_height: float = 1.016  # 40 in, centre of the marker above the floor
     default_camera_height: float = 1.2192  # 48 in, when the scene gives none
     ceiling: float = 2.75
@@ -432,8 +432,10 @@ def _wall_texture(rng, perimeter, ceiling, texel, m) -> np.ndarray:
     img[board] = np.array([60, 72, 92], np.float32)  # brown skirting
     rail = ((z > 0.90 * m) & (z < 0.93 * m))[:, 0]
     img[rail] *= 0.85
+    # red, blue, orange, purple, white, charcoal, tan, pink: no greens, and no teal or yellow whose
+    # JPEG colour ringing could fall into the target's hue range (H 45-75)
     palette = [(40, 40, 170), (150, 80, 40), (30, 120, 220), (120, 60, 120), (200, 200, 200), (60, 60, 60),
-               (90, 130, 170), (170, 150, 60)]  # red, blue, orange, purple, white, charcoal, tan, steel
+               (90, 130, 170), (150, 100, 200)]
     x = 0.0
     while True:
         x += rng.uniform(0.6, 1.8) * m
@@ -569,7 +571,7 @@ def tripod_objects(xy: np.ndarray, opts: RenderOptions, m: float, leg_angle: flo
 
 
 SHIRTS = ((40, 40, 160), (150, 90, 40), (30, 110, 210), (130, 60, 130), (210, 210, 210), (50, 50, 50),
-          (80, 110, 150), (160, 140, 70), (90, 60, 170))
+          (80, 110, 150), (140, 90, 190), (90, 60, 170))  # no greens, teals or yellows
 TROUSERS = ((60, 40, 30), (40, 40, 40), (90, 80, 70), (110, 70, 40))
 SKIN = ((120, 150, 200), (80, 110, 160), (60, 80, 120))
 
@@ -893,7 +895,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=None, help="keep placements this far from walls (scene units)")
     p.add_argument("--noise", default="0,0", metavar="SIGMA_O,ZETA",
                    help="inject the paper's measurement noise (scene units, dimensionless)")
-    p.add_argument("--marker-diameter", type=float, default=None, help="scene units (default 4 in)")
+    p.add_argument("--marker-diameter", type=float, default=None, help="scene units (default 6 in)")
     p.add_argument("--marker-height", type=float, default=None, help="scene units (default 40 in)")
     p.add_argument("--no-static-occluders", action="store_true",
                    help="leave the scene's static occluders out of the pixels (virtual occluders)")
