@@ -24,13 +24,17 @@ from clusterhead.occlusion import (
     MODELS,
     OccluderPriors,
     cover_probability,
+    lens_geometry,
     lens_probability,
+    lens_upper_bound,
+    mahalanobis_distance,
     stadium_probability,
 )
 from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_POINTS, place_rule, unit_rule
 from clusterhead.scene import GaussianPrior
 
 _LOG_FLOOR = np.log(1e-12)
+LENS_RESOLUTION = 1e-5  # lens probabilities below this are not computed
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,7 @@ class Metric:
             self._relevant = (q > 1e-12).any(axis=1)  # (n_active, M): s can block camera i
             if config.occlusion_model == "exact":
                 self._cover = cover_probability(coarse, occluders)  # (Lc, M)
+                self._mahalanobis = mahalanobis_distance(coarse, occluders)
                 rel = coarse[None, :, :] - pos[:, None, :]
                 self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lc)
                 self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
@@ -178,11 +183,17 @@ class Metric:
         if self.config.occlusion_model == "paper":
             union = q + qj  # approximation (c)
         else:
+            # P(s blocks both) = P(s covers x) + P(s in the lens); both <= min(q_i, q_j), so
+            # the lens is needed only where s can block both cameras.
+            both = np.broadcast_to(self._cover[None, :, relevant], q.shape).copy()
+            lens = lens_geometry(self._toward, self._toward[j][None], np.minimum(self._length, self._length[j][None]),
+                                 self.occluders.diameter / 2.0)
             occ = self._relevant_occluders(relevant)
-            shorter = np.minimum(self._length, self._length[j][None])
-            toward_j = np.broadcast_to(self._toward[j][None], self._toward.shape)
-            lens = lens_probability(self.coarse[None], self._toward, toward_j, shorter, occ)
-            both = np.minimum(self._cover[None, :, relevant] + lens, np.minimum(q, qj))
+            bound = lens_upper_bound(lens, self._mahalanobis[None, :, relevant], occ)
+            ii, ll, ss = np.nonzero((bound > LENS_RESOLUTION) & (np.minimum(q, qj) > both + LENS_RESOLUTION))
+            if len(ii):
+                both[ii, ll, ss] += lens_probability(self.coarse[ll], lens.take((ii, ll)), occ, ss)
+            both = np.minimum(both, np.minimum(q, qj))
             union = q + qj - both
         joint = np.maximum(np.log(np.maximum(1.0 - union, 1e-12)), _LOG_FLOOR).sum(-1)
         out = joint - self._log_keep[:, :, relevant].sum(-1) - self._log_keep[j][None, :, relevant].sum(-1)

@@ -78,13 +78,16 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors,
     start, end broadcast to (..., 2); returns (..., M). `paper` uses the rectangle of eq. (b).
     `radius` (default D/2) may be an array broadcasting to the segments' shape (...).
     """
+    if model not in MODELS:
+        raise ValueError(f"unknown occlusion model {model!r}")
     seg = end - start
     length = np.sqrt((seg**2).sum(-1))
     safe = np.maximum(length, 1e-300)[..., None]
     direction = np.where(length[..., None] > 0, seg / safe, np.array([1.0, 0.0]))
     m_u, m_w, s_uu, s_uw, s_ww = _frame_moments(start, direction, occ)
-    ell = np.broadcast_to(length[..., None], m_u.shape)
-    r = np.broadcast_to(np.asarray(occ.diameter / 2.0 if radius is None else radius, float)[..., None], m_u.shape)
+    shape = m_u.shape
+    ell = np.broadcast_to(length[..., None], shape)
+    r = np.broadcast_to(np.asarray(occ.diameter / 2.0 if radius is None else radius, float)[..., None], shape)
     # Screen: the stadium lies within r / sigma_min of the segment in whitened coordinates, so an
     # occluder whose Mahalanobis distance to the segment exceeds that by 5 blocks with P < 4e-6.
     det = s_uu * s_ww - s_uw * s_uw
@@ -92,59 +95,64 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors,
     du = t_star - m_u
     maha2 = (s_ww * du * du + 2 * s_uw * du * m_w + s_uu * m_w * m_w) / det
     reach = r / occ.min_std + 5.0
-    near = (maha2 < reach * reach) & (r > 0)
-    sd_w = np.sqrt(s_ww)
-    q = np.zeros(m_u.shape)
-    if not near.any():
+    near = np.flatnonzero(((maha2 < reach * reach) & (r > 0)).ravel())
+    q = np.zeros(shape)
+    if len(near) == 0:
         return q
-    m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w, r = (a[near] for a in (m_u, m_w, s_uu, s_uw, s_ww, ell, sd_w, r))
+    m_u, m_w, s_uu, s_uw, s_ww, ell, r = (np.ravel(a).take(near) for a in (m_u, m_w, s_uu, s_uw, s_ww, ell, r))
+    sd_w = np.sqrt(s_ww)
     slope = s_uw / s_ww
     sd_c = np.sqrt(np.maximum(s_uu - s_uw * slope, 1e-300))
-    if model == "paper":
-        pdf_w0 = _INV_SQRT_2PI / sd_w * np.exp(-0.5 * (m_w / sd_w) ** 2)
-        mc = m_u - slope * m_w
-        q[near] = 2 * r * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
-        return np.clip(q, 0.0, 1.0)
-    if model != "exact":
-        raise ValueError(f"unknown occlusion model {model!r}")
-    # Integrate across the stadium over w in [-r, r] ∩ [m_w - 6 sd_w, m_w + 6 sd_w], with w = r sin t.
-    lo = np.clip((m_w - 6 * sd_w) / r, -1.0, 1.0)
-    hi = np.clip((m_w + 6 * sd_w) / r, -1.0, 1.0)
-    t_lo, t_hi = np.arcsin(lo), np.arcsin(hi)
-    half = 0.5 * (t_hi - t_lo)
-    mid = 0.5 * (t_hi + t_lo)
-    # The integrand varies across w on the scales sd_w (the Gaussian) and sd_c / |slope| (where
-    # the conditional along-segment mean sweeps past the ends): nodes follow the window in those units.
-    scale = np.minimum(sd_w, sd_c / np.maximum(np.abs(slope), 1e-12))
-    narrow = (t_hi - t_lo) * r / scale  # window width in t, in units of scale / r
-    out = np.empty(len(m_u))
-    for n_nodes, sel in _node_groups(narrow):
-        if not sel.any():
-            continue
-        nodes, weights = _LEGENDRE[n_nodes]
-        t = mid[sel, None] + half[sel, None] * nodes[None, :]
-        w = r[sel, None] * np.sin(t)
-        h = r[sel, None] * np.cos(t)
-        dw = w - m_w[sel, None]
-        zw = dw / sd_w[sel, None]
-        mc = m_u[sel, None] + slope[sel, None] * dw
-        inv = 1.0 / sd_c[sel, None]
-        along = ndtr((ell[sel, None] + h - mc) * inv) - ndtr((-h - mc) * inv)
-        out[sel] = ((h * np.exp(-0.5 * zw * zw) * along) @ weights) * half[sel] * _INV_SQRT_2PI / sd_w[sel]
-    q[near] = out
+    # Eq. (b): the Gaussian integrated along the segment, constant across its width 2r.
+    pdf_w0 = _INV_SQRT_2PI / sd_w * np.exp(-0.5 * (m_w / sd_w) ** 2)
+    mc = m_u - slope * m_w
+    out = 2 * r * pdf_w0 * (ndtr((ell - mc) / sd_c) - ndtr(-mc / sd_c))
+    if model == "exact":
+        # Where D is small against the occluder's spread, add the stadium's end caps (half discs
+        # of area π r²/2, density constant across them); elsewhere integrate across the stadium
+        # over w in [-r, r] ∩ [m_w - 6 sd_w, m_w + 6 sd_w] with w = r sin t (no square-root ends).
+        lo = np.clip((m_w - 6 * sd_w) / r, -1.0, 1.0)
+        hi = np.clip((m_w + 6 * sd_w) / r, -1.0, 1.0)
+        t_lo, t_hi = np.arcsin(lo), np.arcsin(hi)
+        # The integrand varies across w on the scales sd_w (the Gaussian) and sd_c / |slope|
+        # (where the conditional along-segment mean sweeps past the ends).
+        scale = np.minimum(sd_w, sd_c / np.maximum(np.abs(slope), 1e-12))
+        narrow = (t_hi - t_lo) * r / scale  # window width in t, in units of scale / r
+        caps = pdf_w0 * _INV_SQRT_2PI / sd_c * (np.exp(-0.5 * (mc / sd_c) ** 2) + np.exp(-0.5 * ((ell - mc) / sd_c) ** 2))
+        out += 0.5 * math.pi * r * r * caps
+        half = 0.5 * (t_hi - t_lo)
+        mid = 0.5 * (t_hi + t_lo)
+        for n_nodes, lower, upper in _node_groups():
+            sel = np.flatnonzero((narrow >= lower) & (narrow < upper))
+            if len(sel) == 0:
+                continue
+            nodes, weights = _LEGENDRE[n_nodes]
+            rs = r[sel, None]
+            t = mid[sel, None] + half[sel, None] * nodes[None, :]
+            w = rs * np.sin(t)
+            h = rs * np.cos(t)
+            dw = w - m_w[sel, None]
+            zw = dw / sd_w[sel, None]
+            cm = m_u[sel, None] + slope[sel, None] * dw
+            inv = 1.0 / sd_c[sel, None]
+            along = ndtr((ell[sel, None] + h - cm) * inv) - ndtr((-h - cm) * inv)
+            out[sel] = ((h * np.exp(-0.5 * zw * zw) * along) @ weights) * half[sel] * _INV_SQRT_2PI / sd_w[sel]
+    q.ravel()[near] = out
     return np.clip(q, 0.0, 1.0)
 
 
 _LEGENDRE = {n: np.polynomial.legendre.leggauss(n) for n in (3, 4, 6, 8, 12)}
+THIN_STADIUM = 0.4  # window / scale below which the closed form (rectangle + caps) is used
 NODE_THRESHOLDS = ((1.0, 3), (2.5, 4), (5.0, 6), (8.0, 8))  # (max window/scale, nodes); beyond: 12
 
 
-def _node_groups(narrow: np.ndarray):
-    lower = 0.0
+def _node_groups():
+    lower = THIN_STADIUM
     for upper, n in NODE_THRESHOLDS:
-        yield n, (narrow >= lower) & (narrow < upper)
-        lower = upper
-    yield 12, narrow >= lower
+        if upper > lower:
+            yield n, lower, upper
+            lower = upper
+    yield 12, lower, np.inf
 
 
 def cover_probability(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
@@ -181,40 +189,55 @@ def lens_area(cos_angle: np.ndarray, min_length: np.ndarray, radius: float) -> n
 SMALL_ANGLE_COS = math.cos(math.radians(45.0))
 
 
-def lens_probability(points: np.ndarray, toward_i: np.ndarray, toward_j: np.ndarray, shorter: np.ndarray,
-                     occ: OccluderPriors) -> np.ndarray:
-    """P(occluder centre in the lens between two sight lines that meet at x, outside x's disc).
+@dataclass(frozen=True)
+class LensGeometry:
+    """The lens between two sight lines meeting at x, per entry (E,)."""
 
-    toward_i, toward_j: unit vectors from x to each camera (..., 2); shorter: the shorter sight
-    line (...). Returns (..., M). The lens lies along the bisector, from the disc's edge out to
-    where the two strips part (or to the nearer camera when the cameras are close together).
-    Wide lenses (> 45°) are small: their area times the density at their centroid. Narrow ones
-    are long slivers: their width times the density, integrated along the bisector.
-    """
-    r = occ.diameter / 2.0
-    shape = np.broadcast_shapes(toward_i.shape, toward_j.shape)[:-1]
+    cos_angle: np.ndarray
+    area: np.ndarray
+    half_angle: np.ndarray
+    reach: np.ndarray  # how far along the bisector the lens extends
+    bisector: np.ndarray  # (E, 2)
+
+    def take(self, sel) -> "LensGeometry":
+        return LensGeometry(self.cos_angle[sel], self.area[sel], self.half_angle[sel], self.reach[sel],
+                            self.bisector[sel])
+
+
+def lens_geometry(toward_i: np.ndarray, toward_j: np.ndarray, shorter: np.ndarray, radius: float) -> LensGeometry:
+    """toward_i, toward_j: unit vectors from x to each camera (..., 2); shorter: the shorter sight line."""
     cos_angle = (toward_i * toward_j).sum(-1)
-    area = lens_area(cos_angle, shorter, r)
+    area = lens_area(cos_angle, shorter, radius)
     bis = toward_i + toward_j
     bis = bis / np.maximum(np.linalg.norm(bis, axis=-1, keepdims=True), 1e-300)
     half = 0.5 * np.arccos(np.clip(cos_angle, -1.0, 1.0))
-    reach = np.minimum(shorter, r / np.maximum(np.sin(half), 1e-12))
-    x = np.broadcast_to(points, shape + (2,))
-    out = np.zeros(shape + (occ.m,))
-    if occ.m == 0:
-        return out
-    small = cos_angle > SMALL_ANGLE_COS
-    wide = ~small & (area > 0)
+    reach = np.minimum(shorter, radius / np.maximum(np.sin(half), 1e-12))
+    return LensGeometry(cos_angle, area, half, reach, bis)
+
+
+def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderPriors, which: np.ndarray) -> np.ndarray:
+    """P(occluder centre in the lens between two sight lines that meet at x, outside x's disc).
+
+    One entry per row: point x (E, 2), its lens geometry, and the index of the occluder (E,).
+    The lens lies along the bisector, from the disc's edge out to where the two strips part (or
+    to the nearer camera when the cameras are close together). Wide lenses (> 45°) are small:
+    their area times the density at their centroid. Narrow ones are long slivers: their width
+    times the density, integrated along the bisector.
+    """
+    r = occ.diameter / 2.0
+    out = np.zeros(len(points))
+    small = lens.cos_angle > SMALL_ANGLE_COS
+    wide = ~small & (lens.area > 0)
     if wide.any():
-        centroid = x[wide] + (0.5 * (r + reach[wide]))[:, None] * bis[wide]
-        out[wide] = density(centroid, occ) * area[wide][:, None]
+        centroid = points[wide] + (0.5 * (r + lens.reach[wide]))[:, None] * lens.bisector[wide]
+        out[wide] = density_of(centroid, occ, which[wide]) * lens.area[wide]
     if small.any():
         # At distance t along the bisector the lens spans |y| < (r - t sin(φ/2)) / cos(φ/2),
         # less the disc around x (|y| < sqrt(r² - t²) for t < r); integrate on [0, r] and [r, reach].
-        sin_h, cos_h = np.sin(half[small]), np.cos(half[small])
-        xs, bs = x[small], bis[small]
-        far = np.maximum(reach[small], r)
-        acc = np.zeros((len(xs), occ.m))
+        sin_h, cos_h = np.sin(lens.half_angle[small]), np.cos(lens.half_angle[small])
+        xs, bs, ws = points[small], lens.bisector[small], which[small]
+        far = np.maximum(lens.reach[small], r)
+        acc = np.zeros(len(xs))
         nodes, weights = _LEGENDRE[LENS_NODES]
         for t0, t1 in ((np.zeros(len(xs)), np.full(len(xs), r)), (np.full(len(xs), r), far)):
             mid, span = 0.5 * (t0 + t1), 0.5 * (t1 - t0)
@@ -223,9 +246,33 @@ def lens_probability(points: np.ndarray, toward_i: np.ndarray, toward_j: np.ndar
                 strip = np.maximum(r - t * sin_h, 0.0) / cos_h
                 disc = np.sqrt(np.maximum(r * r - t * t, 0.0))
                 width = 2.0 * np.maximum(strip - disc, 0.0)
-                acc += (weight * width * span)[:, None] * density(xs + t[:, None] * bs, occ)
+                acc += weight * width * span * density_of(xs + t[:, None] * bs, occ, ws)
         out[small] = acc
     return out
 
 
-LENS_NODES = 4
+def lens_upper_bound(lens: LensGeometry, mahalanobis: np.ndarray, occ: OccluderPriors) -> np.ndarray:
+    """A cheap bound on lens_probability, broadcasting lens (...) against occluders (..., M):
+    area x the largest density within `reach` of x (Mahalanobis distance of x to the occluder
+    mean, less reach / sigma_min)."""
+    gap = np.maximum(mahalanobis - lens.reach[..., None] / occ.min_std, 0.0)
+    return lens.area[..., None] * occ._norm * np.exp(-0.5 * gap * gap)
+
+
+def mahalanobis_distance(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
+    """Mahalanobis distance of points (..., 2) from each occluder mean: (..., M)."""
+    dx = points[..., 0, None] - occ.means[:, 0]
+    dy = points[..., 1, None] - occ.means[:, 1]
+    pxx, pxy, pyy = occ._precision
+    return np.sqrt(np.maximum(pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy, 0.0))
+
+
+def density_of(points: np.ndarray, occ: OccluderPriors, which: np.ndarray) -> np.ndarray:
+    """Density of occluder which[e] at points[e]: (E,)."""
+    dx = points[:, 0] - occ.means[which, 0]
+    dy = points[:, 1] - occ.means[which, 1]
+    pxx, pxy, pyy = (p[which] for p in occ._precision)
+    return np.exp(-0.5 * (pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy)) * occ._norm[which]
+
+
+LENS_NODES = 3

@@ -1,0 +1,181 @@
+"""Selection speed on one core: greedy and optimal at k = 9 in the paper's simulation room
+(30 cameras, 10 moving and 3 static occluders), and greedy with 1000 cameras.
+
+Every timing includes all that a new prior costs (the priors change every tick): building the
+tick's metric tables from the target and occluder priors, then selecting. The room model
+(cameras, static occluders) is built once, as in the running cluster head. Each figure is
+printed with its ratio to a straightforward implementation of the paper's Fig. 5 that
+recomputes p_ij on the full quadrature for every candidate.
+
+Run: `.venv/bin/python -m benchmarks.bench_selection [--ticks N] [--quick]`
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+from math import comb
+
+import numpy as np
+
+from clusterhead.geometry import RoomModel
+from clusterhead.metric import MetricConfig, prepare_metric, solve_psd
+from clusterhead.occlusion import OccluderPriors, cover_probability, lens_probability, stadium_probability
+from clusterhead.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
+from clusterhead.quadrature import place_rule, unit_rule
+from clusterhead.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
+from clusterhead.selection import greedy, optimal
+
+
+def pin_one_core() -> str:
+    try:
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        return f"pinned to CPU {cpu}"
+    except (AttributeError, OSError):
+        return "not pinned"
+
+
+def tick_priors(scene: Scene, rng: np.random.Generator):
+    """A new target prior and new moving-occluder priors, as the paper draws them."""
+    r = 50.0 * math.sqrt(rng.uniform())
+    a = rng.uniform(0, 2 * math.pi)
+    target = GaussianPrior(np.array([r * math.cos(a), r * math.sin(a)]),
+                           rotated_cov((100.0, 12.5), rng.uniform(0, math.pi)))
+
+    def in_disc(g):
+        rr, aa = 80.0 * math.sqrt(g.uniform()), g.uniform(0, 2 * math.pi)
+        return np.array([rr * math.cos(aa), rr * math.sin(aa)])
+
+    return target, random_occluder_priors(rng, len(scene.moving_occluders.priors) or 10, in_disc)
+
+
+def ring_room(n: int) -> Scene:
+    center, radius = np.zeros(2), 100.0
+    ang = 2 * np.pi * np.arange(n) / n
+    cams = tuple(Camera(f"cam{i:04d}", radius * np.array([math.cos(t), math.sin(t)]), t + math.pi,
+                        math.radians(60.0), 5.0, 0.01) for i, t in enumerate(ang))
+    base = paper_fig6_scene(np.random.default_rng(0))
+    return Scene("inch", Room(circle_polygon(center, radius), (center, radius), "ring"), cams, base.static_occluders,
+                 base.target, MovingOccluders(2.0, base.moving_occluders.priors), SelectionConfig(), "ring")
+
+
+def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float, k: int,
+                 points: int = 512) -> tuple[tuple[int, ...], float]:
+    """Fig. 5 as written: for every candidate, compute p_ij(x_l) for all pairs in S ∪ {i} on
+    the full quadrature and MSE(S ∪ {i}) from scratch. Same models, no reuse."""
+    occ = OccluderPriors.from_priors(priors, diameter)
+    rule = unit_rule(points, 0)
+    pts, off, _ = place_rule(rule, target.mean, target.cov)
+    w = rule.weights
+    cams = room.cameras
+    noise = cams.noise_variance(target.mean)
+    chosen: list[int] = []
+    best_mse = float(np.trace(target.cov))
+    for _ in range(k):
+        best = (math.inf, -1)
+        for cand in range(room.n):
+            if cand in chosen:
+                continue
+            s = np.array(chosen + [cand])
+            vis = room.static_visibility(pts, s)
+            q = stadium_probability(cams.position[s][:, None, :], pts[None], occ)
+            cover = cover_probability(pts, occ)
+            toward = cams.position[s][:, None, :] - pts[None]
+            length = np.linalg.norm(toward, axis=-1)
+            toward = toward / length[..., None]
+            a = cams.a[s]
+            proj = off @ a.T
+            kz = np.zeros((len(s), len(s)))
+            b = np.zeros((len(s), 2))
+            rho = np.zeros(len(s))
+            pii = vis * np.prod(1 - q, axis=-1)
+            for i in range(len(s)):
+                rho[i] = (w * pii[i] * proj[:, i]).sum()
+                b[i] = np.einsum("l,la,lb,b->a", w * pii[i], off, off, a[i])
+            for i in range(len(s)):
+                for j in range(len(s)):
+                    if i == j:
+                        kz[i, i] = (w * pii[i] * proj[:, i] ** 2).sum() - rho[i] ** 2 + (w * pii[i]).sum() * noise[s[i]]
+                        continue
+                    lens = lens_probability(pts, toward[i], toward[j], np.minimum(length[i], length[j]), occ)
+                    both = np.minimum(cover + lens, np.minimum(q[i], q[j]))
+                    pij = vis[i] * vis[j] * np.prod(np.maximum(1 - q[i] - q[j] + both, 0), axis=-1)
+                    kz[i, j] = (w * pij * proj[:, i] * proj[:, j]).sum() - rho[i] * rho[j]
+            mse = float(np.trace(target.cov - b.T @ solve_psd(kz, b)))
+            if mse < best[0]:
+                best = (mse, cand)
+        chosen.append(best[1])
+        best_mse = best[0]
+    return tuple(chosen), best_mse
+
+
+def timed(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ticks", type=int, default=30, help="priors timed per figure")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    args = ap.parse_args(argv)
+    ticks = 8 if args.quick else args.ticks
+    print(f"selection benchmark ({pin_one_core()}; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')})")
+    scene = paper_fig6_scene(np.random.default_rng(1))
+    room = RoomModel(scene)
+    rng = np.random.default_rng(2)
+    priors = [tick_priors(scene, rng) for _ in range(ticks)]
+    config = MetricConfig()
+    d = scene.moving_occluders.diameter
+
+    def run(method, k, p):
+        m = prepare_metric(room, p[0], p[1], d, config)
+        return greedy(m, k) if method == "greedy" else optimal(m, k)
+
+    run("greedy", 9, priors[0])  # warm caches (quadrature rule)
+    g = [timed(lambda p=p: run("greedy", 9, p), 1)[0] for p in priors]
+    n_opt = 3 if args.quick else 8
+    opt_results = []
+    o = []
+    for p in priors[:n_opt]:
+        t0 = time.perf_counter()
+        opt_results.append(run("optimal", 9, p))
+        o.append(time.perf_counter() - t0)
+    naive_runs = 1 if args.quick else 3
+    naive = [timed(lambda p=p: naive_greedy(room, p[0], p[1], d, 9), 1)[0] for p in priors[:naive_runs]]
+    naive_med = statistics.median(naive)
+
+    big = ring_room(1000)
+    big_room = RoomModel(big)
+    g1000 = []
+    for p in priors[: max(3, ticks // 3)]:
+        t0 = time.perf_counter()
+        m = prepare_metric(big_room, p[0], p[1], d, config)
+        greedy(m, 9)
+        g1000.append(time.perf_counter() - t0)
+
+    gm, om, bm = statistics.median(g), statistics.median(o), statistics.median(g1000)
+    nodes = statistics.median(r.nodes for r in opt_results)
+    print(f"paper-fig6 room: 30 cameras, 10 moving + 3 static occluders, quadrature {config.quadrature_points} "
+          f"points, model {config.occlusion_model}; {ticks} priors")
+    print(f"  greedy  k=9         median {gm * 1e3:8.2f} ms   (target <= 5 ms)     "
+          f"ratio to naive Fig. 5: 1/{naive_med / gm:,.0f}")
+    print(f"  optimal k=9         median {om * 1e3:8.2f} ms   (target <= 250 ms)   "
+          f"ratio to naive Fig. 5: 1/{naive_med / om:,.1f}   "
+          f"nodes {nodes:,.0f} of {comb(30, 9):,} subsets")
+    print(f"  greedy  k=9 N=1000  median {bm * 1e3:8.2f} ms   (target <= 100 ms)")
+    print(f"  naive Fig. 5 greedy k=9 (N=30)  median {naive_med * 1e3:8.1f} ms over {len(naive)} priors")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
