@@ -23,7 +23,7 @@ import math
 import signal
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field, replace
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -437,6 +437,8 @@ class TickRecord:
     compute_s: float  # selection + localization
     asked: tuple[str, ...]
     seen: tuple[str, ...]
+    query_ts: float = 0.0  # time.time() when the queries went out
+    answers_ts: float = 0.0  # ... when the last answer was in
 
 
 def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, answers, timestamp: float) -> P.Estimate:
@@ -486,7 +488,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
         tick = 0
         next_t = time.monotonic()
         query_at: float | None = None  # frame mode: when the next frames will be there (time.time())
-        plan_cost = 0.01  # s, running mean of the selection time
+        plan_costs: deque = deque(maxlen=60)  # s, recent selection times: select this far ahead
         last_alive: set[str] = set()
         try:
             while not stop.is_set():
@@ -505,12 +507,14 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 t0 = time.perf_counter()
                 plan = head.plan(query_at if query_at is not None else now, alive)
                 t_plan = time.perf_counter() - t0
-                plan_cost = 0.8 * plan_cost + 0.2 * t_plan
+                plan_costs.append(t_plan)
                 if query_at is not None and query_at > time.time():
                     stop.wait(query_at - time.time())  # selected ahead of the frames: now ask
                 if plan is not None:
                     reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
+                    t_query = time.time()
                     answers = link.query(reqs, query_timeout, max_age)
+                    t_answers = time.time()
                     t1 = time.perf_counter()
                     sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
                     fix = head.finish(plan, answers, sizes)
@@ -519,7 +523,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     capture = max(stamps) if stamps else None
                     est = make_estimate(room_name, tick, plan, fix, answers, capture or now)
                     link.publish(est)
-                    rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen)
+                    rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
+                                     t_query, t_answers)
                     records.append(rec)
                     if on_tick:
                         on_tick(rec)
@@ -544,7 +549,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 else:
                     # Select before the frames are due, so the query goes out the moment they are.
                     query_at = wake
-                    delay = wake - 1.5 * plan_cost - 0.002 - time.time()
+                    lead = float(np.percentile(plan_costs, 95)) if plan_costs else 0.02
+                    delay = wake - lead - 0.003 - time.time()
                     next_t = time.monotonic() + max(delay, 0.0)
                 if delay > 0:
                     stop.wait(delay)

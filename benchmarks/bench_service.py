@@ -1,0 +1,95 @@
+"""Cluster head service benchmark: a live replay of 16 lab-node processes at 15 fps.
+
+    python benchmarks/bench_service.py [--seconds 20] [--localizer bayes]
+
+Prints, from a frame's capture timestamp to the published estimate, the p50 and p99 latency
+(target p99 <= 20 ms on loopback), and the head's selection + localization time per tick
+(target <= 5 ms median), each for the steady state after a warm-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from clusterhead.replay import free_port, start_nodes, stop_nodes  # noqa: E402
+from clusterhead.service import HeadConfig, run_live  # noqa: E402
+from recordings.session import load_session  # noqa: E402
+
+SESSION = ROOT / "recordings" / "demo"
+
+
+def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str) -> dict:
+    session = load_session(SESSION)
+    scene = session.scene
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    records = []
+    t_start = time.time()
+    with tempfile.TemporaryDirectory(prefix="camnet-bench-") as tmp:
+        nodes = {}
+        stop = threading.Event()
+
+        def launch():
+            time.sleep(0.5)  # let the head listen first
+            nodes.update(start_nodes(session, scene.room.name, ep, session.fps, Path(tmp)))
+
+        threading.Thread(target=launch, daemon=True).start()
+        try:
+            summary = run_live(scene, HeadConfig(k=k, method="greedy", localizer=localizer), [], [ep],
+                               rate=session.fps, duration=seconds + warmup, stop=stop, tick_mode=tick,
+                               on_tick=lambda r: records.append(r))
+        finally:
+            stop_nodes(nodes)
+    steady = [r for r in records if r.published_ts - t_start > warmup and r.capture_ts is not None]
+    lat = np.array([r.published_ts - r.capture_ts for r in steady]) * 1e3
+    comp = np.array([r.compute_s for r in steady]) * 1e3
+    wait = np.array([r.query_ts - r.capture_ts for r in steady]) * 1e3
+    rtt = np.array([r.answers_ts - r.query_ts for r in steady]) * 1e3
+    after = np.array([r.published_ts - r.answers_ts for r in steady]) * 1e3
+    pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+    return {"ticks": len(steady), "latency_p50": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
+            "latency_p99": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
+            "compute_p50": float(np.median(comp)) if len(comp) else float("nan"),
+            "compute_p99": float(np.percentile(comp, 99)) if len(comp) else float("nan"),
+            "timeouts": summary["link"]["timeouts"], "rate_hz": len(steady) / seconds,
+            "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
+                          (("capture->query", wait), ("query->answers", rtt), ("answers->published", after))}}
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("RERUN_ANALYTICS", "0")
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--warmup", type=float, default=6.0, help="seconds ignored at the start (node start-up)")
+    p.add_argument("--localizer", default="bayes", choices=("linear", "visibility", "bayes"))
+    p.add_argument("--k", type=int, default=3)
+    p.add_argument("--tick", default="frame", choices=("frame", "timer"))
+    args = p.parse_args(argv)
+    if not (SESSION / "session.toml").is_file():
+        print(f"bench_service: no session at {SESSION}; skipped")
+        return 0
+    r = bench(args.seconds, args.warmup, args.localizer, args.k, args.tick)
+    print(f"bench_service: 16 lab-node processes at 15 fps, k = {args.k} greedy, {args.localizer} localizer, "
+          f"{args.tick} ticks, {r['ticks']} ticks in {args.seconds:.0f} s ({r['rate_hz']:.1f} Hz)")
+    print(f"  capture -> published estimate: p50 {r['latency_p50']:.1f} ms, p99 {r['latency_p99']:.1f} ms "
+          f"(target p99 <= 20 ms; ratio {r['latency_p99'] / 20.0:.2f})")
+    print(f"  selection + localization per tick: median {r['compute_p50']:.2f} ms, p99 {r['compute_p99']:.2f} ms "
+          f"(target median <= 5 ms; ratio {r['compute_p50'] / 5.0:.2f})")
+    print("  latency breakdown p50/p99: " + ", ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["breakdown"].items()))
+    print(f"  queries that timed out: {r['timeouts']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
