@@ -534,6 +534,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         viz.log_selection(plan.camera_ids, plan.visibility())
                         viz.log_estimate(fix.mean, fix.cov, est.method)
                         viz.log_errors(plan.predicted_mse, None)
+                        viz.log_series("error/estimate_rms", math.sqrt(max(float(np.trace(fix.cov)), 0.0)))
                     tick += 1
                 if tick_mode == "frame" and plan is not None:
                     wake = locker.next_tick(plan.camera_ids, answers, period)

@@ -125,3 +125,45 @@ def test_batch_estimators_equal_the_selection_cores_estimators():
         vref = localization.visibility_aware_estimate(ca.position[cams], ca.a[cams], ca.noise_variance(scene.target.mean)[cams],
                                                       scene.target, z[t], seen[t])
         assert np.allclose(vmeans[t], vref.mean) and np.allclose(vcovs[t], vref.cov)
+
+
+def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
+    import json
+
+    import zenoh
+
+    from clusterhead.service import OccluderPriorFeed
+
+    scene = paper_fig9_scene()
+    room = scene.room.name
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(P.zenoh_config(listen=[ep])) as head_s, zenoh.open(P.zenoh_config(connect=[ep])) as other:
+        link = NodeLink(head_s, room, scene.camera_ids)
+        feed = OccluderPriorFeed(head_s, room, link)
+        time.sleep(0.3)
+        key = f"camnet/{room}/occluders"
+        other.put(key, json.dumps([{"mean": [50, 60], "cov": [[90, 0], [0, 40]]}]).encode())
+        other.put(key, b'[{"mean": [1, 2], "cov": [[1, 2], [2, 1]]}]')  # not positive definite
+        deadline = time.monotonic() + 5
+        while (feed.priors is None or link.stats.malformed < 1) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert feed.priors is not None and len(feed.priors) == 1
+        assert np.allclose(feed.priors[0].mean, [50, 60])
+        assert link.stats.by_reason["malformed occluder priors"] == 1
+        link.close()
+
+
+def test_run_refuses_bad_flags_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from clusterhead.scene import save_scene
+
+    path = tmp_path / "room.toml"
+    save_scene(paper_fig9_scene(), path)
+    for args, key in ((["--k", "40"], "--k"), (["--rerun", "spawn"], "--rerun"),
+                      (["--connect", "nonsense"], "--connect")):
+        proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(path), "--duration", "0.1",
+                               *args], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert proc.stderr.startswith(f"error: {key}") and "Traceback" not in proc.stderr, proc.stderr
