@@ -277,7 +277,9 @@ class AravisSource(FrameSource):
     """A GenICam camera through Aravis: continuous acquisition into a pool of ``n_buffers`` buffers.
 
     Incomplete buffers are dropped and counted; ``max_failures`` in a row (or no frame for
-    ``timeout_s``) raise :class:`SourceError` so the wrapper reopens the camera.
+    ``timeout_s``) raise :class:`SourceError` so the wrapper reopens the camera. When frames
+    queue up (processing slower than the camera), ``read()`` returns the newest and recycles
+    the older buffers (counted in ``skipped``), like a V4L2 capture buffer of one frame.
     """
 
     OPTIONS = {"width": int, "height": int, "fps": float, "pixel_format": str, "exposure_us": float,
@@ -290,7 +292,8 @@ class AravisSource(FrameSource):
         self._arv = Aravis
         self.timeout_s = timeout_s
         self.max_failures = max_failures
-        self.dropped = 0
+        self.dropped = 0  # incomplete buffers
+        self.skipped = 0  # complete frames passed over because a newer one was waiting
         with _ARV_LOCK:
             if device_id.startswith("Fake"):
                 Aravis.enable_interface("Fake")
@@ -359,6 +362,11 @@ class AravisSource(FrameSource):
             buf = self._stream.timeout_pop_buffer(int(min(remaining, 0.5) * 1e6))
             if buf is None:
                 continue
+            # If processing fell behind, serve the newest completed frame, not a stale queue.
+            while (newer := self._stream.try_pop_buffer()) is not None:
+                self._stream.push_buffer(buf)
+                self.skipped += 1
+                buf = newer
             try:
                 if buf.get_status() != Aravis.BufferStatus.SUCCESS:
                     self.dropped += 1

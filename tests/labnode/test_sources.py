@@ -234,3 +234,17 @@ def test_aravis_gate_fails_in_ci_and_skips_elsewhere(required, expected_rc, word
     assert run.returncode == expected_rc, run.stdout[-2000:]
     last = run.stdout.splitlines()[-1]
     assert any(w in last for w in words) and "passed" not in last
+
+
+def test_aravis_serves_the_newest_frame_when_processing_lags(aravis):
+    """After a stall longer than the buffer pool, read() skips the queued frames (the camera's
+    frame counter jumps) and the following read is fresh again."""
+    with open_source("aravis:Fake_1", width=64, height=48, fps=100.0, n_buffers=4) as src:
+        first = src.read()
+        time.sleep(0.3)  # ~30 frames' worth of "processing"
+        stale = src.read()
+        assert src.skipped >= 2
+        fresh = src.read()
+    assert abs(time.time() - fresh.timestamp) < 0.5  # generous: only "not a frame from the queue"
+    assert fresh.timestamp - first.timestamp >= 0.25
+    assert stale.timestamp > first.timestamp
