@@ -1,0 +1,83 @@
+"""Calibration benchmark: the cost of each fit, and of the board detection per view.
+
+Run: ``.venv/bin/python -m benchmarks.bench_calibration`` (``--quick`` for fewer repeats).
+Accuracy against the number of points is `python -m calibration.accuracy` (docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+DATA = REPO.parent / "shared" / "data"
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1000 * statistics.median(times)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--quick", action="store_true")
+    args = p.parse_args(argv)
+    reps = 3 if args.quick else 9
+
+    from calibration.accuracy import _cameras
+    from calibration.noise import camera_residuals, fit_noise
+    from calibration.pose import fit_pose
+    from calibration.synthetic import TrueNoise, synthetic_measurements
+
+    cams = _cameras()
+    cam = cams[1]
+    rows = []
+    for n in (400, 3000):
+        rng = np.random.default_rng(0)
+        pts = rng.uniform([6, 6], [258, 222], size=(n, 2))
+        m = synthetic_measurements(cams, {c.id: TrueNoise(1.0, 1e-4) for c in cams}, pts, rng)[cam.id].visible()
+        theta = _median_ms(lambda: fit_pose(cam.id, m.points, m.columns, cam.intrinsics, cam.position, None,
+                                            cam.tilt), reps)
+        full = _median_ms(lambda: fit_pose(cam.id, m.points, m.columns, cam.intrinsics, cam.position, None,
+                                           cam.tilt, refine=("position", "focal")), reps)
+        cr = camera_residuals(cam.id, m.points, m.columns, m.groups, cam, cam.intrinsics)
+        noise0 = _median_ms(lambda: fit_noise(cam.id, cr.residuals, cr.distances, cr.groups, bootstrap=0), reps)
+        noise300 = _median_ms(lambda: fit_noise(cam.id, cr.residuals, cr.distances, cr.groups, bootstrap=300),
+                              max(1, reps // 3))
+        rows.append((n, m.n_seen, theta, full, noise0, noise300))
+    print("fits per camera (median ms):")
+    print(f"{'placements':>10} {'seen':>6} {'pose θ':>9} {'pose θ+pos+f':>13} {'noise':>8} {'noise+300 boot':>15}")
+    for n, seen, a, b, c, d in rows:
+        print(f"{n:>10} {seen:>6} {a:>9.1f} {b:>13.1f} {c:>8.2f} {d:>15.1f}")
+    print(f"ratio refine/theta at {rows[-1][0]} placements: {rows[-1][3] / rows[-1][2]:.1f}x; "
+          f"bootstrap/plain noise fit: {rows[-1][5] / rows[-1][4]:.0f}x")
+
+    left = DATA / "opencv-chessboard-left-right" / "left01.jpg"
+    if left.exists():
+        import cv2
+
+        from calibration.intrinsics import BoardDetector, parse_board
+
+        img = cv2.imread(str(left))
+        det = BoardDetector(parse_board("chessboard:9x6:25"))
+        found = _median_ms(lambda: det.detect(img, "left01"), reps)
+        miss = _median_ms(lambda: BoardDetector(parse_board("chessboard:10x7:25")).detect(img, "x"), max(1, reps // 3))
+        print(f"chessboard detection, 640x480: found {found:.1f} ms/view, not found (SB fallback) {miss:.0f} ms/view "
+              f"({miss / found:.0f}x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
