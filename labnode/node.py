@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import numpy as np
 
 from labnode._version import __version__
 from labnode import protocol as P
