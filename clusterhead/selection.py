@@ -98,8 +98,8 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
     tol = 1e-12 * max(metric.prior_trace, 1.0)
 
     # Level-synchronous search. Node state: U (d, n) = L_S^-1 Kz[S, :], V (d, 2), P (2, 2), mse, last.
-    U = np.zeros((1, 0, n))
-    V = np.zeros((1, 0, 2))
+    U = np.zeros((1, k, n))  # rows beyond the depth stay zero, so sums over rows are exact
+    V = np.zeros((1, k, 2))
     P = sigma_x[None].copy()
     mse = np.array([metric.prior_trace])
     last = np.array([-1])
@@ -135,11 +135,10 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
             break
         # Children's states.
         st = np.sqrt(s[bi, bt])
-        u_t = U[bi, :, bt]  # (C, d)
-        row = (kz[bt] - np.einsum("cd,cdn->cn", u_t, U[bi])) / st[:, None]
-        vrow = (b[bt] - np.einsum("cd,cda->ca", u_t, V[bi])) / st[:, None]
-        U = np.concatenate([U[bi], row[:, None, :]], axis=1)
-        V = np.concatenate([V[bi], vrow[:, None, :]], axis=1)
+        U, V = U[bi], V[bi]
+        u_t = U[np.arange(len(bi)), :depth, bt]  # (C, d)
+        U[:, depth, :] = (kz[bt] - np.einsum("cd,cdn->cn", u_t, U[:, :depth])) / st[:, None]
+        V[:, depth, :] = (b[bt] - np.einsum("cd,cda->ca", u_t, V[:, :depth])) / st[:, None]
         P = child_p[bi, bt]
         mse = child_mse[bi, bt]
         last = bt
