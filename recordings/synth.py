@@ -432,10 +432,10 @@ def _wall_texture(rng, perimeter, ceiling, texel, m) -> np.ndarray:
     img[board] = np.array([60, 72, 92], np.float32)  # brown skirting
     rail = ((z > 0.90 * m) & (z < 0.93 * m))[:, 0]
     img[rail] *= 0.85
-    # red, blue, orange, purple, white, charcoal, tan, pink: no greens, and no teal or yellow whose
-    # JPEG colour ringing could fall into the target's hue range (H 45-75)
-    palette = [(40, 40, 170), (150, 80, 40), (30, 120, 220), (120, 60, 120), (200, 200, 200), (60, 60, 60),
-               (90, 130, 170), (150, 100, 200)]
+    # red, blue, orange, purple, white, grey, tan, pink: no greens, no teal or yellow, and nothing
+    # dark, whose JPEG colour ringing could fall into the target's range (H 45-75, S >= 100, V >= 60)
+    palette = [(70, 70, 180), (160, 100, 70), (60, 130, 220), (140, 90, 140), (200, 200, 200), (110, 110, 110),
+               (100, 135, 170), (160, 120, 210)]
     x = 0.0
     while True:
         x += rng.uniform(0.6, 1.8) * m
@@ -460,8 +460,8 @@ def _wall_texture(rng, perimeter, ceiling, texel, m) -> np.ndarray:
                 b0 = int(rng.integers(c0, max(c0 + 1, c1 - 8)))
                 img[a0:a0 + int(rng.integers(6, 30)), b0:b0 + int(rng.integers(6, 30))] = palette[
                     rng.integers(0, len(palette))]
-            img[r0:r0 + 2, c0:c1] = img[r1 - 2:r1, c0:c1] = 40
-            img[r0:r1, c0:c0 + 2] = img[r0:r1, c1 - 2:c1] = 40
+            img[r0:r0 + 2, c0:c1] = img[r1 - 2:r1, c0:c1] = 85
+            img[r0:r1, c0:c0 + 2] = img[r0:r1, c1 - 2:c1] = 85
         x += width
     return np.clip(img, 0, 255).astype(np.float32)
 
@@ -570,9 +570,10 @@ def tripod_objects(xy: np.ndarray, opts: RenderOptions, m: float, leg_angle: flo
     return objs, _box_corners(lo, hi)
 
 
-SHIRTS = ((40, 40, 160), (150, 90, 40), (30, 110, 210), (130, 60, 130), (210, 210, 210), (50, 50, 50),
-          (80, 110, 150), (140, 90, 190), (90, 60, 170))  # no greens, teals or yellows
-TROUSERS = ((60, 40, 30), (40, 40, 40), (90, 80, 70), (110, 70, 40))
+# No greens, teals, yellows or near-blacks (see the wall palette).
+SHIRTS = ((70, 70, 170), (160, 100, 70), (60, 120, 210), (140, 80, 140), (210, 210, 210), (100, 100, 100),
+          (90, 115, 150), (150, 110, 200), (110, 80, 180))
+TROUSERS = ((100, 75, 60), (85, 85, 85), (100, 90, 80), (130, 90, 60))
 SKIN = ((120, 150, 200), (80, 110, 160), (60, 80, 120))
 
 
