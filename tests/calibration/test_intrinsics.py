@@ -163,3 +163,24 @@ def test_too_few_views_and_unknown_camera(scene_copy, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no camera 'nope'" in err[0]
     assert bytes_of(scene_copy) == before
+
+
+def test_charuco_video_through_the_cli(tmp_path, capsys):
+    """`--video`: every 2nd frame, duplicates of a still board dropped, the scene updated."""
+    root = data_dir("caliscope-4cam-charuco") / "post_optimization"
+    scene = tmp_path / "s.toml"
+    from .conftest import EXAMPLE_SCENE
+
+    scene.write_text(EXAMPLE_SCENE.read_text())
+    rc = main(["intrinsics", "--scene", str(scene), "--camera", "cam02", "--video",
+               str(root / "calibration" / "extrinsic" / "cam_1.mp4"), "--every", "2",
+               "--board", "charuco:4x5:5.4:4.05:DICT_4X4_1000:inverted", "--zero-tangent", "--fix-k3", "--json"])
+    assert rc == 0
+    import json
+
+    res = json.loads(capsys.readouterr().out)
+    names = [v["name"] for v in res["views"]]
+    assert names[:3] == ["frame 0", "frame 2", "frame 4"] and len(names) == 29
+    assert any(v["reason"].startswith("duplicate") for v in res["views"])
+    cam = {c.id: c for c in load_scene(scene).cameras}["cam02"]
+    assert cam.intrinsics.width == 1280 and cam.intrinsics.fx == pytest.approx(760.33, rel=0.05)
