@@ -106,8 +106,10 @@ def virtual_static_occluders(scene: Scene, real: Iterable[int], n: int | None,
 
 
 def draw_virtual(scene: Scene, real_static: Iterable[int], n_static: int | None, n_moving: int, trials: int,
-                 placements: int, rng: np.random.Generator) -> Virtual:
-    static = virtual_static_occluders(scene, real_static, n_static, rng)
+                 placements: int, seed: int) -> Virtual:
+    """The virtual occluders of a replay. Each trial has its own random stream, so trial t is the
+    same whatever the number of trials (a short run is a prefix of a long one)."""
+    static = virtual_static_occluders(scene, real_static, n_static, np.random.default_rng([seed, 0]))
     scale = room_scale(scene)
     margin = 0.09 * scale
     lo, hi = scene.room.boundary.min(0) + margin, scene.room.boundary.max(0) - margin
@@ -117,13 +119,15 @@ def draw_virtual(scene: Scene, real_static: Iterable[int], n_static: int | None,
     def mean(g):
         return g.uniform(lo, hi)
 
-    priors = tuple(random_occluder_priors(rng, n_moving, mean, large_eig=eig, small_eig_range=(eig / 100, eig))
-                   for _ in range(trials))
+    priors = []
     drawn = np.zeros((trials, placements, n_moving, 2))
-    for t, pr in enumerate(priors):
+    for t in range(trials):
+        rng = np.random.default_rng([seed, 1, t])
+        pr = random_occluder_priors(rng, n_moving, mean, large_eig=eig, small_eig_range=(eig / 100, eig))
         for s, p in enumerate(pr):
             drawn[t, :, s, :] = rng.multivariate_normal(p.mean, p.cov, size=placements)
-    return Virtual(static, priors, drawn, float(diameter))
+        priors.append(tuple(pr))
+    return Virtual(static, tuple(priors), drawn, float(diameter))
 
 
 def virtually_blocked(cam_pos: np.ndarray, targets: np.ndarray, discs: np.ndarray, diameter: float,
@@ -254,6 +258,7 @@ class Accumulator:
     sq_err: dict = field(default_factory=dict)  # (localizer, method, k) -> sum of squared errors
     predicted: dict = field(default_factory=dict)  # (method, k) -> sum of predicted MSE
     count: dict = field(default_factory=dict)  # (method, k) -> draws
+    count_bayes: dict = field(default_factory=dict)  # (method, k) -> draws localized by Bayes
 
     def add(self, localizer: str, method: str, k: int, sq: np.ndarray) -> None:
         key = (localizer, method, k)
@@ -266,13 +271,17 @@ class Accumulator:
 
 def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, answered: np.ndarray,
              alive_at: Sequence[frozenset], localizers: Sequence[str] = REPLAY_LOCALIZERS,
-             show: tuple[int, int] | None = None) -> tuple[Accumulator, dict]:
+             show: tuple[int, int] | None = None, columns: np.ndarray | None = None, bayes_trials: int = 0,
+             image_sizes: dict | None = None, target_height: float | None = None) -> tuple[Accumulator, dict]:
     """Localize every placement for every trial, method and k.
 
     truth (P, 2); z (P, C) the paper's z_i per scene camera (NaN: not seen / not asked / no answer);
     answered (P, C) whether the camera's node answered; alive_at[p] the alive set when placement p
     was queried. Returns the accumulated errors and, for the `show` trial and k, per-placement
-    details for the Rerun recording.
+    details for the Rerun recording. With `columns` (P, C) (the reported centre columns, NaN when
+    not seen) the Bayesian localizer also runs on the first `bayes_trials` trials (it costs about
+    10 ms per placement, method and k, so it is opt-in); a camera virtually occluded is then an
+    asked camera that did not see: negative information.
     """
     scene = selections.scene
     virtual = selections.virtual
@@ -306,11 +315,33 @@ def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, answered:
                                 "mean": mean[j], "cov": cov[j], "cameras": plan.camera_ids,
                                 "seen": tuple(c for c, s in zip(plan.camera_ids, seen[j]) if s),
                                 "predicted_mse": plan.predicted_mse, "visibility": plan.visibility()}
+                if columns is not None and t < bayes_trials:
+                    sq = _bayes_errors(plan, columns[np.ix_(ps, cols)], seen, truth[ps], image_sizes or {},
+                                       target_height)
+                    acc.add("bayes", method, k, sq)
+                    acc.count_bayes[(method, k)] = acc.count_bayes.get((method, k), 0) + len(ps)
     return acc, details
+
+
+def _bayes_errors(plan: Plan, cols: np.ndarray, seen: np.ndarray, truth: np.ndarray, sizes: dict,
+                  target_height: float | None) -> np.ndarray:
+    from clusterhead.fusion import Answer, camera_models, localize
+
+    index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
+    idx = [index[c] for c in plan.camera_ids]
+    models = camera_models(plan.room, {index[c]: sizes[c] for c in plan.camera_ids if c in sizes}, only=idx)
+    out = np.empty(len(truth))
+    for p in range(len(truth)):
+        answers = [Answer(i, float(cols[p, j]) if seen[p, j] else None) for j, i in enumerate(idx)]
+        fix = localize("bayes", plan.room, plan.metric, answers, models, target_height=target_height)
+        out[p] = float(((fix.mean - truth[p]) ** 2).sum())
+    return out
 
 
 def results_table(acc: Accumulator, config: ExperimentConfig, localizers: Sequence[str]) -> dict:
     methods = {}
+    if acc.count_bayes:
+        localizers = tuple(localizers) + ("bayes",)
     for m in config.methods:
         entry = {"predicted_rms": []}
         for loc in localizers:
@@ -320,7 +351,8 @@ def results_table(acc: Accumulator, config: ExperimentConfig, localizers: Sequen
             entry["predicted_rms"].append(math.sqrt(acc.predicted[(m, k)] / n) if n else None)
             for loc in localizers:
                 key = "rms" if loc == "linear" else f"rms_{loc}"
-                entry[key].append(math.sqrt(acc.sq_err[(loc, m, k)] / n) if n else None)
+                nk = acc.count_bayes.get((m, k), 0) if loc == "bayes" else n
+                entry[key].append(math.sqrt(acc.sq_err[(loc, m, k)] / nk) if nk else None)
         methods[m] = entry
     return methods
 
@@ -422,6 +454,7 @@ class ReplayOptions:
     start_timeout: float = 60.0
     query_timeout: float = 0.25
     progress: bool = True
+    bayes_trials: int = 0  # also localize the first N trials with the Bayesian estimator (slow)
 
 
 def placement_frames(gt) -> tuple[np.ndarray, np.ndarray]:
@@ -504,9 +537,8 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     pids, frames = placement_frames(gt)
     truth = gt.placements[pids]
     n_place = len(pids)
-    rng = np.random.default_rng(options.seed)
     virtual = draw_virtual(scene0, gt.real_static_occluders, options.static_occluders, options.moving_occluders,
-                           options.trials, n_place, rng)
+                           options.trials, n_place, options.seed)
     scene = with_static(scene0, virtual.static, gt.real_static_occluders)
     # Cameras of the scene without a recording cannot be asked: the candidates are the session's.
     scene = replace(scene, cameras=tuple(c for c in scene.cameras if c.id in set(session.camera_ids)))
@@ -523,6 +555,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     kills = {p: cam for cam, p in options.kill}
     z = np.full((n_place, len(scene.cameras)), np.nan)
     answered = np.zeros((n_place, len(scene.cameras)), bool)
+    columns = np.full((n_place, len(scene.cameras)), np.nan)
     alive_at: list[frozenset] = []
     index = {c.id: i for i, c in enumerate(scene.cameras)}
     events_log: list[dict] = []
@@ -601,6 +634,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
                     answered[j, index[c]] = True
                     if m.seen:
                         z[j, index[c]] = _z(scene, index[c], m, session)
+                        columns[j, index[c]] = m.center_col
                 alive_at.append(alive_now)
                 if bar is not None:
                     bar.update(1)
@@ -621,7 +655,9 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
         stats = link.stats.as_dict()
 
     t_eval = time.perf_counter()
-    acc, details = evaluate(selections, truth, z, answered, alive_at, options.localizers, (0, show_k))
+    sizes = {c.camera_id: (c.width, c.height) for c in session.cameras}
+    acc, details = evaluate(selections, truth, z, answered, alive_at, options.localizers, (0, show_k), columns,
+                            min(options.bayes_trials, options.trials), sizes, gt.marker_height)
     eval_s = time.perf_counter() - t_eval
     methods = results_table(acc, exp, options.localizers)
     report = {
@@ -634,6 +670,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
         "trials": options.trials,
         "k": list(exp.ks),
         "localizer": "linear",
+        "bayes_trials": min(options.bayes_trials, options.trials),
         "methods": methods,
         "virtual_occluders": {"static": [p.tolist() for p in virtual.static], "moving": options.moving_occluders,
                               "diameter": virtual.diameter},
@@ -785,6 +822,8 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kill-node", action="append", default=[], metavar="CAM@PLACEMENT",
                    help="fault injection: SIGKILL this camera's node when the replay reaches that placement")
     p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for the nodes (default 60)")
+    p.add_argument("--bayes-trials", type=int, default=0, metavar="N",
+                   help="also localize the first N trials with the Bayesian estimator (about 25 s per trial)")
 
 
 def options_from_args(args) -> ReplayOptions:
@@ -800,7 +839,8 @@ def options_from_args(args) -> ReplayOptions:
                          static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                          seed=args.seed, speed=args.speed, show_k=args.show_k, rrd=args.rrd,
                          json_path=args.json_path, kill=tuple(parse_kill(k) for k in args.kill_node),
-                         external=tuple(args.external), listen=args.listen, start_timeout=args.start_timeout)
+                         external=tuple(args.external), listen=args.listen, start_timeout=args.start_timeout,
+                         bayes_trials=max(0, args.bayes_trials))
 
 
 def print_report(report: dict) -> None:
@@ -811,6 +851,10 @@ def print_report(report: dict) -> None:
     if any("rms_visibility" in v for v in methods.values()):
         print()
         print(format_table(methods, ks, units, "rms_visibility", "visibility-aware linear estimator"))
+    if any("rms_bayes" in v for v in methods.values()):
+        print()
+        print(format_table(methods, ks, units, "rms_bayes",
+                           f"Bayesian estimator (first {report.get('bayes_trials', 0)} trials)"))
     for e in report["nodes"]["lost"]:
         print(f"node {e['camera']} lost at t = {e['time_s']:.1f} s (from placement {e['noticed_at_placement']} on, "
               "the head selected among the rest)")

@@ -25,16 +25,14 @@ def test_a_disc_on_the_sight_line_blocks_and_one_beside_it_does_not():
 
 def test_virtual_occluders_follow_the_paper_and_the_seed():
     scene = paper_fig9_scene()
-    a = draw_virtual(scene, real_static=(), n_static=None, n_moving=10, trials=4, placements=7,
-                     rng=np.random.default_rng(3))
-    b = draw_virtual(scene, real_static=(), n_static=None, n_moving=10, trials=4, placements=7,
-                     rng=np.random.default_rng(3))
+    a = draw_virtual(scene, real_static=(), n_static=None, n_moving=10, trials=4, placements=7, seed=3)
+    b = draw_virtual(scene, real_static=(), n_static=None, n_moving=10, trials=2, placements=7, seed=3)
     assert len(a.static) == 2  # the scene's two (virtual) static occluders
-    assert a.drawn.shape == (4, 7, 10, 2) and np.array_equal(a.drawn, b.drawn)
+    assert a.drawn.shape == (4, 7, 10, 2) and np.array_equal(a.drawn[:2], b.drawn)  # a prefix
     assert len(a.trial_priors) == 4 and all(len(p) == 10 for p in a.trial_priors)
     eig = np.linalg.eigvalsh(a.trial_priors[0][0].cov)
     assert math.isclose(eig.max(), 100.0, rel_tol=1e-9)  # the paper's larger eigenvalue, in inches
-    more = draw_virtual(scene, (), 4, 10, 1, 1, np.random.default_rng(1))
+    more = draw_virtual(scene, (), 4, 10, 1, 1, seed=1)
     assert len(more.static) == 4
     for poly in more.static[2:]:
         assert scene.room.contains(poly).all()
@@ -71,9 +69,9 @@ def test_experiment_with_perfect_measurements_beats_the_prior_and_matches_predic
     """Simulated answers (no nodes): the bookkeeping gives RMS per method and k consistent with the metric."""
     scene = paper_fig9_scene(np.random.default_rng(0))
     rng = np.random.default_rng(1)
-    n = 150
+    n = 600
     truth = rng.multivariate_normal(scene.target.mean, scene.target.cov, size=n)
-    virtual = draw_virtual(scene, (), None, 10, 3, n, np.random.default_rng(2))
+    virtual = draw_virtual(scene, (), None, 10, 3, n, seed=2)
     sel_scene = with_static(scene, virtual.static, ())
     cfg = ExperimentConfig(ks=(2, 4), methods=("greedy", "closest"))
     selections = Selections(sel_scene, virtual, cfg)
