@@ -115,7 +115,7 @@ def test_resilient_source_survives_a_dying_file_and_recovers(video, tmp_path):
     src = ResilientSource(lambda: FileSource(live, pace=False, loop=True), name="cam", backoff_s=0.01,
                           backoff_max_s=0.05, on_state=lambda s, st: states.append(s))
     assert src.read().index == 0
-    live.write_bytes(path.read_bytes()[:2000])  # dies mid-stream
+    live.unlink()  # removed mid-stream: the open file plays to its end, then the rewind fails
     restored = threading.Timer(0.3, lambda: shutil.copy(path, live))
     restored.start()
     frames = [src.read() for _ in range(80)]
