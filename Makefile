@@ -6,7 +6,6 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.camnet-installed
 OUT    ?= out
 
-export RERUN_ANALYTICS := 0
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: demo test bench venv clean
@@ -25,13 +24,19 @@ $(STAMP): pyproject.toml
 	@$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
 	@touch $@
 
+# Rerun's usage analytics stay off for everything camnet runs.
+ANALYTICS_OFF = $(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
+
 demo: $(STAMP)
+	@$(ANALYTICS_OFF)
 	$(PY) -m clusterhead.demo --out $(OUT)
 
 test: $(STAMP)
+	@$(ANALYTICS_OFF)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
+	@$(ANALYTICS_OFF)
 	$(PY) -m benchmarks
 
 clean:

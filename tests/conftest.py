@@ -1,13 +1,12 @@
-"""Shared test set-up: loopback only, Rerun analytics off, the public test data beside the repo."""
+"""Shared test set-up: the public test data beside the repo. (Rerun analytics are switched off by
+`make`, which runs `rerun analytics disable` before the tests.)"""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
