@@ -79,6 +79,8 @@ def summary_json(result: SimulationResult) -> dict[str, Any]:
         "elapsed_s": result.elapsed_s,
         "selection_ms_median": {m: _floats(np.median([s.selection_s[m] for s in scenes], axis=0) * 1e3)
                                 for m in cfg.methods},
+        "selection_ms_max": {m: _floats(np.max([s.selection_s[m] for s in scenes], axis=0) * 1e3)
+                             for m in cfg.methods},
         "worker_s": {"setup": float(sum(s.setup_s for s in scenes)),
                   "monte_carlo": float(sum(s.monte_carlo_s for s in scenes)),
                   **{f"select_{m}": float(sum(s.selection_s[m].sum() for s in scenes)) for m in cfg.methods}},
@@ -166,7 +168,12 @@ def plot_png(summary: dict[str, Any]) -> bytes:
     ax.set_title(f"{summary['preset'] or 'scene'}: {n_scenes} scenes x {summary['config']['drops']} drops",
                  fontsize=10)
     ax.plot([], [], linestyle=":", color="gray", label="predicted by the metric")
-    ax.legend(fontsize=8, title=bar_text, title_fontsize=7)
+    if summary["prior_rms"] is not None:
+        ax.axhline(summary["prior_rms"], color="gray", linestyle="--", linewidth=1,
+                   label="no camera (predict the prior mean)")
+    top = max([summary["prior_rms"] or 0.0] + [max(np.add(m["rms"], m["rms_std_over_scenes"])) for m in methods.values()])
+    ax.set_ylim(0, 1.08 * top)
+    ax.legend(fontsize=8, title=bar_text, title_fontsize=7, loc="lower left", ncol=2)
     ax.set_xticks(summary["k"])
     ax.grid(alpha=0.3)
     if paired:
