@@ -215,28 +215,56 @@ def test_too_few_points(recorded, tmp_path, capsys):
 
 
 def test_console_script_and_round_trip_into_selection(lab, capsys):
-    """Calibrate with the installed `calibrate`, then the scene loads with the new values and
-    `clusterhead select` (when present) runs on them."""
+    """Calibrate with the installed `calibrate`; the scene loads with the new values, and
+    `clusterhead select` picks by them: the three calibrated cameras now have a tenth of the
+    paper's zeta, so the best pair takes one of them (before: none) and its MSE drops."""
     scene, session, truth = lab
     exe = REPO / ".venv" / "bin" / "calibrate"
     if not exe.exists():
         exe = Path(sys.executable).parent / "calibrate"
+    ch = exe.parent / "clusterhead"
+
+    def select():
+        r = subprocess.run([str(ch), "select", str(scene), "-k", "2", "--json"], capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)
+
+    before = select()
+    assert not set(before["cameras"]) & set(IDS)
     r = subprocess.run([str(exe), "pose", str(session), "--scene", str(scene)], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert "cam05" in r.stdout and "wrote" in r.stdout
-    r = subprocess.run([str(exe), "noise", str(session), "--scene", str(scene), "--bootstrap", "20"],
+    r = subprocess.run([str(exe), "noise", str(session), "--scene", str(scene), "--bootstrap", "20", "--pooled"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    s = load_scene(scene)
-    got = {c.id: c for c in s.cameras}
+    got = {c.id: c for c in load_scene(scene).cameras}
     for t in truth:
         assert abs(math.degrees(got[t.id].theta - t.theta)) < 0.3
-        assert got[t.id].zeta != 0.0012  # the paper's value was replaced by the fitted one
-    ch = exe.parent / "clusterhead"
-    if ch.exists():
-        r = subprocess.run([str(ch), "select", str(scene), "-k", "2", "--json"], capture_output=True, text=True,
-                           timeout=120)
-        if "invalid choice" not in r.stderr:
-            assert r.returncode == 0, r.stderr
-            json.loads(r.stdout)
+        assert got[t.id].zeta < 0.0012 / 4  # the paper's value was replaced by the fitted one
+    after = select()
+    assert set(after["cameras"]) & set(IDS), (before, after)
+    assert after["mse"] < before["mse"]
+
+
+def test_session_without_ground_truth_and_wrong_resolution(recorded, tmp_path, capsys):
+    from recordings.session import SessionWriter
+
+    scene_src, session, truth = recorded
+    scene = tmp_path / "lab.toml"
+    shutil.copy(scene_src, scene)
+    before = bytes_of(scene)
+    bare = tmp_path / "bare"
+    with SessionWriter(bare, fps=10.0, kind="calibration", scene=scene) as w:
+        w.add_camera("cam01", 320, 240)
+        w.write("cam01", np.full((240, 320, 3), 120, np.uint8), 0.1)
+    assert main(["pose", str(bare), "--scene", str(scene)]) == 2
+    _one_line_error(capsys, "no ground truth", "known points")
+    # the lens in the scene was calibrated at 640x480, the session is 320x240
+    k = {"width": 640, "height": 480, "fx": 700.0, "fy": 700.0, "cx": 320.0, "cy": 240.0}
+    update_cameras(scene, {"cam05": {"intrinsics": k}})
+    before = bytes_of(scene)
+    assert main(["noise", str(session), "--scene", str(scene)]) == 2
+    _one_line_error(capsys, "cam05", "320x240", "640x480")
+    assert bytes_of(scene) == before
