@@ -44,7 +44,7 @@ import numpy as np
 
 from clusterhead.errors import UserError
 from clusterhead.fusion import linear_batch, visibility_batch
-from clusterhead.geometry import RoomModel, segments_cross
+from clusterhead.geometry import segments_cross
 from clusterhead.metric import MetricConfig
 from clusterhead.presets import random_occluder_priors, rotation
 from clusterhead.scene import GaussianPrior, Scene, StaticOccluder
