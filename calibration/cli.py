@@ -161,7 +161,9 @@ def _image_views(args, detector, board):
     if not Path(args.video).is_file() or not cap.isOpened():
         raise UserError("no such video or OpenCV cannot open it", source=str(args.video))
     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 0
-    every = args.every or max(1, math.ceil(n / DEFAULT_MAX_VIDEO_VIEWS)) if n else (args.every or 1)
+    if args.every < 0:
+        raise UserError(f"must be >= 1, got {args.every}", source="--every")
+    every = args.every or (max(1, math.ceil(n / DEFAULT_MAX_VIDEO_VIEWS)) if n else 1)
     i = 0
     with tqdm(total=n or None, desc="detect", unit="frame", file=sys.stderr, disable=None, leave=False) as bar:
         while True:
@@ -223,14 +225,15 @@ def cmd_intrinsics(args) -> int:
 
 
 def _session_inputs(args, need: str):
-    from calibration.sessions import check_session_against_scene, image_size, measure_session
+    from calibration.sessions import check_session_against_scene, image_size, measure_session, scanline_configs
 
     scene_path = Path(args.scene)
     scene = load_scene(scene_path)
     session = _load_session(args.session)
     ids = check_session_against_scene(session, scene, _ids(args.cameras), str(scene_path), need)
     intr = {cid: _intrinsics_for(_camera(scene, cid), image_size(session, cid), str(session.path)) for cid in ids}
-    meas = measure_session(session, scene, ids, progress=not args.json)
+    configs = scanline_configs(args.node_config)
+    meas = measure_session(session, scene, ids, configs, progress=not args.json)
     return scene_path, scene, session, ids, intr, meas
 
 
@@ -522,6 +525,9 @@ def build_parser() -> argparse.ArgumentParser:
         common(s)
         s.add_argument("--cameras", help="only these camera ids (comma separated)")
         s.add_argument("--plot", help="write a PNG of the residuals")
+        s.add_argument("--node-config", action="append", metavar="node.toml",
+                       help="the lab nodes' config files: their scan-line settings per camera (repeatable; "
+                            "default: the scan-line defaults)")
         if name == "pose":
             s.add_argument("--refine", default="", help="also refine: position, focal (comma separated)")
             s.add_argument("--loss", default="soft_l1", choices=LOSSES, help="robust loss (default soft_l1)")

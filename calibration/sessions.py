@@ -47,9 +47,24 @@ def check_session_against_scene(session, scene: Scene, cameras: list[str] | None
     return ids
 
 
+def scanline_configs(node_configs: list[str] | None) -> dict:
+    """Per-camera scan-line settings from lab-node config files (node.toml), as the nodes use them."""
+    from labnode.node import load_node_config
+
+    out = {}
+    for path in node_configs or []:
+        for spec in load_node_config(path).cameras:
+            out[spec.camera_id] = spec.scanline
+    return out
+
+
 def measure_session(session, scene: Scene, camera_ids: list[str], config=None,
                     progress: bool = True) -> dict[str, CameraMeasurements]:
-    """Run the scan-line over each camera's frames; keep frames with a known target position."""
+    """Run the scan-line over each camera's frames; keep frames with a known target position.
+
+    `config`: one ScanlineConfig for every camera, or a dict camera id -> ScanlineConfig
+    (cameras not in it get the defaults).
+    """
     from tqdm import tqdm
 
     from labnode.scanline import CameraProcessor, ScanlineConfig
@@ -65,7 +80,8 @@ def measure_session(session, scene: Scene, camera_ids: list[str], config=None,
               disable=None if progress else True, leave=False) as bar:
         for cid in camera_ids:
             rec = session.camera(cid)
-            proc = CameraProcessor(config or ScanlineConfig(), read_background(session, cid))
+            cfg = config.get(cid) if isinstance(config, dict) else config
+            proc = CameraProcessor(cfg or ScanlineConfig(), read_background(session, cid))
             cols = np.full(rec.n_frames, np.nan)
             for i, t, img in iter_frames(session, cid):
                 r = proc.process(img, i, t)

@@ -268,3 +268,16 @@ def test_session_without_ground_truth_and_wrong_resolution(recorded, tmp_path, c
     assert main(["noise", str(session), "--scene", str(scene)]) == 2
     _one_line_error(capsys, "cam05", "320x240", "640x480")
     assert bytes_of(scene) == before
+
+
+def test_node_config_scanline_settings_are_used(lab, tmp_path, capsys):
+    """With the lab node's own node.toml, calibration runs the scan-line the node runs: here
+    cam05's node looks for a blue marker, so it never sees the green one."""
+    scene, session, _ = lab
+    node = tmp_path / "node.toml"
+    node.write_text('[[camera]]\nid = "cam05"\nsource = "v4l2:/dev/video0"\n'
+                    'scanline = { target_hsv_low = [100, 100, 60], target_hsv_high = [130, 255, 255] }\n')
+    before = bytes_of(scene)
+    assert main(["pose", str(session), "--scene", str(scene), "--node-config", str(node)]) == 2
+    _one_line_error(capsys, "cam05", "never saw the target")
+    assert bytes_of(scene) == before
