@@ -489,6 +489,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
         next_t = time.monotonic()
         query_at: float | None = None  # frame mode: when the next frames will be there (time.time())
         plan_costs: deque = deque(maxlen=60)  # s, recent selection times: select this far ahead
+        failed_ticks = 0
         last_alive: set[str] = set()
         try:
             while not stop.is_set():
@@ -504,38 +505,44 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     link.fetch_info(alive, timeout=0.2)
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
-                t0 = time.perf_counter()
-                plan = head.plan(query_at if query_at is not None else now, alive)
-                t_plan = time.perf_counter() - t0
-                plan_costs.append(t_plan)
-                if query_at is not None and query_at > time.time():
-                    stop.wait(query_at - time.time())  # selected ahead of the frames: now ask
-                if plan is not None:
-                    reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
-                    t_query = time.time()
-                    answers = link.query(reqs, query_timeout, max_age)
-                    t_answers = time.time()
-                    t1 = time.perf_counter()
-                    sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
-                    fix = head.finish(plan, answers, sizes)
-                    compute = t_plan + time.perf_counter() - t1
-                    stamps = [m.timestamp for m in answers.values() if m is not None]
-                    capture = max(stamps) if stamps else None
-                    est = make_estimate(room_name, tick, plan, fix, answers, capture or now)
-                    link.publish(est)
-                    rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
-                                     t_query, t_answers)
-                    records.append(rec)
-                    if on_tick:
-                        on_tick(rec)
-                    if viz is not None:
-                        viz.set_time(tick, now)
-                        viz.log_priors(plan.prior, head.occluder_priors)
-                        viz.log_selection(plan.camera_ids, plan.visibility())
-                        viz.log_estimate(fix.mean, fix.cov, est.method)
-                        viz.log_errors(plan.predicted_mse, None)
-                        viz.log_series("error/estimate_rms", math.sqrt(max(float(np.trace(fix.cov)), 0.0)))
-                    tick += 1
+                try:
+                    t0 = time.perf_counter()
+                    plan = head.plan(query_at if query_at is not None else now, alive)
+                    t_plan = time.perf_counter() - t0
+                    plan_costs.append(t_plan)
+                    if query_at is not None and query_at > time.time():
+                        stop.wait(query_at - time.time())  # selected ahead of the frames: now ask
+                    if plan is not None:
+                        reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
+                        t_query = time.time()
+                        answers = link.query(reqs, query_timeout, max_age)
+                        t_answers = time.time()
+                        t1 = time.perf_counter()
+                        sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
+                        fix = head.finish(plan, answers, sizes)
+                        compute = t_plan + time.perf_counter() - t1
+                        stamps = [m.timestamp for m in answers.values() if m is not None]
+                        capture = max(stamps) if stamps else None
+                        est = make_estimate(room_name, tick, plan, fix, answers, capture or now)
+                        link.publish(est)
+                        rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
+                                         t_query, t_answers)
+                        records.append(rec)
+                        if on_tick:
+                            on_tick(rec)
+                        if viz is not None:
+                            viz.set_time(tick, now)
+                            viz.log_priors(plan.prior, head.occluder_priors)
+                            viz.log_selection(plan.camera_ids, plan.visibility())
+                            viz.log_estimate(fix.mean, fix.cov, est.method)
+                            viz.log_errors(plan.predicted_mse, None)
+                            viz.log_series("error/estimate_rms", math.sqrt(max(float(np.trace(fix.cov)), 0.0)))
+                        tick += 1
+                except Exception:  # noqa: BLE001 - one bad tick must not stop the service
+                    failed_ticks += 1
+                    plan = None
+                    if failed_ticks & (failed_ticks - 1) == 0:
+                        log.exception("tick %d failed (%d so far); carrying on", tick, failed_ticks)
                 if tick_mode == "frame" and plan is not None:
                     wake = locker.next_tick(plan.camera_ids, answers, period)
                 else:
@@ -559,7 +566,9 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
             link.close()
             if viz is not None:
                 viz.close()
-    return summarize(records, link.stats, link.events)
+    summary = summarize(records, link.stats, link.events)
+    summary["failed_ticks"] = failed_ticks
+    return summary
 
 
 def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[NodeEvent]) -> dict:
@@ -627,7 +636,8 @@ def _cmd_run(args) -> int:
     if args.rerun:
         parse_sink(args.rerun)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGINT):  # finish the tick, close zenoh and Rerun, print the summary
+        signal.signal(sig, lambda *_: stop.set())
     try:
         summary = run_live(scene, config, args.connect, args.listen, rate=args.rate, query_timeout=args.timeout_ms / 1e3,
                            rerun=args.rerun, duration=args.duration, multicast_scouting=args.multicast_scouting,
