@@ -14,7 +14,7 @@ from .conftest import free_port, popen_cli, start_node, static_clip
 CAMERAS = ["cam03", "cam07", "cam11", "cam15"]
 
 
-def test_live_head_localizes_a_still_target_and_publishes_estimates(session_path, tmp_path):
+def test_live_head_localizes_a_still_target_and_survives_a_killed_node(session_path, tmp_path):
     import zenoh
 
     from recordings.session import load_session
@@ -28,25 +28,38 @@ def test_live_head_localizes_a_still_target_and_publishes_estimates(session_path
     rrd, summary = tmp_path / "live.rrd", tmp_path / "summary.json"
     estimates = []
     head = popen_cli("run", "--scene", session_path / "scene.toml", "--k", 2, "--localizer", "bayes",
-                     "--listen", ep, "--duration", 9, "--rerun", f"save:{rrd}", "--summary-json", summary)
-    nodes = []
+                     "--listen", ep, "--duration", 10, "--rerun", f"save:{rrd}", "--summary-json", summary)
+    nodes = {}
     try:
         with zenoh.open(P.zenoh_config(connect=[ep])) as client:
             sub = client.declare_subscriber(P.estimate_key(room),
                                             lambda s: estimates.append(P.Estimate.from_bytes(s.payload)))
-            nodes = [start_node(c, v, bg, room, ep, tmp_path) for c, (v, bg) in clips.items()]
+            nodes = {c: start_node(c, v, bg, room, ep, tmp_path) for c, (v, bg) in clips.items()}
+            # Once the head is tracking, SIGKILL the node of a camera it is asking.
+            deadline = time.monotonic() + 30
+            while len([e for e in estimates if e.cameras_seen]) < 25 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            victim = estimates[-1].cameras_asked[0]
+            nodes[victim].kill()
+            killed_at = len(estimates)
             stdout, stderr = head.communicate(timeout=60)
             sub.undeclare()
     finally:
-        for n in nodes:
-            n.send_signal(signal.SIGTERM)
-        for n in nodes:
+        for n in dict(nodes).values():
+            if n.poll() is None:
+                n.send_signal(signal.SIGTERM)
+        for n in dict(nodes).values():
             n.wait(10)
         if head.poll() is None:
             head.kill()
     assert head.returncode == 0, stderr[-3000:]
     informative = [e for e in estimates if e.cameras_seen]
-    assert len(informative) >= 20, (len(estimates), stderr[-2000:])
+    assert len(informative) >= 40, (len(estimates), stderr[-2000:])
+    # The lost node was noticed through liveliness and the head went on with the others.
+    after = estimates[killed_at + 30:]
+    assert len(after) >= 15 and all(victim not in e.cameras_asked for e in after)
+    assert all(e.cameras_seen for e in after[-10:])
+    assert f"node {victim} lost" in stderr
     for e in estimates:
         assert set(e.cameras_asked) <= set(CAMERAS) and len(e.cameras_asked) == 2
     # The tracked estimate settles on the still target, with a covariance that covers the error.
@@ -58,5 +71,6 @@ def test_live_head_localizes_a_still_target_and_publishes_estimates(session_path
     report = json.loads(summary.read_text())
     assert report["ticks"] >= len(estimates) - 1 and report["link"]["malformed"] == 0
     assert {e["camera"] for e in report["node_events"] if e["event"] == "appeared"} == set(CAMERAS)
+    assert [e["camera"] for e in report["node_events"] if e["event"] == "lost"] == [victim]
     ok, msg = verify_rrd(rrd)
     assert ok, msg
