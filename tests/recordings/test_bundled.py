@@ -83,17 +83,21 @@ def test_a_lab_nodes_scanline_finds_the_target(folder):
     scanline = pytest.importorskip("labnode.scanline")
     s = load_session(folder)
     views = target_views(s)
-    seen, errors, visible = 0, [], 0
+    seen, errors, visible, false, empty = 0, [], 0, 0, 0
     for j, cam in enumerate(s.cameras):
         proc = scanline.CameraProcessor()
         for i, t, img in iter_frames(s, cam.camera_id):
             r = proc.process(img, i, t)
+            if s.ground_truth.placement[i] < 0:
+                empty += 1
+                false += r.seen
             if views.visible[i, j]:
                 visible += 1
                 if r.seen:
                     seen += 1
                     errors.append(r.center_col - views.column[i, j])
-    assert visible > 500
+    assert visible > 500 and empty == 16 * 6
+    assert false == 0, f"a target seen in {false} empty-room frames"
     assert seen >= 0.95 * visible, f"seen in {seen} of {visible} frames"
     errors = np.abs(errors)
     assert np.median(errors) <= 1.0
