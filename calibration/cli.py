@@ -115,6 +115,14 @@ def _nearest_on_boundary(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return q[np.argmin(np.linalg.norm(q - p, axis=1))]
 
 
+def _writing(path, write) -> None:
+    """Run a file write; an OS error (no such folder, no permission, disk full) is the user's."""
+    try:
+        write()
+    except OSError as exc:
+        raise UserError(f"cannot write ({exc.strerror or exc})", source=str(path)) from None
+
+
 def _ids(value: str | None) -> list[str] | None:
     if not value:
         return None
@@ -286,11 +294,11 @@ def cmd_pose(args) -> int:
                      f"{pos[0]:.2f}, {pos[1]:.2f}" if "position" in refine else "-",
                      f"{k_new.fx:.1f}" if "focal" in refine else "-", fit.n_points, fit.n_measurements,
                      fit.rms_deg, fit.rms_lateral, int(fit.outliers.sum()), int(fit.edge.sum()), len(missed)])
-    written = _write(scene_path, updates, args.dry_run)
-    if args.plot:
+    if args.plot:  # before the scene: a plot that cannot be written leaves the scene untouched
         from calibration.plots import plot_pose
 
-        plot_pose(fits, predicted, args.plot)
+        _writing(args.plot, lambda: plot_pose(fits, predicted, args.plot))
+    written = _write(scene_path, updates, args.dry_run)
     if args.json:
         _emit_json({"command": "pose", "scene": str(scene_path), "session": str(session.path), "written": written,
                     "refine": list(refine), "loss": args.loss, "units": scene.units, "cameras": report})
@@ -344,11 +352,11 @@ def cmd_noise(args) -> int:
     if zero:
         raise UserError(f"camera(s) {', '.join(zero)}: every residual is 0, nothing to fit (need measurements with "
                         "noise)", source=str(session.path))
-    written = _write(scene_path, updates, args.dry_run)
     if args.plot:
         from calibration.plots import plot_noise
 
-        plot_noise(fits + [pooled], data, args.plot, scene.units, args.clip)
+        _writing(args.plot, lambda: plot_noise(fits + [pooled], data, args.plot, scene.units, args.clip))
+    written = _write(scene_path, updates, args.dry_run)
     if args.json:
         _emit_json({"command": "noise", "scene": str(scene_path), "session": str(session.path), "written": written,
                     "units": scene.units, "wrote_pooled": bool(args.pooled), "bootstrap": args.bootstrap,
@@ -468,7 +476,7 @@ def cmd_export(args) -> int:
     cams = tuple(_camera(scene, c) for c in ids) if ids else scene.cameras
     scale = 1.0 / _units_scale(args.world_units or scene.units, scene.units)
     text = aniposelib_toml(cams, scale)
-    atomic_write_text(args.output, text)
+    _writing(args.output, lambda: atomic_write_text(args.output, text))
     if args.json:
         _emit_json({"command": "export", "scene": str(args.scene), "output": str(args.output),
                     "world_units": args.world_units or scene.units, "cameras": [c.id for c in cams]})
