@@ -7,7 +7,6 @@ Accuracy against the number of points is `python -m calibration.accuracy` (docs/
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
