@@ -166,3 +166,26 @@ def test_import_names_must_match_the_scene(tmp_path, capsys):
     cams = {c.id: c for c in load_scene(scene).cameras}
     assert cams["a"].intrinsics is not None and cams["c"].intrinsics is None
     assert bytes_of(scene) != before
+
+
+def test_pose2sim_style_toml_with_float_size_and_extra_keys():
+    """Pose2Sim writes the same layout with float sizes, 4 distortions and a `fisheye` key."""
+    text = '''
+[cam_01]
+name = "cam01"
+size = [ 1088.0, 1920.0]
+matrix = [ [ 1680.0, 0.0, 544.0], [ 0.0, 1680.0, 960.0], [ 0.0, 0.0, 1.0]]
+distortions = [ -0.05, 0.04, 0.0, 0.0]
+rotation = [ 1.2, -1.1, 1.3]
+translation = [ 0.5, 1.0, 4.0]
+fisheye = false
+
+[metadata]
+adjusted = false
+error = 0.0
+'''
+    fmt, (cam,) = parse_calibration(text)
+    assert fmt == "aniposelib" and cam.name == "cam01"
+    assert (cam.intrinsics.width, cam.intrinsics.height) == (1088, 1920) and len(cam.intrinsics.distortion) == 4
+    assert np.allclose(cam.rotation @ cam.rotation.T, np.eye(3))
+    assert np.allclose(cam.rotation @ cam.center + cam.translation, 0)
