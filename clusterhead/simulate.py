@@ -293,8 +293,11 @@ def run_simulation(config: SimulationConfig, workers: int | None = None,
                         results[r.index] = r
                         if progress:
                             progress(1)
-            except BaseException:
+            except BaseException:  # Ctrl-C or a failed scene: stop now, not after the running scenes
+                workers_alive = list((getattr(pool, "_processes", None) or {}).values())
                 pool.shutdown(wait=False, cancel_futures=True)
+                for proc in workers_alive:
+                    proc.terminate()
                 raise
             pool.shutdown(wait=True)
     return SimulationResult(config, [r for r in results if r is not None], time.perf_counter() - t0, workers)

@@ -14,10 +14,11 @@ import pytest
 from clusterhead.cli import main as cli_main
 from clusterhead.geometry import RoomModel, true_visibility
 from clusterhead.localization import linear_estimate, visibility_aware_estimate
-from clusterhead.metric import MetricConfig, prepare_metric
+from clusterhead.metric import MetricConfig, information_form_mse, prepare_metric
 from clusterhead.presets import paper_fig9_scene
 from clusterhead.simulate import SimulationConfig, _subset, localization_errors, run_simulation, sample_gaussian
 from clusterhead.simulate_report import format_report, plot_png, summary_json
+from tests.clusterhead.helpers import ring_scene
 
 REPO = Path(__file__).parents[2]
 CLUSTERHEAD = Path(sys.executable).parent / "clusterhead"
@@ -85,6 +86,24 @@ def test_same_seed_same_numbers_with_one_or_two_workers():
     assert json.dumps(one, sort_keys=True) == json.dumps(two, sort_keys=True)
     other = summary_json(run_simulation(small_config("paper-fig9", seed=8), workers=1))
     assert other["methods"]["greedy"]["rms"] != one["methods"]["greedy"]["rms"]
+
+
+def test_without_occlusion_the_error_is_the_textbook_one():
+    # No occluders, wide FOV: every camera always sees, both estimators are the Kalman update,
+    # and the MSE is Tr((Sigma_x^-1 + sum a_i a_i^T / sigma_i^2)^-1).
+    scene = ring_scene(n=8, fov_deg=179.0)
+    config = SimulationConfig(None, scene, 1, 20000, (2, 4), ("greedy", "uniform"), seed=1)
+    result = run_simulation(config, workers=1).scenes[0]
+    room = RoomModel(scene)
+    noise = room.cameras.noise_variance(scene.target.mean)
+    for method in config.methods:
+        for i, subset in enumerate(result.cameras[method]):
+            s = list(subset)
+            textbook = information_form_mse(scene.target.cov, room.cameras.a[s], noise[s])
+            assert np.isclose(result.predicted_mse[method][i], textbook, rtol=1e-3)
+            assert abs(result.mse[method][i] / textbook - 1) < 4 * result.mse_se[method][i] / textbook + 1e-3
+            assert np.isclose(result.mse_visibility_aware[method][i], result.mse[method][i], rtol=1e-9)
+            assert result.seen_fraction[method][i] == 1.0
 
 
 def test_vectorised_estimators_equal_the_per_drop_localizers():
