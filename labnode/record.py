@@ -2,6 +2,11 @@
 
     labnode record --camera cam01 --source v4l2:serial=XXXX [--camera ID --source URI ...] --out DIR
                    [--frames N | --seconds S] [--scene SCENE.toml] [--kind tracking|placements|calibration]
+    labnode record ... --points POINTS.csv [--frames-per-point N] [--background-frames N]
+
+With --points (x,y per line, scene units) it records step by step for calibration: it asks for an
+empty room, then for the target at each point in turn (Enter when placed), records the same number
+of frames from every camera at each step and writes the ground truth (which frames show which point).
 
 One reader thread per camera pulls frames from its source and appends them, with their capture
 timestamps, through `recordings.session.SessionWriter`, which checkpoints about every second. Ctrl-C
@@ -44,7 +49,13 @@ def register(subparsers) -> None:
     stop.add_argument("--frames", type=int, metavar="N", help="stop after N frames per camera")
     stop.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--scene", metavar="SCENE.toml", help="scene file to store in the session")
-    p.add_argument("--kind", default="tracking", choices=("tracking", "placements", "calibration"))
+    p.add_argument("--kind", default=None, choices=("tracking", "placements", "calibration"),
+                   help="default: calibration with --points, else tracking")
+    p.add_argument("--points", metavar="CSV", help="step mode: floor points (x,y per line, scene units) to place "
+                                                   "the target at, one prompt each")
+    p.add_argument("--frames-per-point", type=int, default=15, metavar="N", help="step mode: frames per point")
+    p.add_argument("--background-frames", type=int, default=15, metavar="N",
+                   help="step mode: empty-room frames first (0: none)")
     p.add_argument("--quality", type=int, default=90, help="JPEG quality of the MJPG videos (1-100, default 90)")
     p.add_argument("--sync-every", type=float, default=1.0, metavar="S",
                    help="checkpoint interval: at most this many seconds of frames are lost on a hard kill")
@@ -99,6 +110,17 @@ def cmd_record(args) -> int:
         raise UserError(f"must be in 1..100, got {args.quality}", source="--quality")
     if not args.sync_every > 0:
         raise UserError(f"must be > 0, got {args.sync_every}", source="--sync-every")
+    points = None
+    if args.points:
+        from recordings.synth import read_points
+
+        if args.frames is not None or args.seconds is not None:
+            raise UserError("step mode records --frames-per-point at each point; drop --frames/--seconds",
+                            source="--points")
+        if args.frames_per_point < 1 or args.background_frames < 0:
+            raise UserError("needs --frames-per-point >= 1 and --background-frames >= 0", source="--points")
+        points = read_points(args.points, 2)
+    kind = args.kind or ("calibration" if points is not None else "tracking")
     out = Path(args.out)
     if (out / "session.toml").exists():
         raise SessionError("already holds a session; choose another --out or delete it", source=str(out))
@@ -135,6 +157,7 @@ def cmd_record(args) -> int:
     fps = next((float(c.source.fps) for c in cams if getattr(c.source, "fps", 0) > 0), 30.0)
 
     stop = threading.Event()
+    at_prompt = threading.Event()
     reason: list[str] = []
     previous = {}
 
@@ -142,13 +165,16 @@ def cmd_record(args) -> int:
         if not stop.is_set():
             reason.append("interrupted" if signum == signal.SIGINT else f"stopped by signal {signum}")
             stop.set()
+        if at_prompt.is_set():
+            raise KeyboardInterrupt  # the step-mode prompt blocks in readline: leave it
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, on_signal)
     deadline = time.monotonic() + args.seconds if args.seconds else None
     writer = None
+    step = None
     try:
-        writer = SessionWriter(out, fps=fps, kind=args.kind, scene=args.scene, quality=args.quality,
+        writer = SessionWriter(out, fps=fps, kind=kind, scene=args.scene, quality=args.quality,
                                sync_every_frames=None, sync_every_seconds=args.sync_every, time_origin=t_origin,
                                meta={"recorded_by": "labnode record",
                                      "sources": " ".join(f"{c.camera_id}={c.uri}" for c in cams)})
@@ -156,10 +182,10 @@ def cmd_record(args) -> int:
             h, w = first[cam.camera_id].image.shape[:2]
             writer.add_camera(cam.camera_id, w, h)
 
+        step = _Steps(cams) if points is not None else None
+
         def run(cam: _Camera) -> None:
             pending = first.pop(cam.camera_id)
-            if args.frames is not None and args.frames < 1:
-                return
             try:
                 while not stop.is_set():
                     if args.frames is not None and cam.frames >= args.frames:
@@ -179,6 +205,8 @@ def cmd_record(args) -> int:
                         return
                     if stop.is_set():
                         break
+                    if step is not None and not step.take(cam.camera_id):
+                        continue  # between steps: keep the stream fresh, store nothing
                     t = max(frame.timestamp - t_origin, cam.last_t + 1e-6)  # strictly increasing
                     writer.write(cam.camera_id, frame.image, t)
                     cam.last_t = t
@@ -201,6 +229,12 @@ def cmd_record(args) -> int:
         for cam in cams:
             cam.thread = threading.Thread(target=run, args=(cam,), name=f"record-{cam.camera_id}", daemon=True)
             cam.thread.start()
+        if step is not None:
+            try:
+                _run_steps(step, points, args, writer, stop, reason, cams, at_prompt)
+            except KeyboardInterrupt:
+                pass
+            stop.set()
         while any(c.thread.is_alive() for c in cams):
             for c in cams:
                 c.thread.join(timeout=0.1)
@@ -215,6 +249,8 @@ def cmd_record(args) -> int:
                 cam.source.close()
             except Exception:  # noqa: BLE001
                 pass
+        if writer is not None and points is not None and step is not None:
+            _finish_steps(step, points, writer)
         if writer is not None:
             end = reason[0] if reason else _end_reason(cams, args)
             try:
@@ -231,6 +267,82 @@ def cmd_record(args) -> int:
     if reason and reason[0] == "interrupted":
         return 130
     return 1 if any(c.status.startswith(("lost", "failed", "write failed", "disk full")) for c in cams) else 0
+
+
+class _Steps:
+    """Step mode: every camera stores exactly `n` frames per step, then waits for the next."""
+
+    def __init__(self, cams: list[_Camera]):
+        self.remaining = {c.camera_id: 0 for c in cams}
+        self.cond = threading.Condition()
+        self.frame_placement: list[int] = []  # per stored frame index, complete steps only
+        self.current = -1  # placement index of the step being recorded
+
+    def arm(self, placement: int, n: int) -> None:
+        with self.cond:
+            self.current = placement
+            for k in self.remaining:
+                self.remaining[k] = n
+
+    def take(self, camera_id: str) -> bool:
+        with self.cond:
+            if self.remaining[camera_id] <= 0:
+                return False
+            self.remaining[camera_id] -= 1
+            if not any(self.remaining.values()):
+                self.cond.notify_all()
+            return True
+
+    def wait_done(self, stop: threading.Event, cams: list[_Camera]) -> bool:
+        with self.cond:
+            while any(self.remaining.values()):
+                if stop.is_set() or any(not c.thread.is_alive() for c in cams):
+                    return False
+                self.cond.wait(timeout=0.1)
+            return True
+
+
+def _run_steps(step: _Steps, points, args, writer, stop: threading.Event, reason: list[str],
+               cams: list[_Camera], at_prompt: threading.Event) -> None:
+    from recordings.session import GroundTruth
+
+    plan = ([(-1, "clear the view of every camera (no target)")] if args.background_frames else [])
+    plan += [(i, f"place the target at point {i + 1}/{len(points)} ({points[i][0]:g}, {points[i][1]:g})")
+             for i in range(len(points))]
+    for placement, what in plan:
+        n = args.background_frames if placement < 0 else args.frames_per_point
+        print(f"{what}, then press Enter (s: skip, q: stop) ", end="", file=sys.stderr, flush=True)
+        at_prompt.set()
+        try:
+            if stop.is_set():
+                return
+            line = sys.stdin.readline()
+        finally:
+            at_prompt.clear()
+        if stop.is_set():
+            return
+        if not line or line.strip().lower() == "q":
+            reason.append("stopped at the prompt" if line else "input ended")
+            return
+        if line.strip().lower() == "s":
+            continue
+        step.arm(placement, n)
+        if not step.wait_done(stop, cams):
+            return
+        step.frame_placement += [placement] * n
+        writer.set_ground_truth(GroundTruth.from_placements(points, step.frame_placement))
+        writer.sync()  # a step boundary: every camera has the same frames
+        print(f"  recorded {n} frames", file=sys.stderr)
+    reason.append(f"all {len(points)} points")
+
+
+def _finish_steps(step: _Steps, points, writer) -> None:
+    """Label the frames of an interrupted step (the target was at its point) and line cameras up."""
+    from recordings.session import GroundTruth
+
+    n = writer.trim_to_common()
+    fp = step.frame_placement[:n] + [step.current] * max(0, n - len(step.frame_placement))
+    writer.set_ground_truth(GroundTruth.from_placements(points, fp))
 
 
 def _end_reason(cams: list[_Camera], args) -> str:

@@ -637,6 +637,21 @@ class SessionWriter:
                 self.sync()
             return index
 
+    def trim_to_common(self) -> int:
+        """Drop each camera's last frames so that all have as many as the one with fewest (before
+        close, so frame indices line up with per-frame ground truth); returns that count."""
+        with self._lock:
+            n = min((s.video.n_frames for s in self._sinks.values()), default=0)
+            for sink in self._sinks.values():
+                while sink.video.n_frames > n:
+                    sink.video.drop_last()
+                keep = _ts_bytes(self.folder / sink.ts_name, n)
+                sink.ts.truncate(keep)
+                sink.ts.seek(keep)
+                sink.committed = min(sink.committed, n)
+            self._write_toml("recording")
+            return n
+
     def set_background(self, camera_id: str, image: np.ndarray, jpeg_quality: int | None = None) -> None:
         """An image of the empty scene: PNG (lossless), or JPEG when `jpeg_quality` is given."""
         sink = self._sinks[camera_id]

@@ -174,3 +174,44 @@ def test_a_camera_missing_from_the_scene_is_refused(source_video, tmp_path):
     assert r.returncode == 2
     assert r.stderr.startswith(f"error: {tmp_path / 'scene.toml'}: cameras: camera 'cam77' is not in the scene")
     assert not (tmp_path / "rec").exists()
+
+
+def test_step_mode_records_the_points_with_ground_truth(source_video, tmp_path):
+    pts = tmp_path / "points.csv"
+    pts.write_text("x,y\n30,40\n100,50\n200,150\n")
+    out = tmp_path / "cal"
+    cmd = record_cmd(source_video, out, "--points", str(pts), "--frames-per-point", "4", "--background-frames", "3")
+    cmd[cmd.index(f"file:{source_video}")] = f"file:{source_video}?loop=true"
+    r = subprocess.run(cmd, cwd=REPO, input="\n\ns\n\n", capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "place the target at point 2/3 (100, 50)" in r.stderr
+    s = load_session(out)
+    assert s.kind == "calibration" and s.end_reason == "all 3 points" and s.n_frames == 11
+    gt = s.ground_truth
+    assert gt.placement.tolist() == [-1] * 3 + [0] * 4 + [2] * 4  # point 2 was skipped
+    np.testing.assert_array_equal(gt.placements, [[30, 40], [100, 50], [200, 150]])
+    np.testing.assert_array_equal(gt.positions[3], [30, 40])
+
+
+def test_ctrl_c_at_a_step_prompt_keeps_the_steps_done(source_video, tmp_path):
+    pts = tmp_path / "points.csv"
+    pts.write_text("30,40\n100,50\n")
+    out = tmp_path / "cal"
+    cmd = record_cmd(source_video, out, "--points", str(pts), "--frames-per-point", "4", "--background-frames", "3")
+    cmd[cmd.index(f"file:{source_video}")] = f"file:{source_video}?loop=true"
+    proc = subprocess.Popen(cmd, cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    proc.stdin.write("\n")
+    proc.stdin.flush()
+    deadline = time.monotonic() + 60
+    while "frame_placement = [-1, -1, -1]" not in ((out / "session.toml").read_text()
+                                                   if (out / "session.toml").exists() else ""):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    s = load_session(out)
+    assert (s.status, s.end_reason, s.n_frames) == ("complete", "interrupted", 3)
+    assert s.ground_truth.placement.tolist() == [-1, -1, -1]
