@@ -169,7 +169,9 @@ def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, 
         result.cameras[method] = picks
         result.selection_s[method] = np.array(times)
 
-    # Simulate only the cameras some method picked; each keeps its own noise draw in every subset.
+    # Decide visibility only for the cameras some method picked. The random stream (target,
+    # occluders, one noise draw per camera of the scene) does not depend on the picks, so a
+    # method's numbers do not depend on which other methods or k were asked for.
     simulated = np.array(sorted({c for picks in result.cameras.values() for s in picks for c in s}), int)
     column = {int(c): i for i, c in enumerate(simulated)}
     subsets: dict[tuple[int, ...], _Subset] = {}
@@ -182,7 +184,11 @@ def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, 
     t0 = time.perf_counter()
     rng = np.random.default_rng(drop_seed)
     mean = np.asarray(scene.target.mean, float)
-    prior_information = np.linalg.inv(np.asarray(scene.target.cov, float))
+    try:
+        prior_information = np.linalg.inv(np.asarray(scene.target.cov, float))
+    except np.linalg.LinAlgError:
+        raise UserError("the target prior's covariance is singular: nothing to simulate",
+                        source=str(scene.source), field="target.cov") from None
     sums = {key: np.zeros(4) for key in subsets}  # sum e^2, sum e^4, sum e_va^2, sum seen
     for start in range(0, drops, DROP_CHUNK):
         t = min(DROP_CHUNK, drops - start)
@@ -191,7 +197,7 @@ def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, 
             occ = np.stack([sample_gaussian(rng, p, t) for p in mo.priors], axis=1)
         else:
             occ = np.zeros((t, 0, 2))
-        noise = rng.standard_normal((t, len(simulated)))
+        noise = rng.standard_normal((t, room.n))[:, simulated]  # all cameras: same draws whatever is picked
         seen_all = true_visibility(room, x, occ, mo.diameter, simulated)
         offsets = x - mean
         for key, sub in subsets.items():

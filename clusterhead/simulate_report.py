@@ -69,6 +69,7 @@ def summary_json(result: SimulationResult) -> dict[str, Any]:
         same = np.array([[set(g) == set(o) for g, o in zip(s.cameras["greedy"], s.cameras["optimal"])]
                          for s in scenes])
         out["greedy_equals_optimal"] = _floats(same.mean(0))
+        out["greedy_equals_optimal_per_scene"] = [[bool(v) for v in row] for row in same]
         g, o = methods["greedy"], methods["optimal"]
         out["greedy_excess_over_optimal"] = {
             "rms": _floats(np.array(g["rms"]) / np.array(o["rms"]) - 1.0),

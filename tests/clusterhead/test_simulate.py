@@ -106,6 +106,15 @@ def test_without_occlusion_the_error_is_the_textbook_one():
             assert result.seen_fraction[method][i] == 1.0
 
 
+def test_a_methods_numbers_do_not_depend_on_the_other_methods_or_k():
+    full = summary_json(run_simulation(small_config("paper-fig9", seed=2), workers=1))
+    alone = SimulationConfig("paper-fig9", None, 3, 1500, (2, 6), ("greedy",), seed=2)
+    part = summary_json(run_simulation(alone, workers=1))["methods"]["greedy"]
+    g = full["methods"]["greedy"]
+    assert part["rms"] == [g["rms"][0], g["rms"][2]]
+    assert part["rms_visibility_aware"] == [g["rms_visibility_aware"][0], g["rms_visibility_aware"][2]]
+
+
 def test_vectorised_estimators_equal_the_per_drop_localizers():
     scene = paper_fig9_scene(np.random.default_rng(3))
     room = RoomModel(scene)
