@@ -29,7 +29,7 @@ from recordings.session import load_session  # noqa: E402
 SESSION = ROOT / "recordings" / "demo"
 
 
-def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str) -> dict:
+def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str, reuse_kl: float) -> dict:
     session = load_session(SESSION)
     scene = session.scene
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -45,7 +45,7 @@ def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str) -> d
 
         threading.Thread(target=launch, daemon=True).start()
         try:
-            summary = run_live(scene, HeadConfig(k=k, method="greedy", localizer=localizer), [], [ep],
+            summary = run_live(scene, HeadConfig(k=k, method="greedy", localizer=localizer, reuse_kl=reuse_kl), [], [ep],
                                rate=session.fps, duration=seconds + warmup, stop=stop, tick_mode=tick,
                                on_tick=lambda r: records.append(r))
         finally:
@@ -62,6 +62,7 @@ def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str) -> d
             "compute_p50": float(np.median(comp)) if len(comp) else float("nan"),
             "compute_p99": float(np.percentile(comp, 99)) if len(comp) else float("nan"),
             "timeouts": summary["link"]["timeouts"], "rate_hz": len(steady) / seconds,
+            "reused": summary.get("selections_reused", 0), "all_ticks": summary["ticks"],
             "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
                           (("capture->query", wait), ("query->answers", rtt), ("answers->published", after))}}
 
@@ -74,11 +75,12 @@ def main(argv=None) -> int:
     p.add_argument("--localizer", default="bayes", choices=("linear", "visibility", "bayes"))
     p.add_argument("--k", type=int, default=3)
     p.add_argument("--tick", default="frame", choices=("frame", "timer"))
+    p.add_argument("--reuse-kl", type=float, default=0.05, help="0: select at every tick")
     args = p.parse_args(argv)
     if not (SESSION / "session.toml").is_file():
         print(f"bench_service: no session at {SESSION}; skipped")
         return 0
-    r = bench(args.seconds, args.warmup, args.localizer, args.k, args.tick)
+    r = bench(args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl)
     print(f"bench_service: 16 lab-node processes at 15 fps, k = {args.k} greedy, {args.localizer} localizer, "
           f"{args.tick} ticks, {r['ticks']} ticks in {args.seconds:.0f} s ({r['rate_hz']:.1f} Hz)")
     print(f"  capture -> published estimate: p50 {r['latency_p50']:.1f} ms, p99 {r['latency_p99']:.1f} ms "
@@ -86,7 +88,8 @@ def main(argv=None) -> int:
     print(f"  selection + localization per tick: median {r['compute_p50']:.2f} ms, p99 {r['compute_p99']:.2f} ms "
           f"(target median <= 5 ms; ratio {r['compute_p50'] / 5.0:.2f})")
     print("  latency breakdown p50/p99: " + ", ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["breakdown"].items()))
-    print(f"  queries that timed out: {r['timeouts']}")
+    print(f"  queries that timed out: {r['timeouts']}; selections reused (priors unchanged, --reuse-kl "
+          f"{args.reuse_kl}): {r['reused']} of {r['all_ticks']} ticks")
     return 0
 
 

@@ -120,6 +120,8 @@ class BayesConfig:
     gate_sigmas: a reported column farther than this many σ_u from every column the camera could
         see on the coarse grid is an outlier (a wrong detection): it is dropped and counted.
     smooth_nodes: lattice nodes per axis on which the smooth visibility factor is evaluated.
+    resolved_cells: the second (fine) pass is skipped when the first grid resolves the posterior
+        with at least this many grid steps per posterior σ along each axis.
     """
 
     grid: int = 41
@@ -128,6 +130,7 @@ class BayesConfig:
     false_seen: float = 1e-3
     gate_sigmas: float = 8.0
     smooth_nodes: int = 7
+    resolved_cells: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,22 @@ def _plausible(obs: Observation, points: np.ndarray, config: BayesConfig, target
     return bool(np.min(np.abs(obs.column - u[ok]) / sig[ok]) <= config.gate_sigmas)
 
 
+def _resolved(grid: _Grid, mean: np.ndarray, cov: np.ndarray, cells: float) -> bool:
+    """Whether the first grid already resolves the posterior: along each grid axis its σ spans
+    `cells` grid steps and ±4 σ around its mean lies inside the grid (then a second pass would
+    change nothing that matters; typical when the prior comes from the tracker)."""
+    for k in range(2):
+        axis = grid.axes[:, k]
+        sd_k = float(np.linalg.norm(axis))  # the prior's σ along this axis
+        unit = axis / sd_k
+        h = 2 * grid.span * sd_k / (grid.n - 1)
+        post_sd = math.sqrt(max(float(unit @ cov @ unit), 0.0))
+        offset = abs(float(unit @ (mean - grid.center)))
+        if post_sd < cells * h or offset + 4 * post_sd > grid.span * sd_k:
+            return False
+    return True
+
+
 def _posterior(points, log_post, step):
     finite = np.isfinite(log_post)
     if not finite.any():
@@ -240,7 +259,8 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     (`BayesConfig.smooth_nodes`² points) and interpolated bilinearly in log: the moving occluders'
     blocking probabilities vary slowly with x and are the expensive part.
 
-    Two passes: a coarse grid over the prior, then a fine grid over the coarse posterior. With no
+    Two passes: a coarse grid over the prior, then a fine grid over the coarse posterior (skipped
+    when the first already resolves it). With no
     camera seen, the result is the prior reshaped by the negative information. A column no point
     of the coarse grid explains is dropped as an outlier; if every grid point is ruled out, the
     prior is returned.
@@ -273,6 +293,8 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     if first is None:
         return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
     mean, cov, _ = first
+    if _resolved(grid, mean, cov, cfg.resolved_cells):
+        return BayesResult(mean, cov, n_seen, rejected)
     # Refine where the posterior is: ±5 of its σ, but never finer than needed to hold a coarse cell.
     w, v = np.linalg.eigh(cov)
     coarse_cell = math.sqrt(step)

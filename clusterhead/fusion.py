@@ -122,9 +122,16 @@ def inside_polygon_fn(scene):
 
 def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[Answer],
              models: Mapping[int, CameraModel], bayes_config: BayesConfig | None = None,
-             target_height: float | None = None) -> Fix:
-    """Estimate the target position from the answers (scene units), under the metric's priors."""
-    prior = metric.target
+             target_height: float | None = None, prior: GaussianPrior | None = None) -> Fix:
+    """Estimate the target position from the answers (scene units), under the metric's priors.
+
+    `prior` overrides the metric's target prior for the `visibility` and `bayes` localizers (a
+    selection reused from an earlier tick); `linear` needs the metric built on the tick's prior.
+    """
+    if prior is None:
+        prior = metric.target
+    elif localizer == "linear" and prior is not metric.target:
+        raise ValueError("the linear estimator needs the metric of the tick's own prior")
     idx = [a.camera for a in answers]
     seen_mask = np.array([a.column is not None for a in answers], bool)
     if localizer in ("linear", "visibility"):

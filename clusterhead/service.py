@@ -56,6 +56,12 @@ class HeadConfig:
     quadrature_points: int | None = None
     track: bool = True  # False: every tick uses the scene prior (placements, not motion)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    # Keep the last selection while the priors have not changed: same candidates and occluder
+    # priors, a target prior within this KL divergence (nats, both ways) of the one it was
+    # selected for, at most reselect_after seconds ago. 0 selects every tick. Not for `linear`,
+    # whose gain needs the metric of each tick's prior.
+    reuse_kl: float = 0.05
+    reselect_after: float = 1.0
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -101,10 +107,14 @@ class Plan:
     metric: Metric
     selection: Selection
     camera_ids: tuple[str, ...]  # selected, in the order chosen
+    alive: frozenset = frozenset()
+    occluders: tuple = ()  # the moving-occluder priors it was selected with
+    tick_prior: GaussianPrior | None = None  # this tick's prior, when the selection is reused
+    reused: bool = False
 
     @property
     def prior(self) -> GaussianPrior:
-        return self.metric.target
+        return self.tick_prior if self.tick_prior is not None else self.metric.target
 
     @property
     def predicted_mse(self) -> float:
@@ -124,7 +134,8 @@ def plan_tick(candidates: Candidates, alive: Iterable[str], target: GaussianPrio
         return None
     metric = prepare_metric(room, target, list(occluders), diameter, metric_config)
     sel = select(method, metric, min(k, room.n))
-    return Plan(time_s, room, metric, sel, tuple(room.cameras.ids[i] for i in sel.cameras))
+    return Plan(time_s, room, metric, sel, tuple(room.cameras.ids[i] for i in sel.cameras),
+                frozenset(room.cameras.ids), tuple(occluders))
 
 
 def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str,
@@ -145,7 +156,19 @@ def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str
         m = answers.get(cid)
         col = m.center_col if (m is not None and m.seen) else None
         ans.append(Answer(index[cid], col))
-    return localize(localizer, room, plan.metric, ans, models, target_height=target_height)
+    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior)
+
+
+def symmetric_kl(p: GaussianPrior, q: GaussianPrior) -> float:
+    """max(KL(p‖q), KL(q‖p)) of two 2-D Gaussians, nats."""
+
+    def kl(a: GaussianPrior, b: GaussianPrior) -> float:
+        bi = np.linalg.inv(b.cov)
+        d = np.asarray(b.mean) - np.asarray(a.mean)
+        return 0.5 * float(np.trace(bi @ a.cov) + d @ bi @ d - 2.0
+                           + math.log(np.linalg.det(b.cov) / np.linalg.det(a.cov)))
+
+    return max(kl(p, q), kl(q, p))
 
 
 class Head:
@@ -158,10 +181,23 @@ class Head:
         self.tracker = Tracker(scene.target, config.tracker)
         self.occluder_priors: tuple[GaussianPrior, ...] = scene.moving_occluders.priors
 
+        self.last: Plan | None = None
+        self.reused = 0
+
     def plan(self, time_s: float, alive: Iterable[str]) -> Plan | None:
         prior = self.tracker.prior(time_s) if self.config.track else self.scene.target
-        return plan_tick(self.candidates, alive, prior, self.occluder_priors, self.scene.moving_occluders.diameter,
-                         self.config.method, self.config.k, self.config.metric_config(), time_s)
+        alive = frozenset(alive) & frozenset(self.scene.camera_ids)
+        last = self.last
+        cfg = self.config
+        if (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.alive == alive
+                and last.occluders == tuple(self.occluder_priors) and 0 <= time_s - last.time <= cfg.reselect_after
+                and symmetric_kl(prior, last.metric.target) <= cfg.reuse_kl):
+            self.reused += 1
+            return replace(last, time=time_s, tick_prior=prior, reused=True)
+        plan = plan_tick(self.candidates, alive, prior, self.occluder_priors, self.scene.moving_occluders.diameter,
+                         cfg.method, cfg.k, cfg.metric_config(), time_s)
+        self.last = plan
+        return plan
 
     def finish(self, plan: Plan, answers: Mapping[str, P.Measurement | None],
                image_sizes: Mapping[str, tuple[int, int]] | None = None) -> Fix:
@@ -568,6 +604,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 viz.close()
     summary = summarize(records, link.stats, link.events)
     summary["failed_ticks"] = failed_ticks
+    summary["selections_reused"] = head.reused
     return summary
 
 
@@ -620,6 +657,9 @@ def register(subparsers) -> None:
     p.add_argument("--rerun", default=None, metavar="SINK", help="save:FILE.rrd | serve[:PORT] | connect[:URL]")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--no-track", action="store_true", help="use the scene's target prior every tick (no tracker)")
+    p.add_argument("--reuse-kl", type=float, default=0.05, metavar="NATS",
+                   help="keep the last selection while the target prior stays within this KL divergence of "
+                        "the one it was made for, up to 1 s (default 0.05; 0 selects every tick)")
     p.add_argument("--summary-json", default=None, help="write a run summary (latency, counters, node events) here")
     p.set_defaults(func=_cmd_run)
 
@@ -630,7 +670,9 @@ def _cmd_run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scene = load_scene(args.scene)
-    config = head_config_from_args(scene, args, track=not args.no_track)
+    if args.reuse_kl < 0:
+        raise UserError(f"must be >= 0, got {args.reuse_kl}", field="--reuse-kl")
+    config = head_config_from_args(scene, args, track=not args.no_track, reuse_kl=args.reuse_kl)
     if args.rate <= 0:
         raise UserError(f"must be > 0, got {args.rate}", field="--rate")
     if args.rerun:

@@ -114,3 +114,17 @@ def test_an_impossible_column_is_dropped_as_an_outlier():
     ref = bayes_estimate(PRIOR, good, lambda p: np.ones((2, len(p))), BayesConfig())
     assert res.rejected == (2,) and res.n_seen == 2
     assert np.allclose(res.mean, ref.mean)
+
+
+def test_skipping_the_fine_pass_when_resolved_changes_nothing_that_matters():
+    rng = np.random.default_rng(8)
+    narrow = GaussianPrior(np.array([150.0, 110.0]), np.array([[6.0, 1.0], [1.0, 9.0]]))  # a tracker's prior
+    models = [camera(30.0, 0.0), camera(264.0, 135.0)]
+    vis = fov_visibility(models)
+    for _ in range(10):
+        truth = rng.multivariate_normal(narrow.mean, narrow.cov)
+        obs = simulate(models, truth, rng)
+        quick = bayes_estimate(narrow, obs, vis, BayesConfig())
+        full = bayes_estimate(narrow, obs, vis, BayesConfig(resolved_cells=1e9))
+        assert np.linalg.norm(quick.mean - full.mean) < 0.05 * np.sqrt(np.trace(full.cov))
+        assert np.allclose(quick.cov, full.cov, rtol=0.1)

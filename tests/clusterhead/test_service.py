@@ -167,3 +167,24 @@ def test_run_refuses_bad_flags_in_one_line(tmp_path):
                                *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.startswith(f"error: {key}") and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_the_selection_is_kept_while_the_priors_stay_put_and_redone_when_they_change():
+    scene = paper_fig9_scene()
+    head = Head(scene, HeadConfig(k=3, localizer="bayes", track=False))
+    alive = set(scene.camera_ids)
+    first = head.plan(0.0, alive)
+    second = head.plan(1 / 15, alive)
+    assert not first.reused and second.reused and second.camera_ids == first.camera_ids
+    assert second.time == 1 / 15  # the tracker is updated at the tick's own time
+    # A lost camera that was selected, or an old selection, makes the head select again.
+    third = head.plan(2 / 15, alive - {first.camera_ids[0]})
+    assert not third.reused and first.camera_ids[0] not in third.camera_ids
+    assert not head.plan(5.0, alive - {first.camera_ids[0]}).reused
+    # New occluder priors too.
+    head.occluder_priors = scene.moving_occluders.priors[:3]
+    assert not head.plan(5.01, alive - {first.camera_ids[0]}).reused
+    # The paper's linear estimator needs each tick's own metric: never reused.
+    lin = Head(scene, HeadConfig(k=3, localizer="linear", track=False))
+    lin.plan(0.0, alive)
+    assert not lin.plan(1 / 15, alive).reused
