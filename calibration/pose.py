@@ -223,12 +223,17 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
         raise UserError(f"camera {camera_id!r} saw the target at {n_distinct} distinct floor points; "
                         f"fitting {what} needs at least {need}", source=source)
 
-    rows = expected_rows(points, position, theta0 or 0.0, intr, tilt, height, target_height)
-    phi_meas = bearings(columns, intr, tilt, rows)
-    if theta0 is None:
-        d = points - position
-        theta0 = float(np.angle(np.mean(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - phi_meas)))))
-        rows = expected_rows(points, position, theta0, intr, tilt, height, target_height)
+    # the start: the scene's theta, or the circular mean of (direction to the point - bearing)
+    # when that explains the bearings better (a scene theta far off, or none)
+    phi_meas = bearings(columns, intr, tilt)
+    d = points - position
+    direction = np.arctan2(d[:, 1], d[:, 0])
+    from_data = float(np.angle(np.mean(np.exp(1j * (direction - phi_meas)))))
+    if theta0 is None or (np.median(np.abs(wrap(direction - from_data - phi_meas)))
+                          < np.median(np.abs(wrap(direction - theta0 - phi_meas)))):
+        theta0 = from_data
+    rows = expected_rows(points, position, theta0, intr, tilt, height, target_height)
+    if rows is not None:
         phi_meas = bearings(columns, intr, tilt, rows)
 
     def unpack(x):

@@ -183,3 +183,14 @@ def test_bootstrap_resamples_placements_not_frames():
 def test_noise_needs_enough_points():
     with pytest.raises(UserError, match="5 distinct floor points.*at least 8"):
         fit_noise("cam01", np.ones(10), np.arange(10.0) + 1, np.arange(10) % 5)
+
+
+@pytest.mark.parametrize("off_deg", [40.0, 180.0])
+def test_a_scene_theta_far_off_still_converges(off_deg):
+    """A camera entered facing the wrong way in the scene: the start comes from the data."""
+    cams, meas = _measure(0, 400, MODERN)
+    cam = cams[0]
+    m = meas[cam.id].visible()
+    fit = fit_pose(cam.id, m.points, m.columns, cam.intrinsics, cam.position, cam.theta + math.radians(off_deg),
+                   cam.tilt)
+    assert abs(math.degrees(fit.theta - cam.theta)) < 0.2
