@@ -1,6 +1,6 @@
 """Cluster head service benchmark: a live replay of 16 lab-node processes at 15 fps.
 
-    python benchmarks/bench_service.py [--seconds 20] [--localizer bayes]
+    python benchmarks/bench_service.py [--seconds 20] [--localizer bayes] [--session tracking|demo] [--reuse-kl 0]
 
 Prints, from a frame's capture timestamp to the published estimate, the p50 and p99 latency
 (target p99 <= 20 ms on loopback), and the head's selection + localization time per tick
@@ -27,10 +27,32 @@ from clusterhead.service import HeadConfig, run_live  # noqa: E402
 from recordings.session import load_session  # noqa: E402
 
 SESSION = ROOT / "recordings" / "demo"
+TRACKING = ROOT / "out" / "bench-tracking"  # rendered on first use (about 20 s), then reused
 
 
-def bench(seconds: float, warmup: float, localizer: str, k: int, tick: str, reuse_kl: float) -> dict:
-    session = load_session(SESSION)
+def tracking_session(path: Path = TRACKING) -> Path:
+    """The demo room's 16 cameras watching the target walk an ellipse (8 s, looping seamlessly)."""
+    if (path / "session.toml").is_file():
+        return path
+    from dataclasses import replace
+
+    from recordings.build import demo_recipe
+    from recordings.synth import render_session, trajectory_plan
+
+    r = demo_recipe()
+    fps = 15.0
+    t = np.arange(0.0, 8.0, 1 / fps)
+    c = r.scene.target.mean
+    xy = np.column_stack([c[0] + 18 * np.cos(2 * np.pi * t / 8), c[1] + 24 * np.sin(2 * np.pi * t / 8)])
+    print(f"bench_service: rendering a tracking session into {path} (once)...", file=sys.stderr)
+    render_session(path, r.scene, trajectory_plan(t, xy, fps), seed=1, opts=replace(r.opts, supersample=1),
+                   progress=False)
+    return path
+
+
+def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: int, tick: str,
+          reuse_kl: float) -> dict:
+    session = load_session(session_path)
     scene = session.scene
     ep = f"tcp/127.0.0.1:{free_port()}"
     records = []
@@ -76,13 +98,20 @@ def main(argv=None) -> int:
     p.add_argument("--k", type=int, default=3)
     p.add_argument("--tick", default="frame", choices=("frame", "timer"))
     p.add_argument("--reuse-kl", type=float, default=0.05, help="0: select at every tick")
+    p.add_argument("--session", choices=("tracking", "demo"), default="tracking",
+                   help="tracking: the target walks an ellipse (default); demo: recordings/demo's placements")
     args = p.parse_args(argv)
-    if not (SESSION / "session.toml").is_file():
-        print(f"bench_service: no session at {SESSION}; skipped")
-        return 0
-    r = bench(args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl)
-    print(f"bench_service: 16 lab-node processes at 15 fps, k = {args.k} greedy, {args.localizer} localizer, "
-          f"{args.tick} ticks, {r['ticks']} ticks in {args.seconds:.0f} s ({r['rate_hz']:.1f} Hz)")
+    if args.session == "demo":
+        if not (SESSION / "session.toml").is_file():
+            print(f"bench_service: no session at {SESSION}; skipped")
+            return 0
+        path = SESSION
+    else:
+        path = tracking_session()
+    r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl)
+    print(f"bench_service: 16 lab-node processes at 15 fps ({args.session} session), k = {args.k} greedy, "
+          f"{args.localizer} localizer, {args.tick} ticks, {r['ticks']} ticks in {args.seconds:.0f} s "
+          f"({r['rate_hz']:.1f} Hz)")
     print(f"  capture -> published estimate: p50 {r['latency_p50']:.1f} ms, p99 {r['latency_p99']:.1f} ms "
           f"(target p99 <= 20 ms; ratio {r['latency_p99'] / 20.0:.2f})")
     print(f"  selection + localization per tick: median {r['compute_p50']:.2f} ms, p99 {r['compute_p99']:.2f} ms "
