@@ -262,6 +262,12 @@ def load_session(path: str | os.PathLike, check_videos: bool = True) -> Session:
         seen[cid] = i
         if scene is not None and cid not in scene.camera_ids:
             raise c.fail(f"{key}.id", f"camera {cid!r} is not in the scene {scene.source}")
+        if scene is not None:
+            intr = scene.cameras[scene.camera_index([cid])[0]].intrinsics
+            rec = cameras[-1]
+            if intr is not None and (intr.width, intr.height) != (rec.width, rec.height):
+                raise c.fail(f"{key}.width", f"the video is {rec.width}x{rec.height} but the scene's intrinsics of "
+                                             f"{cid!r} are for {intr.width}x{intr.height} images")
 
     gt = None
     if "ground_truth" in data:

@@ -269,6 +269,22 @@ def test_bad_scene_in_a_session_names_the_scene_file(good_session, tmp_path):
     assert exc.value.source == str(path / "scene.toml") and exc.value.field == "units"
 
 
+def test_a_video_size_that_does_not_match_the_scene_intrinsics_is_refused(tmp_path):
+    from dataclasses import replace
+
+    from clusterhead.scene import Intrinsics
+
+    scene = small_scene(2)
+    scene = replace(scene, cameras=(replace(scene.cameras[0], intrinsics=Intrinsics.from_fov(640, 480, 0.8)),
+                                    scene.cameras[1]))
+    with SessionWriter(tmp_path / "s", fps=15.0, scene=scene) as w:
+        w.add_camera("cam01", 64, 48)
+        w.write("cam01", frame(0), 0.0)
+    with pytest.raises(SessionError) as exc:
+        load_session(tmp_path / "s")
+    assert exc.value.field == "cameras[0].width" and "are for 640x480 images" in exc.value.reason
+
+
 def test_the_check_command_prints_one_line_and_exits_2(good_session, tmp_path):
     ok = run_py("-m", "recordings.session", str(good_session))
     assert ok.returncode == 0, ok.stderr
