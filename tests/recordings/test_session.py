@@ -62,6 +62,9 @@ def test_round_trip(tmp_path):
     frames = list(iter_frames(s, "cam06"))
     assert [i for i, _, _ in frames] == list(range(12))
     assert [bar_column(img) for _, _, img in frames] == [(2 * i) % 64 + 1 for i in range(12)]
+    part = list(iter_frames(s, "cam06", 5, 8))  # seeking lands on the right frames
+    assert [i for i, _, _ in part] == [5, 6, 7]
+    assert [bar_column(img) for _, _, img in part] == [11, 13, 15]
     assert read_background(s, "cam01").shape == (48, 64, 3) and read_background(s, "cam06") is None
     gt = s.ground_truth
     assert gt.placement.tolist() == [-1, -1] + [0] * 5 + [1] * 5
