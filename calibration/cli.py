@@ -233,16 +233,26 @@ def cmd_intrinsics(args) -> int:
 
 
 def _session_inputs(args, need: str):
-    from calibration.sessions import check_session_against_scene, image_size, measure_session, scanline_configs
+    from calibration.sessions import (check_session_against_scene, image_size, measure_session, read_placements_csv,
+                                      scanline_configs)
 
     scene_path = Path(args.scene)
     scene = load_scene(scene_path)
     session = _load_session(args.session)
-    ids = check_session_against_scene(session, scene, _ids(args.cameras), str(scene_path), need)
+    timed = read_placements_csv(args.placements) if args.placements else None
+    ids = check_session_against_scene(session, scene, _ids(args.cameras), str(scene_path), need, timed)
     intr = {cid: _intrinsics_for(_camera(scene, cid), image_size(session, cid), str(session.path)) for cid in ids}
     configs = scanline_configs(args.node_config)
-    meas = measure_session(session, scene, ids, configs, progress=not args.json)
+    meas = measure_session(session, scene, ids, configs, progress=not args.json, timed=timed)
     return scene_path, scene, session, ids, intr, meas
+
+
+def _marker_height(args, session) -> float | None:
+    if args.marker_height is not None:
+        if not args.marker_height > 0:
+            raise UserError(f"must be > 0, got {args.marker_height}", source="--marker-height")
+        return args.marker_height
+    return session.ground_truth.marker_height if session.ground_truth is not None else None
 
 
 def cmd_pose(args) -> int:
@@ -255,7 +265,7 @@ def cmd_pose(args) -> int:
     if bad:
         raise UserError(f"cannot refine {', '.join(bad)} (choose from {', '.join(REFINABLE)})", source="--refine")
     scene_path, scene, session, ids, intr, meas = _session_inputs(args, "pose")
-    marker_h = session.ground_truth.marker_height
+    marker_h = _marker_height(args, session)
     occluders = tuple(o.polygon for o in scene.static_occluders)
     fits, updates, rows, report, predicted = [], {}, [], [], {}
     for cid in ids:
@@ -326,7 +336,7 @@ def cmd_noise(args) -> int:
     if args.bootstrap < 0:
         raise UserError(f"must be >= 0, got {args.bootstrap}", source="--bootstrap")
     scene_path, scene, session, ids, intr, meas = _session_inputs(args, "noise")
-    marker_h = session.ground_truth.marker_height
+    marker_h = _marker_height(args, session)
     fits, data, groups_all, r_all, d_all, edge = [], {}, [], [], [], {}
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
@@ -533,6 +543,11 @@ def build_parser() -> argparse.ArgumentParser:
         common(s)
         s.add_argument("--cameras", help="only these camera ids (comma separated)")
         s.add_argument("--plot", help="write a PNG of the residuals")
+        s.add_argument("--placements", metavar="CSV",
+                       help="x,y,t_start,t_end per line: where the target stood and when (session seconds), for a "
+                            "live recording without [ground_truth]")
+        s.add_argument("--marker-height", type=float, default=None,
+                       help="the marker's centre above the floor (scene units; default: the session's)")
         s.add_argument("--node-config", action="append", metavar="node.toml",
                        help="the lab nodes' config files: their scan-line settings per camera (repeatable; "
                             "default: the scan-line defaults)")

@@ -8,6 +8,8 @@ same detector errors the cluster head will. Only frames with a known target posi
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -16,13 +18,89 @@ from clusterhead.errors import UserError
 from clusterhead.scene import Scene
 
 
+@dataclass(frozen=True)
+class TimedPlacement:
+    """The target at `position` (scene units) from `t_start` to `t_end` (seconds, session clock)."""
+
+    position: np.ndarray
+    t_start: float
+    t_end: float
+
+
+def read_placements_csv(path: str | Path) -> tuple[TimedPlacement, ...]:
+    """`x,y,t_start,t_end` per line (a header line and # comments allowed): where the target stood
+    and when, for a session recorded live (its frames need not line up across cameras)."""
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UserError("no such file", source=src) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"cannot read ({exc})", source=src) from None
+    rows: list[tuple[int, TimedPlacement]] = []
+    first = True
+    for n, line in enumerate(text.splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = [p.strip() for p in line.replace(";", ",").split(",")]
+        was_first, first = first, False
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            if was_first:
+                continue  # a header line
+            raise UserError(f"expected 4 numbers x,y,t_start,t_end, got {line!r}", source=src, field=f"line {n}") from None
+        if len(vals) != 4 or not all(np.isfinite(vals)):
+            raise UserError(f"expected 4 finite numbers x,y,t_start,t_end, got {line!r}", source=src, field=f"line {n}")
+        if vals[3] <= vals[2]:
+            raise UserError(f"t_end {vals[3]:g} is not after t_start {vals[2]:g}", source=src, field=f"line {n}")
+        rows.append((n, TimedPlacement(np.array(vals[:2]), vals[2], vals[3])))
+    if not rows:
+        raise UserError("no placements (lines x,y,t_start,t_end); calibration needs at least 3", source=src)
+    order = sorted(rows, key=lambda r: r[1].t_start)
+    for (n0, a), (n1, b) in zip(order, order[1:]):
+        if b.t_start < a.t_end:
+            raise UserError(f"overlaps line {n0} in time ({b.t_start:g} < {a.t_end:g} s)", source=src,
+                            field=f"line {n1}")
+    return tuple(r for _, r in rows)
+
+
+def frame_truth(session, camera_id: str,
+                timed: tuple[TimedPlacement, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (n, 2) with NaN where unknown, placement group (n,)) for one camera's frames.
+
+    From the session's ground truth (frames common to all cameras), or from timed placements
+    matched to this camera's own timestamps.
+    """
+    rec = session.camera(camera_id)
+    n = rec.n_frames
+    if timed is not None:
+        pos = np.full((n, 2), np.nan)
+        groups = -1 - np.arange(n)  # frames outside every placement: their own (unused) group
+        for j, tp in enumerate(timed):
+            on = (rec.timestamps >= tp.t_start) & (rec.timestamps <= tp.t_end)
+            pos[on] = tp.position
+            groups[on] = j
+        return pos, groups
+    gt = session.ground_truth
+    m = min(n, gt.n_frames)
+    pos = np.full((n, 2), np.nan)
+    pos[:m] = gt.positions[:m]
+    placement = np.full(n, -1)
+    placement[:m] = gt.placement[:m]
+    groups = np.where(placement >= 0, placement, len(gt.placements) + np.arange(n))
+    return pos, groups
+
+
 def check_session_against_scene(session, scene: Scene, cameras: list[str] | None, scene_path: str,
-                                need: str) -> list[str]:
+                                need: str, timed: tuple[TimedPlacement, ...] | None = None) -> list[str]:
     """The camera ids to calibrate; refuses a session that does not fit the scene (one line)."""
     src = str(session.path)
-    if session.ground_truth is None:
+    if session.ground_truth is None and timed is None:
         raise UserError(f"has no ground truth (target floor positions); `calibrate {need}` needs a calibration "
-                        "session with the target at known points", source=src)
+                        "session with the target at known points (or --placements CSV)", source=src)
     if session.scene is not None and session.scene.units != scene.units:
         raise UserError(f"inconsistent units: the session's ground truth is in {session.scene.units}, "
                         f"the scene {scene_path} in {scene.units}", source=src)
@@ -36,13 +114,24 @@ def check_session_against_scene(session, scene: Scene, cameras: list[str] | None
         raise UserError(f"the session's camera(s) {', '.join(not_in_scene)} are not in the scene {scene_path} "
                         f"(it has {', '.join(scene.camera_ids)}); {len(not_in_scene)} of {len(ids)} do not match",
                         source=src)
-    gt = session.ground_truth
-    known = np.all(np.isfinite(gt.positions), axis=1)
-    if not known.any():
-        raise UserError("the ground truth has no frame with a known target position (need at least 1)", source=src)
-    inside = scene.room.contains(gt.positions[known], tolerance=1e-3)
+    if timed is not None:
+        positions = np.array([t.position for t in timed])
+        frames = sum(int(np.isfinite(frame_truth(session, c, timed)[0][:, 0]).sum()) for c in ids)
+        if frames == 0:
+            span = [(float(session.camera(c).timestamps[0]), float(session.camera(c).timestamps[-1]))
+                    for c in ids if session.camera(c).n_frames]
+            lo, hi = (min(a for a, _ in span), max(b for _, b in span)) if span else (0.0, 0.0)
+            raise UserError(f"no frame falls in any of the {len(timed)} placements' time ranges (the videos run "
+                            f"{lo:.1f}–{hi:.1f} s); need at least 1", source=src)
+    else:
+        gt = session.ground_truth
+        positions = gt.positions[np.all(np.isfinite(gt.positions), axis=1)]
+        if not len(positions):
+            raise UserError("the ground truth has no frame with a known target position (need at least 1)",
+                            source=src)
+    inside = scene.room.contains(positions, tolerance=1e-3)
     if inside.mean() < 0.5:
-        raise UserError(f"inconsistent units? {int((~inside).sum())} of {int(known.sum())} ground-truth positions "
+        raise UserError(f"inconsistent units? {int((~inside).sum())} of {len(positions)} ground-truth positions "
                         f"are outside the room of {scene_path} (units {scene.units})", source=src)
     return ids
 
@@ -58,8 +147,8 @@ def scanline_configs(node_configs: list[str] | None) -> dict:
     return out
 
 
-def measure_session(session, scene: Scene, camera_ids: list[str], config=None,
-                    progress: bool = True) -> dict[str, CameraMeasurements]:
+def measure_session(session, scene: Scene, camera_ids: list[str], config=None, progress: bool = True,
+                    timed: tuple[TimedPlacement, ...] | None = None) -> dict[str, CameraMeasurements]:
     """Run the scan-line over each camera's frames; keep frames with a known target position.
 
     `config`: one ScanlineConfig for every camera, or a dict camera id -> ScanlineConfig
@@ -70,16 +159,13 @@ def measure_session(session, scene: Scene, camera_ids: list[str], config=None,
     from labnode.scanline import CameraProcessor, ScanlineConfig
     from recordings.session import iter_frames, read_background
 
-    gt = session.ground_truth
-    positions = gt.positions
-    known = np.all(np.isfinite(positions), axis=1)
-    groups = np.where(gt.placement >= 0, gt.placement, len(gt.placements) + np.arange(len(gt.placement)))
     out = {}
     total = sum(session.camera(c).n_frames for c in camera_ids)
     with tqdm(total=total, desc="scan-line", unit="frame", file=sys.stderr,
               disable=None if progress else True, leave=False) as bar:
         for cid in camera_ids:
             rec = session.camera(cid)
+            positions, groups = frame_truth(session, cid, timed)
             cfg = config.get(cid) if isinstance(config, dict) else config
             proc = CameraProcessor(cfg or ScanlineConfig(), read_background(session, cid))
             cols = np.full(rec.n_frames, np.nan)
@@ -88,8 +174,7 @@ def measure_session(session, scene: Scene, camera_ids: list[str], config=None,
                 if r.seen and r.center_col is not None:
                     cols[i] = r.center_col
                 bar.update(1)
-            n = min(rec.n_frames, len(known))
-            keep = np.flatnonzero(known[:n])
+            keep = np.flatnonzero(np.all(np.isfinite(positions), axis=1))
             out[cid] = CameraMeasurements(cid, keep, positions[keep], cols[keep], np.isfinite(cols[keep]),
                                           groups[keep])
     return out

@@ -281,3 +281,53 @@ def test_node_config_scanline_settings_are_used(lab, tmp_path, capsys):
     assert main(["pose", str(session), "--scene", str(scene), "--node-config", str(node)]) == 2
     _one_line_error(capsys, "cam05", "never saw the target")
     assert bytes_of(scene) == before
+
+
+def test_live_recording_with_a_placements_csv(recorded, tmp_path, capsys):
+    """A live recording: cameras at their own frame rates (frames do not line up), no
+    [ground_truth]; the lab writes down where the target stood and when (x,y,t_start,t_end)."""
+    from calibration.pose import project_image
+    from recordings.session import SessionWriter
+
+    from .conftest import noisy_backgrounds, render_frame
+
+    scene_src, _, truth = recorded
+    scene = tmp_path / "lab.toml"
+    shutil.copy(scene_src, scene)
+    placements = grid_points(20, 244, 20, 208, 40)
+    dwell, move = 1.0, 0.5  # seconds still at a point, seconds carrying it to the next
+    starts = np.arange(len(placements)) * (dwell + move)
+    rng = np.random.default_rng(5)
+    folder = tmp_path / "live"
+    with SessionWriter(folder, fps=8.0, kind="calibration", scene=scene) as w:
+        for cam in truth:
+            w.add_camera(cam.id, cam.intrinsics.width, cam.intrinsics.height)
+        for cam, fps, t0 in zip(truth, (8.0, 6.0, 7.0), (0.03, 0.11, 0.0)):
+            k = cam.intrinsics
+            d = np.linalg.norm(placements - cam.position, axis=1)
+            v = rng.normal(size=len(placements)) * np.sqrt(NOISE.sigma_o ** 2 + NOISE.zeta * d ** 2)
+            cols, rows = project_image(placements + v[:, None] * cam.a, cam.position, cam.theta, k, cam.tilt)
+            bgs = noisy_backgrounds(rng, k.width, k.height)
+            for f, t in enumerate(np.arange(t0, starts[-1] + dwell, 1.0 / fps)):
+                j = int(np.searchsorted(starts, t, side="right") - 1)
+                still = t - starts[j] <= dwell
+                col = cols[j] if still and np.isfinite(cols[j]) else None
+                w.write(cam.id, render_frame(bgs[f % len(bgs)], col, rows[j] if col is not None else 0), t)
+    csv = tmp_path / "placements.csv"
+    csv.write_text("x,y,t_start,t_end  # inches, seconds\n" + "".join(
+        f"{p[0]},{p[1]},{s + 0.05:.3f},{s + dwell - 0.05:.3f}\n" for p, s in zip(placements, starts)))
+    before = bytes_of(scene)
+    assert main(["pose", str(folder), "--scene", str(scene)]) == 2  # no ground truth, no CSV
+    _one_line_error(capsys, "no ground truth", "--placements")
+    assert bytes_of(scene) == before
+    assert main(["pose", str(folder), "--scene", str(scene), "--placements", str(csv), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    got = {c.id: c for c in load_scene(scene).cameras}
+    for t in truth:
+        assert abs(math.degrees(got[t.id].theta - t.theta)) < 0.4, t.id
+    assert {c["camera"]: c["measurements"] > 3 * c["points"] for c in res["cameras"]} == {c.id: True for c in truth}
+    # a CSV with a bad line is one line naming the line
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,t_start,t_end\n10,20,0,1\n30,40,0.5,2\n")
+    assert main(["noise", str(folder), "--scene", str(scene), "--placements", str(bad)]) == 2
+    _one_line_error(capsys, "line 3", "overlaps line 2")
