@@ -62,6 +62,16 @@ def camera_models(room: RoomModel, widths: Mapping[int, tuple[int, int]] | None 
     return out
 
 
+def scaled_column(camera: Camera, column: float, image_width: int) -> float:
+    """A column from an image `image_width` wide, in the pixels of the camera's calibrated
+    intrinsics (a node may stream at another resolution than it was calibrated at). Pixel
+    centres sit at integers, so the scaling is about the image's left edge at -0.5."""
+    intr = camera.intrinsics
+    if intr is None or not image_width or image_width == intr.width:
+        return float(column)
+    return (float(column) + 0.5) * intr.width / image_width - 0.5
+
+
 def with_intrinsics(camera: Camera, model: CameraModel) -> Camera:
     """The camera with the intrinsics the bearing model uses (derived from its FOV when absent)."""
     return camera if camera.intrinsics is not None else replace(camera, intrinsics=model.intrinsics)

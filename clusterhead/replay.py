@@ -43,7 +43,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from clusterhead.errors import UserError
-from clusterhead.fusion import linear_batch, visibility_batch
+from clusterhead.fusion import linear_batch, scaled_column, visibility_batch
 from clusterhead.geometry import segments_cross
 from clusterhead.metric import MetricConfig
 from clusterhead.presets import random_occluder_priors, rotation
@@ -634,7 +634,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
                     answered[j, index[c]] = True
                     if m.seen:
                         z[j, index[c]] = _z(scene, index[c], m, session)
-                        columns[j, index[c]] = m.center_col
+                        columns[j, index[c]] = scaled_column(scene.cameras[index[c]], m.center_col, m.image_width)
                 alive_at.append(alive_now)
                 if bar is not None:
                     bar.update(1)
@@ -715,13 +715,14 @@ def _fetch_frame(link: NodeLink, clock: FrameClock, camera_id: str, frame: int, 
 def _z(scene: Scene, i: int, m: P.Measurement, session) -> float:
     from clusterhead import localization
     from clusterhead.bayes import CameraModel
-    from clusterhead.fusion import with_intrinsics
+    from clusterhead.fusion import scaled_column, with_intrinsics
 
     cam = scene.cameras[i]
     rec = session.camera(cam.id)
+    col = scaled_column(cam, m.center_col, m.image_width)
     cam = with_intrinsics(cam, CameraModel.from_camera(cam, rec.width or m.image_width, rec.height or None))
     depth = max(localization.axis_depth(cam, scene.target.mean), 1e-6)
-    return float(localization.measurement_from_column(cam, m.center_col, depth))
+    return float(localization.measurement_from_column(cam, col, depth))
 
 
 def _progress(total: int, enabled: bool):
@@ -750,7 +751,7 @@ def write_rrd(path: str, scene: Scene, virtual: Virtual, truth: np.ndarray, deta
         viz.log_occluders(virtual.drawn[0, p], virtual.diameter)
         viz.log_truth(truth[p])
         main = d.get("greedy") or d[next(iter(d))]
-        viz.log_selection(main["cameras"], main["visibility"], label="greedy")
+        viz.log_selection(main["cameras"], main["visibility"], label="greedy", seen=main["seen"])
         viz.log_estimate(main["mean"], main["cov"], "linear")
         viz.log_errors(main["predicted_mse"], float(np.linalg.norm(main["mean"] - truth[p])))
         for m in methods:

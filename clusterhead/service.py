@@ -30,7 +30,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from clusterhead.errors import UserError
-from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize
+from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, scaled_column
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric, MetricConfig, prepare_metric
 from clusterhead.scene import GaussianPrior, Scene, load_scene
@@ -154,7 +154,9 @@ def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str
     ans = []
     for cid in plan.camera_ids:
         m = answers.get(cid)
-        col = m.center_col if (m is not None and m.seen) else None
+        col = None
+        if m is not None and m.seen:
+            col = scaled_column(room.scene.cameras[index[cid]], m.center_col, m.image_width)
         ans.append(Answer(index[cid], col))
     return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior)
 
@@ -569,7 +571,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         if viz is not None:
                             viz.set_time(tick, now)
                             viz.log_priors(plan.prior, head.occluder_priors)
-                            viz.log_selection(plan.camera_ids, plan.visibility())
+                            viz.log_selection(plan.camera_ids, plan.visibility(), seen=est.cameras_seen)
                             viz.log_estimate(fix.mean, fix.cov, est.method)
                             viz.log_errors(plan.predicted_mse, None)
                             viz.log_series("error/estimate_rms", math.sqrt(max(float(np.trace(fix.cov)), 0.0)))

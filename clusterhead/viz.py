@@ -4,6 +4,7 @@ Entity layout (all lengths in the scene's units):
 
     map/room/walls, map/room/static_occluders, map/room/cameras, map/room/fov   static room map
     map/room/selected            FOV cones of the cameras asked at this tick (highlighted)
+    map/room/selected/seen       the asked cameras that saw the target (green rings)
     map/room/target_prior        2σ ellipse of the tick's target prior
     map/room/occluder_priors     2σ ellipses of the moving-occluder priors
     map/room/occluders           drawn (virtual or tracked) moving occluders, when known
@@ -47,6 +48,7 @@ STATIC = (90, 90, 110)
 CAMERA = (200, 200, 200)
 FOV = (120, 120, 120, 90)
 SELECTED = (255, 200, 0)
+SEEN = (120, 255, 120)
 TARGET_PRIOR = (60, 200, 60)
 OCCLUDER_PRIOR = (240, 140, 40)
 OCCLUDER = (200, 80, 40)
@@ -187,13 +189,18 @@ class RoomViz:
                                                                 colors=[OCCLUDER_PRIOR], radii=[0.4], draw_order=3.0))
 
     def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
-                      label: str = "") -> None:
-        """Highlight the asked cameras; `visibility` maps camera id -> P(sees target) for the bar chart."""
+                      label: str = "", seen: Sequence[str] | None = None) -> None:
+        """Highlight the asked cameras (and, given `seen`, the sight lines of those that saw the
+        target); `visibility` maps camera id -> P(sees target) for the bar chart."""
         idx = {c.id: c for c in self.scene.cameras}
         reach = _reach(self.scene)
         cones = [fov_cone(idx[c], reach) for c in camera_ids if c in idx]
         self.rec.log("map/room/selected", rr.LineStrips2D(cones, colors=[SELECTED], radii=[0.9], draw_order=4.0,
                                                          labels=[label] * len(cones) if label else None))
+        if seen is not None:
+            self.rec.log("map/room/selected/seen", rr.Points2D(
+                [idx[c].position for c in seen if c in idx] or np.zeros((0, 2)), colors=[SEEN], radii=[4.5],
+                draw_order=4.5))
         if visibility is not None:
             self.rec.log("visibility", rr.BarChart([float(visibility.get(c, 0.0)) for c in self.scene.camera_ids]))
 

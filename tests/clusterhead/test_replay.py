@@ -95,3 +95,20 @@ def test_experiment_with_perfect_measurements_beats_the_prior_and_matches_predic
             assert rms < 0.7 * prior_rms
             assert 0.8 < (rms / pred) ** 2 < 1.25
     assert table["greedy"]["rms"][1] < table["greedy"]["rms"][0]  # more cameras, less error
+
+
+def test_bad_replays_are_one_line_errors(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    demo = Path(__file__).resolve().parents[2] / "recordings" / "demo"
+    cases = [([str(tmp_path / "nothing")], "no such session folder"),
+             ([str(demo), "--k", "2-40"], "--k"),
+             ([str(demo), "--methods", "best"], "--methods"),
+             ([str(demo), "--kill-node", "cam99@3"], "--kill-node")]
+    for args, text in cases:
+        proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "replay", *args], capture_output=True,
+                              text=True, timeout=60)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert proc.stderr.startswith("error:") and text in proc.stderr and "Traceback" not in proc.stderr

@@ -188,3 +188,22 @@ def test_the_selection_is_kept_while_the_priors_stay_put_and_redone_when_they_ch
     lin = Head(scene, HeadConfig(k=3, localizer="linear", track=False))
     lin.plan(0.0, alive)
     assert not lin.plan(1 / 15, alive).reused
+
+
+def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
+    from dataclasses import replace as dc_replace
+
+    from clusterhead.scene import Intrinsics
+
+    scene = paper_fig9_scene(np.random.default_rng(2))
+    cams = tuple(dc_replace(c, intrinsics=Intrinsics.from_fov(640, 480, c.fov)) for c in scene.cameras)
+    scene = dc_replace(scene, cameras=cams)
+    head = Head(scene, HeadConfig(k=3, localizer="visibility", track=False))
+    truth = scene.target.mean + np.array([4.0, -5.0])
+    plan = head.plan(0.0, scene.camera_ids)
+    full = {cid: measurement(scene, cid, truth, width=640) for cid in plan.camera_ids}
+    half = {}
+    for cid, m in full.items():  # the same view at 320 px: columns about the left edge, halved
+        half[cid] = dc_replace(m, image_width=320, center_col=(m.center_col + 0.5) / 2 - 0.5)
+    a, b = head.finish(plan, full), head.finish(plan, half)
+    assert np.allclose(a.mean, b.mean, atol=1e-6)

@@ -28,7 +28,7 @@ def test_recording_holds_the_room_the_tick_and_a_blueprint(tmp_path):
     for tick in range(3):
         viz.set_time(tick, 1_700_000_000.0 + tick / 15)
         viz.log_priors(scene.target, scene.moving_occluders.priors)
-        viz.log_selection(["cam03", "cam09"], {c.id: 0.4 for c in scene.cameras})
+        viz.log_selection(["cam03", "cam09"], {c.id: 0.4 for c in scene.cameras}, seen=["cam09"])
         viz.log_occluders(np.array([[60.0, 60.0]]), scene.moving_occluders.diameter)
         viz.log_estimate(scene.target.mean + tick, scene.target.cov / 10, "bayes")
         viz.log_truth(scene.target.mean)
@@ -40,7 +40,7 @@ def test_recording_holds_the_room_the_tick_and_a_blueprint(tmp_path):
     assert ok, msg
     text = rrd_print(path)
     for entity in ("/map/room/walls", "/map/room/cameras", "/map/room/fov", "/map/room/static_occluders",
-                   "/map/room/selected", "/map/room/target_prior", "/map/room/occluder_priors",
+                   "/map/room/selected", "/map/room/selected/seen", "/map/room/target_prior", "/map/room/occluder_priors",
                    "/map/room/estimate", "/map/room/estimate/cov", "/map/room/truth", "/error/predicted_rmse",
                    "/error/actual", "/visibility", "/log", "/summary"):
         assert f"- {entity} -" in text, entity
