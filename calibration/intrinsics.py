@@ -337,11 +337,17 @@ def _run(views, used, image_size, flags):
     obj = [views[i].object_points for i in used]
     img = [views[i].image_points for i in used]
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-9)
-    k0 = np.eye(3)
-    if flags & cv2.CALIB_FIX_ASPECT_RATIO:
-        k0 = np.eye(3)  # aspect ratio fx/fy = 1 taken from the initial matrix
-    rms, k, dist, _, _, std_intr, _, errors = cv2.calibrateCameraExtended(
-        obj, img, tuple(int(x) for x in image_size), k0, None, flags=flags, criteria=criteria)
+    k0 = np.eye(3)  # with CALIB_FIX_ASPECT_RATIO, fx/fy = 1 comes from this initial matrix
+    try:
+        rms, k, dist, _, _, std_intr, _, errors = cv2.calibrateCameraExtended(
+            obj, img, tuple(int(x) for x in image_size), k0, None, flags=flags, criteria=criteria)
+    except cv2.error as exc:
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "no solution"
+        raise UserError(f"OpenCV could not calibrate from {len(used)} views ({reason}); take views with the board "
+                        "tilted at more angles") from None
+    if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
+        raise UserError(f"the calibration from {len(used)} views diverged (fx = {k[0, 0]:.4g}); take views with the "
+                        "board tilted at more angles and covering the image corners")
     return rms, k, dist, std_intr, np.asarray(errors).ravel()
 
 
