@@ -13,6 +13,7 @@ Entity layout (all lengths in the scene's units):
     error/predicted_rmse, error/actual   time series (scene units)
     visibility                   bar chart: per-camera probability of seeing the target (scene order)
     log                          text log: nodes appearing/lost, dropped messages
+    summary                      a replay's result table (markdown)
 
 `map/room` carries a transform flipping Y, because Rerun's 2-D views draw +Y downward and the
 scene's floor plan has +Y up (so the map looks like the scene file's drawing). A blueprint sent at
@@ -118,7 +119,8 @@ def blueprint(scene: Scene) -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="/error", name=f"Localization error ({scene.units})"),
                 rrb.BarChartView(origin="/visibility", name="P(camera sees target)"),
-                rrb.TextLogView(origin="/log", name="Events"),
+                rrb.Tabs(rrb.TextLogView(origin="/log", name="Events"),
+                         rrb.TextDocumentView(origin="/summary", name="Summary")),
                 row_shares=[3, 2, 2],
             ),
             column_shares=[3, 2],
