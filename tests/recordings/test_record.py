@@ -215,3 +215,28 @@ def test_ctrl_c_at_a_step_prompt_keeps_the_steps_done(source_video, tmp_path):
     s = load_session(out)
     assert (s.status, s.end_reason, s.n_frames) == ("complete", "interrupted", 3)
     assert s.ground_truth.placement.tolist() == [-1, -1, -1]
+
+
+def test_a_lost_source_stops_its_camera_and_the_others_go_on(source_video, tmp_path):
+    broken = tmp_path / "broken.avi"
+    data = source_video.read_bytes()
+    broken.write_bytes(data[: len(data) // 2])  # the header still announces 150 frames
+    out = tmp_path / "rec"
+    r = subprocess.run([sys.executable, "-m", "labnode", "record", "--camera", "cam01", "--source", f"file:{broken}",
+                        "--camera", "cam06", "--source", f"file:{source_video}", "--no-pace", "--out", str(out)],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    s = load_session(out)
+    assert s.status == "complete" and s.end_reason.startswith("cam01 lost: ") and "cam06 ended" in s.end_reason
+    assert 10 <= s.camera("cam01").n_frames < 150 and s.camera("cam06").n_frames == 150
+    assert_frames_are_the_source_frames(s, 10)
+
+
+def test_seconds_limits_the_recording(source_video, tmp_path):
+    out = tmp_path / "rec"
+    r = subprocess.run(record_cmd(source_video, out, "--seconds", "0.5"), cwd=REPO, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    s = load_session(out)
+    assert s.end_reason == "0.5 s" and all(1 <= c.n_frames < 150 for c in s.cameras)
+    assert all(0 <= c.timestamps[0] < c.timestamps[-1] < 60.0 for c in s.cameras)  # from time_origin, not Unix time
