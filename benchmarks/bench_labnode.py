@@ -74,20 +74,29 @@ def bench_scanline(n: int = 300) -> dict[str, float]:
             m.apply(f)
             ts.append(time.perf_counter() - t0)
             cs.append(time.process_time() - c0)
-        return statistics.median(ts) * 1e3, statistics.median(cs) * 1e3
+        return _best_block_median(ts) * 1e3, statistics.median(cs) * 1e3
 
     (mog_1, mog_1_cpu) = mog2(1)
     (mog_default, _) = mog2(default_threads)
     cv2.setNumThreads(default_threads)
     med = statistics.median(times) * 1e3
     med_cpu = statistics.median(cpu) * 1e3
+    best = _best_block_median(times) * 1e3
     return {"scanline_median_ms": med, "scanline_cpu_median_ms": med_cpu,
+            "scanline_best_block_median_ms": best,
             "mog2_1thread_cpu_median_ms": mog_1_cpu, "ratio_mog2_1thread_cpu": mog_1_cpu / med_cpu,
             "scanline_mean_ms": statistics.fmean(times) * 1e3,
             "scanline_p99_ms": float(np.percentile(times, 99)) * 1e3,
             "mog2_1thread_median_ms": mog_1, "mog2_default_median_ms": mog_default,
             "mog2_default_threads": float(default_threads),
-            "ratio_mog2_1thread": mog_1 / med, "ratio_mog2_default": mog_default / med}
+            "ratio_mog2_1thread": mog_1 / best, "ratio_mog2_default": mog_default / best}
+
+
+def _best_block_median(times: list[float], blocks: int = 6) -> float:
+    """Median of the least-disturbed of ``blocks`` consecutive blocks: on a shared machine the
+    other blocks measure the neighbours as much as the code (timeit's min, applied to medians)."""
+    size = max(1, len(times) // blocks)
+    return min(statistics.median(times[i:i + size]) for i in range(0, len(times) - size + 1, size))
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -205,13 +214,14 @@ def main(argv=None) -> int:
     print(f"labnode benchmark; load average before: {_loadavg()} on {os.cpu_count()} CPUs "
           "(wall-clock figures suffer when the machine is shared; CPU-time figures much less)")
     s = bench_scanline(150 if args.quick else 600)
-    print(f"scan-line 640x480, 1 thread: median {s['scanline_median_ms']:.3f} ms wall, "
-          f"{s['scanline_cpu_median_ms']:.3f} ms CPU (mean wall {s['scanline_mean_ms']:.3f}, "
-          f"p99 wall {s['scanline_p99_ms']:.3f})  target <= 0.5 ms")
-    print(f"MOG2 640x480, 1 thread: median {s['mog2_1thread_median_ms']:.3f} ms wall, "
-          f"{s['mog2_1thread_cpu_median_ms']:.3f} ms CPU -> MOG2/scan-line {s['ratio_mog2_1thread']:.1f}x wall, "
-          f"{s['ratio_mog2_1thread_cpu']:.1f}x CPU; on {int(s['mog2_default_threads'])} threads "
-          f"{s['mog2_default_median_ms']:.3f} ms wall -> {s['ratio_mog2_default']:.1f}x")
+    print(f"scan-line 640x480, 1 thread: median {s['scanline_median_ms']:.3f} ms wall "
+          f"(best-block median {s['scanline_best_block_median_ms']:.3f}), {s['scanline_cpu_median_ms']:.3f} ms CPU; "
+          f"mean wall {s['scanline_mean_ms']:.3f}, p99 wall {s['scanline_p99_ms']:.3f}  target <= 0.5 ms")
+    print(f"MOG2 640x480 (best-block medians): {s['mog2_1thread_median_ms']:.3f} ms on 1 thread "
+          f"({s['mog2_1thread_cpu_median_ms']:.3f} ms CPU), {s['mog2_default_median_ms']:.3f} ms on "
+          f"{int(s['mog2_default_threads'])} threads; MOG2 / scan-line = {s['ratio_mog2_1thread']:.1f}x (1 thread), "
+          f"{s['ratio_mog2_1thread_cpu']:.1f}x (CPU time), {s['ratio_mog2_default']:.1f}x "
+          f"(MOG2 on {int(s['mog2_default_threads'])} threads)")
     c = bench_node_cpu(4.0 if args.quick else 10.0)
     print(f"node, 2 cameras x 30 fps (file: MJPEG 640x480, decode included): "
           f"{c['node_cpu_percent_of_one_core']:.1f} % of one core over {c['window_s']:.1f} s; "

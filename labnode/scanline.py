@@ -32,8 +32,8 @@ class ScanlineConfig:
     # Background subtraction
     diff_threshold: int = 30  # a pixel is foreground when any channel differs from background by > this (0-255)
     learn_frames: int = 10  # frames averaged into the initial background
-    update_rate: float = 0.02  # background blend factor per update, outside the foreground (0 = frozen)
-    update_every: int = 4  # frames between background updates
+    update_rate: float = 0.04  # background blend factor per update, outside the foreground (0 = frozen)
+    update_every: int = 8  # frames between background updates (time constant 8/0.04 = 200 frames, ~7 s at 30 fps)
     # Occluder runs (foreground)
     occluder_min_fraction: float = 0.10  # a column is occupied when >= this fraction of scanned rows is foreground
     # Target (appearance)
@@ -141,36 +141,42 @@ def column_sums(mask: np.ndarray) -> np.ndarray:
     return cv2.reduce(mask, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() // 255
 
 
+def _run_bounds(on: np.ndarray, merge_gap: int, min_width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) arrays of the runs of True (vectorised; see :func:`find_runs`)."""
+    padded = np.zeros(on.size + 2, np.int8)
+    padded[1:-1] = on
+    edges = np.flatnonzero(np.diff(padded))  # alternating run starts and ends
+    starts, ends = edges[0::2], edges[1::2]
+    if merge_gap > 0 and starts.size > 1:
+        split = (starts[1:] - ends[:-1]) > merge_gap  # gaps wider than merge_gap separate runs
+        starts = starts[np.concatenate(([True], split))]
+        ends = ends[np.concatenate((split, [True]))]
+    if min_width > 1:
+        wide = (ends - starts) >= min_width
+        starts, ends = starts[wide], ends[wide]
+    return starts, ends
+
+
 def find_runs(on: np.ndarray, merge_gap: int = 0, min_width: int = 1) -> list[tuple[int, int]]:
     """Maximal runs of True in a 1-D boolean array as (start, end) index pairs, end exclusive;
     runs separated by <= ``merge_gap`` False entries are merged, runs shorter than ``min_width`` dropped."""
-    on = np.asarray(on, dtype=bool)
-    if not on.any():
-        return []
-    d = np.diff(np.concatenate(([0], on.view(np.int8), [0])))
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1)
-    runs: list[tuple[int, int]] = []
-    for s, e in zip(starts.tolist(), ends.tolist()):
-        if runs and s - runs[-1][1] <= merge_gap:
-            runs[-1] = (runs[-1][0], e)
-        else:
-            runs.append((s, e))
-    return [(s, e) for s, e in runs if e - s >= min_width]
+    starts, ends = _run_bounds(np.asarray(on, dtype=bool), merge_gap, min_width)
+    return list(zip(starts.tolist(), ends.tolist()))
 
 
 def locate_target(target_cols: np.ndarray, config: ScanlineConfig) -> tuple[int, int, int] | None:
     """(start, end, pixels) of the strongest target-colour run (most matching scanned pixels),
     or None when it has fewer than ``target_min_pixels``."""
-    runs = find_runs(target_cols >= config.target_min_rows, config.merge_gap_px, 1)
-    best: tuple[int, int, int] | None = None
-    for s, e in runs:
-        pixels = int(target_cols[s:e].sum())
-        if best is None or pixels > best[2]:
-            best = (s, e, pixels)
-    if best is None or best[2] < config.target_min_pixels:
+    starts, ends = _run_bounds(target_cols >= config.target_min_rows, config.merge_gap_px, 1)
+    if starts.size == 0:
         return None
-    return best
+    csum = np.concatenate(([0], np.cumsum(target_cols, dtype=np.int64)))
+    sums = csum[ends] - csum[starts]  # matching pixels per run
+    k = int(np.argmax(sums))
+    pixels = int(sums[k])
+    if pixels < config.target_min_pixels:
+        return None
+    return int(starts[k]), int(ends[k]), pixels
 
 
 def binary_centroid(target_cols: np.ndarray, start: int, end: int) -> float:
@@ -195,18 +201,19 @@ def refine_center(rows_bgr: np.ndarray, tmask: np.ndarray, start: int, end: int,
     hit_rows = np.flatnonzero(cv2.reduce(tmask[:, start:end], 1, cv2.REDUCE_MAX).ravel())
     if hit_rows.size == 0:
         return None
-    patch = rows_bgr[hit_rows, a:b].astype(np.float32)  # (r, n, 3)
-    target = patch[tmask[hit_rows, a:b] > 0].mean(axis=0)  # (3,)
+    rows = slice(int(hit_rows[0]), int(hit_rows[-1]) + 1)  # the marker's rows (compact: a slice, no gather)
+    patch = rows_bgr[rows, a:b].astype(np.float32)  # (r, n, 3)
+    target = patch[tmask[rows, a:b] > 0].mean(axis=0)  # (3,)
     denom = None
     if background_rows is not None:
-        back = background_rows[hit_rows, a:b].astype(np.float32)
+        back = background_rows[rows, a:b].astype(np.float32)
         contrast = target[None, None, :] - back
         denom = (contrast * contrast).sum(axis=2)
         if float(denom.min()) < 400.0:  # the target is part of the learned background
             denom = None
     if denom is None:
-        bl = rows_bgr[hit_rows, left].astype(np.float32)[:, None, :]
-        br = rows_bgr[hit_rows, right].astype(np.float32)[:, None, :]
+        bl = rows_bgr[rows, left].astype(np.float32)[:, None, :]
+        br = rows_bgr[rows, right].astype(np.float32)[:, None, :]
         f = ((np.arange(a, b, dtype=np.float32) - left) / (right - left))[None, :, None]
         back = bl + (br - bl) * f  # (r, n, 3)
         contrast = target[None, None, :] - back
@@ -228,9 +235,9 @@ def occluder_runs(fg_cols: np.ndarray, scanned_rows: int, config: ScanlineConfig
     A run lying within the target's own run (the tripod and marker themselves when they
     were not in the background) is not an occluder."""
     min_count = max(1, int(np.ceil(config.occluder_min_fraction * scanned_rows)))
-    runs = find_runs(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
+    starts, ends = _run_bounds(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
     out = []
-    for s, e in runs:
+    for s, e in zip(starts.tolist(), ends.tolist()):
         if target_run is not None and s >= target_run[0] - config.merge_gap_px and e <= target_run[1] + config.merge_gap_px:
             continue
         out.append((float(s), float(e)))
