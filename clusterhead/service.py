@@ -507,6 +507,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
     stop = stop or threading.Event()
     head = Head(scene, config)
     viz = RoomViz(scene, rerun) if rerun else None
+    if viz is not None and viz.url:
+        log.info("Rerun: serving at %s (view with: rerun --connect %s)", viz.url, viz.url)
     records: list[TickRecord] = []
 
     def on_event(ev: NodeEvent):

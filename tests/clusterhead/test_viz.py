@@ -64,3 +64,18 @@ def test_ellipse_is_the_two_sigma_contour():
     d = pts - prior.mean
     maha = np.einsum("ni,ij,nj->n", d, np.linalg.inv(prior.cov), d)
     assert np.allclose(maha, 4.0)
+
+
+def test_serve_sink_serves_on_the_given_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    viz = RoomViz(paper_fig9_scene(), f"serve:{port}")
+    try:
+        assert viz.url is not None and f":{port}" in viz.url
+        with socket.create_connection(("127.0.0.1", port), timeout=5):
+            pass  # a viewer could connect
+    finally:
+        viz.close()
