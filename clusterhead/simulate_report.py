@@ -89,6 +89,12 @@ def summary_json(result: SimulationResult) -> dict[str, Any]:
     return out
 
 
+def _pct(v: float, digits: int) -> str:
+    """Signed percentage without a '-0.00%' for a value that rounds to zero."""
+    v = 100 * v
+    return f"{0.0 if abs(v) < 0.5 * 10**-digits else v:+.{digits}f}%"
+
+
 def _range_text(ks: list[int]) -> str:
     if len(ks) > 2 and ks == list(range(ks[0], ks[-1] + 1)):
         return f"{ks[0]}..{ks[-1]}"
@@ -123,11 +129,11 @@ def format_report(summary: dict[str, Any]) -> str:
         lines += ["", "greedy vs optimal (same subset: fraction of scenes; excess: greedy's RMS over optimal's)",
                   " k  same subset  excess measured  excess predicted"]
         for i, k in enumerate(ks):
-            lines.append(f"{k:>2}  {same[i]:>11.0%}  {exc['rms'][i]:>+15.2%}  {exc['predicted_rms'][i]:>+16.2%}")
+            lines.append(f"{k:>2}  {same[i]:>11.0%}  {_pct(exc['rms'][i], 2):>15}  {_pct(exc['predicted_rms'][i], 2):>16}")
     ref = "optimal" if "optimal" in methods else ("greedy" if "greedy" in methods else None)
     if ref is not None and len(names) > 1:
         base = np.array(methods[ref]["rms"])
-        parts = [f"{n} {np.mean(np.array(methods[n]['rms']) / base - 1):+.1%}" for n in names if n != ref]
+        parts = [f"{n} {_pct(np.mean(np.array(methods[n]['rms']) / base - 1), 1)}" for n in names if n != ref]
         lines += ["", f"mean RMS excess over {ref} (over k): " + ", ".join(parts)]
     if summary["prior_rms"] is not None:
         lines.append(f"no camera at all (predict the prior mean): RMS {summary['prior_rms']:.3f} {units}")
