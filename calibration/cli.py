@@ -275,7 +275,7 @@ def cmd_pose(args) -> int:
             raise UserError(f"camera {cid!r} never saw the target in {len(m.frames)} frames with a known position; "
                             f"pose needs at least {3} distinct floor points", source=str(session.path))
         fit = fit_pose(cid, vis.points, vis.columns, k, cam.position, cam.theta, cam.tilt, refine, args.loss,
-                       cam.height, marker_h, source=str(session.path))
+                       cam.height, marker_h, source=str(session.path), groups=vis.groups)
         fits.append(fit)
         predicted[cid] = predicted_bearings(vis.points, fit.position, fit.theta)
         k_new = replace(k, fx=k.fx * fit.focal_scale, fy=k.fy * fit.focal_scale)

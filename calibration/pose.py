@@ -199,7 +199,7 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
              position: np.ndarray, theta0: float | None = None, tilt: float = 0.0,
              refine: tuple[str, ...] = (), loss: str = "soft_l1", height: float | None = None,
              target_height: float | None = None, source: str | None = None, weighted: bool = True,
-             edge_sigmas: float = 3.0) -> PoseFit:
+             edge_sigmas: float = 3.0, groups: np.ndarray | None = None) -> PoseFit:
     """Fit theta (and, if asked, position and focal length) to measured columns of known floor points.
 
     `points` (N, 2) are the target's floor positions where the camera saw it and `columns` (N,)
@@ -208,7 +208,9 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     length, and the fit would lengthen the focal length to shrink it). Pass 1 is unweighted;
     pass 2 (`weighted`) weights each point by the noise model sigma_o^2 + zeta d^2 fitted to
     pass 1's residuals, and leaves out points whose predicted column lies within `edge_sigmas`
-    of the image edge (there only the errors pointing inward are seen: a bias).
+    of the image edge (there only the errors pointing inward are seen: a bias). `groups` (N,):
+    the placement of each measurement; frames of one still placement share their error, so the
+    reported standard deviations count placements, not frames.
     """
     points = np.asarray(points, float).reshape(-1, 2)
     columns = np.asarray(columns, float).ravel()
@@ -290,6 +292,9 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     robust_sigma = max(1.4826 * float(np.median(np.abs(sol.fun))), 1e-12)
     try:
         cov = np.linalg.inv(sol.jac.T @ sol.jac) * robust_sigma ** 2
+        if groups is not None and len(groups) == len(points):
+            g = np.asarray(groups)[used]
+            cov *= len(g) / max(len(np.unique(g)), 1)  # frames per placement: the design effect
     except np.linalg.LinAlgError:
         raise UserError(f"camera {camera_id!r}: the floor points do not constrain "
                         f"{', '.join(('theta',) + refine)} (spread them over the field of view)",
