@@ -304,21 +304,26 @@ class NodeLink:
             self._changed.wait(min(0.05, max(0.0, deadline - time.monotonic())))
             self._changed.clear()
 
-    def fetch_info(self, ids: Iterable[str], timeout: float = 1.0) -> dict[str, P.NodeInfo]:
-        pending = {cid: self.session.get(P.info_key(self.room, cid), timeout=timeout)
-                   for cid in ids if cid not in self.infos}
-        for cid, replies in pending.items():
-            for reply in replies:
+    def fetch_info(self, ids: Iterable[str], timeout: float = 1.0) -> None:
+        """Ask new nodes for their NodeInfo without waiting: answers land in `self.infos`."""
+        for cid in ids:
+            if cid in self.infos:
+                continue
+
+            def on_reply(reply, cid=cid):
                 if reply.ok is None:
-                    continue
+                    return
                 try:
                     info = P.NodeInfo.from_bytes(reply.ok.payload)
                 except P.ProtocolError as exc:
                     self._drop(f"info from {cid}", exc)
-                    continue
+                    return
                 if info.camera_id == cid:
                     self.infos[cid] = info
-        return dict(self.infos)
+                else:
+                    self._drop(f"unexpected info from {cid}", f"it is for {info.camera_id}")
+
+            self.session.get(P.info_key(self.room, cid), on_reply, timeout=timeout)
 
     # --- queries
     def _drop(self, what: str, exc: Exception | str) -> None:
@@ -542,7 +547,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 if alive != last_alive:
                     log.info("candidates: %s", ", ".join(sorted(alive)) or "none")
                     last_alive = alive
-                    link.fetch_info(alive, timeout=0.2)
+                    link.fetch_info(alive)
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
                 try:
