@@ -55,7 +55,7 @@ class HeadConfig:
     occlusion_model: str = "exact"
     quadrature_points: int | None = None
     track: bool = True  # False: every tick uses the scene prior (placements, not motion)
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker: TrackerConfig | None = None  # None: TrackerConfig.for_units(the scene's units)
     # Keep the last selection while the priors have not changed: same candidates and occluder
     # priors, a target prior within this KL divergence (nats, both ways) of the one it was
     # selected for, at most reselect_after seconds ago. 0 selects every tick. Not for `linear`,
@@ -180,7 +180,7 @@ class Head:
         self.scene = scene
         self.config = config
         self.candidates = Candidates(scene)
-        self.tracker = Tracker(scene.target, config.tracker)
+        self.tracker = Tracker(scene.target, config.tracker or TrackerConfig.for_units(scene.units))
         self.occluder_priors: tuple[GaussianPrior, ...] = scene.moving_occluders.priors
 
         self.last: Plan | None = None

@@ -24,6 +24,7 @@ class TrackerConfig:
 
     acceleration_std: white-acceleration noise (units/s^2): how fast the target may change speed.
     initial_speed_std: spread of the velocity before any motion has been seen (units/s).
+    (The defaults are in inches; `for_units` gives the same physical values in any unit.)
     lost_after: seconds without an informative fix after which the track falls back to the scene prior.
     max_position_var: a predicted position variance beyond this (units^2, per axis) also means lost:
         the scene prior is then at least as informative.
@@ -33,6 +34,13 @@ class TrackerConfig:
     initial_speed_std: float = 10.0
     lost_after: float = 5.0
     max_position_var: float | None = None
+
+    @staticmethod
+    def for_units(units: str) -> "TrackerConfig":
+        """Defaults for a walking-pace target (0.5 m/s² acceleration, 0.25 m/s initial speed
+        spread) in the scene's length unit."""
+        per_metre = {"inch": 1 / 0.0254, "ft": 1 / 0.3048, "m": 1.0, "cm": 100.0, "mm": 1000.0}[units]
+        return TrackerConfig(acceleration_std=0.5 * per_metre, initial_speed_std=0.25 * per_metre)
 
 
 @dataclass(frozen=True)

@@ -56,3 +56,9 @@ def test_lost_track_falls_back_to_the_scene_prior():
     tr.update(0.5, p, informative=False)  # nothing seen
     p = tr.prior(2.0)  # 2 s after the last fix
     assert np.allclose(p.mean, SCENE_PRIOR.mean) and not tr.tracking
+
+
+def test_defaults_mean_the_same_motion_in_any_unit():
+    inch, metre = TrackerConfig.for_units("inch"), TrackerConfig.for_units("m")
+    assert abs(inch.acceleration_std * 0.0254 - metre.acceleration_std) < 1e-12
+    assert abs(inch.initial_speed_std * 0.0254 - metre.initial_speed_std) < 1e-12
