@@ -30,11 +30,11 @@ from clusterhead.occlusion import (
     mahalanobis_distance,
     stadium_probability,
 )
-from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_POINTS, place_rule, unit_rule
+from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_PAIR, DEFAULT_POINTS, place_pair_points, place_rule, unit_rule
 from clusterhead.scene import GaussianPrior
 
 _LOG_FLOOR = np.log(1e-12)
-LENS_RESOLUTION = 1e-5  # lens probabilities below this are not computed
+LENS_RESOLUTION = 1e-3  # lens probabilities below this are not computed
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class MetricConfig:
     occlusion_model: str = "exact"
     quadrature_points: int = DEFAULT_POINTS
     coarse_nodes: int = DEFAULT_COARSE  # 0: occluder factors at every quadrature point
+    pair_nodes: int = DEFAULT_PAIR  # lattice of the pair corrections (<= coarse_nodes; 0: the coarse one)
 
     def __post_init__(self):
         if self.occlusion_model not in MODELS:
@@ -61,7 +62,7 @@ class Metric:
         self.prior_trace = float(np.trace(self.sigma_x))
         cams = room.cameras
         n = cams.n
-        rule = unit_rule(config.quadrature_points, config.coarse_nodes)
+        rule = unit_rule(config.quadrature_points, config.coarse_nodes, config.pair_nodes)
         self.rule = rule
         points, offsets, coarse = place_rule(rule, np.asarray(target.mean, float), self.sigma_x)
         self.points, self.offsets, self.coarse = points, offsets, coarse
@@ -80,15 +81,20 @@ class Metric:
         self.m = occluders.m
         if self.m:
             q = stadium_probability(pos[:, None, :], coarse[None, :, :], occluders, config.occlusion_model)
-            self._q = q  # (n_active, Lc, M)
-            self._log_keep = np.log(np.maximum(1.0 - q, 1e-12))  # log(1 - q_i^s)
-            vis_factor = np.exp(self._log_keep.sum(-1) @ rule.interpolation.T)
+            vis_factor = np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1) @ rule.interpolation.T)
             self._relevant = (q > 1e-12).any(axis=1)  # (n_active, M): s can block camera i
+            # Pair corrections live on the coarser pair lattice (q interpolated there).
+            pair_pts = place_pair_points(rule, np.asarray(target.mean, float), self.sigma_x)
+            self.pair_points = pair_pts
+            n_act, n_coarse, m_occ = q.shape
+            on_pairs = rule.pair_from_coarse @ q.transpose(1, 0, 2).reshape(n_coarse, n_act * m_occ)
+            self._q = np.clip(on_pairs.reshape(-1, n_act, m_occ).transpose(1, 0, 2), 0.0, 1.0)  # (n_active, Lp, M)
+            self._log_keep = np.log(np.maximum(1.0 - self._q, 1e-12))  # log(1 - q_i^s)
             if config.occlusion_model == "exact":
-                self._cover = cover_probability(coarse, occluders)  # (Lc, M)
-                self._mahalanobis = mahalanobis_distance(coarse, occluders)
-                rel = coarse[None, :, :] - pos[:, None, :]
-                self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lc)
+                self._cover = cover_probability(pair_pts, occluders)  # (Lp, M)
+                self._mahalanobis = mahalanobis_distance(pair_pts, occluders)
+                rel = pair_pts[None, :, :] - pos[:, None, :]
+                self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lp)
                 self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
                 self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
         else:
@@ -162,7 +168,7 @@ class Metric:
             rows = np.flatnonzero(np.abs(log_f).max(axis=1) > 1e-9)
             rows = rows[rows != j]
             if len(rows):
-                f = np.exp(log_f[rows] @ self.rule.interpolation.T)
+                f = np.exp(log_f[rows] @ self.rule.pair_interpolation.T)
                 base[rows] = (wg[rows] * f) @ g[j]
         col = base - self._rho * self._rho[j]
         col[j] = self._kdiag[j]
@@ -170,12 +176,12 @@ class Metric:
         return col
 
     def _pair_log_factor(self, j: int) -> np.ndarray:
-        """log of p_ij / (p_ii p_jj) at the coarse points for all active i, camera j (local).
+        """log of p_ij / (p_ii p_jj) at the pair-lattice points for all active i, camera j (local).
 
         Only occluders that can block camera j (or cover the target) change the factor from 1.
         """
         relevant = self._relevant[j]
-        out = np.zeros((len(self.active), len(self.coarse)))
+        out = np.zeros((len(self.active), len(self.pair_points)))
         if not relevant.any():
             return out
         q = self._q[:, :, relevant]
@@ -192,7 +198,7 @@ class Metric:
             bound = lens_upper_bound(lens, self._mahalanobis[None, :, relevant], occ)
             ii, ll, ss = np.nonzero((bound > LENS_RESOLUTION) & (np.minimum(q, qj) > both + LENS_RESOLUTION))
             if len(ii):
-                both[ii, ll, ss] += lens_probability(self.coarse[ll], lens.take((ii, ll)), occ, ss)
+                both[ii, ll, ss] += lens_probability(self.pair_points[ll], lens.take((ii, ll)), occ, ss)
             both = np.minimum(both, np.minimum(q, qj))
             union = q + qj - both
         joint = np.maximum(np.log(np.maximum(1.0 - union, 1e-12)), _LOG_FLOOR).sum(-1)

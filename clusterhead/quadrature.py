@@ -8,7 +8,8 @@ expectation of a function of x is then sum_l w_l f(mu + C xi_l) with C C^T = Sig
 
 A coarse lattice over the same disc carries the smooth moving-occluder factors; `interpolation`
 maps coarse values to the fine points bilinearly (in whitened coordinates), so the expensive
-occluder probabilities are evaluated at ~50-80 points instead of ~1000.
+occluder probabilities are evaluated at ~150 points instead of ~500. The pair corrections
+p_ij / (p_ii p_jj), smoother still and needed for every pair, live on a coarser lattice (~45).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 RADIUS = 4.0  # whitened radius covered (the Gaussian tail beyond it holds 3e-4 of the mass)
 DEFAULT_POINTS = 512  # with DEFAULT_COARSE: within 1 % of a 16k-point rule (docs/math.md)
 DEFAULT_COARSE = 13  # coarse lattice nodes per axis for the occluder factors
+DEFAULT_PAIR = 7  # pair lattice nodes per axis for the (smoother) pair corrections p_ij / (p_ii p_jj)
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,9 @@ class UnitRule:
     spacing: float
     coarse_points: np.ndarray  # (Lc, 2)
     interpolation: np.ndarray  # (L, Lc) bilinear weights, rows sum to 1
+    pair_points: np.ndarray  # (Lp, 2)
+    pair_interpolation: np.ndarray  # (L, Lp)
+    pair_from_coarse: np.ndarray  # (Lp, Lc): coarse values at the pair nodes
 
     @property
     def size(self) -> int:
@@ -40,7 +45,7 @@ class UnitRule:
 
 
 @lru_cache(maxsize=16)
-def unit_rule(n_points: int = DEFAULT_POINTS, coarse: int = DEFAULT_COARSE) -> UnitRule:
+def unit_rule(n_points: int = DEFAULT_POINTS, coarse: int = DEFAULT_COARSE, pair: int = DEFAULT_PAIR) -> UnitRule:
     """Lattice rule with about `n_points` points inside the whitened disc of radius RADIUS."""
     if n_points < 16:
         raise ValueError("quadrature needs at least 16 points")
@@ -56,15 +61,24 @@ def unit_rule(n_points: int = DEFAULT_POINTS, coarse: int = DEFAULT_COARSE) -> U
     second = float((w * pts[:, 0] ** 2).sum())  # = E[xi_2^2] by symmetry
     pts = pts / math.sqrt(second)
     scale = 1.0 / math.sqrt(second)
-    cpts, interp = _coarse_lattice(pts, RADIUS * scale, coarse)
-    for a in (pts, w, cpts, interp):
+    radius = RADIUS * scale
+    if pair <= 0 or coarse <= 0 or pair >= coarse:
+        cpts, interp = _coarse_lattice(pts, radius, coarse)
+        ppts, pinterp, pfrom = cpts, interp, np.eye(len(cpts))
+    else:
+        ppts, pinterp = _coarse_lattice(pts, radius, pair)
+        # The coarse nodes that the fine points or the pair nodes interpolate from.
+        grid, fine_full = _coarse_lattice(pts, radius, coarse, keep_all=True)
+        _, pair_full = _coarse_lattice(ppts, radius, coarse, keep_all=True)
+        used = np.flatnonzero((np.abs(fine_full).sum(0) > 0) | (np.abs(pair_full).sum(0) > 0))
+        cpts, interp, pfrom = grid[used], fine_full[:, used], pair_full[:, used]
+    for a in (pts, w, cpts, interp, ppts, pinterp, pfrom):
         a.setflags(write=False)
-    return UnitRule(pts, w, h * scale, cpts, interp)
+    return UnitRule(pts, w, h * scale, cpts, interp, ppts, pinterp, pfrom)
 
 
-def _coarse_lattice(points: np.ndarray, radius: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    if n <= 0:  # occluder factors at every point: the interpolation is the identity
-        return points, np.eye(len(points))
+def _bilinear(points: np.ndarray, radius: float, n: int) -> np.ndarray:
+    """(P, n*n) bilinear weights of points on the n x n lattice over [-radius, radius]^2."""
     axis = np.linspace(-radius, radius, n)
     step = axis[1] - axis[0]
     fx = np.clip((points[:, 0] + radius) / step, 0, n - 1 - 1e-9)
@@ -75,9 +89,20 @@ def _coarse_lattice(points: np.ndarray, radius: float, n: int) -> tuple[np.ndarr
     rows = np.arange(len(points))
     for dx, dy, wt in ((0, 0, (1 - tx) * (1 - ty)), (1, 0, tx * (1 - ty)), (0, 1, (1 - tx) * ty), (1, 1, tx * ty)):
         np.add.at(full, (rows, (ix + dx) * n + (iy + dy)), wt)
-    used = np.flatnonzero(np.abs(full).sum(0) > 0)
+    return full
+
+
+def _coarse_lattice(points: np.ndarray, radius: float, n: int, keep_all: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes of an n x n lattice that `points` interpolate from, and the (P, nodes) weights."""
+    if n <= 0:  # occluder factors at every point: the interpolation is the identity
+        return points, np.eye(len(points))
+    full = _bilinear(points, radius, n)
+    axis = np.linspace(-radius, radius, n)
     gx, gy = np.meshgrid(axis, axis, indexing="ij")
     grid = np.column_stack([gx.ravel(), gy.ravel()])
+    if keep_all:
+        return grid, full
+    used = np.flatnonzero(np.abs(full).sum(0) > 0)
     return grid[used], full[:, used]
 
 
@@ -92,3 +117,7 @@ def place_rule(rule: UnitRule, mean: np.ndarray, cov: np.ndarray) -> tuple[np.nd
     c = prior_sqrt(cov)
     offsets = rule.points @ c.T
     return mean + offsets, offsets, mean + rule.coarse_points @ c.T
+
+
+def place_pair_points(rule: UnitRule, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    return mean + rule.pair_points @ prior_sqrt(cov).T

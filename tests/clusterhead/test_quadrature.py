@@ -25,3 +25,11 @@ def test_interpolation_reproduces_linear_functions():
     rule = unit_rule(512)
     f = 2.0 + rule.coarse_points @ np.array([0.3, -1.2])
     np.testing.assert_allclose(rule.interpolation @ f, 2.0 + rule.points @ np.array([0.3, -1.2]), atol=1e-9)
+
+
+def test_pair_lattice_maps_are_consistent():
+    rule = unit_rule(512)
+    f = lambda p: 2.0 + p @ np.array([0.3, -1.2])  # noqa: E731
+    np.testing.assert_allclose(rule.pair_interpolation @ f(rule.pair_points), f(rule.points), atol=1e-9)
+    np.testing.assert_allclose(rule.pair_from_coarse @ f(rule.coarse_points), f(rule.pair_points), atol=1e-6)
+    assert len(rule.pair_points) < len(rule.coarse_points) < rule.size
