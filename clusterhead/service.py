@@ -679,6 +679,9 @@ def _cmd_run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scene = load_scene(args.scene)
+    if not args.connect and not args.listen and not args.multicast_scouting:
+        raise UserError("no zenoh endpoint: give --listen (e.g. tcp/0.0.0.0:7447) for the nodes to connect to, "
+                        "and/or --connect tcp/<node>:PORT", field="--listen")
     if args.reuse_kl < 0:
         raise UserError(f"must be >= 0, got {args.reuse_kl}", field="--reuse-kl")
     config = head_config_from_args(scene, args, track=not args.no_track, reuse_kl=args.reuse_kl)

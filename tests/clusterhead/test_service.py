@@ -161,8 +161,9 @@ def test_run_refuses_bad_flags_in_one_line(tmp_path):
 
     path = tmp_path / "room.toml"
     save_scene(paper_fig9_scene(), path)
-    for args, key in ((["--k", "40"], "--k"), (["--rerun", "spawn"], "--rerun"),
-                      (["--connect", "nonsense"], "--connect")):
+    ep = ["--listen", "tcp/127.0.0.1:1"]
+    for args, key in ((["--k", "40", *ep], "--k"), (["--rerun", "spawn", *ep], "--rerun"),
+                      (["--connect", "nonsense"], "--connect"), ([], "--listen")):
         proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(path), "--duration", "0.1",
                                *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
