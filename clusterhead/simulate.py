@@ -274,6 +274,8 @@ def run_simulation(config: SimulationConfig, workers: int | None = None,
     """Run every scene of `config` on `workers` processes (default: all cores; 1: in this process).
 
     `progress(n)` is called as scenes finish. Results are in scene order whatever the workers.
+    Workers are spawned processes, so a script calling this with workers > 1 needs the usual
+    `if __name__ == "__main__":` guard.
     """
     t0 = time.perf_counter()
     todo = tasks(config)
