@@ -45,15 +45,17 @@ def undistort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.n
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:
-    """tan of the angle between the optical axis and the ray through image `column`, positive to
-    the LEFT (the direction of a_i). Distortion is removed; the row defaults to the centre row."""
+    """tan of the horizontal angle between the optical axis and the ray through image `column`,
+    positive to the LEFT (the direction of a_i). Distortion is removed and the camera's downward
+    tilt τ accounted for: a ray (x, y, 1) in the camera frame points x / (cos τ - y sin τ) to the
+    right of the axis on the floor plane. The row defaults to the centre row."""
     if camera.intrinsics is None:
         raise ValueError(f"camera {camera.id!r} has no intrinsics: calibrate it or give fx, cx")
     k = camera.intrinsics
     x = (np.asarray(column, float) - k.cx) / k.fx
     y = np.full_like(x, 0.0 if row is None else (row - k.cy) / k.fy)
-    xu, _ = undistort_normalized(x, y, k.distortion)
-    return -xu
+    xu, yu = undistort_normalized(x, y, k.distortion)
+    return -xu / (np.cos(camera.tilt) - yu * np.sin(camera.tilt))
 
 
 def measurement_from_column(camera: Camera, column: float | np.ndarray, depth: float,

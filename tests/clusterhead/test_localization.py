@@ -11,6 +11,7 @@ import pytest
 from clusterhead.geometry import RoomModel, true_visibility
 from clusterhead.localization import (
     axis_depth,
+    column_tangent,
     linear_estimate,
     measurement_from_column,
     visibility_aware_estimate,
@@ -72,3 +73,20 @@ def test_column_to_measurement_inverts_the_pinhole():
     u = k.cx - k.fx * (cam.a @ rel) / (cam.axis @ rel)
     z = measurement_from_column(cam, u, axis_depth(cam, point))
     assert float(z) == pytest.approx(cam.a @ rel, rel=1e-9)
+
+
+def test_column_to_bearing_with_tilt_and_row():
+    """A tilted camera: project a 3-D point through the pinhole, recover its floor bearing."""
+    k = Intrinsics.from_fov(640, 480, math.radians(60.0))
+    tilt = math.radians(12.0)
+    cam = Camera("c", np.array([0.0, 0.0]), 0.0, math.radians(60.0), 1.0, 0.001, height=50.0, tilt=tilt,
+                 intrinsics=k)
+    point = np.array([120.0, 35.0, 20.0])  # x forward, y left, z height above the floor
+    rel = point - np.array([0.0, 0.0, 50.0])
+    # level frame: right = -y, down = -z, forward = x; then pitch down by tilt
+    right, down, fwd = -rel[1], -rel[2], rel[0]
+    yc = math.cos(tilt) * down - math.sin(tilt) * fwd
+    zc = math.sin(tilt) * down + math.cos(tilt) * fwd
+    u, v = k.cx + k.fx * right / zc, k.cy + k.fy * yc / zc
+    tangent = column_tangent(cam, u, v)
+    assert float(tangent) == pytest.approx(rel[1] / rel[0], rel=1e-9)
