@@ -402,13 +402,25 @@ class NodeLink:
                 pass
 
 
+def occluders_key(room: str) -> str:
+    """Where another tracker may publish moving-occluder priors (JSON list of {"mean", "cov"}).
+
+    Not yet in labnode.protocol (the wire contract): built from its prefix and name check until
+    it moves there.
+    """
+    occ = getattr(P, "occluders_key", None)
+    if occ is not None:
+        return occ(room)
+    return f"{P.KEY_PREFIX}/{P.validate_name(room, 'room')}/occluders"
+
+
 class OccluderPriorFeed:
-    """Moving-occluder priors published by another tracker on camnet/<room>/occluders (optional)."""
+    """Moving-occluder priors published by another tracker on `occluders_key(room)` (optional)."""
 
     def __init__(self, session, room: str, link: NodeLink):
         self.priors: tuple[GaussianPrior, ...] | None = None
         self.link = link
-        self._sub = session.declare_subscriber(f"{P.KEY_PREFIX}/{room}/occluders", self._on_sample)
+        self._sub = session.declare_subscriber(occluders_key(room), self._on_sample)
 
     def _on_sample(self, sample) -> None:
         try:
@@ -484,7 +496,7 @@ class TickRecord:
     answers_ts: float = 0.0  # ... when the last answer was in
 
 
-def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, answers, timestamp: float) -> P.Estimate:
+def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, timestamp: float) -> P.Estimate:
     cov = 0.5 * (fix.cov + fix.cov.T)
     seen_ids = tuple(plan.room.cameras.ids[i] for i in fix.seen)
     return P.Estimate(room=room, tick=tick, timestamp=timestamp, mean=(float(fix.mean[0]), float(fix.mean[1])),
@@ -568,7 +580,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         compute = t_plan + time.perf_counter() - t1
                         stamps = [m.timestamp for m in answers.values() if m is not None]
                         capture = max(stamps) if stamps else None
-                        est = make_estimate(room_name, tick, plan, fix, answers, capture or now)
+                        est = make_estimate(room_name, tick, plan, fix, capture or now)
                         link.publish(est)
                         rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
                                          t_query, t_answers)

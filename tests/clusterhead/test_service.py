@@ -132,7 +132,7 @@ def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
 
     import zenoh
 
-    from clusterhead.service import OccluderPriorFeed
+    from clusterhead.service import OccluderPriorFeed, occluders_key
 
     scene = paper_fig9_scene()
     room = scene.room.name
@@ -141,7 +141,7 @@ def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
         link = NodeLink(head_s, room, scene.camera_ids)
         feed = OccluderPriorFeed(head_s, room, link)
         time.sleep(0.3)
-        key = f"camnet/{room}/occluders"
+        key = occluders_key(room)
         other.put(key, json.dumps([{"mean": [50, 60], "cov": [[90, 0], [0, 40]]}]).encode())
         other.put(key, b'[{"mean": [1, 2], "cov": [[1, 2], [2, 1]]}]')  # not positive definite
         deadline = time.monotonic() + 5
