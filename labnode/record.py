@@ -17,7 +17,6 @@ valid session holding what was captured; even after SIGKILL it holds the last ch
 
 from __future__ import annotations
 
-import argparse
 import errno
 import logging
 import signal
@@ -209,6 +208,8 @@ def cmd_record(args) -> int:
                         continue  # between steps: keep the stream fresh, store nothing
                     t = max(frame.timestamp - t_origin, cam.last_t + 1e-6)  # strictly increasing
                     writer.write(cam.camera_id, frame.image, t)
+                    if step is not None:
+                        step.written(cam.camera_id)
                     cam.last_t = t
                     cam.frames += 1
                 cam.status = "stopped"
@@ -274,6 +275,7 @@ class _Steps:
 
     def __init__(self, cams: list[_Camera]):
         self.remaining = {c.camera_id: 0 for c in cams}
+        self.writing = {c.camera_id: 0 for c in cams}  # frames taken but not yet written
         self.cond = threading.Condition()
         self.frame_placement: list[int] = []  # per stored frame index, complete steps only
         self.current = -1  # placement index of the step being recorded
@@ -289,13 +291,17 @@ class _Steps:
             if self.remaining[camera_id] <= 0:
                 return False
             self.remaining[camera_id] -= 1
-            if not any(self.remaining.values()):
-                self.cond.notify_all()
+            self.writing[camera_id] += 1
             return True
+
+    def written(self, camera_id: str) -> None:
+        with self.cond:
+            self.writing[camera_id] -= 1
+            self.cond.notify_all()
 
     def wait_done(self, stop: threading.Event, cams: list[_Camera]) -> bool:
         with self.cond:
-            while any(self.remaining.values()):
+            while any(self.remaining.values()) or any(self.writing.values()):
                 if stop.is_set() or any(not c.thread.is_alive() for c in cams):
                     return False
                 self.cond.wait(timeout=0.1)
