@@ -8,7 +8,7 @@ OUT    ?= out
 
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench venv clean recordings check-recordings
 
 venv: $(STAMP)
 
@@ -38,6 +38,14 @@ test: $(STAMP)
 bench: $(STAMP)
 	@$(ANALYTICS_OFF)
 	$(PY) -m benchmarks
+
+# Regenerate the bundled sessions from their recipes (docs/recordings.md); the check (~3 min)
+# rebuilds them in a temporary folder and compares them byte for byte.
+recordings: $(STAMP)
+	$(PY) -m recordings.build all
+
+check-recordings: $(STAMP)
+	$(PY) -m recordings.build all --check
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis
