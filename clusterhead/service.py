@@ -457,8 +457,7 @@ class FrameLock:
         self.max_margin = max_margin
         self.last: dict[str, float] = {}
 
-    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], period: float) -> float | None:
-        now = time.time()
+    def observe(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None]) -> None:
         late = False
         for cid in asked:
             m = answers.get(cid)
@@ -469,19 +468,26 @@ class FrameLock:
                 late = True  # the same frame again: the new one was not ready when we asked
             self.last[cid] = m.timestamp
         self.margin = min(self.max_margin, self.margin * 1.5 + 0.001) if late else max(0.002, self.margin * 0.97)
+
+    def due(self, cams: Sequence[str], now: float) -> float | None:
+        """When every camera in `cams` will have a frame newer than `now` ready; None if one's
+        clock is unknown (never answered)."""
         due = []
-        for cid in asked:
+        for cid in cams:
             t = self.last.get(cid)
             if t is None:
                 return None
-            nxt = t + period
-            while nxt + self.margin < now:
-                nxt += period
+            nxt = t + self.period
+            if nxt + self.margin < now:
+                nxt += math.ceil((now - self.margin - nxt) / self.period) * self.period
             due.append(nxt)
         if not due:
             return None
-        return min(max(due) + self.margin, now + 1.5 * period)
+        return min(max(due) + self.margin, now + 1.5 * self.period)
 
+    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None]) -> float | None:
+        self.observe(asked, answers)
+        return self.due(asked, time.time())
 
 
 @dataclass
@@ -567,6 +573,9 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     plan = head.plan(query_at if query_at is not None else now, alive)
                     t_plan = time.perf_counter() - t0
                     plan_costs.append(t_plan)
+                    if query_at is not None and plan is not None:
+                        # The cameras just chosen may differ from the last tick's: wait for theirs.
+                        query_at = locker.due(plan.camera_ids, time.time() - locker.period / 2) or query_at
                     if query_at is not None and query_at > time.time():
                         stop.wait(query_at - time.time())  # selected ahead of the frames: now ask
                     if plan is not None:
@@ -601,7 +610,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     if failed_ticks & (failed_ticks - 1) == 0:
                         log.exception("tick %d failed (%d so far); carrying on", tick, failed_ticks)
                 if tick_mode == "frame" and plan is not None:
-                    wake = locker.next_tick(plan.camera_ids, answers, period)
+                    wake = locker.next_tick(plan.camera_ids, answers)
                 else:
                     wake = None
                 if wake is None:
@@ -614,7 +623,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 else:
                     # Select before the frames are due, so the query goes out the moment they are.
                     query_at = wake
-                    lead = float(np.percentile(plan_costs, 95)) if plan_costs else 0.02
+                    lead = min(float(np.max(plan_costs)), 0.6 * period) if plan_costs else 0.02
                     delay = wake - lead - 0.003 - time.time()
                     next_t = time.monotonic() + max(delay, 0.0)
                 if delay > 0:
