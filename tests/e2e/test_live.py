@@ -84,8 +84,9 @@ def test_live_head_localizes_a_still_target_and_survives_a_killed_node(session_p
     assert len(after) >= 15 and all(victim not in e.cameras_asked for e in after)
     assert all(e.cameras_seen for e in after[-10:])
     assert f"node {victim} lost" in stderr
-    for e in estimates:
-        assert set(e.cameras_asked) <= set(CAMERAS) and len(e.cameras_asked) == 2
+    for e in estimates:  # k = 2 among the alive ones (fewer while the nodes are coming up)
+        assert set(e.cameras_asked) <= set(CAMERAS) and 1 <= len(e.cameras_asked) <= 2
+    assert all(len(e.cameras_asked) == 2 for e in estimates[killed_at - 10:])
     # The tracked estimate settles on the still target, with a covariance that covers the error.
     last = informative[-10:]
     errs = [np.linalg.norm(np.array(e.mean) - truth) for e in last]
