@@ -254,7 +254,9 @@ class NodeLink:
         self._changed = threading.Event()
         self.infos: dict[str, P.NodeInfo] = {}
         self._estimates = session.declare_publisher(P.estimate_key(room))
-        self._sub = session.liveliness().declare_subscriber(P.liveliness_wildcard(room), self._on_liveliness,
+        self._other_rooms: set[tuple[str, str]] = set()
+        # Every room's tokens: a node started in the wrong room is named in the log, not just missed.
+        self._sub = session.liveliness().declare_subscriber(P.liveliness_wildcard("*"), self._on_liveliness,
                                                             history=True)
 
     # --- discovery
@@ -267,6 +269,11 @@ class NodeLink:
             self._drop("bad liveliness key", exc)
             return
         if room != self.room:
+            key = (room, cam)
+            if key not in self._other_rooms:
+                self._other_rooms.add(key)
+                log.warning("node %s is alive in room %r, but this head serves room %r (the scene's [room] name): "
+                            "ignored; start the node with --room %s", cam, room, self.room, self.room)
             return
         if self.scene_ids and cam not in self.scene_ids:
             with self._lock:

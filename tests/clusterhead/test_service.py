@@ -82,8 +82,11 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
         handles = [node_s.declare_queryable(P.query_key(room, cid), cb) for cid, cb in replies.items()]
         tokens = [node_s.liveliness().declare_token(P.liveliness_key(room, cid)) for cid in replies]
         tokens.append(node_s.liveliness().declare_token(P.liveliness_key(room, "intruder")))
+        tokens.append(node_s.liveliness().declare_token(P.liveliness_key("elsewhere", "cam05")))
         alive = link.wait_for(replies, timeout=5.0)
-        assert alive == set(replies)  # the intruder is not in the scene
+        assert alive == set(replies)  # the intruder is not in the scene, cam05 is in another room
+        time.sleep(0.2)
+        assert ("elsewhere", "cam05") in link._other_rooms
         t0 = time.monotonic()
         out = link.query({cid: P.MeasurementRequest() for cid in replies}, timeout=0.1)
         assert time.monotonic() - t0 < 0.45  # bounded by the timeout, not by the slow node
