@@ -552,13 +552,14 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     room = scene.room.name
     fps = session.fps * options.speed
     listen = options.listen or f"tcp/127.0.0.1:{free_port()}"
-    kills = {p: cam for cam, p in options.kill}
+    kills: dict[int, list[str]] = {}
+    for cam, p in options.kill:
+        kills.setdefault(p, []).append(cam)
     z = np.full((n_place, len(scene.cameras)), np.nan)
     answered = np.zeros((n_place, len(scene.cameras)), bool)
     columns = np.full((n_place, len(scene.cameras)), np.nan)
     alive_at: list[frozenset] = []
     index = {c.id: i for i, c in enumerate(scene.cameras)}
-    events_log: list[dict] = []
     clock = FrameClock(fps, session.n_frames)
     frame_mismatch = 0
     reselections: list[dict] = []
@@ -595,8 +596,10 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
             last_alive = frozenset(alive)
             margin = 0.03 + 0.5 / fps  # processing time of the frame at the node
             for j, (pid, frame) in enumerate(zip(pids, frames)):
-                if j in kills and kills[j] in nodes:
-                    victim = nodes[kills[j]]
+                for cam in kills.get(j, ()):
+                    victim = nodes.get(cam)
+                    if victim is None or victim.proc.poll() is not None:
+                        continue
                     victim.proc.send_signal(signal.SIGKILL)
                     victim.killed_at = time.time()
                     log.warning("fault injection: killed node %s (pid %d) at placement %d", victim.camera_id,
