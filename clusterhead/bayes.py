@@ -190,15 +190,22 @@ def _smooth_on_grid(grid: _Grid, fn: VisibilityFn, m: int) -> np.ndarray:
     return np.exp(lb.reshape(len(vals), -1))
 
 
+def _projection(obs: Observation, points: np.ndarray, target_height: float | None):
+    u, depth = obs.camera.project(points, target_height)
+    return u, depth, obs.camera.column_sigma(points, depth)
+
+
 def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
-                   config: BayesConfig, target_height: float | None = None) -> np.ndarray:
-    """Σ_j log p(answer_j | x) over grid points (G,)."""
+                   config: BayesConfig, target_height: float | None = None,
+                   projections: Sequence | None = None) -> np.ndarray:
+    """Σ_j log p(answer_j | x) over grid points (G,). `projections[j]` = (u, depth, σ_u) of a seen
+    observation on these points, when already computed."""
     out = np.zeros(len(points))
     for j, obs in enumerate(observations):
         ps = np.clip((1.0 - config.miss) * p_seen[j], 0.0, 1.0)
         if obs.seen:
-            u, depth = obs.camera.project(points, target_height)
-            sig = obs.camera.column_sigma(points, depth)
+            u, depth, sig = (projections[j] if projections is not None and projections[j] is not None
+                             else _projection(obs, points, target_height))
             r = (obs.column - u) / sig
             ll = -0.5 * r * r - np.log(sig) - 0.5 * math.log(2 * math.pi)
             ll = np.where(depth > 0, ll, -np.inf)
@@ -208,12 +215,11 @@ def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_se
     return out
 
 
-def _plausible(obs: Observation, points: np.ndarray, config: BayesConfig, target_height: float | None) -> bool:
-    u, depth = obs.camera.project(points, target_height)
+def _plausible(obs: Observation, projection, config: BayesConfig) -> bool:
+    u, depth, sig = projection
     ok = depth > 0
     if not ok.any():
         return False
-    sig = obs.camera.column_sigma(points, depth)
     return bool(np.min(np.abs(obs.column - u[ok]) / sig[ok]) <= config.gate_sigmas)
 
 
@@ -271,12 +277,14 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     sx_inv = np.linalg.inv(sx)
     grid = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
     pts, step = grid.points, grid.step
-    rejected = tuple(j for j, o in enumerate(observations) if o.seen and not _plausible(o, pts, cfg, target_height))
+    first_proj = [_projection(o, pts, target_height) if o.seen else None for o in observations]
+    rejected = tuple(j for j, o in enumerate(observations) if o.seen and not _plausible(o, first_proj[j], cfg))
     keep = [j for j in range(len(observations)) if j not in rejected]
     observations = [observations[j] for j in keep]
+    first_proj = [first_proj[j] for j in keep]
     n_seen = sum(o.seen for o in observations)
 
-    def log_post(g: _Grid):
+    def log_post(g: _Grid, projections=None):
         points = g.points
         d = points - mu
         lp = -0.5 * np.einsum("gi,ij,gj->g", d, sx_inv, d)
@@ -286,10 +294,10 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
             p_seen = visibility(points)[keep]
             if smooth_visibility is not None:
                 p_seen = p_seen * _smooth_on_grid(g, smooth_visibility, cfg.smooth_nodes)[keep]
-            lp = lp + log_likelihood(points, observations, p_seen, cfg, target_height)
+            lp = lp + log_likelihood(points, observations, p_seen, cfg, target_height, projections)
         return lp
 
-    first = _posterior(pts, log_post(grid), step)
+    first = _posterior(pts, log_post(grid, first_proj), step)
     if first is None:
         return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
     mean, cov, _ = first
