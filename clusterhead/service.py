@@ -409,41 +409,21 @@ class NodeLink:
                 pass
 
 
-def occluders_key(room: str) -> str:
-    """Where another tracker may publish moving-occluder priors (JSON list of {"mean", "cov"}).
-
-    Not yet in labnode.protocol (the wire contract): built from its prefix and name check until
-    it moves there.
-    """
-    occ = getattr(P, "occluders_key", None)
-    if occ is not None:
-        return occ(room)
-    return f"{P.KEY_PREFIX}/{P.validate_name(room, 'room')}/occluders"
-
-
 class OccluderPriorFeed:
     """Moving-occluder priors published by another tracker on `occluders_key(room)` (optional)."""
 
     def __init__(self, session, room: str, link: NodeLink):
         self.priors: tuple[GaussianPrior, ...] | None = None
         self.link = link
-        self._sub = session.declare_subscriber(occluders_key(room), self._on_sample)
+        self._sub = session.declare_subscriber(P.occluders_key(room), self._on_sample)
 
     def _on_sample(self, sample) -> None:
         try:
-            data = json.loads(sample.payload.to_bytes())
-            priors = []
-            for p in data:
-                mean = np.asarray(p["mean"], float).reshape(2)
-                cov = np.asarray(p["cov"], float).reshape(2, 2)
-                if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))
-                        and np.allclose(cov, cov.T) and np.linalg.eigvalsh(cov).min() > 0):
-                    raise ValueError("cov must be symmetric positive definite")
-                priors.append(GaussianPrior(mean, cov))
-        except (ValueError, KeyError, TypeError) as exc:
+            msg = P.OccluderPriors.from_bytes(sample.payload)
+        except P.ProtocolError as exc:
             self.link._drop("malformed occluder priors", exc)
             return
-        self.priors = tuple(priors)
+        self.priors = tuple(GaussianPrior(np.array(m, float), np.array(c, float)) for m, c in zip(msg.means, msg.covs))
 
 
 # ============================================================================ the live loop

@@ -78,6 +78,11 @@ def estimate_key(room: str) -> str:
     return f"{KEY_PREFIX}/{validate_name(room, 'room')}/estimate"
 
 
+def occluders_key(room: str) -> str:
+    """Where another tracker may publish the moving-occluder priors (:class:`OccluderPriors`)."""
+    return f"{KEY_PREFIX}/{validate_name(room, 'room')}/occluders"
+
+
 def _room_or_star(room: str) -> str:
     return "*" if room == "*" else validate_name(room, "room")
 
@@ -427,8 +432,53 @@ class Estimate(_Payload):
         return d
 
 
+@dataclass(frozen=True)
+class OccluderPriors(_Payload):
+    """Gaussian priors of the moving occluders (people), from a tracker other than the head.
+
+    Published on :func:`occluders_key`; the cluster head selects with the latest one it received.
+    ``means`` in scene units, ``covs`` 2x2 symmetric positive definite in scene units^2.
+    """
+
+    TYPE: ClassVar[str] = "occluder_priors"
+
+    room: str
+    timestamp: float  # s, time.time() the priors refer to
+    means: tuple[tuple[float, float], ...]
+    covs: tuple[tuple[tuple[float, float], tuple[float, float]], ...]
+
+    def __post_init__(self):
+        validate_name(self.room, "room")
+        _set(self, "timestamp", _finite(self.timestamp, "timestamp", minimum=0.0))
+        if not isinstance(self.means, (list, tuple)) or not isinstance(self.covs, (list, tuple)):
+            raise ProtocolError("means and covs must be lists")
+        if len(self.means) != len(self.covs):
+            raise ProtocolError(f"{len(self.means)} means but {len(self.covs)} covs")
+        means, covs = [], []
+        for i, (m, c) in enumerate(zip(self.means, self.covs)):
+            if not isinstance(m, (list, tuple)) or len(m) != 2:
+                raise ProtocolError(f"means[{i}] must be [x, y]")
+            if not isinstance(c, (list, tuple)) or len(c) != 2 or any(
+                    not isinstance(r, (list, tuple)) or len(r) != 2 for r in c):
+                raise ProtocolError(f"covs[{i}] must be a 2x2 nested list")
+            cov = tuple(tuple(_finite(v, f"covs[{i}] entry") for v in row) for row in c)
+            a, b, d = cov[0][0], cov[0][1], cov[1][1]
+            if abs(b - cov[1][0]) > 1e-9 * max(1.0, abs(b)) or a <= 0 or a * d - b * b <= 0:
+                raise ProtocolError(f"covs[{i}] must be symmetric positive definite")
+            means.append((_finite(m[0], f"means[{i}] x"), _finite(m[1], f"means[{i}] y")))
+            covs.append(cov)
+        _set(self, "means", tuple(means))
+        _set(self, "covs", tuple(covs))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["means"] = [list(m) for m in self.means]
+        d["covs"] = [[list(r) for r in c] for c in self.covs]
+        return d
+
+
 PAYLOAD_TYPES: dict[str, type[_Payload]] = {
-    cls.TYPE: cls for cls in (Measurement, NodeInfo, MeasurementRequest, ErrorReply, Estimate)
+    cls.TYPE: cls for cls in (Measurement, NodeInfo, MeasurementRequest, ErrorReply, Estimate, OccluderPriors)
 }
 
 

@@ -131,11 +131,9 @@ def test_batch_estimators_equal_the_selection_cores_estimators():
 
 
 def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
-    import json
-
     import zenoh
 
-    from clusterhead.service import OccluderPriorFeed, occluders_key
+    from clusterhead.service import OccluderPriorFeed
 
     scene = paper_fig9_scene()
     room = scene.room.name
@@ -144,9 +142,10 @@ def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
         link = NodeLink(head_s, room, scene.camera_ids)
         feed = OccluderPriorFeed(head_s, room, link)
         time.sleep(0.3)
-        key = occluders_key(room)
-        other.put(key, json.dumps([{"mean": [50, 60], "cov": [[90, 0], [0, 40]]}]).encode())
-        other.put(key, b'[{"mean": [1, 2], "cov": [[1, 2], [2, 1]]}]')  # not positive definite
+        key = P.occluders_key(room)
+        other.put(key, P.OccluderPriors(room, time.time(), ((50.0, 60.0),), (((90.0, 0.0), (0.0, 40.0)),)).to_bytes())
+        bad = b'{"v":1,"type":"occluder_priors","room":"%s","timestamp":1.0,"means":[[1,2]],"covs":[[[1,2],[2,1]]]}'
+        other.put(key, bad % room.encode())  # not positive definite
         deadline = time.monotonic() + 5
         while (feed.priors is None or link.stats.malformed < 1) and time.monotonic() < deadline:
             time.sleep(0.02)
