@@ -200,16 +200,17 @@ def uniform(metric: Metric, k: int) -> Selection:
     if len(pool) < k:
         pool = np.arange(metric.n)
     best: tuple[float, tuple[int, ...]] | None = None
-    for offset in bearing[pool]:  # try aligning the pattern with each candidate camera
-        targets = offset + 2 * np.pi * np.arange(k) / k
+    pool_bearing = bearing[pool]
+    for offset in pool_bearing:  # try aligning the pattern with each candidate camera
+        free = np.ones(len(pool), bool)
         used: list[int] = []
         cost = 0.0
-        for tb in targets:
-            free = np.array([c for c in pool if c not in used])
-            diff = np.abs(wrap_angle(bearing[free] - tb))
-            c = int(free[np.argmin(diff)])
-            used.append(c)
-            cost += float(diff.min())
+        for tb in offset + 2 * np.pi * np.arange(k) / k:
+            diff = np.where(free, np.abs(wrap_angle(pool_bearing - tb)), np.inf)
+            c = int(np.argmin(diff))
+            free[c] = False
+            used.append(int(pool[c]))
+            cost += float(diff[c])
         if best is None or cost < best[0] - 1e-12:
             best = (cost, tuple(used))
     chosen = best[1]
