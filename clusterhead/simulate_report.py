@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -172,7 +173,8 @@ def plot_png(summary: dict[str, Any]) -> bytes:
     ax.set_xlabel("number of selected cameras k")
     ax.set_ylabel(f"RMS localization error [{units}]")
     bar_text = "error bars: std over scenes" if n_scenes > 1 else "error bars: Monte-Carlo standard error"
-    ax.set_title(f"{summary['preset'] or 'scene'}: {n_scenes} scenes x {summary['config']['drops']} drops",
+    what = summary["preset"] or Path(summary["scene"] or "scene").name
+    ax.set_title(f"{what}: {n_scenes} scene{'s' if n_scenes != 1 else ''} x {summary['config']['drops']} drops",
                  fontsize=10)
     ax.plot([], [], linestyle=":", color="gray", label="predicted by the metric")
     if summary["prior_rms"] is not None:
@@ -196,7 +198,8 @@ def plot_png(summary: dict[str, Any]) -> bytes:
         ax2.axhline(0, color=COLORS.get(ref, "black"), linewidth=1)
         ax2.set_xlabel("number of selected cameras k")
         ax2.set_ylabel(f"RMS excess over {ref} [%]")
-        ax2.set_title("same drops for every method; mean over scenes ± standard error", fontsize=10)
+        ax2.set_title("same drops for every method" + ("; mean over scenes ± standard error" if n_scenes > 1 else ""),
+                      fontsize=10)
         ax2.set_xticks(summary["k"])
         ax2.legend(fontsize=8)
         ax2.grid(alpha=0.3)
