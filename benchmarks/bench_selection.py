@@ -24,7 +24,7 @@ import numpy as np
 
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import MetricConfig, prepare_metric, solve_psd
-from clusterhead.occlusion import OccluderPriors, cover_probability, lens_probability, stadium_probability
+from clusterhead.occlusion import OccluderPriors, cover_probability, lens_geometry, lens_probability, stadium_probability
 from clusterhead.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
 from clusterhead.quadrature import place_rule, unit_rule
 from clusterhead.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
@@ -102,7 +102,10 @@ def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float
                     if i == j:
                         kz[i, i] = (w * pii[i] * proj[:, i] ** 2).sum() - rho[i] ** 2 + (w * pii[i]).sum() * noise[s[i]]
                         continue
-                    lens = lens_probability(pts, toward[i], toward[j], np.minimum(length[i], length[j]), occ)
+                    geometry = lens_geometry(toward[i], toward[j], np.minimum(length[i], length[j]), diameter / 2)
+                    rows = np.repeat(np.arange(len(pts)), occ.m)
+                    lens = lens_probability(pts[rows], geometry.take(rows), occ,
+                                            np.tile(np.arange(occ.m), len(pts))).reshape(len(pts), occ.m)
                     both = np.minimum(cover + lens, np.minimum(q[i], q[j]))
                     pij = vis[i] * vis[j] * np.prod(np.maximum(1 - q[i] - q[j] + both, 0), axis=-1)
                     kz[i, j] = (w * pij * proj[:, i] * proj[:, j]).sum() - rho[i] * rho[j]

@@ -70,9 +70,10 @@ def greedy(metric: Metric, k: int) -> Selection:
 def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selection:
     """The exact minimum of MSE(S) over |S| = k, by branch and bound.
 
-    Subsets are enumerated level by level in a fixed camera order; a partial subset S (with m
-    picks left from the cameras after its last) is pruned when the lower bound of docs/math.md,
-    `completion_bound`, is no better than the best complete subset found (greedy's to start).
+    Subsets are enumerated in a fixed camera order, depth first over chunks of nodes; a partial
+    subset S (with m picks left from the cameras after its last) is pruned when the lower bound
+    of docs/math.md, `completion_bound`, is no better than the best complete subset found
+    (greedy's to start).
     """
     t0 = time.perf_counter()
     k = _check_k(metric, k)
@@ -97,53 +98,73 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
     sigma_x = metric.sigma_x
     tol = 1e-12 * max(metric.prior_trace, 1.0)
 
-    # Level-synchronous search. Node state: U (d, n) = L_S^-1 Kz[S, :], V (d, 2), P (2, 2), mse, last.
-    U = np.zeros((1, k, n))  # rows beyond the depth stay zero, so sums over rows are exact
-    V = np.zeros((1, k, 2))
-    P = sigma_x[None].copy()
-    mse = np.array([metric.prior_trace])
-    last = np.array([-1])
-    sets = np.zeros((1, 0), int)
+    # Depth-first over chunks of nodes (memory stays bounded; leaves come early). A chunk holds
+    # nodes of one depth: U (B, k, n) = L_S^-1 Kz[S, :] (rows past the depth are zero), V (B, k, 2),
+    # the conditional variances s (B, n) and covariances g (B, n, 2) of every camera given S,
+    # the posterior P (B, 2, 2), the MSE, the last position and the set so far.
+    root = _Frontier(np.zeros((1, k, n)), np.zeros((1, k, 2)), kdiag[None, :].copy(), b[None].copy(),
+                     sigma_x[None].copy(), np.array([metric.prior_trace]), np.array([-1]), np.zeros((1, 0), int))
+    stack = [root]
     nodes = 1
     positions = np.arange(n)
-    for depth in range(k):
+    while stack:
+        f = stack.pop()
+        depth = f.sets.shape[1]
         remaining = k - depth  # picks left including this one
-        s = kdiag[None, :] - (U * U).sum(1)  # (B, n) conditional variances
-        g = b[None, :, :] - np.einsum("bdn,bda->bna", U, V)  # (B, n, 2)
-        allowed = (positions[None, :] > last[:, None]) & (positions[None, :] <= n - remaining)
+        s, g = f.s, f.g
+        allowed = (positions[None, :] > f.last[:, None]) & (positions[None, :] <= n - remaining)
         ok = allowed & (s > _TINY * np.maximum(kdiag, 1.0))
         gain = np.where(ok, (g * g).sum(-1) / np.where(ok, s, 1.0), 0.0)
-        child_mse = mse[:, None] - gain
+        child_mse = f.mse[:, None] - gain
         if remaining == 1:  # leaves: exact MSE of every completion
-            child_mse = np.where(allowed, child_mse, np.inf)
+            child_mse = np.where(ok, child_mse, np.inf)
             bi, bt = np.unravel_index(np.argmin(child_mse), child_mse.shape)
             if child_mse[bi, bt] < best_mse - tol:
                 best_mse = float(child_mse[bi, bt])
-                best_set = tuple(int(idx[c]) for c in [*sets[bi], bt])
-            break
+                best_set = tuple(int(idx[c]) for c in [*f.sets[bi], bt])
+            continue
         # Bound each child S+t: its posterior P - g g^T / s, and the SNR budget of its best
         # (remaining-1) completions from cameras after t, using gamma at S (valid: see math.md).
         gamma = np.where(ok, np.maximum(s - noise[None, :], 0.0) / noise[None, :], 0.0)
         budget = _suffix_top_sums(gamma, remaining - 1)  # (B, n): best sum over positions > t
         pg = g / np.sqrt(np.where(ok, s, 1.0))[..., None]
-        child_p = P[:, None, :, :] - pg[..., :, None] * pg[..., None, :]
+        child_p = f.p[:, None, :, :] - pg[..., :, None] * pg[..., None, :]
         bound = completion_bound(child_p, budget)
-        live = allowed & ok & (bound < best_mse - tol)
+        live = ok & (bound < best_mse - tol)
         bi, bt = np.nonzero(live)
         nodes += len(bi)
-        if len(bi) == 0:
-            break
-        # Children's states.
-        st = np.sqrt(s[bi, bt])
-        U, V = U[bi], V[bi]
-        u_t = U[np.arange(len(bi)), :depth, bt]  # (C, d)
-        U[:, depth, :] = (kz[bt] - np.einsum("cd,cdn->cn", u_t, U[:, :depth])) / st[:, None]
-        V[:, depth, :] = (b[bt] - np.einsum("cd,cda->ca", u_t, V[:, :depth])) / st[:, None]
-        P = child_p[bi, bt]
-        mse = child_mse[bi, bt]
-        last = bt
-        sets = np.concatenate([sets[bi], bt[:, None]], axis=1)
+        # Children in chunks, pushed so that the most promising (lowest bound) is expanded first.
+        order = np.argsort(-bound[bi, bt], kind="stable")
+        for chunk in np.array_split(order, max(1, -(-len(order) // _CHUNK))):
+            if len(chunk) == 0:
+                continue
+            cb, ct = bi[chunk], bt[chunk]
+            st = np.sqrt(s[cb, ct])
+            U, V = f.u[cb], f.v[cb]
+            u_t = U[np.arange(len(cb)), :depth, ct]  # (C, d)
+            row = (kz[ct] - np.einsum("cd,cdn->cn", u_t, U[:, :depth])) / st[:, None]
+            vrow = (b[ct] - np.einsum("cd,cda->ca", u_t, V[:, :depth])) / st[:, None]
+            U[:, depth, :] = row
+            V[:, depth, :] = vrow
+            stack.append(_Frontier(U, V, s[cb] - row * row, g[cb] - row[:, :, None] * vrow[:, None, :],
+                                   child_p[cb, ct], child_mse[cb, ct], ct,
+                                   np.concatenate([f.sets[cb], ct[:, None]], axis=1)))
     return Selection("optimal", best_set, max(best_mse, 0.0), time.perf_counter() - t0, nodes)
+
+
+_CHUNK = 16384  # nodes per frontier chunk: bounds the search's memory (~k n 8 bytes each)
+
+
+@dataclass
+class _Frontier:
+    u: np.ndarray
+    v: np.ndarray
+    s: np.ndarray
+    g: np.ndarray
+    p: np.ndarray
+    mse: np.ndarray
+    last: np.ndarray
+    sets: np.ndarray
 
 
 def _suffix_top_sums(values: np.ndarray, m: int) -> np.ndarray:
