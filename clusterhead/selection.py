@@ -59,6 +59,8 @@ def greedy(metric: Metric, k: int) -> Selection:
         chosen.append(j)
         available[j] = False
         mse -= float(gain[j])
+        if len(chosen) == k:
+            break  # the last camera's column of Sigma_z is never needed
         col = metric.z_column(j)
         lj = math.sqrt(s[j])
         row = (col - u.T @ u[:, j]) / lj
