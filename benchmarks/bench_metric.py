@@ -12,9 +12,10 @@ import sys
 
 import numpy as np
 
-from clusterhead.geometry import RoomModel, true_visibility
-from clusterhead.metric import MetricConfig, prepare_metric, solve_psd
+from clusterhead.geometry import RoomModel
+from clusterhead.metric import MetricConfig, prepare_metric
 from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
+from clusterhead.simulate import empirical_mse
 
 PRESETS = {"paper-fig6": paper_fig6_scene, "paper-fig9": paper_fig9_scene}
 
@@ -42,21 +43,6 @@ def convergence(scenes: int, sizes=(128, 256, 512, 1024, 2048), lattices=((9, 5)
             e = np.array(errs[(size, lat)])
             cells.append(f"{100 * e.mean():.2f} % / {100 * np.quantile(e, 0.95):.2f} %")
         print(f"{size:11d} | " + " | ".join(cells))
-
-
-def empirical_mse(room, scene, metric, subset, drops, rng) -> float:
-    idx = np.asarray(subset)
-    tgt = scene.target
-    x = rng.multivariate_normal(tgt.mean, tgt.cov, drops)
-    occ = np.stack([rng.multivariate_normal(p.mean, p.cov, drops) for p in scene.moving_occluders.priors], axis=1)
-    seen = true_visibility(room, x, occ, scene.moving_occluders.diameter, idx)
-    a = room.cameras.a[idx]
-    noise = rng.standard_normal((drops, len(idx))) * np.sqrt(metric.noise_variance[idx])
-    off = x - tgt.mean
-    z = seen * (off @ a.T + noise)
-    gain = solve_psd(metric.z_covariance(idx), metric.cross_covariance(idx))
-    est = (z - metric.z_mean_offset(idx)) @ gain
-    return float(((est - off) ** 2).sum(1).mean())
 
 
 def accuracy(scenes: int, drops: int = 40_000) -> None:

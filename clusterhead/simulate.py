@@ -151,6 +151,22 @@ def localization_errors(sub: _Subset, offsets: np.ndarray, seen: np.ndarray, noi
     return linear, (err_va * err_va).sum(1)
 
 
+def empirical_mse(room: RoomModel, scene: Scene, metric: Metric, subset: Sequence[int], drops: int,
+                  rng: np.random.Generator) -> float:
+    """Monte-Carlo MSE of the paper's linear estimator for one subset, with true geometric
+    occlusion: the quantity the metric predicts (used to check it)."""
+    idx = np.asarray(subset, int)
+    offsets = sample_gaussian(rng, scene.target, drops) - np.asarray(scene.target.mean, float)
+    priors = scene.moving_occluders.priors
+    occluders = (np.stack([sample_gaussian(rng, p, drops) for p in priors], axis=1) if priors
+                 else np.zeros((drops, 0, 2)))
+    seen = true_visibility(room, offsets + scene.target.mean, occluders, scene.moving_occluders.diameter, idx)
+    noise = rng.standard_normal((drops, len(idx)))
+    prior_information = np.linalg.inv(np.asarray(scene.target.cov, float))
+    linear, _ = localization_errors(_subset(metric, idx, np.arange(len(idx))), offsets, seen, noise, prior_information)
+    return float(linear.mean())
+
+
 def simulate_scene(index: int, scene: Scene, drop_seed: np.random.SeedSequence, ks: Sequence[int],
                    methods: Sequence[str], metric_config: MetricConfig, drops: int) -> SceneResult:
     """Select with every method and k, then Monte-Carlo the localization error of each subset."""
