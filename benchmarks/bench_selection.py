@@ -64,6 +64,19 @@ def ring_room(n: int) -> Scene:
                  base.target, MovingOccluders(2.0, base.moving_occluders.priors), SelectionConfig(), "ring")
 
 
+def hall_room(n: int, seed: int = 7) -> Scene:
+    """n cameras at random places and headings in a 1000 x 1000 hall (a building-wide network):
+    only the cameras whose FOV reaches the prior take part, the rest are pruned."""
+    rng = np.random.default_rng(seed)
+    side = 1000.0
+    cams = tuple(Camera(f"cam{i:04d}", rng.uniform(0, side, 2), rng.uniform(-math.pi, math.pi), math.radians(60.0),
+                        5.0, 0.01) for i in range(n))
+    boundary = np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]])
+    base = paper_fig6_scene(np.random.default_rng(0))
+    return Scene("inch", Room(boundary, None, "hall"), cams, (), base.target,
+                 MovingOccluders(2.0, base.moving_occluders.priors), SelectionConfig(), "hall")
+
+
 def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float, k: int,
                  points: int = 512) -> tuple[tuple[int, ...], float]:
     """Fig. 5 as written: for every candidate, compute p_ij(x_l) for all pairs in S ∪ {i} on
@@ -166,6 +179,19 @@ def main(argv=None) -> int:
         greedy(m, 9)
         g1000.append(time.perf_counter() - t0)
 
+    hall = hall_room(1000)
+    hall_model = RoomModel(hall)
+    shift = np.array([500.0, 500.0])  # the priors, moved to the middle of the hall
+    g_hall, active = [], []
+    for p in priors[: max(3, ticks // 3)]:
+        target = type(p[0])(p[0].mean + shift, p[0].cov)
+        occ = [type(o)(o.mean + shift, o.cov) for o in p[1]]
+        t0 = time.perf_counter()
+        m = prepare_metric(hall_model, target, occ, d, config)
+        greedy(m, 9)
+        g_hall.append(time.perf_counter() - t0)
+        active.append(len(m.active))
+
     gm, om, bm = statistics.median(g), statistics.median(o), statistics.median(g1000)
     nodes = statistics.median(r.nodes for r in opt_results)
     print(f"paper-fig6 room: 30 cameras, 10 moving + 3 static occluders, quadrature {config.quadrature_points} "
@@ -175,7 +201,10 @@ def main(argv=None) -> int:
     print(f"  optimal k=9         median {om * 1e3:8.2f} ms   (target <= 250 ms)   "
           f"ratio to naive Fig. 5: 1/{naive_med / om:,.1f}   "
           f"nodes {nodes:,.0f} of {comb(30, 9):,} subsets")
-    print(f"  greedy  k=9 N=1000  median {bm * 1e3:8.2f} ms   (target <= 100 ms)")
+    print(f"  greedy  k=9 N=1000  median {bm * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras on the circle, "
+          f"all facing the prior")
+    print(f"  greedy  k=9 N=1000  median {statistics.median(g_hall) * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras "
+          f"scattered over a 1000 x 1000 hall; {statistics.median(active):.0f} can see the prior, the rest pruned")
     print(f"  naive Fig. 5 greedy k=9 (N=30)  median {naive_med * 1e3:8.1f} ms over {len(naive)} priors")
     return 0
 
