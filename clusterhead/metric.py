@@ -88,7 +88,8 @@ class Metric:
             self.pair_points = pair_pts
             n_act, n_coarse, m_occ = q.shape
             on_pairs = rule.pair_from_coarse @ q.transpose(1, 0, 2).reshape(n_coarse, n_act * m_occ)
-            self._q = np.clip(on_pairs.reshape(-1, n_act, m_occ).transpose(1, 0, 2), 0.0, 1.0)  # (n_active, Lp, M)
+            on_pairs = on_pairs.reshape(len(pair_pts), n_act, m_occ).transpose(1, 0, 2)
+            self._q = np.clip(on_pairs, 0.0, 1.0)  # (n_active, Lp, M)
             self._log_keep = np.log(np.maximum(1.0 - self._q, 1e-12))  # log(1 - q_i^s)
             if config.occlusion_model == "exact":
                 self._cover = cover_probability(pair_pts, occluders)  # (Lp, M)
@@ -129,19 +130,20 @@ class Metric:
         out[self.active] = self.visibility_active
         return out
 
-    def cross_covariance(self, idx) -> np.ndarray:
-        """Sigma_xz columns B_i as rows (len(idx), 2); zero for inactive cameras."""
-        idx = np.asarray(idx, int)
-        out = np.zeros((len(idx), 2))
-        loc = self._local[idx]
+    def _gather(self, values: np.ndarray, idx) -> np.ndarray:
+        """values (n_active, ...) at scene indices idx; zeros for cameras that cannot see the prior."""
+        loc = self._local[np.asarray(idx, int)]
+        out = np.zeros((len(loc),) + values.shape[1:])
         ok = loc >= 0
-        out[ok] = self._b[loc[ok]]
+        out[ok] = values[loc[ok]]
         return out
 
+    def cross_covariance(self, idx) -> np.ndarray:
+        """Sigma_xz columns B_i as rows (len(idx), 2)."""
+        return self._gather(self._b, idx)
+
     def z_variance(self, idx) -> np.ndarray:
-        idx = np.asarray(idx, int)
-        loc = self._local[idx]
-        return np.where(loc >= 0, self._kdiag[np.maximum(loc, 0)], 0.0)
+        return self._gather(self._kdiag, idx)
 
     def white_noise(self, idx) -> np.ndarray:
         """n_i = E[p_ii] sigma_i^2: the part of Var(z_i) no other measurement explains."""
@@ -150,9 +152,7 @@ class Metric:
 
     def z_mean_offset(self, idx) -> np.ndarray:
         """rho_i = E[z_i] - a_i^T mu (the visibility-weighted mean offset)."""
-        idx = np.asarray(idx, int)
-        loc = self._local[idx]
-        return np.where(loc >= 0, self._rho[np.maximum(loc, 0)], 0.0)
+        return self._gather(self._rho, idx)
 
     # ------------------------------------------------------------------ Sigma_z entries
 

@@ -38,6 +38,22 @@ def test_empty_subset_and_blind_cameras_fall_back_to_the_prior():
     assert metric.mse(blind) == pytest.approx(prior)  # singular Sigma_z: no crash, the prior
 
 
+@pytest.mark.parametrize("model", ["exact", "paper"])
+def test_no_camera_can_see_the_prior_with_moving_occluders(model):
+    from clusterhead.localization import linear_estimate
+    from clusterhead.scene import GaussianPrior
+    from clusterhead.selection import METHODS, select
+
+    scene = ring_scene(n=4, fov_deg=1.0, target_mean=(50.0, 50.0), target_cov=((1.0, 0.0), (0.0, 1.0)))
+    occluders = [GaussianPrior(np.zeros(2), np.eye(2) * 50.0)]
+    metric = prepare_metric(RoomModel(scene), scene.target, occluders, 5.0, MetricConfig(model))
+    assert len(metric.active) == 0
+    for method in METHODS:
+        assert select(method, metric, 2).mse == pytest.approx(2.0)
+    est = linear_estimate(metric, [0, 1], np.array([1.0, 2.0]), np.array([True, True]))
+    np.testing.assert_allclose(est.mean, scene.target.mean)
+
+
 @lru_cache(maxsize=None)
 def _relative_errors(make, model, seeds, drops=30_000):
     rng = np.random.default_rng(11)
