@@ -162,7 +162,7 @@ class Metric:
         if col is not None:
             return col
         g, wg = self._g, self._wg
-        base = wg @ g[j]  # a_i^T E[p_i p_j-ish x~x~^T] a_j with no pair correction
+        base = wg @ g[j]  # a_i^T E[p_ii p_jj x~ x~^T] a_j: visibilities as if independent
         if self.m:
             log_f = self._pair_log_factor(j)  # (n_active, Lc)
             rows = np.flatnonzero(np.abs(log_f).max(axis=1) > 1e-9)

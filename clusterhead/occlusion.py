@@ -1,17 +1,20 @@
 """Probabilities that moving occluders (discs of diameter D, Gaussian centres) block sight lines.
 
-Two models behind one interface (`OcclusionModel`):
+Two models, chosen by name (`MODELS`) in `stadium_probability(..., model)`; the pair terms are
+in `clusterhead.metric`:
 
 - `paper`: eq. (b) of the paper: occluder s blocks camera i's view of x when its centre lies in
   the D-wide rectangle along the segment; the Gaussian is integrated exactly along the segment and
   taken as constant across it. Pairs use approximation (c): P(s blocks i or j) = q_i + q_j.
-- `exact`: the true blocking region, a stadium (the segment swept by a disc of radius D/2),
+- `exact`: the true blocking region, a stadium (the segment swept by a disc of radius D/2):
+  where D is small against the occluder's spread, eq. (b) plus the two end caps; elsewhere
   integrated numerically across its width (Gauss-Legendre after w = r sin t, which removes the
-  square-root ends), and for pairs the true union: q_i + q_j - P(s in both stadiums). The
-  intersection of two stadiums that share the endpoint x is the disc around x plus a lens between
-  the two sight lines; its area is closed-form (docs/math.md).
+  square-root ends). For pairs the true union, q_i + q_j - P(s in both stadiums): the
+  intersection of two stadiums that share the endpoint x is the disc around x (`cover_probability`)
+  plus a lens between the two sight lines (`lens_geometry`, `lens_probability`; docs/math.md).
 
-Everything is vectorised with broadcasting over (cameras, points, occluders).
+Everything is vectorised over (cameras, points, occluders); occluders far from a sight line
+(Mahalanobis screen) are skipped.
 """
 
 from __future__ import annotations
