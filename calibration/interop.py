@@ -43,8 +43,16 @@ class WorldCamera:
         return self.rotation.T @ np.array([0.0, 0.0, 1.0])
 
 
+def _numbers(value, source: str, key: str) -> np.ndarray:
+    """A TOML array of numbers as floats; anything else is the user's error, not a traceback."""
+    try:
+        return np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise UserError("must be an array of numbers", source=source, field=key) from None
+
+
 def _rotation(value, source: str, key: str) -> np.ndarray:
-    arr = np.asarray(value, float)
+    arr = _numbers(value, source, key)
     if arr.shape == (3,):
         return cv2.Rodrigues(arr)[0]
     if arr.shape == (3, 3):
@@ -93,7 +101,7 @@ def parse_calibration(text: str, source: str = "<calibration>") -> tuple[str, li
                                 source=source, field=where)
             name = f"cam_{t.get('cam_id', key)}"
             cams.append(WorldCamera(name, _intrinsics(t, source, where), _rotation(t["rotation"], source,
-                                    f"{where}.rotation"), np.asarray(t["translation"], float).ravel(),
+                                    f"{where}.rotation"), _numbers(t["translation"], source, f"{where}.translation").ravel(),
                                     t.get("error")))
     else:
         fmt = "aniposelib"
@@ -105,7 +113,7 @@ def parse_calibration(text: str, source: str = "<calibration>") -> tuple[str, li
                     raise UserError("missing", source=source, field=f"{key}.{need}")
             cams.append(WorldCamera(str(t.get("name", key)), _intrinsics(t, source, key),
                                     _rotation(t["rotation"], source, f"{key}.rotation"),
-                                    np.asarray(t["translation"], float).ravel()))
+                                    _numbers(t["translation"], source, f"{key}.translation").ravel()))
     if not cams:
         raise UserError("no cameras found (expected caliscope [cameras.N] or aniposelib [cam_N] tables)",
                         source=source)

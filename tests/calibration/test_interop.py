@@ -189,3 +189,19 @@ error = 0.0
     assert (cam.intrinsics.width, cam.intrinsics.height) == (1088, 1920) and len(cam.intrinsics.distortion) == 4
     assert np.allclose(cam.rotation @ cam.rotation.T, np.eye(3))
     assert np.allclose(cam.rotation @ cam.center + cam.translation, 0)
+
+
+@pytest.mark.parametrize("key, value", [("rotation", '["x", 0.0, 0.0]'), ("translation", '"abc"')])
+def test_a_pose_that_is_not_numbers_is_one_line(tmp_path, capsys, key, value):
+    pose = {"rotation": "[0.1, 0.0, 0.0]", "translation": "[0.0, 0.0, 1.0]"} | {key: value}
+    src = tmp_path / "calibration.toml"
+    src.write_text('[cam_0]\nname = "cam_0"\nsize = [640, 480]\n'
+                   'matrix = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]\n'
+                   + "".join(f"{k} = {v}\n" for k, v in pose.items()))
+    scene = tmp_path / "s.toml"
+    scene.write_text(_scene_text("m", 3.0))
+    before = bytes_of(scene)
+    assert main(["import", str(src), "--scene", str(scene)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"cam_0.{key}" in err[0] and "numbers" in err[0], err
+    assert bytes_of(scene) == before
