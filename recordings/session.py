@@ -22,7 +22,7 @@ import numpy as np
 
 from clusterhead.atomic import atomic_write_bytes, atomic_write_text
 from clusterhead.errors import UserError
-from clusterhead.scene import Scene, load_scene, save_scene, scene_from_dict
+from clusterhead.scene import Scene, _Reader, _shape_str, load_scene, save_scene, scene_from_dict
 
 from recordings.avi import MjpegAviWriter, read_frame_bytes, scan_avi
 
@@ -127,51 +127,11 @@ class Session:
 # ---------------------------------------------------------------------------- reading
 
 
-class _Check:
-    def __init__(self, source: str):
-        self.source = source
+class _Check(_Reader):
+    """The scene file's TOML checks, failing with SessionError; arrays may hold NaN, paths stay inside the folder."""
 
     def fail(self, key: str, reason: str) -> SessionError:
-        return SessionError(reason, source=self.source, field=key or None)
-
-    def keys(self, data: Mapping[str, Any], key: str, allowed: tuple[str, ...]) -> None:
-        for k in data:
-            if k not in allowed:
-                where = f"{key}.{k}" if key else k
-                raise self.fail(where, f"unknown key (expected one of: {', '.join(allowed)})")
-
-    def require(self, data: Mapping[str, Any], key: str, name: str) -> Any:
-        if name not in data:
-            raise self.fail(f"{key}.{name}" if key else name, "missing")
-        return data[name]
-
-    def table(self, value: Any, key: str) -> Mapping[str, Any]:
-        if not isinstance(value, Mapping):
-            raise self.fail(key, f"must be a table, got {type(value).__name__}")
-        return value
-
-    def string(self, value: Any, key: str, choices: tuple[str, ...] | None = None) -> str:
-        if not isinstance(value, str) or not value:
-            raise self.fail(key, f"must be a non-empty string, got {value!r}")
-        if choices and value not in choices:
-            raise self.fail(key, f"must be one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def integer(self, value: Any, key: str, minimum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(key, f"must be an integer, got {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be >= {minimum}, got {value}")
-        return value
-
-    def number(self, value: Any, key: str, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(key, f"must be a finite number, got {value!r}")
-        if positive and value <= 0:
-            raise self.fail(key, f"must be > 0, got {value!r}")
-        if nonneg and value < 0:
-            raise self.fail(key, f"must be >= 0, got {value!r}")
-        return float(value)
+        return SessionError(reason, source=self.source, field=key)
 
     def array(self, value: Any, key: str, shape: tuple[int | None, ...], allow_nan: bool = False) -> np.ndarray:
         try:
@@ -181,8 +141,7 @@ class _Check:
         if arr.size == 0 and len(shape) == 2 and shape[1] is not None:
             arr = arr.reshape(0, shape[1])
         if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
-            want = "[" + ", ".join("N" if s is None else str(s) for s in shape) + "]"
-            raise self.fail(key, f"must have shape {want}, got {list(arr.shape)}")
+            raise self.fail(key, f"must have shape {_shape_str(shape)}, got {list(arr.shape)}")
         bad = ~np.isfinite(arr) if not allow_nan else np.isinf(arr)
         if bad.any():
             raise self.fail(key, f"holds a non-finite value at index {np.argwhere(bad)[0].tolist()}")
