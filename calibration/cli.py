@@ -203,8 +203,6 @@ def cmd_intrinsics(args) -> int:
     flags = calibration_flags(args.fix_aspect, args.zero_tangent, args.fix_k3, args.rational)
     where = str(args.images or args.video)
     fit = calibrate(views, size, flags, cam.id, where, drop_outliers=not args.keep_outliers)
-    if args.fix_aspect and not fit.std.get("fx"):
-        fit.std["fx"] = fit.std.get("fy", 0.0)  # OpenCV reports fx as fixed; fx = fy here
     fov = horizontal_fov(fit.intrinsics, cam.tilt)
     update = {"intrinsics": _intrinsics_table(fit.intrinsics), "fov_deg": round(math.degrees(fov), 6)}
     written = _write(scene_path, {cam.id: update}, args.dry_run)

@@ -330,6 +330,8 @@ def calibrate(views: list[ViewDetection], image_size: tuple[int, int], flags: in
     intr = Intrinsics(int(w), int(h), float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
                       tuple(float(x) for x in dist.ravel()))
     std = {n: float(s) for n, s in zip(("fx", "fy", "cx", "cy"), std_intr.ravel()[:4])}
+    if flags & cv2.CALIB_FIX_ASPECT_RATIO and not std["fx"]:
+        std["fx"] = std["fy"]  # OpenCV reports fx as fixed; fx = fy here
     return IntrinsicsFit(intr, float(rms), tuple(views), {views[i].name: float(e) for i, e in zip(used, errors)}, std)
 
 
