@@ -245,6 +245,15 @@ def _session_inputs(args, need: str):
     return scene_path, scene, session, ids, intr, meas
 
 
+def _seen(m, session, needs: str):
+    """The frames where the camera saw the target; none at all is the user's error."""
+    vis = m.visible()
+    if vis.n_seen == 0:
+        raise UserError(f"camera {m.camera_id!r} never saw the target in {len(m.frames)} frames with a known position; "
+                        f"{needs} distinct floor points", source=str(session.path))
+    return vis
+
+
 def _marker_height(args, session) -> float | None:
     if args.marker_height is not None:
         if not args.marker_height > 0:
@@ -256,7 +265,7 @@ def _marker_height(args, session) -> float | None:
 def cmd_pose(args) -> int:
     from dataclasses import replace
 
-    from calibration.pose import REFINABLE, fit_pose, horizontal_fov, missed_points, predicted_bearings
+    from calibration.pose import REFINABLE, fit_pose, horizontal_fov, min_points, missed_points, predicted_bearings
 
     refine = tuple(_ids(args.refine) or ())
     bad = [r for r in refine if r not in REFINABLE]
@@ -268,10 +277,7 @@ def cmd_pose(args) -> int:
     fits, updates, rows, report, predicted = [], {}, [], [], {}
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
-        vis = m.visible()
-        if vis.n_seen == 0:
-            raise UserError(f"camera {cid!r} never saw the target in {len(m.frames)} frames with a known position; "
-                            f"pose needs at least {3} distinct floor points", source=str(session.path))
+        vis = _seen(m, session, f"pose needs at least {min_points(refine)}")
         fit = fit_pose(cid, vis.points, vis.columns, k, cam.position, cam.theta, cam.tilt, refine, args.loss,
                        cam.height, marker_h, source=str(session.path), groups=vis.groups)
         fits.append(fit)
@@ -329,7 +335,7 @@ def cmd_pose(args) -> int:
 
 
 def cmd_noise(args) -> int:
-    from calibration.noise import camera_residuals, fit_noise
+    from calibration.noise import MIN_NOISE_POINTS, camera_residuals, fit_noise
 
     if args.bootstrap < 0:
         raise UserError(f"must be >= 0, got {args.bootstrap}", source="--bootstrap")
@@ -338,10 +344,7 @@ def cmd_noise(args) -> int:
     fits, data, groups_all, r_all, d_all, edge = [], {}, [], [], [], {}
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
-        vis = m.visible()
-        if vis.n_seen == 0:
-            raise UserError(f"camera {cid!r} never saw the target in {len(m.frames)} frames with a known position; "
-                            f"the noise fit needs at least 8 distinct floor points", source=str(session.path))
+        vis = _seen(m, session, f"the noise fit needs at least {MIN_NOISE_POINTS}")
         cr = camera_residuals(cid, vis.points, vis.columns, vis.groups, cam, k, marker_h)
         fits.append(fit_noise(cid, cr.residuals, cr.distances, cr.groups, bootstrap=args.bootstrap, seed=args.seed,
                               source=str(session.path), clip=args.clip))
