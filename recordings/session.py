@@ -24,6 +24,7 @@ from clusterhead.atomic import atomic_write_bytes, atomic_write_text
 from clusterhead.errors import UserError
 from clusterhead.scene import Scene, _Reader, _shape_str, load_scene, save_scene, scene_from_dict
 
+from labnode.protocol import ProtocolError, validate_name
 from recordings.avi import MjpegAviWriter, read_frame_bytes, scan_avi
 
 FORMAT_VERSION = 1
@@ -555,9 +556,10 @@ class SessionWriter:
 
     # -- cameras and frames
     def add_camera(self, camera_id: str, width: int, height: int) -> None:
-        if not camera_id or not all(ch.isalnum() or ch in "-_." for ch in camera_id):
-            raise SessionError(f"camera id {camera_id!r} may hold only letters, digits, '-', '_' and '.'",
-                               source="--camera")
+        try:
+            validate_name(camera_id, "camera id")  # it names the camera's zenoh keys on replay
+        except ProtocolError as exc:
+            raise SessionError(str(exc), source="--camera") from None
         with self._lock:
             if camera_id in self._sinks:
                 raise SessionError(f"camera {camera_id!r} given twice", source="--camera")
