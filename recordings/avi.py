@@ -55,6 +55,16 @@ def _header(width: int, height: int, fps: float, n_frames: int, max_chunk: int, 
 HEADER_BYTES = len(_header(1, 1, 1.0, 0, 0, 4, 8, False))
 
 
+def write_all(f, data: bytes) -> None:
+    """Write every byte to an unbuffered file; a write that makes no progress means the disk is full."""
+    view = memoryview(data)
+    while view:
+        n = f.write(view)
+        if not n:
+            raise OSError(28, "No space left on device")
+        view = view[n:]
+
+
 class MjpegAviWriter:
     """Appends JPEG frames to an AVI file; see the module docstring for the crash behaviour."""
 
@@ -69,12 +79,7 @@ class MjpegAviWriter:
         self.synced_frames = 0
 
     def _write_all(self, data: bytes) -> None:
-        view = memoryview(data)
-        while view:
-            n = self._file.write(view)
-            if not n:
-                raise OSError(28, "No space left on device")
-            view = view[n:]
+        write_all(self._file, data)
 
     @property
     def n_frames(self) -> int:

@@ -25,7 +25,7 @@ from clusterhead.errors import UserError
 from clusterhead.scene import Scene, _Reader, _shape_str, load_scene, save_scene, scene_from_dict
 
 from labnode.protocol import ProtocolError, validate_name
-from recordings.avi import MjpegAviWriter, read_frame_bytes, scan_avi
+from recordings.avi import MjpegAviWriter, read_frame_bytes, scan_avi, write_all
 
 FORMAT_VERSION = 1
 SESSION_FILE = "session.toml"
@@ -584,7 +584,7 @@ class SessionWriter:
             line = f"{t:.6f}\n".encode("ascii")
             ts_end = sink.ts.tell()
             try:
-                _write_all(sink.ts, line)
+                write_all(sink.ts, line)
             except OSError:
                 sink.video.drop_last()
                 try:
@@ -707,15 +707,6 @@ class SessionWriter:
             n = min(min(s.committed for s in sinks), self.ground_truth.n_frames)
             out += ground_truth_to_toml(self.ground_truth, [s.camera_id for s in sinks], n)
         atomic_write_text(self.folder / SESSION_FILE, "\n".join(out) + "\n")
-
-
-def _write_all(f, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
-        n = f.write(view)
-        if not n:
-            raise OSError(28, "No space left on device")
-        view = view[n:]
 
 
 def _ts_bytes(path: Path, n: int) -> int:
