@@ -117,12 +117,6 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int
     return vis
 
 
-def visibility_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
-    """points -> (len(cams), G): I_i(x) · Π_s (1 − q_i^s(x)), evaluated exactly at every point."""
-    static, free = static_visibility_fn(room, cams), unoccluded_fn(room, occluders, cams, model)
-    return lambda points: static(points) * free(points)
-
-
 def inside_polygon_fn(scene):
     from clusterhead.scene import point_in_polygon
 

@@ -29,7 +29,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -254,7 +254,3 @@ def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, st
     proc = subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True,
                           env={**os.environ, "RERUN_ANALYTICS": "0"}, timeout=120)
     return proc.returncode == 0, (proc.stdout + proc.stderr).strip()
-
-
-def visibility_bars(ids: Iterable[str], values: Iterable[float]) -> dict[str, float]:
-    return dict(zip(ids, (float(v) for v in values)))
