@@ -266,6 +266,7 @@ def cmd_pose(args) -> int:
     from dataclasses import replace
 
     from calibration.pose import REFINABLE, fit_pose, horizontal_fov, min_points, missed_points, predicted_bearings
+    from clusterhead.geometry import scene_segments
 
     refine = tuple(_ids(args.refine) or ())
     bad = [r for r in refine if r not in REFINABLE]
@@ -273,7 +274,7 @@ def cmd_pose(args) -> int:
         raise UserError(f"cannot refine {', '.join(bad)} (choose from {', '.join(REFINABLE)})", source="--refine")
     scene_path, scene, session, ids, intr, meas = _session_inputs(args, "pose")
     marker_h = _marker_height(args, session)
-    occluders = tuple(o.polygon for o in scene.static_occluders)
+    blockers = scene_segments(scene)
     fits, updates, rows, report, predicted = [], {}, [], [], {}
     for cid in ids:
         cam, k, m = _camera(scene, cid), intr[cid], meas[cid]
@@ -283,7 +284,7 @@ def cmd_pose(args) -> int:
         fits.append(fit)
         predicted[cid] = predicted_bearings(vis.points, fit.position, fit.theta)
         k_new = replace(k, fx=k.fx * fit.focal_scale, fy=k.fy * fit.focal_scale)
-        missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, occluders)
+        missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, blockers)
         upd: dict[str, Any] = {"theta_deg": round(math.degrees(fit.theta), 6)}
         clamped, pos = None, fit.position
         if "position" in refine:

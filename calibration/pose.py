@@ -327,35 +327,20 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
 # ---------------------------------------------------------------------------- missed detections
 
 
-def segment_hits_polygon(a: np.ndarray, b: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """True where segment a[k]-b (b one point or (N,2)) crosses or lies inside polygon `poly`."""
-    a = np.atleast_2d(np.asarray(a, float))
-    b = np.broadcast_to(np.asarray(b, float), a.shape)
-    p, q = poly, np.roll(poly, -1, axis=0)
-
-    def orient(o, s, t):
-        return (s[..., 0] - o[..., 0]) * (t[..., 1] - o[..., 1]) - (s[..., 1] - o[..., 1]) * (t[..., 0] - o[..., 0])
-
-    A, B = a[:, None, :], b[:, None, :]
-    P, Q = p[None], q[None]
-    d1, d2 = orient(A, B, P), orient(A, B, Q)
-    d3, d4 = orient(P, Q, A), orient(P, Q, B)
-    crosses = ((d1 * d2) < 0) & ((d3 * d4) < 0)
-    from clusterhead.scene import point_in_polygon
-
-    inside = point_in_polygon(a, poly) | point_in_polygon(b, poly)
-    return crosses.any(axis=1) | inside
-
-
 def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
-                  tilt: float = 0.0, occluders: tuple[np.ndarray, ...] = (), margin_px: float = 5.0) -> np.ndarray:
+                  tilt: float = 0.0, blockers: np.ndarray | None = None, margin_px: float = 5.0) -> np.ndarray:
     """Indices of measurements where the camera should have seen the target but did not.
 
     "Should have": the point projects inside the image (with a margin), in front of the camera,
-    and no static occluder of the scene lies between them.
+    and no line-of-sight blocker (segments (E, 2, 2), `clusterhead.geometry.scene_segments`: the
+    scene's static occluders and walls) lies between them.
     """
+    from clusterhead.geometry import segments_cross
+
     points = np.asarray(points, float).reshape(-1, 2)
     expected = in_view(points, position, theta, intr, tilt, margin_px)
-    for poly in occluders:
-        expected &= ~segment_hits_polygon(points, position, poly)
+    if blockers is not None and len(points):
+        # a camera on a wall sees past it, also one the scene accepted a hair outside (Room.contains)
+        eps = 1e-5 * max(float(np.ptp(np.asarray(blockers).reshape(-1, 2), axis=0).max()), 1.0)
+        expected &= ~segments_cross(np.asarray(position, float)[None, :], points, blockers, eps)
     return np.flatnonzero(expected & ~np.asarray(seen, bool))

@@ -113,7 +113,8 @@ def test_points_the_camera_should_have_seen():
     target = m.points[hidden[0]]
     mid = (target + cam.position) / 2
     box = np.array([mid + [-3, -3], mid + [3, -3], mid + [3, 3], mid + [-3, 3]])
-    flagged2 = missed_points(m.points, seen, cam.position, cam.theta, cam.intrinsics, cam.tilt, (box,), 5)
+    edges = np.stack([box, np.roll(box, -1, axis=0)], axis=1)
+    flagged2 = missed_points(m.points, seen, cam.position, cam.theta, cam.intrinsics, cam.tilt, edges, 5)
     assert hidden[0] not in flagged2
 
 
