@@ -80,14 +80,12 @@ def table(results: dict) -> str:
 
 
 def plot(results: dict, path) -> None:
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from clusterhead.atomic import atomic_write_bytes
+    from calibration.plots import save_png
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for name, by_n in results.items():
@@ -105,10 +103,7 @@ def plot(results: dict, path) -> None:
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_png(fig, path)
 
 
 def main(argv=None) -> int:

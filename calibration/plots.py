@@ -11,7 +11,8 @@ from calibration.noise import NoiseFit
 from calibration.pose import PoseFit
 
 
-def _save(fig, path) -> None:
+def save_png(fig, path) -> None:
+    """Write the figure as a PNG, atomically, and close it."""
     import matplotlib.pyplot as plt
 
     from clusterhead.atomic import atomic_write_bytes
@@ -69,7 +70,7 @@ def plot_noise(fits: list[NoiseFit], data: dict[str, tuple[np.ndarray, np.ndarra
         ax.set_ylim(0, top)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def plot_pose(fits: list[PoseFit], predicted: dict[str, np.ndarray], path) -> None:
@@ -91,4 +92,4 @@ def plot_pose(fits: list[PoseFit], predicted: dict[str, np.ndarray], path) -> No
         ax.set_ylabel("measured − predicted (deg)")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
