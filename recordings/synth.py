@@ -220,7 +220,6 @@ class Room3D:
         self.boxes = tuple(boxes)
         edges = np.roll(self.boundary, -1, axis=0) - self.boundary
         self.edge_len = np.linalg.norm(edges, axis=1)
-        self.edge_start = np.concatenate([[0.0], np.cumsum(self.edge_len)[:-1]])
         self.lo = self.boundary.min(axis=0)
         self.hi = self.boundary.max(axis=0)
         rng = np.random.default_rng((seed, 7))
@@ -763,7 +762,8 @@ def target_views(session: Session, scene: Scene | None = None) -> TargetViews:
     if gt is None or gt.marker_height is None:
         raise UserError("the session has no ground truth with a marker height",
                         source=str(session.path / "session.toml"), field="ground_truth")
-    scene = complete_scene(scene or true_scene(session), RenderOptions())
+    opts = RenderOptions()
+    scene = complete_scene(scene or true_scene(session), opts)
     m = METRES[scene.units]
     F, C = gt.n_frames, len(session.cameras)
     col = np.full((F, C), np.nan)
@@ -772,21 +772,21 @@ def target_views(session: Session, scene: Scene | None = None) -> TargetViews:
     rad = np.full((F, C), np.nan)
     in_view = np.zeros((F, C), bool)
     unocc = np.zeros((F, C), bool)
-    present = np.isfinite(gt.positions).all(1)
-    boxes = [Box(scene.static_occluders[i].polygon, scene.static_occluders[i].height or 2.75 * m, (0, 0, 0))
+    idx = np.flatnonzero(np.isfinite(gt.positions).all(1))
+    if not len(idx):
+        return TargetViews(col, row, col0, in_view, unocc, rad)
+    boxes = [Box(scene.static_occluders[i].polygon, scene.static_occluders[i].height or opts.ceiling * m, (0, 0, 0))
              for i in gt.real_static_occluders]
-    opts = RenderOptions()
-    marker_r = (gt.marker_diameter or RenderOptions().marker_diameter * m) / 2
+    marker_r = (gt.marker_diameter or opts.marker_diameter * m) / 2
+    pts0 = np.column_stack([gt.positions, np.full(F, gt.marker_height)])
+    people_at = {f: [o for p in gt.people if np.isfinite(p.positions[f]).all()
+                     for o in person_objects(p.positions[f], p.diameter, p.height, (0, 0, 0), m)[0]] for f in idx}
     for j, rec in enumerate(session.cameras):
         cam = next(c for c in scene.cameras if c.id == rec.camera_id)
         pc = pinhole(cam)
         off = gt.offsets[:, j] if gt.offsets is not None else np.zeros(F)
         xy = gt.positions + off[:, None] * cam.a
         pts = np.column_stack([xy, np.full(F, gt.marker_height)])
-        pts0 = np.column_stack([gt.positions, np.full(F, gt.marker_height)])
-        idx = np.flatnonzero(present)
-        if not len(idx):
-            continue
         uv, depth = pc.project(pts[idx])
         uv0, _ = pc.project(pts0[idx])
         col[idx, j], row[idx, j], col0[idx, j] = uv[:, 0], uv[:, 1], uv0[:, 0]
@@ -795,12 +795,8 @@ def target_views(session: Session, scene: Scene | None = None) -> TargetViews:
         W, H = pc.intrinsics.width, pc.intrinsics.height
         in_view[idx, j] = ((depth > marker_r) & (uv[:, 0] - r_px >= 0) & (uv[:, 0] + r_px <= W - 1)
                            & (uv[:, 1] - r_px >= 0) & (uv[:, 1] + r_px <= H - 1))
-        for n, f in enumerate(idx):
-            objects = []
-            for p in gt.people:
-                if np.isfinite(p.positions[f]).all():
-                    objects += person_objects(p.positions[f], p.diameter, p.height, (0, 0, 0), m)[0]
-            unocc[f, j] = not _marker_hidden(pc.centre, pts[f], marker_r, objects, boxes)
+        for f in idx:
+            unocc[f, j] = not _marker_hidden(pc.centre, pts[f], marker_r, people_at[f], boxes)
     return TargetViews(col, row, col0, in_view, unocc, rad)
 
 
