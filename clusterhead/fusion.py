@@ -7,9 +7,10 @@
 - `bayes`: the grid posterior of clusterhead.bayes with the full pinhole model and negative
   information, its visibility probabilities from the room model and the occluder priors.
 
-Columns become the paper's z_i (length units) with clusterhead.localization.measurement_from_column;
-`linear_batch` / `visibility_batch` are the same estimators as clusterhead.localization's, vectorized
-over many draws of one subset (the replay evaluates thousands per placement).
+Columns become the paper's z_i (length units) with clusterhead.localization.measurement_from_column,
+and one tick is localized with clusterhead.localization's estimators; `linear_batch` /
+`visibility_batch` are the same estimators vectorized over many draws of one subset (the replay
+evaluates thousands per placement).
 Pure functions; the service and the replay call them.
 """
 
@@ -141,10 +142,13 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
     if localizer in ("linear", "visibility"):
         z = measurements_z(room, prior, answers, models)
         if localizer == "linear":
-            mean, cov = linear_batch(metric, idx, z[None], seen_mask[None])
+            est = localization.linear_estimate(metric, idx, z, seen_mask)
         else:
-            mean, cov = visibility_batch(room, prior, idx, z[None], seen_mask[None])
-        return Fix(mean[0], cov[0], tuple(i for i, s in zip(idx, seen_mask) if s), localizer)
+            cams = room.cameras
+            est = localization.visibility_aware_estimate(cams.position[idx], cams.a[idx],
+                                                         cams.noise_variance(prior.mean)[idx], prior, z, seen_mask,
+                                                         indices=idx)
+        return Fix(est.mean, est.cov, est.cameras_used, localizer)
     if localizer == "bayes":
         obs = [Observation(models[a.camera], a.column) for a in answers]
         res = bayes_estimate(prior, obs, static_visibility_fn(room, idx), bayes_config,
