@@ -35,17 +35,17 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     reps = 3 if args.quick else 9
 
-    from calibration.accuracy import _cameras
+    from calibration.accuracy import ROOM
     from calibration.noise import camera_residuals, fit_noise
     from calibration.pose import fit_pose
-    from calibration.synthetic import TrueNoise, synthetic_measurements
+    from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
 
-    cams = _cameras()
+    cams = fig9_cameras()
     cam = cams[1]
     rows = []
     for n in (400, 3000):
         rng = np.random.default_rng(0)
-        pts = rng.uniform([6, 6], [258, 222], size=(n, 2))
+        pts = rng.uniform(*ROOM, size=(n, 2))
         m = synthetic_measurements(cams, {c.id: TrueNoise(1.0, 1e-4) for c in cams}, pts, rng)[cam.id].visible()
         theta = _median_ms(lambda: fit_pose(cam.id, m.points, m.columns, cam.intrinsics, cam.position, None,
                                             cam.tilt), reps)

@@ -17,29 +17,17 @@ import numpy as np
 
 from calibration.noise import camera_residuals, fit_noise
 from calibration.pose import fit_pose
-from calibration.synthetic import TrueNoise, synthetic_measurements
+from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
 
 REGIMES = {"modern (σo=1 in, ζ=1e-4)": TrueNoise(1.0, 1e-4), "paper (σo=1 in, ζ=0.0012)": TrueNoise(1.0, 0.0012)}
 ROOM = (np.array([6.0, 6.0]), np.array([258.0, 222.0]))
-
-
-def _cameras():
-    from dataclasses import replace
-
-    from clusterhead.presets import paper_fig9_room
-    from clusterhead.scene import Intrinsics
-
-    _, cams = paper_fig9_room()
-    base = Intrinsics.from_fov(640, 480, math.radians(47.0))
-    intr = replace(base, cx=base.cx + 12.8, cy=base.cy - 4.8, distortion=(-0.25, 0.08, 0.0005, -0.0003, 0.0))
-    return tuple(replace(c, intrinsics=intr, tilt=math.radians(3.0)) for c in cams[::4])
 
 
 def run(counts=(100, 300, 1000, 3000), seeds: int = 20, progress: bool = True) -> dict:
     """{regime: {n: dict of error arrays}} over seeds x cameras."""
     from tqdm import tqdm
 
-    cams = _cameras()
+    cams = fig9_cameras()
     out: dict = {}
     jobs = [(name, n, s) for name in REGIMES for n in counts for s in range(seeds)]
     for name, n, seed in tqdm(jobs, desc="monte carlo", file=sys.stderr, disable=None if progress else True):

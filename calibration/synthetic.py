@@ -8,19 +8,36 @@ distortion, and every frame adds its own pixel noise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from calibration.measurements import CameraMeasurements
 from calibration.pose import in_view, project_columns
-from clusterhead.scene import Camera
+from clusterhead.scene import Camera, Intrinsics
 
 
 @dataclass(frozen=True)
 class TrueNoise:
     sigma_o: float
     zeta: float
+
+
+def lab_intrinsics(width: int = 640, height: int = 480, fov_deg: float = 47.0) -> Intrinsics:
+    """A webcam-like lens: principal point off centre, barrel distortion."""
+    base = Intrinsics.from_fov(width, height, math.radians(fov_deg))
+    return replace(base, cx=base.cx + 0.02 * width, cy=base.cy - 0.01 * height,
+                   distortion=(-0.25, 0.08, 0.0005, -0.0003, 0.0))
+
+
+def fig9_cameras(every: int = 4, tilt_deg: float = 3.0) -> tuple[Camera, ...]:
+    """Every `every`-th camera of the paper's lab (inches) with `lab_intrinsics` and a downward tilt."""
+    from clusterhead.presets import paper_fig9_room
+
+    _, cams = paper_fig9_room()
+    intr = lab_intrinsics()
+    return tuple(replace(c, intrinsics=intr, tilt=math.radians(tilt_deg)) for c in cams[::every])
 
 
 def grid_points(xmin: float, xmax: float, ymin: float, ymax: float, n: int) -> np.ndarray:

@@ -12,9 +12,10 @@ import pytest
 
 from calibration.cli import main
 from calibration.interop import aniposelib_toml, floor_from_spec, floor_pose, parse_calibration
+from calibration.synthetic import fig9_cameras
 from clusterhead.scene import load_scene
 
-from .conftest import bytes_of, data_dir, fig9_cameras
+from .conftest import bytes_of, data_dir
 
 # camera centres -R^T t from the data README (metres, caliscope's world frame: a board pose)
 CALISCOPE_CENTERS = np.array([[0.944, 0.756, -0.164], [0.750, -0.237, 0.379], [0.911, 0.702, 0.365],

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from calibration.cli import main
-from calibration.synthetic import TrueNoise, grid_points
+from calibration.synthetic import TrueNoise, grid_points, lab_intrinsics
 from clusterhead.scene import load_scene, update_cameras
 
-from .conftest import REPO, bytes_of, lab_intrinsics, write_session
+from .conftest import REPO, bytes_of, write_session
 
 NOISE = TrueNoise(sigma_o=1.0, zeta=1e-4)
 IDS = ("cam01", "cam05", "cam09")
