@@ -47,6 +47,7 @@ class Frame:
 class FrameSource:
     """Base class: ``read()``, ``fps``, ``size`` (width, height), ``close()``, context manager."""
 
+    OPTIONS: dict[str, type] = {}  # the keyword options the constructor takes, by type
     uri: str = ""
     fps: float = 0.0
     size: tuple[int, int] = (0, 0)
@@ -447,29 +448,30 @@ def split_uri(uri: str) -> tuple[str, str, dict[str, str]]:
     return scheme, rest, opts
 
 
+_SOURCE_CLASSES: dict[str, type[FrameSource]] = {"file": FileSource, "v4l2": V4L2Source, "aravis": AravisSource}
+_EXAMPLE_TARGET = {"file": "a path, e.g. file:recordings/cam0.mp4",
+                   "v4l2": "a device, e.g. v4l2:/dev/video0 or v4l2:serial=XXXX"}
+
+
+def _resolve(uri: str, opts: dict) -> tuple[type[FrameSource], str, dict]:
+    """(source class, the URI's target, checked options): the one place a URI is validated."""
+    scheme, rest, uri_opts = split_uri(uri)
+    if scheme in _EXAMPLE_TARGET and not rest:
+        raise ValueError(f"{scheme}: source needs {_EXAMPLE_TARGET[scheme]}")
+    cls = _SOURCE_CLASSES[scheme]
+    return cls, rest, _coerce({**uri_opts, **opts}, cls.OPTIONS, f"{scheme}:")
+
+
 def open_source(uri: str, **opts) -> FrameSource:
     """Open the source a URI names. Raises ValueError for a bad URI/option, SourceError when
     the source cannot be opened now (missing file, camera unplugged)."""
-    scheme, rest, uri_opts = split_uri(uri)
-    merged = {**uri_opts, **opts}
-    if scheme == "file":
-        if not rest:
-            raise ValueError("file: source needs a path, e.g. file:recordings/cam0.mp4")
-        return FileSource(rest, **_coerce(merged, FileSource.OPTIONS, "file:"))
-    if scheme == "v4l2":
-        if not rest:
-            raise ValueError("v4l2: source needs a device, e.g. v4l2:/dev/video0 or v4l2:serial=XXXX")
-        return V4L2Source(rest, **_coerce(merged, V4L2Source.OPTIONS, "v4l2:"))
-    return AravisSource(rest, **_coerce(merged, AravisSource.OPTIONS, "aravis:"))
+    cls, rest, checked = _resolve(uri, opts)
+    return cls(rest, **checked)
 
 
 def check_source_uri(uri: str, **opts) -> None:
     """Validate a URI and its options without opening anything (for config checks)."""
-    scheme, rest, uri_opts = split_uri(uri)
-    spec = {"file": FileSource.OPTIONS, "v4l2": V4L2Source.OPTIONS, "aravis": AravisSource.OPTIONS}[scheme]
-    _coerce({**uri_opts, **opts}, spec, f"{scheme}:")
-    if scheme in ("file", "v4l2") and not rest:
-        raise ValueError(f"{scheme}: source needs a {'path' if scheme == 'file' else 'device'}")
+    _resolve(uri, opts)
 
 
 # --------------------------------------------------------------------------- resilience
