@@ -79,7 +79,6 @@ def test_pose_recovers_theta_from_the_videos(lab, capsys):
 
 def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
     """Frames where the marker was hidden (as if someone stood in front of it) are reported."""
-    import cv2
 
     scene, session, truth = lab
     copy = tmp_path / "session"
@@ -88,8 +87,7 @@ def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
     from recordings.session import iter_frames, load_session
 
     s = load_session(copy)
-    frames = [img for _, _, img in iter_frames(s, "cam01")]
-    hidden = {f for f in range(len(frames)) if s.ground_truth.placement[f] in (40, 41, 42)}
+    hidden = {f for f in range(s.camera("cam01").n_frames) if s.ground_truth.placement[f] in (40, 41, 42)}
     from recordings.session import SessionWriter
 
     redo = tmp_path / "redo"
@@ -99,7 +97,7 @@ def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
         for cam in s.cameras:
             for f, t, img in iter_frames(s, cam.camera_id):
                 if cam.camera_id == "cam01" and f in hidden:
-                    img = cv2.medianBlur(img, 1) * 0 + 120
+                    img = np.full_like(img, 120)
                 w.write(cam.camera_id, img, t)
         w.set_ground_truth(s.ground_truth)
     assert main(["pose", str(redo), "--scene", str(scene), "--json", "--dry-run"]) == 0
