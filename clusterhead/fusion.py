@@ -78,17 +78,21 @@ def with_intrinsics(camera: Camera, model: CameraModel) -> Camera:
     return camera if camera.intrinsics is not None else replace(camera, intrinsics=model.intrinsics)
 
 
+def column_z(camera: Camera, model: CameraModel, prior: GaussianPrior, column: float | np.ndarray) -> np.ndarray:
+    """The paper's z_i = a_iᵀ(x − c_i) (length units) of one camera's column(s) (pixels, NaN stays
+    NaN), linearized at the depth of the prior mean along its optical axis."""
+    cam = with_intrinsics(camera, model)
+    depth = max(localization.axis_depth(cam, prior.mean), 1e-6)
+    return localization.measurement_from_column(cam, column, depth)
+
+
 def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
                    models: Mapping[int, CameraModel]) -> np.ndarray:
-    """The paper's z_i = a_iᵀ(x − c_i) (length units) of the seen answers, NaN for the others,
-    linearized at the depth of the prior mean along each optical axis."""
+    """`column_z` of the seen answers, NaN for the others."""
     out = np.full(len(answers), np.nan)
     for j, ans in enumerate(answers):
-        if ans.column is None:
-            continue
-        cam = with_intrinsics(room.scene.cameras[ans.camera], models[ans.camera])
-        depth = max(localization.axis_depth(cam, prior.mean), 1e-6)
-        out[j] = float(localization.measurement_from_column(cam, ans.column, depth))
+        if ans.column is not None:
+            out[j] = float(column_z(room.scene.cameras[ans.camera], models[ans.camera], prior, ans.column))
     return out
 
 

@@ -43,7 +43,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from clusterhead.errors import UserError
-from clusterhead.fusion import linear_batch, scaled_column, visibility_batch
+from clusterhead.fusion import column_z, linear_batch, scaled_column, visibility_batch
 from clusterhead.geometry import segments_cross
 from clusterhead.metric import MetricConfig
 from clusterhead.presets import random_occluder_priors, rotation
@@ -555,7 +555,6 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     kills: dict[int, list[str]] = {}
     for cam, p in options.kill:
         kills.setdefault(p, []).append(cam)
-    z = np.full((n_place, len(scene.cameras)), np.nan)
     answered = np.zeros((n_place, len(scene.cameras)), bool)
     columns = np.full((n_place, len(scene.cameras)), np.nan)
     alive_at: list[frozenset] = []
@@ -636,7 +635,6 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
                     clock.observe(m)
                     answered[j, index[c]] = True
                     if m.seen:
-                        z[j, index[c]] = _z(scene, index[c], m, session)
                         columns[j, index[c]] = scaled_column(scene.cameras[index[c]], m.center_col, m.image_width)
                 alive_at.append(alive_now)
                 if bar is not None:
@@ -659,6 +657,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
 
     t_eval = time.perf_counter()
     sizes = {c.camera_id: (c.width, c.height) for c in session.cameras}
+    z = columns_z(scene, columns, sizes)
     acc, details = evaluate(selections, truth, z, answered, alive_at, options.localizers, (0, show_k), columns,
                             min(options.bayes_trials, options.trials), sizes, gt.marker_height)
     eval_s = time.perf_counter() - t_eval
@@ -715,17 +714,15 @@ def _fetch_frame(link: NodeLink, clock: FrameClock, camera_id: str, frame: int, 
     return None
 
 
-def _z(scene: Scene, i: int, m: P.Measurement, session) -> float:
-    from clusterhead import localization
+def columns_z(scene: Scene, columns: np.ndarray, sizes: dict[str, tuple[int, int]]) -> np.ndarray:
+    """The paper's z_i (P, C) of the reported centre columns (P, C) (NaN: not seen), each camera's
+    bearing model for its recorded image size."""
     from clusterhead.bayes import CameraModel
-    from clusterhead.fusion import scaled_column, with_intrinsics
 
-    cam = scene.cameras[i]
-    rec = session.camera(cam.id)
-    col = scaled_column(cam, m.center_col, m.image_width)
-    cam = with_intrinsics(cam, CameraModel.from_camera(cam, rec.width or m.image_width, rec.height or None))
-    depth = max(localization.axis_depth(cam, scene.target.mean), 1e-6)
-    return float(localization.measurement_from_column(cam, col, depth))
+    z = np.empty_like(columns)
+    for i, cam in enumerate(scene.cameras):
+        z[:, i] = column_z(cam, CameraModel.from_camera(cam, *sizes[cam.id]), scene.target, columns[:, i])
+    return z
 
 
 def _progress(total: int, enabled: bool):
