@@ -79,16 +79,12 @@ def test_pose_recovers_theta_from_the_videos(lab, capsys):
 
 def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
     """Frames where the marker was hidden (as if someone stood in front of it) are reported."""
+    from recordings.session import SessionWriter, iter_frames, load_session
 
     scene, session, truth = lab
-    copy = tmp_path / "session"
-    shutil.copytree(session, copy)
     # black out cam01's frames of placements 40-42: re-record them without the marker
-    from recordings.session import iter_frames, load_session
-
-    s = load_session(copy)
+    s = load_session(session)
     hidden = {f for f in range(s.camera("cam01").n_frames) if s.ground_truth.placement[f] in (40, 41, 42)}
-    from recordings.session import SessionWriter
 
     redo = tmp_path / "redo"
     with SessionWriter(redo, fps=10.0, kind="calibration", scene=scene) as w:
