@@ -938,8 +938,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.grid:
             try:
                 nx, ny = (int(v) for v in args.grid.lower().split("x"))
-                assert nx >= 1 and ny >= 1
-            except (ValueError, AssertionError):
+                if nx < 1 or ny < 1:
+                    raise ValueError
+            except ValueError:
                 raise UserError(f"expected NXxNY like 6x5, got {args.grid!r}", source="--grid") from None
             pts = grid_points(scene, nx, ny, margin)
         else:
