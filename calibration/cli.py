@@ -448,7 +448,7 @@ def cmd_import(args) -> int:
         if p.height <= 0:
             raise UserError(f"camera {c.name} is {p.height:.3g} {scene.units} from the floor (not above it): "
                             "check --floor", source=str(src))
-        if not -math.pi / 2 < p.tilt < math.pi / 2 or abs(p.tilt) > math.radians(80):
+        if abs(p.tilt) > math.radians(80):
             raise UserError(f"camera {c.name} looks {math.degrees(p.tilt):.0f}° down: not a roughly horizontal camera "
                             "(camnet's model); check --floor", source=str(src))
         fov = horizontal_fov(p.intrinsics, p.tilt)
