@@ -269,19 +269,18 @@ class Accumulator:
         self.count[(method, k)] = self.count.get((method, k), 0) + n
 
 
-def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, answered: np.ndarray,
-             alive_at: Sequence[frozenset], localizers: Sequence[str] = REPLAY_LOCALIZERS,
-             show: tuple[int, int] | None = None, columns: np.ndarray | None = None, bayes_trials: int = 0,
-             image_sizes: dict | None = None, target_height: float | None = None) -> tuple[Accumulator, dict]:
+def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, alive_at: Sequence[frozenset],
+             localizers: Sequence[str] = REPLAY_LOCALIZERS, show: tuple[int, int] | None = None,
+             columns: np.ndarray | None = None, bayes_trials: int = 0, image_sizes: dict | None = None,
+             target_height: float | None = None) -> tuple[Accumulator, dict]:
     """Localize every placement for every trial, method and k.
 
     truth (P, 2); z (P, C) the paper's z_i per scene camera (NaN: not seen / not asked / no answer);
-    answered (P, C) whether the camera's node answered; alive_at[p] the alive set when placement p
-    was queried. Returns the accumulated errors and, for the `show` trial and k, per-placement
-    details for the Rerun recording. With `columns` (P, C) (the reported centre columns, NaN when
-    not seen) the Bayesian localizer also runs on the first `bayes_trials` trials (it costs about
-    10 ms per placement, method and k, so it is opt-in); a camera virtually occluded is then an
-    asked camera that did not see: negative information.
+    alive_at[p] the alive set when placement p was queried. Returns the accumulated errors and, for
+    the `show` trial and k, per-placement details for the Rerun recording. With `columns` (P, C)
+    (the reported centre columns, NaN when not seen) the Bayesian localizer also runs on the first
+    `bayes_trials` trials (it costs about 10 ms per placement, method and k, so it is opt-in); a
+    camera virtually occluded is then an asked camera that did not see: negative information.
     """
     scene = selections.scene
     virtual = selections.virtual
@@ -310,11 +309,12 @@ def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, answered:
                     sq = ((mean - truth[ps]) ** 2).sum(1)
                     acc.add(loc, method, k, sq)
                     if show is not None and t == show[0] and k == show[1] and loc == "linear":
+                        visibility = plan.visibility()  # the plan's, the same at every placement
                         for j, p in enumerate(ps):
                             details.setdefault(int(p), {})[method] = {
                                 "mean": mean[j], "cov": cov[j], "cameras": plan.camera_ids,
                                 "seen": tuple(c for c, s in zip(plan.camera_ids, seen[j]) if s),
-                                "predicted_mse": plan.predicted_mse, "visibility": plan.visibility()}
+                                "predicted_mse": plan.predicted_mse, "visibility": visibility}
                 if columns is not None and t < bayes_trials:
                     sq = _bayes_errors(plan, columns[np.ix_(ps, cols)], seen, truth[ps], image_sizes or {},
                                        target_height)
@@ -658,7 +658,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     t_eval = time.perf_counter()
     sizes = {c.camera_id: (c.width, c.height) for c in session.cameras}
     z = columns_z(scene, columns, sizes)
-    acc, details = evaluate(selections, truth, z, answered, alive_at, options.localizers, (0, show_k), columns,
+    acc, details = evaluate(selections, truth, z, alive_at, options.localizers, (0, show_k), columns,
                             min(options.bayes_trials, options.trials), sizes, gt.marker_height)
     eval_s = time.perf_counter() - t_eval
     methods = results_table(acc, exp, options.localizers)

@@ -86,7 +86,7 @@ def test_experiment_with_perfect_measurements_beats_the_prior_and_matches_predic
         vis = np.abs(ang) <= c.fov / 2
         z[vis, i] = rel[vis] @ c.a + rng.normal(0, sv, vis.sum())
     alive = frozenset(sel_scene.camera_ids)
-    acc, _ = evaluate(selections, truth, z, np.ones_like(z, bool), [alive] * n)
+    acc, _ = evaluate(selections, truth, z, [alive] * n)
     table = results_table(acc, cfg, ("linear", "visibility"))
     prior_rms = math.sqrt(np.trace(scene.target.cov))
     for m in ("greedy", "closest"):
