@@ -34,17 +34,14 @@ def wrap(angle):
     return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
 
 
-def undistort_normalized(columns: np.ndarray, rows: np.ndarray, intr: Intrinsics,
-                         focal_scale: float = 1.0) -> np.ndarray:
+def undistort_normalized(columns: np.ndarray, rows: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """Normalized, undistorted image coordinates (x right, y down) of pixel positions, (N, 2)."""
-    k = intr.matrix.copy()
-    k[0, 0] *= focal_scale
-    k[1, 1] *= focal_scale
     pts = np.column_stack([np.asarray(columns, float), np.asarray(rows, float)]).reshape(-1, 1, 2)
     if len(pts) == 0:
         return np.zeros((0, 2))
     dist = np.asarray(intr.distortion, float)
-    out = cv2.undistortPoints(pts, k, dist, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    out = cv2.undistortPoints(pts, intr.matrix, dist, criteria=criteria)
     return out.reshape(-1, 2)
 
 
@@ -57,25 +54,22 @@ def horizontal_row(intr: Intrinsics, tilt: float) -> float:
     return intr.cy - intr.fy * math.tan(tilt)
 
 
-def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None, focal_scale: float = 1.0) -> np.ndarray:
+def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None) -> np.ndarray:
     """Horizontal bearings (radians, positive to the image's left) of measured centre columns."""
     u = np.asarray(columns, float).ravel()
     if rows is not None:
-        xy = undistort_normalized(u, np.asarray(rows, float).ravel(), intr, focal_scale)
+        xy = undistort_normalized(u, np.asarray(rows, float).ravel(), intr)
     else:
         # the row of a horizontal ray at this column: y_n = -tan(tilt) once undistorted; the lens
         # moves it, so alternate undistorting the column and distorting the row (converges in 2-3)
         v = np.full_like(u, horizontal_row(intr, tilt))
-        k = intr.matrix.copy()
-        k[0, 0] *= focal_scale
-        k[1, 1] *= focal_scale
         dist = np.asarray(intr.distortion, float)
         for _ in range(4):
-            xy = undistort_normalized(u, v, intr, focal_scale)
+            xy = undistort_normalized(u, v, intr)
             if len(u) == 0 or not np.any(dist):
                 break
             obj = np.column_stack([xy[:, 0], np.full(len(u), -math.tan(tilt)), np.ones(len(u))]).reshape(-1, 1, 3)
-            v = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, dist)[0].reshape(-1, 2)[:, 1]
+            v = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), intr.matrix, dist)[0].reshape(-1, 2)[:, 1]
         xy = np.column_stack([xy[:, 0], np.full(len(u), -math.tan(tilt))]) if len(u) else xy
     # camera ray (x, y, 1) pitched down by tilt: horizontal forward part cos t - y sin t, right part x
     forward = math.cos(tilt) - xy[:, 1] * math.sin(tilt)
