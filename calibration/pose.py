@@ -228,9 +228,6 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     if theta0 is None or (np.median(np.abs(wrap(direction - from_data - phi_meas)))
                           < np.median(np.abs(wrap(direction - theta0 - phi_meas)))):
         theta0 = from_data
-    rows = expected_rows(points, position, theta0, intr, tilt, height, target_height)
-    if rows is not None:
-        phi_meas = bearings(columns, intr, tilt, rows)
 
     def unpack(x):
         theta = x[0]
