@@ -152,6 +152,8 @@ def cmd_run(args) -> int:
             node.start()
         except P.ProtocolError as exc:
             raise UserError(str(exc), field="--connect/--listen") from None
+        except ValueError as exc:  # a camera's own settings, e.g. an unreadable background image
+            raise UserError(str(exc)) from None
         except Exception as exc:  # zenoh cannot bind/listen: port in use, bad address
             raise UserError(f"cannot open the zenoh session: {_zenoh_reason(exc)}", field="--connect/--listen") from None
         deadline = None if args.duration is None else time.monotonic() + args.duration

@@ -448,7 +448,11 @@ def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = Non
             source = f"file:{(base_dir / source[5:]).as_posix()}"  # relative to the config file
         background = c.get("background")
         if background is not None:
+            if not isinstance(background, str):
+                raise UserError("must be a path (a string)", source=src, field=f"{where}.background")
             background = str(base_dir / background)
+            if not Path(background).is_file():
+                raise UserError(f"no such file {background}", source=src, field=f"{where}.background")
         options = c.get("options", {})
         if not isinstance(options, dict):
             raise UserError("must be a table", source=src, field=f"{where}.options")

@@ -303,6 +303,17 @@ def test_cli_config_errors_name_the_field(tmp_path):
     assert run.stderr.strip() == f"error: {bad}: camera[0].scanline: row_step must be >= 1"
 
 
+def test_config_background_errors_name_the_field(tmp_path):
+    from clusterhead.errors import UserError
+
+    cfg = tmp_path / "node.toml"
+    for value, reason in (('"nope.png"', "no such file"), ("5", "must be a path")):
+        cfg.write_text(f'[[camera]]\nid = "c1"\nsource = "file:a.mp4"\nbackground = {value}\n')
+        with pytest.raises(UserError, match=reason) as err:
+            load_node_config(cfg)
+        assert err.value.field == "camera[0].background"
+
+
 def test_port_in_use_is_a_one_line_error(video, start_node, client_session):
     path, _ = video
     port = free_port()
