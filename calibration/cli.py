@@ -263,9 +263,8 @@ def _marker_height(args, session) -> float | None:
 
 
 def cmd_pose(args) -> int:
-    from dataclasses import replace
-
-    from calibration.pose import REFINABLE, fit_pose, horizontal_fov, min_points, missed_points, predicted_bearings
+    from calibration.pose import (REFINABLE, fit_pose, horizontal_fov, min_points, missed_points, predicted_bearings,
+                                  scale_focal)
     from clusterhead.geometry import scene_segments
 
     refine = tuple(_ids(args.refine) or ())
@@ -283,7 +282,7 @@ def cmd_pose(args) -> int:
                        cam.height, marker_h, source=str(session.path), groups=vis.groups)
         fits.append(fit)
         predicted[cid] = predicted_bearings(vis.points, fit.position, fit.theta)
-        k_new = replace(k, fx=k.fx * fit.focal_scale, fy=k.fy * fit.focal_scale)
+        k_new = scale_focal(k, fit.focal_scale)
         missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, blockers)
         upd: dict[str, Any] = {"theta_deg": round(math.degrees(fit.theta), 6)}
         clamped, pos = None, fit.position

@@ -45,6 +45,11 @@ def undistort_normalized(columns: np.ndarray, rows: np.ndarray, intr: Intrinsics
     return out.reshape(-1, 2)
 
 
+def scale_focal(intr: Intrinsics, factor: float) -> Intrinsics:
+    """The intrinsics with fx and fy multiplied by `factor` (a refined focal length)."""
+    return intr if factor == 1.0 else replace(intr, fx=intr.fx * factor, fy=intr.fy * factor)
+
+
 def horizontal_row(intr: Intrinsics, tilt: float) -> float:
     """The image row where a horizontal ray lands for a camera pitched down by `tilt` (radians).
 
@@ -239,7 +244,7 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
 
     def predicted_columns(x, idx):
         theta, pos, fs = unpack(x)
-        k = intr if fs == 1.0 else replace(intr, fx=intr.fx * fs, fy=intr.fy * fs)
+        k = scale_focal(intr, fs)
         cols = project_columns(points[idx], pos, theta, k, tilt, height, target_height)
         return np.where(np.isfinite(cols), cols, -far)  # behind the camera: a large residual
 
@@ -293,7 +298,7 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     res_px = residual_px(sol.x, everything)
     norm_all = res_px / (sigma_px if weighted else 1.0)
     rows = expected_rows(points, pos, theta, intr, tilt, height, target_height)
-    k_final = intr if fs == 1.0 else replace(intr, fx=intr.fx * fs, fy=intr.fy * fs)
+    k_final = scale_focal(intr, fs)
     phi_final = bearings(columns, k_final, tilt, rows)
     rel = points - pos
     depth = rel @ np.array([math.cos(theta), math.sin(theta)])
