@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clusterhead.errors import UserError, run_cli
+from clusterhead.errors import run_cli
 
 DEMO_SESSION = Path(__file__).resolve().parents[1] / "recordings" / "demo"
 KS = (2, 3, 4, 5, 6, 7)
@@ -117,13 +117,12 @@ def _main(argv=None) -> int:
 
     from clusterhead.replay import ReplayOptions, print_report, replay
 
-    if args.trials < 1:
-        raise UserError(f"must be >= 1, got {args.trials}", field="--trials")
     rrd = out / "replay.rrd"
     js = out / "replay.json"
+    options = ReplayOptions(trials=args.trials, speed=args.speed, rrd=str(rrd), json_path=str(js))
     print(f"replaying {session} through one lab-node process per camera ({args.trials} trials of virtual "
           "occluders); this takes about a minute...", flush=True)
-    report = replay(session, ReplayOptions(trials=args.trials, speed=args.speed, rrd=str(rrd), json_path=str(js)))
+    report = replay(session, options)
     print()
     print_report(report)
     plot(report, out / "replay.png")

@@ -456,6 +456,17 @@ class ReplayOptions:
     progress: bool = True
     bayes_trials: int = 0  # also localize the first N trials with the Bayesian estimator (slow)
 
+    def __post_init__(self):
+        """Bad values are the user's (flags of `clusterhead replay` or the demo): one-line errors."""
+        if self.trials < 1:
+            raise UserError(f"must be >= 1, got {self.trials}", field="--trials")
+        if self.moving_occluders < 0:
+            raise UserError(f"must be >= 0, got {self.moving_occluders}", field="--moving-occluders")
+        if self.static_occluders is not None and self.static_occluders < 0:
+            raise UserError(f"must be >= 0, got {self.static_occluders}", field="--static-occluders")
+        if not self.speed > 0:
+            raise UserError(f"must be > 0, got {self.speed}", field="--speed")
+
 
 def placement_frames(gt) -> tuple[np.ndarray, np.ndarray]:
     """For each placement present in the footage: its index and the frame in the middle of its run."""
@@ -828,14 +839,6 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args) -> ReplayOptions:
-    if args.trials < 1:
-        raise UserError(f"must be >= 1, got {args.trials}", field="--trials")
-    if args.moving_occluders < 0:
-        raise UserError(f"must be >= 0, got {args.moving_occluders}", field="--moving-occluders")
-    if args.static_occluders is not None and args.static_occluders < 0:
-        raise UserError(f"must be >= 0, got {args.static_occluders}", field="--static-occluders")
-    if not args.speed > 0:
-        raise UserError(f"must be > 0, got {args.speed}", field="--speed")
     return ReplayOptions(ks=parse_ks(args.k), methods=parse_methods(args.methods), trials=args.trials,
                          static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                          seed=args.seed, speed=args.speed, show_k=args.show_k, rrd=args.rrd,

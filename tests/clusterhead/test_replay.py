@@ -7,8 +7,8 @@ import pytest
 
 from clusterhead.errors import UserError
 from clusterhead.presets import paper_fig9_scene
-from clusterhead.replay import (ExperimentConfig, FrameClock, Selections, draw_virtual, evaluate, parse_kill,
-                                parse_ks, parse_methods, results_table, virtually_blocked, with_static)
+from clusterhead.replay import (ExperimentConfig, FrameClock, ReplayOptions, Selections, draw_virtual, evaluate,
+                                parse_kill, parse_ks, parse_methods, results_table, virtually_blocked, with_static)
 from labnode import protocol as P
 
 
@@ -63,6 +63,10 @@ def test_parsers():
     for bad, fn in (("x", parse_ks), ("0-2", parse_ks), ("best", parse_methods), ("cam03", parse_kill)):
         with pytest.raises(UserError):
             fn(bad)
+    # Options are checked where they are made, whoever makes them (the replay's flags or the demo's).
+    for bad in ({"speed": 0.0}, {"trials": 0}, {"moving_occluders": -1}, {"static_occluders": -2}):
+        with pytest.raises(UserError, match="--" + next(iter(bad)).replace("_", "-")):
+            ReplayOptions(**bad)
 
 
 def test_experiment_with_perfect_measurements_beats_the_prior_and_matches_prediction():
