@@ -72,6 +72,8 @@ class NodeConfig:
             raise ValueError(f"camera ids must be unique, got {ids}")
         if self.ring_size < 1:
             raise ValueError("ring_size must be >= 1")
+        if not isinstance(self.multicast_scouting, bool):  # a truthy "false" must not turn scouting on
+            raise ValueError(f"multicast_scouting must be true or false, got {self.multicast_scouting!r}")
 
 
 @dataclass

@@ -314,6 +314,15 @@ def test_config_background_errors_name_the_field(tmp_path):
         assert err.value.field == "camera[0].background"
 
 
+def test_config_multicast_scouting_must_be_a_boolean(tmp_path):
+    from clusterhead.errors import UserError
+
+    cfg = tmp_path / "node.toml"
+    cfg.write_text('multicast_scouting = "false"\n[[camera]]\nid = "c1"\nsource = "file:a.mp4"\n')
+    with pytest.raises(UserError, match="multicast_scouting must be true or false"):
+        load_node_config(cfg)
+
+
 def test_port_in_use_is_a_one_line_error(video, start_node, client_session):
     path, _ = video
     port = free_port()
