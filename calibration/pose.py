@@ -19,6 +19,7 @@ from scipy.optimize import least_squares
 
 from calibration.variance import ml_variance_fit
 from clusterhead.errors import UserError
+from clusterhead.geometry import wrap_angle
 from clusterhead.scene import Intrinsics
 
 REFINABLE = ("position", "focal")
@@ -27,11 +28,6 @@ MIN_POINTS_THETA = 3
 """Distinct floor points a camera must see for theta alone (one would do in theory; three give
 a residual to judge the fit by)."""
 EXTRA_POINTS = {"position": 3, "focal": 2}
-
-
-def wrap(angle):
-    """Angles into (-pi, pi]."""
-    return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
 
 
 def undistort_normalized(columns: np.ndarray, rows: np.ndarray, intr: Intrinsics) -> np.ndarray:
@@ -84,7 +80,7 @@ def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None) -> np.ndar
 def predicted_bearings(points: np.ndarray, position: np.ndarray, theta: float) -> np.ndarray:
     """Bearings at which a camera at `position` with yaw `theta` sees floor `points` (N, 2)."""
     d = np.asarray(points, float) - np.asarray(position, float)
-    return wrap(np.arctan2(d[:, 1], d[:, 0]) - theta)
+    return wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - theta)
 
 
 def project_image(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
@@ -230,8 +226,8 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     d = points - position
     direction = np.arctan2(d[:, 1], d[:, 0])
     from_data = float(np.angle(np.mean(np.exp(1j * (direction - phi_meas)))))
-    if theta0 is None or (np.median(np.abs(wrap(direction - from_data - phi_meas)))
-                          < np.median(np.abs(wrap(direction - theta0 - phi_meas)))):
+    if theta0 is None or (np.median(np.abs(wrap_angle(direction - from_data - phi_meas)))
+                          < np.median(np.abs(wrap_angle(direction - theta0 - phi_meas)))):
         theta0 = from_data
 
     def unpack(x):
@@ -305,12 +301,12 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     lateral = depth * np.tan(phi_final) - rel @ np.array([-math.sin(theta), math.cos(theta)])
     return PoseFit(
         camera_id=camera_id,
-        theta=float(wrap(theta)),
+        theta=float(wrap_angle(theta)),
         position=np.asarray(pos, float).copy(),
         focal_scale=float(fs),
         theta_std=float(math.sqrt(max(cov[0, 0], 0.0))),
         position_std=np.sqrt(np.clip(np.diag(cov)[1:3], 0, None)) if "position" in refine else None,
-        residuals=wrap(phi_final - predicted_bearings(points, pos, theta)),
+        residuals=wrap_angle(phi_final - predicted_bearings(points, pos, theta)),
         lateral_residuals=lateral,
         outliers=np.abs(norm_all) > 3 * robust_sigma,
         edge=~used,
