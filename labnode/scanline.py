@@ -329,6 +329,8 @@ class CameraProcessor:
         if rows.shape[0] == 0:
             raise ValueError(f"roi_rows {cfg.roi_rows} select no rows of a {image.shape[0]}-row frame")
         width = image.shape[1]
+        bg = self.background
+        bg_ok = bg.ready and bg.matches(rows)  # else this frame is (re)learned into the background
 
         tmask = target_mask(rows, cfg)
         tgt_cols = column_sums(tmask)
@@ -338,16 +340,14 @@ class CameraProcessor:
             start, end, pixels = located
             center = None
             if cfg.subpixel:
-                ready = self.background.ready and self.background.matches(rows)
-                center = refine_center(rows, tmask, start, end, background_rows=self.background.image if ready else None)
+                center = refine_center(rows, tmask, start, end, background_rows=bg.image if bg_ok else None)
             if center is None:
                 center = binary_centroid(tgt_cols, start, end)
             run_width = float(end - start)
             target_run = (float(start), float(end))
 
-        bg = self.background
         occluders: tuple[Run, ...] = ()
-        if not bg.ready or not bg.matches(rows):
+        if not bg_ok:
             bg.learn(rows)
         else:
             fg = foreground_mask(rows, bg.image, cfg.diff_threshold)
