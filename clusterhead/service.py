@@ -87,7 +87,8 @@ class Candidates:
         self._index = {c.id: i for i, c in enumerate(scene.cameras)}
 
     def room(self, alive: Iterable[str]) -> RoomModel:
-        ids = tuple(c for c in self.scene.camera_ids if c in set(alive))
+        alive = set(alive)
+        ids = tuple(c for c in self.scene.camera_ids if c in alive)
         room = self._cache.get(ids)
         if room is None:
             sub = replace(self.scene, cameras=tuple(self.scene.cameras[self._index[c]] for c in ids))
