@@ -254,24 +254,20 @@ def judge_views(views: list[ViewDetection], board: Board, image_size: tuple[int,
         for i, v in enumerate(out):
             if not v.found or v.reason:
                 continue
-            if last is not None and _same_corners(last, v):
-                a = _corner_map(last)
-                b = _corner_map(v)
+            if last is not None:
+                a, b = _corner_map(last), _corner_map(v)
                 common = sorted(set(a) & set(b))
-                motion = float(np.mean([np.linalg.norm(a[k] - b[k]) for k in common]))
-                if motion < min_motion * diag:
-                    out[i] = _reject(v, f"duplicate of {last.name} (board moved {motion:.1f} px)")
-                    continue
+                if len(common) >= 4:  # the same part of the board: compare where its corners are
+                    motion = float(np.mean([np.linalg.norm(a[k] - b[k]) for k in common]))
+                    if motion < min_motion * diag:
+                        out[i] = _reject(v, f"duplicate of {last.name} (board moved {motion:.1f} px)")
+                        continue
             last = v
     return out
 
 
 def _corner_map(v: ViewDetection) -> dict[tuple, np.ndarray]:
     return {tuple(np.round(o, 6)): p for o, p in zip(v.object_points, v.image_points.reshape(-1, 2))}
-
-
-def _same_corners(a: ViewDetection, b: ViewDetection) -> bool:
-    return len(set(_corner_map(a)) & set(_corner_map(b))) >= 4
 
 
 # ---------------------------------------------------------------------------- calibration
