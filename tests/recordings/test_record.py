@@ -142,8 +142,10 @@ def test_a_full_disk_stops_the_recording_and_keeps_what_fits(source_video, tmp_p
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
-    r = subprocess.run(record_cmd(source_video, out, "--no-pace"), cwd=REPO, capture_output=True, text=True,
-                       timeout=120, preexec_fn=small_disk, env=env)
+    # Paced (at 300 fps, so it is quick): unpaced, one camera's thread can run far ahead of the other,
+    # and when it fills the disk first the other may hold fewer than 10 frames.
+    cmd = [a + "?fps=300" if a.startswith("file:") else a for a in record_cmd(source_video, out)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120, preexec_fn=small_disk, env=env)
     assert r.returncode == 1, r.stderr
     assert "disk full" in r.stderr and "Traceback" not in r.stderr
     s = load_session(out)
