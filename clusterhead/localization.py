@@ -28,19 +28,29 @@ class Estimate:
 
 
 def undistort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.ndarray, np.ndarray]:
-    """Invert OpenCV's radial-tangential model (k1, k2, p1, p2[, k3]) by fixed-point iteration."""
-    d = list(distortion) + [0.0] * (5 - len(distortion))
-    k1, k2, p1, p2, k3 = d[:5]
-    if not any((k1, k2, p1, p2, k3)):
+    """Invert OpenCV's lens model by fixed-point iteration: radial (k1, k2, k3 and the rational
+    k4, k5, k6), tangential (p1, p2) and thin prism (s1..s4), i.e. 4, 5, 8 or 12 coefficients in
+    OpenCV's order. A 14-coefficient (tilted-sensor) model goes to cv2.undistortPoints."""
+    d = [float(c) for c in distortion]
+    if len(d) > 12 and any(d[12:]):
+        import cv2  # only for tilted-sensor lenses: keeps the core free of OpenCV otherwise
+
+        pts = np.stack([np.ravel(x), np.ravel(y)], axis=-1).astype(np.float64)[:, None, :]
+        out = cv2.undistortPoints(pts, np.eye(3), np.array(d)).reshape(-1, 2)
+        return out[:, 0].reshape(np.shape(x)), out[:, 1].reshape(np.shape(y))
+    d = d + [0.0] * (12 - len(d))
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[:12]
+    if not any(d):
         return x, y
-    xu, yu = np.array(x, float), np.array(y, float)
+    xd, yd = np.asarray(x, float), np.asarray(y, float)
+    xu, yu = xd.copy(), yd.copy()
     for _ in range(20):
         r2 = xu * xu + yu * yu
-        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
-        dx = 2 * p1 * xu * yu + p2 * (r2 + 2 * xu * xu)
-        dy = p1 * (r2 + 2 * yu * yu) + 2 * p2 * xu * yu
-        xu = (x - dx) / radial
-        yu = (y - dy) / radial
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        dx = 2 * p1 * xu * yu + p2 * (r2 + 2 * xu * xu) + r2 * (s1 + s2 * r2)
+        dy = p1 * (r2 + 2 * yu * yu) + 2 * p2 * xu * yu + r2 * (s3 + s4 * r2)
+        xu = (xd - dx) / radial
+        yu = (yd - dy) / radial
     return xu, yu
 
 

@@ -90,3 +90,23 @@ def test_column_to_bearing_with_tilt_and_row():
     u, v = k.cx + k.fx * right / zc, k.cy + k.fy * yc / zc
     tangent = column_tangent(cam, u, v)
     assert float(tangent) == pytest.approx(rel[1] / rel[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("distortion", [
+    (-0.27, 0.05, 0.001, -0.0005, 0.02),
+    (-0.27, 0.05, 0.001, -0.0005, 0.02, 0.1, -0.02, 0.01),
+    (-0.27, 0.05, 0.001, -0.0005, 0.02, 0.1, -0.02, 0.01, 0.002, -0.001, 0.001, 0.0005),
+])
+def test_undistortion_inverts_opencvs_lens_model(distortion):
+    """Against OpenCV's own projection (cv2 is used here only as the reference)."""
+    import cv2
+
+    from clusterhead.localization import undistort_normalized
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.5, 0.5, (200, 2))
+    obj = np.column_stack([pts, np.ones(len(pts))])
+    img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), np.eye(3), np.array(distortion))
+    img = img.reshape(-1, 2)
+    xu, yu = undistort_normalized(img[:, 0], img[:, 1], distortion)
+    np.testing.assert_allclose(np.column_stack([xu, yu]), pts, atol=1e-7)
