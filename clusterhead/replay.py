@@ -50,6 +50,7 @@ from clusterhead.presets import random_occluder_priors, rotation
 from clusterhead.scene import GaussianPrior, Scene, StaticOccluder
 from clusterhead.selection import METHODS
 from clusterhead.service import Candidates, NodeLink, Plan, plan_tick
+from clusterhead.simulate import parse_methods
 from labnode import protocol as P
 
 log = logging.getLogger("clusterhead.replay")
@@ -790,15 +791,6 @@ def parse_ks(text: str) -> tuple[int, ...]:
     if not ks or min(ks) < 1:
         raise UserError(f"k must be >= 1, got {text!r}", field="--k")
     return ks
-
-
-def parse_methods(text: str) -> tuple[str, ...]:
-    ms = tuple(m.strip() for m in text.split(",") if m.strip())
-    bad = [m for m in ms if m not in METHODS]
-    if bad or not ms:
-        raise UserError(f"unknown method {', '.join(bad) or text!r} (expected some of {', '.join(METHODS)})",
-                        field="--methods")
-    return ms
 
 
 def parse_kill(text: str) -> tuple[str, int]:
