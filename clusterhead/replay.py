@@ -47,6 +47,7 @@ from clusterhead.fusion import column_z, linear_batch, scaled_column, visibility
 from clusterhead.geometry import segments_cross
 from clusterhead.metric import MetricConfig
 from clusterhead.presets import random_occluder_priors, rotation
+from clusterhead.quadrature import DEFAULT_POINTS
 from clusterhead.scene import GaussianPrior, Scene, StaticOccluder
 from clusterhead.selection import METHODS
 from clusterhead.service import Candidates, NodeLink, Plan, plan_tick
@@ -555,8 +556,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     # Cameras of the scene without a recording cannot be asked: the candidates are the session's.
     scene = replace(scene, cameras=tuple(c for c in scene.cameras if c.id in set(session.camera_ids)))
     sel = scene.selection
-    metric_cfg = MetricConfig(occlusion_model=sel.occlusion_model) if sel.quadrature_points is None else \
-        MetricConfig(occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points)
+    metric_cfg = MetricConfig(sel.occlusion_model, sel.quadrature_points or DEFAULT_POINTS)
     exp = ExperimentConfig(tuple(options.ks), tuple(options.methods), metric_cfg)
     selections = Selections(scene, virtual, exp)
     show_k = options.show_k if options.show_k is not None else (3 if 3 in options.ks else options.ks[0])

@@ -33,6 +33,7 @@ from clusterhead.errors import UserError
 from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, scaled_column
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric, MetricConfig, prepare_metric
+from clusterhead.quadrature import DEFAULT_POINTS
 from clusterhead.scene import GaussianPrior, Scene, load_scene
 from clusterhead.selection import METHODS, Selection, select
 from clusterhead.tracker import Tracker, TrackerConfig
@@ -73,9 +74,7 @@ class HeadConfig:
             raise UserError(f"k must be >= 1, got {self.k}", field="--k")
 
     def metric_config(self) -> MetricConfig:
-        if self.quadrature_points is None:
-            return MetricConfig(occlusion_model=self.occlusion_model)
-        return MetricConfig(occlusion_model=self.occlusion_model, quadrature_points=self.quadrature_points)
+        return MetricConfig(self.occlusion_model, self.quadrature_points or DEFAULT_POINTS)
 
 
 class Candidates:
