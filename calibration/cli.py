@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from clusterhead.errors import UserError, run_cli
-from clusterhead.scene import Camera, Intrinsics, Scene, SceneError, load_scene, update_cameras
+from clusterhead.scene import Camera, Intrinsics, Scene, SceneError, intrinsics_to_table, load_scene, update_cameras
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 DEFAULT_MAX_VIDEO_VIEWS = 60
@@ -88,11 +88,6 @@ def _intrinsics_for(cam: Camera, size: tuple[int, int] | None, where: str) -> In
     if size is None:
         raise UserError(f"camera {cam.id!r} has no intrinsics and the image size is unknown", source=where)
     return Intrinsics.from_fov(int(size[0]), int(size[1]), cam.fov)
-
-
-def _intrinsics_table(i: Intrinsics) -> dict:
-    return {"width": int(i.width), "height": int(i.height), "fx": float(i.fx), "fy": float(i.fy),
-            "cx": float(i.cx), "cy": float(i.cy), "distortion": [float(d) for d in i.distortion]}
 
 
 def _write(scene_path: Path, updates: dict, dry_run: bool, hint: str = "") -> bool:
@@ -204,12 +199,12 @@ def cmd_intrinsics(args) -> int:
     where = str(args.images or args.video)
     fit = calibrate(views, size, flags, cam.id, where, drop_outliers=not args.keep_outliers)
     fov = horizontal_fov(fit.intrinsics, cam.tilt)
-    update = {"intrinsics": _intrinsics_table(fit.intrinsics), "fov_deg": round(math.degrees(fov), 6)}
+    update = {"intrinsics": intrinsics_to_table(fit.intrinsics), "fov_deg": round(math.degrees(fov), 6)}
     written = _write(scene_path, {cam.id: update}, args.dry_run)
     i = fit.intrinsics
     if args.json:
         _emit_json({"command": "intrinsics", "scene": str(scene_path), "camera": cam.id, "written": written,
-                    "board": board.describe(), "rms_px": fit.rms, "intrinsics": _intrinsics_table(i),
+                    "board": board.describe(), "rms_px": fit.rms, "intrinsics": intrinsics_to_table(i),
                     "std_px": fit.std, "fov_deg": math.degrees(fov),
                     "views": [{"name": v.name, "used": v.found and not v.reason, "reason": v.reason,
                                "error_px": fit.view_errors.get(v.name)} for v in fit.views]})
@@ -292,7 +287,7 @@ def cmd_pose(args) -> int:
                 clamped, pos = pos, _nearest_on_boundary(pos, scene.room.boundary)
             upd["position"] = [round(float(x), 6) for x in pos]
         if "focal" in refine:
-            upd["intrinsics"] = _intrinsics_table(k_new)
+            upd["intrinsics"] = intrinsics_to_table(k_new)
             upd["fov_deg"] = round(math.degrees(horizontal_fov(k_new, cam.tilt)), 6)
         updates[cid] = upd
         missed_placements = sorted({int(g) for g in m.groups[missed]})
@@ -453,11 +448,11 @@ def cmd_import(args) -> int:
         fov = horizontal_fov(p.intrinsics, p.tilt)
         updates[sid] = {"position": [round(float(x), 6) for x in p.position], "theta_deg": round(math.degrees(p.theta), 6),
                         "height": round(p.height, 6), "tilt_deg": round(math.degrees(p.tilt), 6),
-                        "fov_deg": round(math.degrees(fov), 6), "intrinsics": _intrinsics_table(p.intrinsics)}
+                        "fov_deg": round(math.degrees(fov), 6), "intrinsics": intrinsics_to_table(p.intrinsics)}
         report.append({"name": c.name, "camera": sid, "center_world": c.center, "position": p.position,
                        "theta_deg": math.degrees(p.theta), "height": p.height, "tilt_deg": math.degrees(p.tilt),
                        "roll_deg": math.degrees(p.roll), "fov_deg": math.degrees(fov),
-                       "intrinsics": _intrinsics_table(p.intrinsics)})
+                       "intrinsics": intrinsics_to_table(p.intrinsics)})
         rows.append([c.name, sid, f"{p.position[0]:.2f}, {p.position[1]:.2f}", math.degrees(p.theta), p.height,
                      math.degrees(p.tilt), math.degrees(p.roll), math.degrees(fov), p.intrinsics.fx])
     written = _write(scene_path, updates, args.dry_run,

@@ -466,6 +466,12 @@ def _mat(m: np.ndarray) -> str:
     return "[" + ", ".join(_vec(row) for row in np.asarray(m)) + "]"
 
 
+def intrinsics_to_table(i: Intrinsics) -> dict[str, Any]:
+    """The `[cameras.intrinsics]` table of a camera, as plain Python values."""
+    return {"width": int(i.width), "height": int(i.height), "fx": float(i.fx), "fy": float(i.fy),
+            "cx": float(i.cx), "cy": float(i.cy), "distortion": [float(d) for d in i.distortion]}
+
+
 def camera_to_table(cam: Camera) -> dict[str, Any]:
     """The TOML table of a camera, as plain Python values (degrees at the file boundary)."""
     t: dict[str, Any] = {
@@ -481,9 +487,7 @@ def camera_to_table(cam: Camera) -> dict[str, Any]:
     if cam.tilt:
         t["tilt_deg"] = round(math.degrees(cam.tilt), 10)
     if cam.intrinsics is not None:
-        i = cam.intrinsics
-        t["intrinsics"] = {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx,
-                           "cy": i.cy, "distortion": [float(d) for d in i.distortion]}
+        t["intrinsics"] = intrinsics_to_table(cam.intrinsics)
     return t
 
 
