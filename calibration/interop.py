@@ -19,9 +19,9 @@ import cv2
 import numpy as np
 
 from clusterhead.errors import UserError
-from clusterhead.scene import Camera, Intrinsics
+from clusterhead.scene import METRES_PER_UNIT, Camera, Intrinsics
 
-LENGTH_IN_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "ft": 0.3048}
+LENGTH_IN_M = METRES_PER_UNIT  # the scene's own table of units
 
 
 @dataclass(frozen=True)

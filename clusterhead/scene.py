@@ -18,6 +18,7 @@ import numpy as np
 from clusterhead.errors import UserError
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
+METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.001}
 OCCLUSION_MODELS = ("exact", "paper")
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
 CIRCLE_POLYGON_VERTICES = 256
