@@ -242,15 +242,17 @@ def cmd_query(args) -> int:
     room = args.room or "lab"
     if not args.connect and not args.listen:
         raise UserError("give --connect ENDPOINT of the node (e.g. tcp/127.0.0.1:7447)", field="--connect")
+    if not args.timeout > 0:
+        raise UserError(f"must be > 0, got {args.timeout}", field="--timeout")
     try:
         if args.camera == "*":
             key = P.info_wildcard(room) if args.info else P.query_wildcard(room)
         else:
             key = P.info_key(room, args.camera) if args.info else P.query_key(room, args.camera)
         conf = P.zenoh_config(args.connect, args.listen, bool(args.multicast_scouting))
+        payload = None if args.info else P.MeasurementRequest(timestamp=args.timestamp).to_bytes()
     except P.ProtocolError as exc:
         raise UserError(str(exc)) from None
-    payload = None if args.info else P.MeasurementRequest(timestamp=args.timestamp).to_bytes()
     n = 0
     with zenoh.open(conf) as session:
         for reply in session.get(key, payload=payload, timeout=args.timeout):

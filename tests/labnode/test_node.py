@@ -284,6 +284,8 @@ with zenoh.open(P.zenoh_config(connect=[{endpoint(port)!r}])) as s:
     (["run", "--camera", "c", "--source", "file:x.mp4", "--camera", "c", "--source", "file:y.mp4",
       "--listen", "tcp/127.0.0.1:1"], "unique"),
     (["run", "--config", "/nonexistent/node.toml"], "no such file"),
+    (["query", "--camera", "c1", "--connect", "tcp/127.0.0.1:1", "--timestamp", "-5"], "timestamp"),
+    (["query", "--camera", "c1", "--connect", "tcp/127.0.0.1:1", "--timeout", "-1"], "--timeout"),
 ])
 def test_cli_errors_are_one_line_exit_2(args, needle):
     run = subprocess.run([sys.executable, "-m", "labnode", *args], capture_output=True, text=True, cwd=REPO,
