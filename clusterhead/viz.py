@@ -19,8 +19,8 @@ Entity layout (all lengths in the scene's units):
 scene's floor plan has +Y up (so the map looks like the scene file's drawing). A blueprint sent at
 set-up lays these out: the map on the left, errors, visibility and log on the right.
 
-Sinks: `save:FILE.rrd`, `serve` (gRPC server, port from `serve:PORT`) or `connect[:URL]` (a running
-viewer). Nothing here spawns a viewer. Analytics are switched off through RERUN_ANALYTICS=0.
+Sinks: `save:FILE.rrd` (written beside it and renamed onto it when the run closes), `serve` (gRPC
+server, port from `serve:PORT`) or `connect[:URL]` (a running viewer). Nothing here spawns a viewer. Analytics are switched off through RERUN_ANALYTICS=0.
 """
 
 from __future__ import annotations
@@ -139,10 +139,13 @@ class RoomViz:
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.url: str | None = None
+        self._partial: Path | None = None  # save: the file being written, renamed onto the target by close()
         bp = blueprint(scene)
         if self.sink.kind == "save":
-            Path(self.sink.target).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(self.sink.target, default_blueprint=bp)
+            target = Path(self.sink.target)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = target.with_name(f".{target.name}.partial")
+            self.rec.save(str(self._partial), default_blueprint=bp)
         elif self.sink.kind == "serve":
             port = int(self.sink.target) if self.sink.target else None
             self.url = self.rec.serve_grpc(grpc_port=port, default_blueprint=bp)
@@ -238,8 +241,13 @@ class RoomViz:
         self.rec.log(path, rr.TextDocument(markdown, media_type="text/markdown"), static=True)
 
     def close(self) -> None:
+        """Flush and close the sink; a saved recording appears at its path only now, complete
+        (atomic, like every file a user keeps)."""
         self.rec.flush(timeout_sec=10.0)
         self.rec.disconnect()
+        if self._partial is not None:
+            os.replace(self._partial, self.sink.target)
+            self._partial = None
 
 
 def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, str]:

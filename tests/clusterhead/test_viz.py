@@ -35,7 +35,9 @@ def test_recording_holds_the_room_the_tick_and_a_blueprint(tmp_path):
         viz.log_errors(25.0, 3.0 + tick)
     viz.log_event("node cam03 lost", level="WARN")
     viz.log_document("summary", "| k | greedy |\n|---|---|\n| 2 | 5.0 |")
+    assert not path.exists()  # a reader never sees half a recording: it appears when closed
     viz.close()
+    assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]
     ok, msg = verify_rrd(path)
     assert ok, msg
     text = rrd_print(path)
