@@ -47,7 +47,7 @@ class Frame:
 class FrameSource:
     """Base class: ``read()``, ``fps``, ``size`` (width, height), ``close()``, context manager."""
 
-    OPTIONS: dict[str, type] = {}  # the keyword options the constructor takes, by type
+    OPTIONS: dict[str, Callable[[object], object]] = {}  # keyword options of the constructor -> type/converter
     uri: str = ""
     fps: float = 0.0
     size: tuple[int, int] = (0, 0)
@@ -169,6 +169,14 @@ def _to_bgr(image: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- v4l2:
 
 
+def _fourcc(value: object) -> str:
+    """A V4L2 pixel format code; checked with the other options, so a config check catches it."""
+    text = str(value)
+    if len(text) != 4:
+        raise ValueError(f"fourcc {text!r} must be 4 characters, e.g. MJPG or YUYV")
+    return text
+
+
 class V4L2Source(FrameSource):
     """A USB webcam through OpenCV's V4L2 backend, with settings fixed for background subtraction.
 
@@ -176,11 +184,12 @@ class V4L2Source(FrameSource):
     image starts well exposed) and are then locked, where the camera allows it.
     """
 
-    OPTIONS = {"width": int, "height": int, "fps": float, "fourcc": str, "lock": bool, "settle_frames": int,
+    OPTIONS = {"width": int, "height": int, "fps": float, "fourcc": _fourcc, "lock": bool, "settle_frames": int,
                "exposure": float}
 
     def __init__(self, device: str, *, width: int = 640, height: int = 480, fps: float = 30.0, fourcc: str = "MJPG",
                  lock: bool = True, settle_frames: int = 30, exposure: float | None = None):
+        fourcc = _fourcc(fourcc)
         self.device = device
         self.uri = f"v4l2:{device}"
         node = resolve_v4l2_device(device)
@@ -189,9 +198,6 @@ class V4L2Source(FrameSource):
         if not cap.isOpened():
             cap.release()
             raise SourceError(f"{node}: cannot open with V4L2 (unplugged, busy, or no permission on the device?)")
-        if len(fourcc) != 4:
-            cap.release()
-            raise ValueError(f"fourcc {fourcc!r} must be 4 characters, e.g. MJPG or YUYV")
         cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*fourcc))
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)

@@ -78,6 +78,8 @@ def test_uri_parsing_and_option_checks(video):
     with pytest.raises(ValueError, match="boolean"):
         check_source_uri(f"file:{video[0]}?loop=perhaps")
     check_source_uri("aravis:Fake_1", fps=15, pixel_format="Mono8")
+    with pytest.raises(ValueError, match="4 characters"):  # caught by a config check, not at open
+        check_source_uri("v4l2:/dev/video0?fourcc=MJ")
 
 
 def test_missing_or_unreadable_file_is_a_source_error(tmp_path):
