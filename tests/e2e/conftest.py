@@ -69,6 +69,6 @@ def start_node(camera_id: str, video: Path, background, room: str, connect: str,
     cfg = workdir / f"node-{camera_id}.toml"
     cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))
     env = {**os.environ, "RERUN_ANALYTICS": "0"}
-    log = open(workdir / f"node-{camera_id}.log", "wb")
-    return subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
-                            stdout=log, stderr=subprocess.STDOUT, env=env)
+    with open(workdir / f"node-{camera_id}.log", "wb") as log:  # the child keeps its own copy of the handle
+        return subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
+                                stdout=log, stderr=subprocess.STDOUT, env=env)
