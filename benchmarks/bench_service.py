@@ -79,10 +79,8 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
     rtt = np.array([r.answers_ts - r.query_ts for r in steady]) * 1e3
     after = np.array([r.published_ts - r.answers_ts for r in steady]) * 1e3
     pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
-    return {"ticks": len(steady), "latency_p50": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
-            "latency_p99": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
-            "compute_p50": float(np.median(comp)) if len(comp) else float("nan"),
-            "compute_p99": float(np.percentile(comp, 99)) if len(comp) else float("nan"),
+    return {"ticks": len(steady), "latency_p50": pct(lat, 50), "latency_p99": pct(lat, 99),
+            "compute_p50": pct(comp, 50), "compute_p99": pct(comp, 99),
             "timeouts": summary["link"]["timeouts"], "rate_hz": len(steady) / seconds,
             "reused": summary.get("selections_reused", 0), "all_ticks": summary["ticks"],
             "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
