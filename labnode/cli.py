@@ -171,6 +171,9 @@ def cmd_run(args) -> int:
             signal.signal(s, h)
     if args.stats:
         print(json.dumps(node.stats(), indent=1))
+    refused = [f"camera {cam}: {w.config_error}" for cam, w in node.workers.items() if w.config_error]
+    if refused:
+        raise UserError("; ".join(refused), field="--source")
     return 0
 
 

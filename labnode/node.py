@@ -165,6 +165,7 @@ class CameraWorker:
         self._publisher = None
         self._queryables: list = []
         self.done = threading.Event()
+        self.config_error: str | None = None  # why the source refused its settings, if it did
 
     # --- zenoh declarations
     def declare(self, session) -> None:
@@ -217,6 +218,9 @@ class CameraWorker:
                     self.stats.frame_errors += 1
                     self._frame_error_log("camera %s: frame %d dropped: %s: %s", self.spec.camera_id,
                                           frame.index, type(exc).__name__, exc)
+        except ValueError as exc:  # the source refused its settings (e.g. a pixel format the camera lacks)
+            self.config_error = str(exc)
+            log.error("camera %s: stopped: %s", self.spec.camera_id, exc)
         except Exception:  # a bug must not hang the node silently
             log.exception("camera %s: worker stopped by an unexpected error", self.spec.camera_id)
         finally:

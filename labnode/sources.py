@@ -350,7 +350,7 @@ class AravisSource(FrameSource):
             for _ in range(max(2, n_buffers)):
                 stream.push_buffer(Aravis.Buffer.new_allocate(payload))
             cam.start_acquisition()
-        except SourceError:
+        except (SourceError, ValueError):  # ValueError: settings the camera does not offer
             raise
         except Exception as exc:  # GLib.Error from the device
             raise SourceError(f"{self.uri}: cannot configure camera: {exc}") from exc

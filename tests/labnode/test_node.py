@@ -305,6 +305,16 @@ def test_cli_config_errors_name_the_field(tmp_path):
     assert run.stderr.strip() == f"error: {bad}: camera[0].scanline: row_step must be >= 1"
 
 
+def test_settings_a_camera_refuses_end_the_run_with_exit_2(aravis, port):
+    run = subprocess.run([sys.executable, "-m", "labnode", "run", "--camera", "c1", "--source",
+                          "aravis:Fake_1?pixel_format=NoSuch8", "--listen", f"tcp/127.0.0.1:{port}"],
+                         capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert run.returncode == 2, run.stderr
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: --source: camera c1: pixel_format 'NoSuch8' not offered"), run.stderr
+    assert "Traceback" not in run.stderr
+
+
 def test_config_background_errors_name_the_field(tmp_path):
     from clusterhead.errors import UserError
 
