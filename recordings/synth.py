@@ -26,13 +26,13 @@ import cv2
 import numpy as np
 
 from clusterhead.errors import UserError, run_cli
-from clusterhead.scene import (Camera, Intrinsics, Scene, load_scene, parse_scene, point_in_polygon, save_scene,
-                               scene_to_toml)
+from clusterhead.scene import (METRES_PER_UNIT, Camera, Intrinsics, Scene, load_scene, parse_scene, point_in_polygon,
+                               save_scene, scene_to_toml)
 
 from labnode.synthetic import TARGET_BGR  # the target's nominal colour (team convention)
 from recordings.session import GroundTruth, Person, Session, SessionWriter, load_session
 
-METRES = {"inch": 1 / 0.0254, "ft": 1 / 0.3048, "m": 1.0, "cm": 100.0, "mm": 1000.0}  # scene units per metre
+METRES = {unit: 1 / metres for unit, metres in METRES_PER_UNIT.items()}  # scene units per metre
 TRUTH_FILE = "truth.toml"
 
 
