@@ -695,6 +695,8 @@ def _cmd_run(args) -> int:
     config = head_config_from_args(scene, args, track=not args.no_track, reuse_kl=args.reuse_kl)
     if args.rate <= 0:
         raise UserError(f"must be > 0, got {args.rate}", field="--rate")
+    if not args.timeout_ms > 0:  # zenoh refuses a negative timeout: every tick would fail
+        raise UserError(f"must be > 0, got {args.timeout_ms}", field="--timeout-ms")
     if args.rerun:
         parse_sink(args.rerun)
     stop = threading.Event()

@@ -165,6 +165,7 @@ def test_run_refuses_bad_flags_in_one_line(tmp_path):
     save_scene(paper_fig9_scene(), path)
     ep = ["--listen", "tcp/127.0.0.1:1"]
     for args, key in ((["--k", "40", *ep], "--k"), (["--rerun", "spawn", *ep], "--rerun"),
+                      (["--timeout-ms", "-5", *ep], "--timeout-ms"),
                       (["--connect", "nonsense"], "--connect"), ([], "--listen")):
         proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(path), "--duration", "0.1",
                                *args], capture_output=True, text=True, timeout=60)
