@@ -368,9 +368,7 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
 def _read_room(r: _Reader, data: Any) -> Room:
     data = r.table(data, "room")
     r.keys(data, "room", ("boundary", "name"))
-    name = r.string(data.get("name", "lab"), "room.name")
-    if not all(ch.isalnum() or ch in "-_" for ch in name):
-        raise r.fail("room.name", f"may hold only letters, digits, '-' and '_' (it names zenoh keys), got {name!r}")
+    name = _key_name(r, data.get("name", "lab"), "room.name", "room name")
     b = r.require(data, "room", "boundary")
     if isinstance(b, Mapping):
         r.keys(b, "room.boundary", ("center", "radius"))
@@ -378,6 +376,17 @@ def _read_room(r: _Reader, data: Any) -> Room:
         radius = r.number(r.require(b, "room.boundary", "radius"), "room.boundary.radius", positive=True)
         return Room(circle_polygon(center, radius), (center, radius), name)
     return Room(r.polygon(b, "room.boundary"), None, name)
+
+
+def _key_name(r: _Reader, value: Any, key: str, what: str) -> str:
+    """Room names and camera ids name zenoh keys: the wire contract's rule decides what is valid."""
+    from labnode.protocol import ProtocolError, validate_name
+
+    name = r.string(value, key)
+    try:
+        return validate_name(name, what)
+    except ProtocolError as exc:
+        raise r.fail(key, str(exc)) from None
 
 
 def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
@@ -389,7 +398,7 @@ def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
         key = f"cameras[{i}]"
         c = r.table(c, key)
         r.keys(c, key, _CAMERA_KEYS)
-        cid = r.string(r.require(c, key, "id"), f"{key}.id")
+        cid = _key_name(r, r.require(c, key, "id"), f"{key}.id", "camera id")
         if cid in seen:
             raise r.fail(f"{key}.id", f"duplicate camera id {cid!r} (also cameras[{seen[cid]}])")
         seen[cid] = i

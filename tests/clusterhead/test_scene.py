@@ -147,3 +147,14 @@ def test_cli_bad_scene_exits_2_with_one_line(tmp_path):
 def test_example_scene_is_valid():
     s = load_scene(EXAMPLE)
     assert len(s.cameras) == 16 and s.units == "inch"
+
+
+@pytest.mark.parametrize("old,new,key", [
+    ('id = "cam02"', 'id = "cam/02"', "cameras[1].id"),
+    ('id = "cam02"', 'id = "cam*"', "cameras[1].id"),
+    ("[room]", '[room]\nname = "my lab"', "room.name"),
+])
+def test_names_that_cannot_be_zenoh_keys_are_refused(old, new, key):
+    with pytest.raises(SceneError) as info:
+        parse_scene(GOOD.replace(old, new, 1), "room.toml")
+    assert str(info.value).startswith(f"room.toml: {key}: ")
