@@ -564,6 +564,10 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     room = scene.room.name
     fps = session.fps * options.speed
     listen = options.listen or f"tcp/127.0.0.1:{free_port()}"
+    try:
+        zenoh_conf = P.zenoh_config(listen=[listen])
+    except P.ProtocolError as exc:
+        raise UserError(str(exc), field="--listen") from None
     kills: dict[int, list[str]] = {}
     for cam, p in options.kill:
         kills.setdefault(p, []).append(cam)
@@ -578,7 +582,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     t_start_wall = time.time()
 
     with tempfile.TemporaryDirectory(prefix="camnet-replay-") as tmp, \
-            zenoh.open(P.zenoh_config(listen=[listen])) as zs:
+            zenoh.open(zenoh_conf) as zs:
         workdir = Path(tmp)
         link = NodeLink(zs, room, scene.camera_ids)
         want = set(session.camera_ids)

@@ -110,7 +110,8 @@ def test_bad_replays_are_one_line_errors(tmp_path):
     cases = [([str(tmp_path / "nothing")], "no such session folder"),
              ([str(demo), "--k", "2-40"], "--k"),
              ([str(demo), "--methods", "best"], "--methods"),
-             ([str(demo), "--kill-node", "cam99@3"], "--kill-node")]
+             ([str(demo), "--kill-node", "cam99@3"], "--kill-node"),
+             ([str(demo), "--listen", "nonsense"], "--listen")]
     for args, text in cases:
         proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "replay", *args], capture_output=True,
                               text=True, timeout=60)
