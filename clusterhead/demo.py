@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clusterhead.errors import run_cli
+from clusterhead.errors import UserError, run_cli
 
 DEMO_SESSION = Path(__file__).resolve().parents[1] / "recordings" / "demo"
 KS = (2, 3, 4, 5, 6, 7)
@@ -103,7 +103,10 @@ def _main(argv=None) -> int:
     p.add_argument("--selection-only", action="store_true", help="only the selection comparison (no replay)")
     args = p.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot make the output folder {out}: {exc.strerror}", field="--out") from None
     session = Path(args.session)
     if args.selection_only or not (session / "session.toml").is_file():
         if not args.selection_only:

@@ -44,3 +44,6 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     proc = run_demo("--out", tmp_path, "--trials", 0)
     assert proc.returncode == 2 and proc.stderr.strip().startswith("error: --trials:")
     assert "Traceback" not in proc.stderr
+    (tmp_path / "a-file").write_text("")
+    proc = run_demo("--out", tmp_path / "a-file", "--selection-only")
+    assert proc.returncode == 2 and proc.stderr.strip().startswith("error: --out:"), proc.stderr
