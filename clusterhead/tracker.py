@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clusterhead.scene import GaussianPrior
+from clusterhead.scene import METRES_PER_UNIT, GaussianPrior
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class TrackerConfig:
     def for_units(units: str) -> "TrackerConfig":
         """Defaults for a walking-pace target (0.5 m/s² acceleration, 0.25 m/s initial speed
         spread) in the scene's length unit."""
-        per_metre = {"inch": 1 / 0.0254, "ft": 1 / 0.3048, "m": 1.0, "cm": 100.0, "mm": 1000.0}[units]
+        per_metre = 1.0 / METRES_PER_UNIT[units]
         return TrackerConfig(acceleration_std=0.5 * per_metre, initial_speed_std=0.25 * per_metre)
 
 
