@@ -88,7 +88,6 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
 
 
 def main(argv=None) -> int:
-    os.environ.setdefault("RERUN_ANALYTICS", "0")
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--warmup", type=float, default=6.0, help="seconds ignored at the start (node start-up)")

@@ -404,7 +404,7 @@ def node_toml(room: str, camera_id: str, video: Path, background: Path | None, c
 
 def start_nodes(session, room: str, connect: str, fps: float, workdir: Path, skip: Iterable[str] = ()) -> dict[str, NodeProcess]:
     skip = set(skip)
-    env = {**os.environ, "RERUN_ANALYTICS": "0", "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     out = {}
     ring = max(256, 2 * max(c.n_frames for c in session.cameras) + 64)
     for cam in session.cameras:

@@ -20,7 +20,9 @@ scene's floor plan has +Y up (so the map looks like the scene file's drawing). A
 set-up lays these out: the map on the left, errors, visibility and log on the right.
 
 Sinks: `save:FILE.rrd` (written beside it and renamed onto it when the run closes), `serve` (gRPC
-server, port from `serve:PORT`) or `connect[:URL]` (a running viewer). Nothing here spawns a viewer. Analytics are switched off through RERUN_ANALYTICS=0.
+server, port from `serve:PORT`) or `connect[:URL]` (a running viewer). Nothing here spawns a viewer.
+Rerun's usage analytics are switched off (`analytics_off`, Rerun's own `rerun analytics disable`)
+before any recording or `rerun` command of ours runs.
 """
 
 from __future__ import annotations
@@ -28,18 +30,16 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
-os.environ.setdefault("RERUN_ANALYTICS", "0")
-
-import rerun as rr  # noqa: E402
-import rerun.blueprint as rrb  # noqa: E402
-
-from clusterhead.errors import UserError  # noqa: E402
-from clusterhead.scene import Camera, GaussianPrior, Scene  # noqa: E402
+from clusterhead.errors import UserError
+from clusterhead.scene import Camera, GaussianPrior, Scene
 
 APPLICATION_ID = "camnet"
 ELLIPSE_SIGMAS = 2.0
@@ -135,6 +135,7 @@ class RoomViz:
 
     def __init__(self, scene: Scene, sink: SinkSpec | str, *, recording_id: str | None = None,
                  application_id: str = APPLICATION_ID):
+        analytics_off()
         self.scene = scene
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -250,15 +251,33 @@ class RoomViz:
             self._partial = None
 
 
-def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, str]:
-    """Run `rerun rrd verify FILE`; (ok, output)."""
+def rerun_cli() -> str:
+    """The `rerun` command of this environment (the rerun-sdk package installs it)."""
     import shutil
-    import subprocess
     import sys
 
-    exe = rerun_exe or str(Path(sys.executable).with_name("rerun"))
-    if not Path(exe).exists():
-        exe = shutil.which("rerun") or exe
-    proc = subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True,
-                          env={**os.environ, "RERUN_ANALYTICS": "0"}, timeout=120)
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+
+
+@lru_cache(maxsize=1)
+def analytics_off() -> bool:
+    """Switch Rerun's usage analytics off, once per process. Rerun reads the switch from its
+    config file, not from the environment, so this runs `rerun analytics disable` (idempotent)."""
+    import subprocess
+
+    try:
+        proc = subprocess.run([rerun_cli(), "analytics", "disable"], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return proc.returncode == 0
+
+
+def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, str]:
+    """Run `rerun rrd verify FILE`; (ok, output)."""
+    import subprocess
+
+    analytics_off()
+    proc = subprocess.run([rerun_exe or rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True,
+                          timeout=120)
     return proc.returncode == 0, (proc.stdout + proc.stderr).strip()

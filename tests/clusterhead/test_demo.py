@@ -1,6 +1,7 @@
 """`make demo`: the selection comparison without a session, the replay with one."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ DEMO = REPO / "recordings" / "demo"
 
 def run_demo(*args, timeout=240):
     return subprocess.run([sys.executable, "-m", "clusterhead.demo", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout, cwd=REPO, env={"RERUN_ANALYTICS": "0", "PATH": "/usr/bin:/bin"})
+                          text=True, timeout=timeout, cwd=REPO, env={"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")})
 
 
 def test_without_a_session_it_prints_the_selection_comparison(tmp_path):

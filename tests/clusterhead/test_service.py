@@ -76,7 +76,7 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
             "cam01": lambda q: q.reply(P.query_key(room, "cam01"), measurement(scene, "cam01", truth).to_bytes()),
             "cam02": lambda q: q.reply(P.query_key(room, "cam02"), b"\xff{not json"),
             "cam03": lambda q: q.reply(P.query_key(room, "cam03"), measurement(scene, "cam04", truth).to_bytes()),
-            "cam04": lambda q: time.sleep(0.5),  # never answers in time
+            "cam04": lambda q: time.sleep(2.0),  # never answers in time
             "cam07": lambda q: q.reply_err(P.ErrorReply(code="no_frame", message="none yet").to_bytes()),
         }
         handles = [node_s.declare_queryable(P.query_key(room, cid), cb) for cid, cb in replies.items()]
@@ -89,7 +89,7 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
         assert ("elsewhere", "cam05") in link._other_rooms
         t0 = time.monotonic()
         out = link.query({cid: P.MeasurementRequest() for cid in replies}, timeout=0.1)
-        assert time.monotonic() - t0 < 0.45  # bounded by the timeout, not by the slow node
+        assert time.monotonic() - t0 < 1.5  # bounded by the 0.1 s timeout, not by the 2 s slow node
         assert out["cam01"] is not None and out["cam01"].camera_id == "cam01"
         assert out["cam02"] is None and out["cam03"] is None and out["cam04"] is None and out["cam07"] is None
         assert link.stats.malformed == 2 and link.stats.timeouts == 1 and link.stats.error_replies == 1

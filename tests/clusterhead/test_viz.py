@@ -17,7 +17,7 @@ RERUN = str(Path(sys.executable).with_name("rerun"))
 
 def rrd_print(path):
     out = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True,
-                         env={**os.environ, "RERUN_ANALYTICS": "0"}, timeout=60)
+                         env={**os.environ}, timeout=60)
     return out.stdout + out.stderr
 
 

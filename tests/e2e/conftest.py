@@ -31,13 +31,13 @@ def free_port() -> int:
 
 
 def run_cli(*args, timeout=240) -> subprocess.CompletedProcess:
-    env = {**os.environ, "RERUN_ANALYTICS": "0", "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.run([sys.executable, "-m", "clusterhead.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=REPO)
 
 
 def popen_cli(*args) -> subprocess.Popen:
-    env = {**os.environ, "RERUN_ANALYTICS": "0", "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "clusterhead.cli", *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
 
@@ -68,7 +68,7 @@ def start_node(camera_id: str, video: Path, background, room: str, connect: str,
 
     cfg = workdir / f"node-{camera_id}.toml"
     cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))
-    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    env = {**os.environ}
     with open(workdir / f"node-{camera_id}.log", "wb") as log:  # the child keeps its own copy of the handle
         return subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
                                 stdout=log, stderr=subprocess.STDOUT, env=env)
