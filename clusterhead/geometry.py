@@ -68,9 +68,7 @@ def scene_segments(scene: Scene) -> np.ndarray:
     polys = [o.polygon for o in scene.static_occluders]
     if scene.room.circle is None:
         polys.append(scene.room.boundary)  # walls block sight in a non-convex room
-    if not polys:
-        return np.zeros((0, 2, 2))
-    return np.concatenate([np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in polys])
+    return polygon_edges(polys)
 
 
 def ray_segment_distance(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray,
@@ -177,6 +175,30 @@ class RoomModel:
         return (dist <= radius) | (phi <= self.cameras.fov / 2 + slack)
 
 
+def polygon_edges(polygons) -> np.ndarray:
+    """The edges of closed polygons as segments (E, 2, 2)."""
+    polygons = list(polygons)
+    if not polygons:
+        return np.zeros((0, 2, 2))
+    return np.concatenate([np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in polygons])
+
+
+def discs_block(cam_pos: np.ndarray, targets: np.ndarray, discs: np.ndarray, diameter: float) -> np.ndarray:
+    """Whether a disc comes within D/2 of the sight line from each camera to each target.
+
+    cam_pos (C, 2), targets (T, 2), discs (T, M, 2) (the discs present when target t is seen);
+    returns (T, C) bool.
+    """
+    if discs.size == 0 or diameter <= 0:
+        return np.zeros((len(targets), len(cam_pos)), bool)
+    rel = targets[:, None, :] - cam_pos[None, :, :]  # (T, C, 2)
+    len2 = np.maximum((rel**2).sum(-1), 1e-300)
+    oc = discs[:, None, :, :] - cam_pos[None, :, None, :]  # (T, C, M, 2)
+    t = np.clip((oc * rel[:, :, None, :]).sum(-1) / len2[..., None], 0.0, 1.0)
+    d2 = ((oc - t[..., None] * rel[:, :, None, :]) ** 2).sum(-1)
+    return (d2 < (diameter / 2) ** 2).any(-1)
+
+
 def true_visibility(room: RoomModel, targets: np.ndarray, occluders: np.ndarray, diameter: float,
                     cams: np.ndarray | None = None) -> np.ndarray:
     """Ground truth: which cameras see each target, with exact geometry (no depth map).
@@ -191,12 +213,5 @@ def true_visibility(room: RoomModel, targets: np.ndarray, occluders: np.ndarray,
     phi = wrap_angle(np.arctan2(rel[..., 1], rel[..., 0]) - room.cameras.theta[idx])
     vis = np.abs(phi) <= room.cameras.fov[idx] / 2
     vis &= ~segments_cross(pos[None, :, :], targets[:, None, :], room.segments, room.eps)
-    if occluders.size and diameter > 0:
-        r = diameter / 2
-        seg_len2 = np.maximum((rel**2).sum(-1), 1e-300)  # (T, n)
-        oc = occluders[:, None, :, :] - pos[None, :, None, :]  # (T, n, M, 2)
-        t = np.clip((oc * rel[:, :, None, :]).sum(-1) / seg_len2[..., None], 0.0, 1.0)
-        closest = t[..., None] * rel[:, :, None, :]
-        d2 = ((oc - closest) ** 2).sum(-1)
-        vis &= ~(d2 < r * r).any(axis=-1)
+    vis &= ~discs_block(pos, targets, occluders, diameter)
     return vis

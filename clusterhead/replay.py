@@ -44,7 +44,7 @@ import numpy as np
 
 from clusterhead.errors import UserError
 from clusterhead.fusion import column_z, linear_batch, scaled_column, visibility_batch
-from clusterhead.geometry import segments_cross
+from clusterhead.geometry import discs_block, polygon_edges, segments_cross
 from clusterhead.metric import MetricConfig
 from clusterhead.presets import random_occluder_priors, rotation
 from clusterhead.quadrature import DEFAULT_POINTS
@@ -139,17 +139,9 @@ def virtually_blocked(cam_pos: np.ndarray, targets: np.ndarray, discs: np.ndarra
     cam_pos (C, 2), targets (P, 2), discs (P, M, 2). Field of view and real occluders are the
     camera's business (it did or did not see); only the virtual ones are decided here.
     """
-    blocked = np.zeros((len(targets), len(cam_pos)), bool)
+    blocked = discs_block(cam_pos, targets, discs, diameter)
     if static:
-        segs = np.concatenate([np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in static])
-        blocked |= segments_cross(cam_pos[None, :, :], targets[:, None, :], segs, eps)
-    if discs.size and diameter > 0:
-        rel = targets[:, None, :] - cam_pos[None, :, :]  # (P, C, 2)
-        len2 = np.maximum((rel**2).sum(-1), 1e-300)
-        oc = discs[:, None, :, :] - cam_pos[None, :, None, :]  # (P, C, M, 2)
-        t = np.clip((oc * rel[:, :, None, :]).sum(-1) / len2[..., None], 0.0, 1.0)
-        d2 = ((oc - t[..., None] * rel[:, :, None, :]) ** 2).sum(-1)
-        blocked |= (d2 < (diameter / 2) ** 2).any(-1)
+        blocked |= segments_cross(cam_pos[None, :, :], targets[:, None, :], polygon_edges(static), eps)
     return blocked
 
 
