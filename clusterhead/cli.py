@@ -44,7 +44,7 @@ def cmd_select(args) -> int:
         raise UserError("missing: give -k K or [selection] k in the scene", source="-k")
     check_k(scene, k)
     method = args.method or scene.selection.method
-    _check_points(args.quadrature_points)
+    check_quadrature_points(args.quadrature_points)
     room, _, build = _metric_for(scene, args.occlusion_model, args.quadrature_points)
     t0 = time.perf_counter()
     result = select(method, build(), k)
@@ -71,7 +71,7 @@ def cmd_evaluate(args) -> int:
     if len(set(ids)) != len(ids):
         raise UserError(f"a camera is listed twice: {args.cameras}", source="--cameras")
     idx = scene.camera_index(ids)
-    _check_points(args.quadrature_points)
+    check_quadrature_points(args.quadrature_points)
     _, _, build = _metric_for(scene, args.occlusion_model, args.quadrature_points)
     mse = build().mse(idx)
     if args.json:
@@ -81,9 +81,11 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def _check_points(points: int | None) -> None:
-    if points is not None and points < 16:
-        raise UserError(f"must be >= 16, got {points}", source="--quadrature-points")
+def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> None:
+    from clusterhead.quadrature import MIN_POINTS
+
+    if points is not None and points < MIN_POINTS:
+        raise UserError(f"must be >= {MIN_POINTS}, got {points}", source=flag)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,6 +23,7 @@ import numpy as np
 RADIUS = 4.0  # whitened radius covered (the Gaussian tail beyond it holds 3e-4 of the mass)
 DEFAULT_POINTS = 512  # with DEFAULT_COARSE: within 1 % of a 16k-point rule (docs/math.md)
 DEFAULT_COARSE = 13  # coarse lattice nodes per axis for the occluder factors
+MIN_POINTS = 16  # smallest rule accepted (users' --quadrature-points, [selection] quadrature_points)
 DEFAULT_PAIR = 7  # pair lattice nodes per axis for the (smoother) pair corrections p_ij / (p_ii p_jj)
 
 
@@ -47,8 +48,8 @@ class UnitRule:
 @lru_cache(maxsize=16)
 def unit_rule(n_points: int = DEFAULT_POINTS, coarse: int = DEFAULT_COARSE, pair: int = DEFAULT_PAIR) -> UnitRule:
     """Lattice rule with about `n_points` points inside the whitened disc of radius RADIUS."""
-    if n_points < 16:
-        raise ValueError("quadrature needs at least 16 points")
+    if n_points < MIN_POINTS:
+        raise ValueError(f"quadrature needs at least {MIN_POINTS} points")
     h = RADIUS * math.sqrt(math.pi / n_points)
     m = int(math.ceil(RADIUS / h))
     axis = (np.arange(-m, m + 1)) * h

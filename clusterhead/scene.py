@@ -447,7 +447,9 @@ def _read_selection(r: _Reader, data: Any, n_cameras: int) -> SelectionConfig:
     model = r.string(data.get("occlusion_model", "exact"), "selection.occlusion_model", OCCLUSION_MODELS)
     q = None
     if "quadrature_points" in data:
-        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=16)
+        from clusterhead.quadrature import MIN_POINTS
+
+        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=MIN_POINTS)
     return SelectionConfig(k, method, model, q)
 
 

@@ -387,12 +387,12 @@ def _output_path(path: str | None, flag: str, suffixes: tuple[str, ...]) -> Path
 
 def config_from_args(args) -> SimulationConfig:
     """Validate the flags (UserError: one line, exit 2) and build the configuration."""
+    from clusterhead.cli import check_quadrature_points
     from clusterhead.quadrature import DEFAULT_POINTS
 
     for flag in ("scenes", "drops", "workers"):
         _positive(getattr(args, flag), f"--{flag}")
-    if args.quadrature_points is not None and args.quadrature_points < 16:
-        raise UserError(f"must be >= 16, got {args.quadrature_points}", source="--quadrature-points")
+    check_quadrature_points(args.quadrature_points)
     if args.scene is not None:
         from clusterhead.scene import load_scene
 
