@@ -10,7 +10,6 @@ Prints, from a frame's capture timestamp to the published estimate, the p50 and 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import threading

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration.measurements import CameraMeasurements
-from clusterhead.errors import UserError
+from clusterhead.errors import UserError, read_user_text
 from clusterhead.scene import Scene
 
 
@@ -32,12 +32,7 @@ def read_placements_csv(path: str | Path) -> tuple[TimedPlacement, ...]:
     and when, for a session recorded live (its frames need not line up across cameras)."""
     path = Path(path)
     src = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError("no such file", source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read ({exc})", source=src) from None
+    text = read_user_text(path)
     rows: list[tuple[int, TimedPlacement]] = []
     first = True
     for n, line in enumerate(text.splitlines(), start=1):

@@ -30,3 +30,27 @@ def run_cli(main_fn, argv=None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+
+
+def read_user_text(path, error: type[UserError] = UserError, missing: str = "no such file") -> str:
+    """A user's text file, or one line saying why it cannot be read (file named)."""
+    from pathlib import Path
+
+    source = str(path)
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(missing, source=source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read ({exc})", source=source) from None
+
+
+def read_user_toml(path, error: type[UserError] = UserError, missing: str = "no such file") -> dict:
+    """A user's TOML file as a dict, or one line saying why not (file named)."""
+    import tomllib
+
+    text = read_user_text(path, error, missing)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"invalid TOML: {exc}", source=str(path)) from None

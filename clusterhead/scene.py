@@ -15,7 +15,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from clusterhead.errors import UserError
+from clusterhead.errors import UserError, read_user_text
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
 METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -305,15 +305,7 @@ _INTRINSICS_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion")
 
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; raises SceneError with file, key and reason."""
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError("no such file", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read ({exc})", source=source) from None
-    return parse_scene(text, source)
+    return parse_scene(read_user_text(path, SceneError), str(path))
 
 
 def parse_scene(text: str, source: str = "<scene>") -> Scene:

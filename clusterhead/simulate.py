@@ -17,7 +17,6 @@ only, not on the number of worker processes. Reporting (table, JSON, plot) is in
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys

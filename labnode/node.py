@@ -407,20 +407,11 @@ class Node:
 
 def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = None) -> NodeConfig:
     """Read ``node.toml`` (see docs/labnode.md); raises clusterhead.errors.UserError naming the field."""
-    import tomllib
-
-    from clusterhead.errors import UserError
+    from clusterhead.errors import UserError, read_user_toml
 
     path = Path(path)
     src = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError("no such file", source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read: {exc}", source=src) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"not valid TOML: {exc}", source=src) from None
+    data = read_user_toml(path)
     known = {"room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
              "scanline", "camera"}
     for key in data:

@@ -12,7 +12,6 @@ import math
 import os
 import threading
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -21,7 +20,7 @@ import cv2
 import numpy as np
 
 from clusterhead.atomic import atomic_write_bytes, atomic_write_text
-from clusterhead.errors import UserError
+from clusterhead.errors import UserError, read_user_toml
 from clusterhead.scene import Scene, _Reader, _shape_str, load_scene, save_scene, scene_from_dict
 
 from labnode.protocol import ProtocolError, validate_name
@@ -180,14 +179,7 @@ def load_session(path: str | os.PathLike, check_videos: bool = True) -> Session:
     c = _Check(source)
     if not folder.is_dir():
         raise SessionError("no such session folder", source=str(folder))
-    try:
-        data = tomllib.loads(toml_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SessionError("no such file (not a session folder?)", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SessionError(f"cannot read ({exc})", source=source) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SessionError(f"invalid TOML: {exc}", source=source) from None
+    data = read_user_toml(toml_path, SessionError, missing="no such file (not a session folder?)")
 
     c.keys(data, "", _TOP_KEYS)
     version = c.integer(c.require(data, "", "format_version"), "format_version", minimum=1)

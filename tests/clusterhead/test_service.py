@@ -1,7 +1,6 @@
 """The head's tick: selection among alive cameras, fusion, and the zenoh edge with bad nodes."""
 
 import socket
-import threading
 import time
 
 import numpy as np
