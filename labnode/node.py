@@ -246,6 +246,13 @@ class CameraWorker:
                 log.warning("camera %s: publish failed: %s", self.spec.camera_id, exc)
 
     # --- queryables (zenoh threads)
+    @staticmethod
+    def _reply(query, key: str, payload: bytes) -> None:
+        try:
+            query.reply(key, payload)
+        except Exception as exc:  # noqa: BLE001 - querier gone
+            log.debug("reply failed: %s", exc)
+
     def _reply_error(self, query, code: str, message: str) -> None:
         try:
             query.reply_err(P.ErrorReply(code=code, message=message).to_bytes())
@@ -268,10 +275,7 @@ class CameraWorker:
         if req.timestamp is not None and req.max_dt is not None and abs(m.timestamp - req.timestamp) > req.max_dt:
             self._reply_error(query, "too_far", f"nearest frame is {m.timestamp - req.timestamp:+.3f} s from the request")
             return
-        try:
-            query.reply(P.query_key(self.room, self.spec.camera_id), m.to_bytes())
-        except Exception as exc:  # noqa: BLE001
-            log.debug("reply failed: %s", exc)
+        self._reply(query, P.query_key(self.room, self.spec.camera_id), m.to_bytes())
 
     def info(self) -> P.NodeInfo | None:
         size = self.source.size
@@ -295,10 +299,7 @@ class CameraWorker:
         if info is None:
             self._reply_error(query, "no_frame", f"camera {self.spec.camera_id} has not opened its source yet")
             return
-        try:
-            query.reply(P.info_key(self.room, self.spec.camera_id), info.to_bytes())
-        except Exception as exc:  # noqa: BLE001
-            log.debug("reply failed: %s", exc)
+        self._reply(query, P.info_key(self.room, self.spec.camera_id), info.to_bytes())
 
     def stop(self) -> None:
         self.source.stop()
