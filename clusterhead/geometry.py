@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from clusterhead.scene import Scene
@@ -155,16 +156,11 @@ class RoomModel:
 
     def static_visibility(self, points: np.ndarray, cams: np.ndarray | None = None) -> np.ndarray:
         """I_i(x) for cameras `cams` (default all) and points (L, 2): bool (n, L)."""
-        idx = np.arange(self.n) if cams is None else np.asarray(cams)
-        pos = self.cameras.position[idx]
-        rel = points[None, :, :] - pos[:, None, :]
-        dist = np.sqrt((rel**2).sum(-1))
-        phi = wrap_angle(np.arctan2(rel[..., 1], rel[..., 0]) - self.cameras.theta[idx, None])
-        half = self.cameras.fov[idx, None] / 2
-        in_fov = np.abs(phi) <= half
-        b = np.floor((phi + half) / self.bin_width[idx, None]).astype(np.int64)
-        b = np.clip(b, 0, self.n_bins[idx, None] - 1) + self.bin_offset[idx, None]
-        return in_fov & (dist < self.depth[b]) & (dist > self.eps)
+        idx = np.arange(self.n) if cams is None else np.asarray(cams, np.int64)
+        c = self.cameras
+        return _static_visibility(np.ascontiguousarray(points, float).reshape(-1, 2), np.ascontiguousarray(idx),
+                                  c.position, c.theta, c.fov, self.bin_width, self.n_bins, self.bin_offset, self.depth,
+                                  self.eps)
 
     def sees_region(self, center: np.ndarray, radius: float) -> np.ndarray:
         """Cameras whose FOV cone can reach a disc (a cheap superset test used for pruning)."""
@@ -173,6 +169,28 @@ class RoomModel:
         phi = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - self.cameras.theta))
         slack = np.arcsin(np.clip(radius / np.maximum(dist, 1e-300), 0.0, 1.0))
         return (dist <= radius) | (phi <= self.cameras.fov / 2 + slack)
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _static_visibility(points, cams, position, theta, fov, bin_width, n_bins, bin_offset, depth, eps):
+    """Compiled loop of RoomModel.static_visibility: FOV, then the depth map along the bearing."""
+    out = np.zeros((cams.shape[0], points.shape[0]), np.bool_)
+    for a in range(cams.shape[0]):
+        i = cams[a]
+        half = fov[i] / 2
+        ax, ay = math.cos(theta[i]), math.sin(theta[i])
+        for l in range(points.shape[0]):
+            rx, ry = points[l, 0] - position[i, 0], points[l, 1] - position[i, 1]
+            along = ax * rx + ay * ry
+            if along <= 0.0 and half < 0.5 * np.pi:  # behind the camera (FOV < 180°)
+                continue
+            phi = math.atan2(ax * ry - ay * rx, along)  # bearing off the optical axis
+            if not abs(phi) <= half:
+                continue
+            dist = math.sqrt(rx * rx + ry * ry)
+            b = min(max(int(math.floor((phi + half) / bin_width[i])), 0), n_bins[i] - 1) + bin_offset[i]
+            out[a, l] = dist < depth[b] and dist > eps
+    return out
 
 
 def polygon_edges(polygons) -> np.ndarray:

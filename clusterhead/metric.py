@@ -15,8 +15,10 @@ Pure numpy; no I/O.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from clusterhead.geometry import RoomModel
@@ -24,17 +26,22 @@ from clusterhead.occlusion import (
     MODELS,
     OccluderPriors,
     cover_probability,
-    lens_geometry,
-    lens_probability,
-    lens_upper_bound,
     mahalanobis_distance,
+    pair_log_factor,
+    sight_angles,
     stadium_probability,
 )
-from clusterhead.quadrature import DEFAULT_COARSE, DEFAULT_PAIR, DEFAULT_POINTS, place_pair_points, place_rule, unit_rule
+from clusterhead.quadrature import (
+    DEFAULT_COARSE,
+    DEFAULT_PAIR,
+    DEFAULT_POINTS,
+    place_pair_points,
+    place_rule,
+    prior_sqrt,
+    unit_rule,
+)
 from clusterhead.scene import GaussianPrior
 
-_LOG_FLOOR = np.log(1e-12)
-LENS_RESOLUTION = 1e-3  # lens probabilities below this are not computed
 
 
 @dataclass(frozen=True)
@@ -64,7 +71,8 @@ class Metric:
         n = cams.n
         rule = unit_rule(config.quadrature_points, config.coarse_nodes, config.pair_nodes)
         self.rule = rule
-        points, offsets, coarse = place_rule(rule, np.asarray(target.mean, float), self.sigma_x)
+        root = prior_sqrt(self.sigma_x)
+        points, offsets, coarse = place_rule(rule, np.asarray(target.mean, float), self.sigma_x, root)
         self.points, self.offsets, self.coarse = points, offsets, coarse
         self.noise_variance = cams.noise_variance(np.asarray(target.mean, float))
 
@@ -81,22 +89,20 @@ class Metric:
         self.m = occluders.m
         if self.m:
             q = stadium_probability(pos[:, None, :], coarse[None, :, :], occluders, config.occlusion_model)
-            vis_factor = np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1) @ rule.interpolation.T)
-            self._relevant = (q > 1e-12).any(axis=1)  # (n_active, M): s can block camera i
-            # Pair corrections live on the coarser pair lattice (q interpolated there).
-            pair_pts = place_pair_points(rule, np.asarray(target.mean, float), self.sigma_x)
+            # p_ii's occluder factor at the fine points; q and 1 - q on the coarser pair
+            # lattice, where the pair corrections live; whether s can block camera i at all.
+            fine, pairs = rule.fine_from_coarse, rule.pair_stencil
+            vis_factor, self._q, self._keep, self._relevant = _occluder_tables(
+                q, fine.index, fine.weight, pairs.index, pairs.weight)
+            pair_pts = place_pair_points(rule, np.asarray(target.mean, float), self.sigma_x, root)
             self.pair_points = pair_pts
-            n_act, n_coarse, m_occ = q.shape
-            on_pairs = rule.pair_from_coarse @ q.transpose(1, 0, 2).reshape(n_coarse, n_act * m_occ)
-            on_pairs = on_pairs.reshape(len(pair_pts), n_act, m_occ).transpose(1, 0, 2)
-            self._q = np.clip(on_pairs, 0.0, 1.0)  # (n_active, Lp, M)
-            self._log_keep = np.log(np.maximum(1.0 - self._q, 1e-12))  # log(1 - q_i^s)
             if config.occlusion_model == "exact":
                 self._cover = cover_probability(pair_pts, occluders)  # (Lp, M)
                 self._mahalanobis = mahalanobis_distance(pair_pts, occluders)
                 rel = pair_pts[None, :, :] - pos[:, None, :]
                 self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lp)
                 self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
+                self._sight_angle = sight_angles(self._length, occluders.diameter / 2.0)
                 self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
         else:
             vis_factor = np.ones(visible.shape)
@@ -104,14 +110,16 @@ class Metric:
         w = rule.weights
         y = visible * vis_factor  # p_ii at the fine points (eq. 6)
         proj = offsets @ cams.a[self.active].T  # a_i^T x~, (L, n_active)
-        self._g = y * proj.T  # p_ii a_i^T x~
+        self._g = np.ascontiguousarray(y * proj.T)  # p_ii a_i^T x~
         self._wg = self._g * w
         self.visibility_active = y @ w  # E[p_ii]
-        mean_off = (y * w) @ offsets  # E[p_ii x~]  (n_active, 2)
-        second = np.einsum("il,la,lb->iab", y * w, offsets, offsets)  # E[p_ii x~ x~^T]
+        yw = y * w
+        mean_off = yw @ offsets  # E[p_ii x~]  (n_active, 2)
+        ox, oy = offsets[:, 0], offsets[:, 1]
+        sxx, sxy, syy = (yw @ np.column_stack([ox * ox, ox * oy, oy * oy])).T  # E[p_ii x~ x~^T]
         a = cams.a[self.active]
         self._rho = (mean_off * a).sum(-1)
-        self._b = np.einsum("iab,ib->ia", second, a)
+        self._b = np.column_stack([sxx * a[:, 0] + sxy * a[:, 1], sxy * a[:, 0] + syy * a[:, 1]])
         self._kdiag = np.einsum("ia,ia->i", self._b, a) - self._rho**2 + self.visibility_active * \
             self.noise_variance[self.active]
         self._local = np.full(n, -1)
@@ -164,12 +172,9 @@ class Metric:
         g, wg = self._g, self._wg
         base = wg @ g[j]  # a_i^T E[p_ii p_jj x~ x~^T] a_j: visibilities as if independent
         if self.m:
-            log_f = self._pair_log_factor(j)  # (n_active, Lc)
-            rows = np.flatnonzero(np.abs(log_f).max(axis=1) > 1e-9)
-            rows = rows[rows != j]
-            if len(rows):
-                f = np.exp(log_f[rows] @ self.rule.pair_interpolation.T)
-                base[rows] = (wg[rows] * f) @ g[j]
+            log_f = self._pair_log_factor(j)  # (n_active, Lp)
+            stencil = self.rule.fine_from_pair
+            _apply_pair_factors(base, log_f, wg, g[j], stencil.index, stencil.weight, j)
         col = base - self._rho * self._rho[j]
         col[j] = self._kdiag[j]
         self._columns[j] = col
@@ -180,35 +185,15 @@ class Metric:
 
         Only occluders that can block camera j (or cover the target) change the factor from 1.
         """
-        relevant = self._relevant[j]
-        out = np.zeros((len(self.active), len(self.pair_points)))
-        if not relevant.any():
-            return out
-        q = self._q[:, :, relevant]
-        qj = q[j][None]
+        relevant = np.flatnonzero(self._relevant[j])
+        if len(relevant) == 0:
+            return np.zeros((len(self.active), len(self.pair_points)))
         if self.config.occlusion_model == "paper":
-            union = q + qj  # approximation (c)
-        else:
-            # P(s blocks both) = P(s covers x) + P(s in the lens); both <= min(q_i, q_j), so
-            # the lens is needed only where s can block both cameras.
-            both = np.broadcast_to(self._cover[None, :, relevant], q.shape).copy()
-            lens = lens_geometry(self._toward, self._toward[j][None], np.minimum(self._length, self._length[j][None]),
-                                 self.occluders.diameter / 2.0)
-            occ = self._relevant_occluders(relevant)
-            bound = lens_upper_bound(lens, self._mahalanobis[None, :, relevant], occ)
-            ii, ll, ss = np.nonzero((bound > LENS_RESOLUTION) & (np.minimum(q, qj) > both + LENS_RESOLUTION))
-            if len(ii):
-                both[ii, ll, ss] += lens_probability(self.pair_points[ll], lens.take((ii, ll)), occ, ss)
-            both = np.minimum(both, np.minimum(q, qj))
-            union = q + qj - both
-        joint = np.maximum(np.log(np.maximum(1.0 - union, 1e-12)), _LOG_FLOOR).sum(-1)
-        out = joint - self._log_keep[:, :, relevant].sum(-1) - self._log_keep[j][None, :, relevant].sum(-1)
-        out[np.abs(out) < 1e-12] = 0.0  # no denormals into the interpolation product
-        return out
-
-    def _relevant_occluders(self, mask: np.ndarray) -> OccluderPriors:
-        o = self.occluders
-        return OccluderPriors(o.means[mask], o.covs[mask], o.diameter)
+            empty2, empty3 = np.zeros((0, 0)), np.zeros((0, 0, 0))
+            return pair_log_factor(j, relevant, self._q, self._keep, empty2, empty2, empty2, empty2, empty3,
+                                   self.pair_points, self.occluders, "paper")
+        return pair_log_factor(j, relevant, self._q, self._keep, self._cover, self._mahalanobis, self._length,
+                               self._sight_angle, self._toward, self.pair_points, self.occluders, "exact")
 
     def z_covariance(self, idx) -> np.ndarray:
         """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""
@@ -243,6 +228,81 @@ class Metric:
 
     def mse(self, subset) -> float:
         return float(np.trace(self.posterior_covariance(subset)))
+
+
+_jit = numba.njit(cache=True, error_model="numpy", nogil=True)
+
+
+@_jit
+def _exp_near_zero(e):
+    """exp(e), by its Taylor polynomial where |e| < 1/32 (within 2 ulp; twice as fast)."""
+    if abs(e) < 0.03125:
+        return 1.0 + e * (1.0 + e * (0.5 + e * (1 / 6 + e * (1 / 24 + e * (1 / 120 + e * (1 / 720 + e / 5040))))))
+    return math.exp(e)
+
+
+@_jit
+def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):
+    """From q (cameras, coarse nodes, M): prod_s (1 - q) at the fine points (interpolated in
+    log), q and 1 - q (floored at 1e-12) at the pair nodes, and whether each occluder can block each camera."""
+    n, n_coarse, m = q.shape
+    log_keep_coarse = np.zeros((n, n_coarse))
+    relevant = np.zeros((n, m), np.bool_)
+    for i in range(n):
+        for c in range(n_coarse):
+            keep = 1.0  # prod_s max(1 - q, 1e-12): one log per node instead of one per occluder
+            for s in range(m):
+                if q[i, c, s] > 0.0:
+                    keep *= max(1.0 - q[i, c, s], 1e-12)
+                    if q[i, c, s] > 1e-12:
+                        relevant[i, s] = True
+            log_keep_coarse[i, c] = math.log(keep) if keep != 1.0 else 0.0
+    factor = np.empty((n, fine_index.shape[0]))
+    for i in range(n):
+        for p in range(fine_index.shape[0]):
+            acc = 0.0
+            for k in range(fine_index.shape[1]):
+                acc += fine_weight[p, k] * log_keep_coarse[i, fine_index[p, k]]
+            factor[i, p] = math.exp(acc)
+    n_pair = pair_index.shape[0]
+    q_pair = np.empty((n, n_pair, m))
+    keep = np.empty((n, n_pair, m))
+    for i in range(n):
+        for p in range(n_pair):
+            for s in range(m):
+                v = 0.0
+                for k in range(pair_index.shape[1]):
+                    v += pair_weight[p, k] * q[i, pair_index[p, k], s]
+                v = min(max(v, 0.0), 1.0)
+                q_pair[i, p, s] = v
+                keep[i, p, s] = max(1.0 - v, 1e-12)
+    return factor, q_pair, keep, relevant
+
+
+@_jit
+def _apply_pair_factors(column, log_factor, wg, g_j, index, weight, j):
+    """column[i] = sum_x w p_ii p_jj (a_i^T x~)(a_j^T x~) f_ij(x) for the cameras i != j whose pair
+    factor f_ij = p_ij / (p_ii p_jj) is not 1 (log_factor on the pair lattice, interpolated)."""
+    n, n_pair = log_factor.shape
+    for i in range(n):
+        if i == j:
+            continue
+        differs = False
+        for c in range(n_pair):
+            if abs(log_factor[i, c]) > 1e-9:
+                differs = True
+                break
+        if not differs:
+            continue
+        acc = 0.0
+        for p in range(index.shape[0]):
+            if wg[i, p] == 0.0 or g_j[p] == 0.0:  # i or j cannot see this point
+                continue
+            e = 0.0
+            for k in range(index.shape[1]):
+                e += weight[p, k] * log_factor[i, index[p, k]]
+            acc += wg[i, p] * _exp_near_zero(e) * g_j[p]
+        column[i] = acc
 
 
 def solve_psd(k: np.ndarray, b: np.ndarray) -> np.ndarray:

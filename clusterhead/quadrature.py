@@ -28,6 +28,28 @@ DEFAULT_PAIR = 7  # pair lattice nodes per axis for the (smoother) pair correcti
 
 
 @dataclass(frozen=True)
+class Stencil:
+    """A sparse interpolation matrix: row r is sum_k weight[r, k] * value[index[r, k]] (bilinear: k < 4)."""
+
+    index: np.ndarray  # (rows, K) int64
+    weight: np.ndarray  # (rows, K); padding has weight 0
+
+    @staticmethod
+    def from_dense(matrix: np.ndarray) -> "Stencil":
+        nonzero = matrix != 0
+        width = max(int(nonzero.sum(1).max(initial=0)), 1)
+        index = np.zeros((len(matrix), width), np.int64)
+        weight = np.zeros((len(matrix), width))
+        for r, row in enumerate(nonzero):
+            cols = np.flatnonzero(row)
+            index[r, : len(cols)] = cols
+            weight[r, : len(cols)] = matrix[r, cols]
+        index.setflags(write=False)
+        weight.setflags(write=False)
+        return Stencil(index, weight)
+
+
+@dataclass(frozen=True)
 class UnitRule:
     """A rule for the standard normal in 2-D: points (L, 2), weights (L,) summing to 1."""
 
@@ -39,6 +61,12 @@ class UnitRule:
     pair_points: np.ndarray  # (Lp, 2)
     pair_interpolation: np.ndarray  # (L, Lp)
     pair_from_coarse: np.ndarray  # (Lp, Lc): coarse values at the pair nodes
+
+    def __post_init__(self):
+        # The same three matrices as stencils, for the compiled loops of the metric.
+        object.__setattr__(self, "fine_from_coarse", Stencil.from_dense(self.interpolation))
+        object.__setattr__(self, "fine_from_pair", Stencil.from_dense(self.pair_interpolation))
+        object.__setattr__(self, "pair_stencil", Stencil.from_dense(self.pair_from_coarse))
 
     @property
     def size(self) -> int:
@@ -113,12 +141,14 @@ def prior_sqrt(cov: np.ndarray) -> np.ndarray:
     return (vecs * np.sqrt(np.maximum(vals, 0.0))) @ vecs.T
 
 
-def place_rule(rule: UnitRule, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points of `rule` for N(mean, cov): fine points (L, 2), their offsets x - mean, coarse points."""
-    c = prior_sqrt(cov)
+def place_rule(rule: UnitRule, mean: np.ndarray, cov: np.ndarray,
+               root: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points of `rule` for N(mean, cov): fine points (L, 2), their offsets x - mean, coarse points.
+    `root`: prior_sqrt(cov), when the caller has it."""
+    c = prior_sqrt(cov) if root is None else root
     offsets = rule.points @ c.T
     return mean + offsets, offsets, mean + rule.coarse_points @ c.T
 
 
-def place_pair_points(rule: UnitRule, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    return mean + rule.pair_points @ prior_sqrt(cov).T
+def place_pair_points(rule: UnitRule, mean: np.ndarray, cov: np.ndarray, root: np.ndarray | None = None) -> np.ndarray:
+    return mean + rule.pair_points @ (prior_sqrt(cov) if root is None else root).T

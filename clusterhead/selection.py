@@ -12,6 +12,7 @@ import math
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from clusterhead.geometry import RoomModel, wrap_angle
@@ -40,21 +41,22 @@ def greedy(metric: Metric, k: int) -> Selection:
     n = metric.n
     b = metric.cross_covariance(np.arange(n))  # (n, 2)
     kdiag = metric.z_variance(np.arange(n))
-    u = np.zeros((0, n))
-    v = np.zeros((0, 2))
+    u = np.zeros((k, n))  # rows: L_S^-1 Sigma_z[S, :]
+    v = np.zeros((k, 2))  # rows: L_S^-1 Sigma_xz[S]^T
+    s = kdiag.copy()  # Var(z_c | z_S)
+    g = b.copy()  # Cov(x, z_c | z_S)
+    floor = _TINY * np.maximum(kdiag, 1.0)
     chosen: list[int] = []
     mse = metric.prior_trace
     available = np.ones(n, bool)
-    for _ in range(k):
-        s = kdiag - (u * u).sum(0)
-        g = b - u.T @ v
-        ok = available & (s > _TINY * np.maximum(kdiag, 1.0))
-        gain = np.where(ok, (g * g).sum(1) / np.where(ok, s, 1.0), -np.inf)
+    for step in range(k):
+        ok = available & (s > floor)
         if not ok.any():  # nothing left can see the target: take the remaining cameras in order
             j = int(np.flatnonzero(available)[0])
             chosen.append(j)
             available[j] = False
             continue
+        gain = np.where(ok, (g * g).sum(1) / np.where(ok, s, 1.0), -np.inf)
         j = int(np.argmax(gain))
         chosen.append(j)
         available[j] = False
@@ -63,123 +65,217 @@ def greedy(metric: Metric, k: int) -> Selection:
             break  # the last camera's column of Sigma_z is never needed
         col = metric.z_column(j)
         lj = math.sqrt(s[j])
-        row = (col - u.T @ u[:, j]) / lj
-        v = np.vstack([v, (b[j] - v.T @ u[:, j]) / lj])
-        u = np.vstack([u, row])
+        uj = u[:step, j]
+        u[step] = (col - uj @ u[:step]) / lj
+        v[step] = (b[j] - uj @ v[:step]) / lj
+        s -= u[step] * u[step]
+        g -= np.outer(u[step], v[step])
     return Selection("greedy", tuple(chosen), max(mse, 0.0), time.perf_counter() - t0)
 
 
 def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selection:
     """The exact minimum of MSE(S) over |S| = k, by branch and bound.
 
-    Subsets are enumerated in a fixed camera order, depth first over chunks of nodes; a partial
-    subset S (with m picks left from the cameras after its last) is pruned when the lower bound
-    of docs/math.md, `completion_bound`, is no better than the best complete subset found
-    (greedy's to start).
+    Subsets are enumerated depth first in a fixed camera order; a partial subset S (with m picks
+    left from the cameras after its last) is pruned when the lower bound of docs/math.md,
+    `completion_bound`, is no better than the best complete subset found (greedy's to start).
+    Children are visited lowest bound first, and a child's bound is checked again when its turn
+    comes, against the incumbent as it is then.
     """
     t0 = time.perf_counter()
     k = _check_k(metric, k)
     if incumbent is None:
         incumbent = greedy(metric, k)
-    best_mse, best_set = incumbent.mse, tuple(incumbent.cameras)
     useful = np.flatnonzero(metric.visibility_probability() > 0)
     if len(useful) < k:  # fewer useful cameras than k: the optimum takes them all plus any others
-        return Selection("optimal", best_set, best_mse, time.perf_counter() - t0)
+        return Selection("optimal", tuple(incumbent.cameras), incumbent.mse, time.perf_counter() - t0)
     # Order: cameras greedy picked first (good incumbents early), then by single-camera gain.
     b_all = metric.cross_covariance(useful)
     kd_all = metric.z_variance(useful)
     single = (b_all * b_all).sum(1) / np.maximum(kd_all, 1e-300)
-    order = list(useful[np.argsort(-single)])
-    order = [c for c in best_set if c in set(useful)] + [c for c in order if c not in set(best_set)]
+    useful_set = set(useful.tolist())
+    picked = [c for c in incumbent.cameras if c in useful_set]
+    order = picked + [int(c) for c in useful[np.argsort(-single)] if c not in set(picked)]
     idx = np.array(order)
-    n = len(idx)
-    kz = metric.z_covariance(idx)
-    b = metric.cross_covariance(idx)
-    kdiag = np.diag(kz).copy()
+    kz = np.ascontiguousarray(metric.z_covariance(idx))
+    b = np.ascontiguousarray(metric.cross_covariance(idx))
     noise = np.maximum(metric.white_noise(idx), 1e-300)
-    sigma_x = metric.sigma_x
     tol = 1e-12 * max(metric.prior_trace, 1.0)
+    best_mse, best_pos, nodes = _branch_and_bound(kz, b, noise, np.asarray(metric.sigma_x, float),
+                                                  metric.prior_trace, k, incumbent.mse, tol)
+    if best_pos[0] < 0:  # nothing beat the incumbent
+        return Selection("optimal", tuple(incumbent.cameras), max(incumbent.mse, 0.0), time.perf_counter() - t0,
+                         int(nodes))
+    return Selection("optimal", tuple(int(idx[p]) for p in best_pos), max(float(best_mse), 0.0),
+                     time.perf_counter() - t0, int(nodes))
 
-    # Depth-first over chunks of nodes (memory stays bounded; leaves come early). A chunk holds
-    # nodes of one depth: U (B, k, n) = L_S^-1 Kz[S, :] (rows past the depth are zero), V (B, k, 2),
-    # the conditional variances s (B, n) and covariances g (B, n, 2) of every camera given S,
-    # the posterior P (B, 2, 2), the MSE, the last position and the set so far.
-    root = _Frontier(np.zeros((1, k, n)), np.zeros((1, k, 2)), kdiag[None, :].copy(), b[None].copy(),
-                     sigma_x[None].copy(), np.array([metric.prior_trace]), np.array([-1]), np.zeros((1, 0), int))
-    stack = [root]
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _branch_and_bound(kz, b, noise, sigma_x, prior_trace, k, best_mse, tol):
+    """Depth-first branch and bound over k-subsets of the n cameras in order (positions).
+
+    Per depth d the search keeps L_S^-1 Sigma_z[S, :] (row u[d]) and L_S^-1 Sigma_xz[S]^T (v[d]),
+    and each camera's conditional variance s and covariance g with x given S; the posterior P and
+    the MSE. Returns the best MSE, its positions (-1s if nothing beat `best_mse`) and the nodes.
+    """
+    n = kz.shape[0]
+    kdiag = np.diag(kz).copy()
+    floor = np.empty(n)
+    for t in range(n):
+        floor[t] = _TINY * max(kdiag[t], 1.0)
+    u = np.zeros((k, n))
+    v = np.zeros((k, 2))
+    s = np.zeros((k + 1, n))
+    g = np.zeros((k + 1, n, 2))
+    post = np.zeros((k + 1, 2, 2))
+    mse = np.zeros(k + 1)
+    s[0] = kdiag
+    g[0] = b
+    post[0] = sigma_x
+    mse[0] = prior_trace
+    chosen = np.zeros(k, np.int64)
+    best_pos = np.full(k, -1, np.int64)
+    child = np.zeros((k, n), np.int64)  # per depth: live children, lowest bound first
+    child_bound = np.zeros((k, n))
+    n_child = np.zeros(k, np.int64)
+    cursor = np.zeros(k, np.int64)
+    bound = np.empty(n)
+    top = np.empty(k)
+    top_snr = np.empty(k + 1)
     nodes = 1
-    positions = np.arange(n)
-    while stack:
-        f = stack.pop()
-        depth = f.sets.shape[1]
-        remaining = k - depth  # picks left including this one
-        s, g = f.s, f.g
-        allowed = (positions[None, :] > f.last[:, None]) & (positions[None, :] <= n - remaining)
-        ok = allowed & (s > _TINY * np.maximum(kdiag, 1.0))
-        gain = np.where(ok, (g * g).sum(-1) / np.where(ok, s, 1.0), 0.0)
-        child_mse = f.mse[:, None] - gain
-        if remaining == 1:  # leaves: exact MSE of every completion
-            child_mse = np.where(ok, child_mse, np.inf)
-            bi, bt = np.unravel_index(np.argmin(child_mse), child_mse.shape)
-            if child_mse[bi, bt] < best_mse - tol:
-                best_mse = float(child_mse[bi, bt])
-                best_set = tuple(int(idx[c]) for c in [*f.sets[bi], bt])
-            continue
-        # Bound each child S+t: its posterior P - g g^T / s, and the SNR budget of its best
-        # (remaining-1) completions from cameras after t, using gamma at S (valid: see math.md).
-        gamma = np.where(ok, np.maximum(s - noise[None, :], 0.0) / noise[None, :], 0.0)
-        budget = _suffix_top_sums(gamma, remaining - 1)  # (B, n): best sum over positions > t
-        pg = g / np.sqrt(np.where(ok, s, 1.0))[..., None]
-        child_p = f.p[:, None, :, :] - pg[..., :, None] * pg[..., None, :]
-        bound = completion_bound(child_p, budget)
-        live = ok & (bound < best_mse - tol)
-        bi, bt = np.nonzero(live)
-        nodes += len(bi)
-        # Children in chunks, pushed so that the most promising (lowest bound) is expanded first.
-        order = np.argsort(-bound[bi, bt], kind="stable")
-        for chunk in np.array_split(order, max(1, -(-len(order) // _CHUNK))):
-            if len(chunk) == 0:
+
+    depth = 0
+    last = -1
+    expand = True
+    while True:
+        if expand:
+            remaining = k - depth  # picks left, including the next
+            if remaining == 1:  # leaves: the exact MSE of every completion
+                for t in range(last + 1, n):
+                    if s[depth, t] > floor[t]:
+                        gt0, gt1 = g[depth, t, 0], g[depth, t, 1]
+                        leaf = mse[depth] - (gt0 * gt0 + gt1 * gt1) / s[depth, t]
+                        if leaf < best_mse - tol:
+                            best_mse = leaf
+                            best_pos[:depth] = chosen[:depth]
+                            best_pos[depth] = t
+            else:
+                # Bound each child S+t (t up to n - remaining): its exact posterior, and the SNR
+                # budget of the best remaining-1 completions after t, with the gammas at S
+                # (valid: docs/math.md section 5). The budget is a running top-(remaining-1) sum
+                # over the cameras after t, kept in `top` (ascending).
+                m = remaining - 1
+                top[:m] = 0.0
+                budget = 0.0
+                # The node's own state is exact, so each camera's signal-to-noise ratio at S,
+                # e_t = g_t^T P^-1 g_t / n_t, gives a second valid bound for the children (with
+                # P at S; docs/math.md section 5): kept as a running top-m list the same way.
+                p00, p01, p11 = post[depth, 0, 0], post[depth, 0, 1], post[depth, 1, 1]
+                det = p00 * p11 - p01 * p01
+                use_snr = det > 1e-300
+                top_snr[:m] = 0.0
+                snr_sum = 0.0
+                count = 0
+                for t in range(n - 1, last, -1):
+                    st = s[depth, t]
+                    ok = st > floor[t]
+                    if ok:
+                        gt0, gt1 = g[depth, t, 0], g[depth, t, 1]
+                        snr = (p11 * gt0 * gt0 - 2 * p01 * gt0 * gt1 + p00 * gt1 * gt1) / det / noise[t] if use_snr \
+                            else 0.0
+                    if t <= n - remaining and ok:
+                        c00 = p00 - gt0 * gt0 / st
+                        c01 = p01 - gt0 * gt1 / st
+                        c11 = p11 - gt1 * gt1 / st
+                        bt = _water_filling(c00, c01, c11, budget)
+                        if use_snr:
+                            bt = max(bt, _water_filling(p00, p01, p11, snr + snr_sum))
+                        if bt < best_mse - tol:
+                            child[depth, count] = t
+                            bound[count] = bt
+                            count += 1
+                    if ok:
+                        gamma = max(st - noise[t], 0.0) / noise[t]
+                        budget = _push_top(top, m, gamma, budget)
+                        if use_snr:
+                            snr_sum = _push_top(top_snr, m, snr, snr_sum)
+                order = np.argsort(bound[:count], kind="mergesort")
+                kids = child[depth, :count].copy()
+                for c in range(count):
+                    child[depth, c] = kids[order[c]]
+                    child_bound[depth, c] = bound[order[c]]
+                n_child[depth] = count
+                cursor[depth] = 0
+                nodes += count
+                expand = False
                 continue
-            cb, ct = bi[chunk], bt[chunk]
-            st = np.sqrt(s[cb, ct])
-            U, V = f.u[cb], f.v[cb]
-            u_t = U[np.arange(len(cb)), :depth, ct]  # (C, d)
-            row = (kz[ct] - np.einsum("cd,cdn->cn", u_t, U[:, :depth])) / st[:, None]
-            vrow = (b[ct] - np.einsum("cd,cda->ca", u_t, V[:, :depth])) / st[:, None]
-            U[:, depth, :] = row
-            V[:, depth, :] = vrow
-            stack.append(_Frontier(U, V, s[cb] - row * row, g[cb] - row[:, :, None] * vrow[:, None, :],
-                                   child_p[cb, ct], child_mse[cb, ct], ct,
-                                   np.concatenate([f.sets[cb], ct[:, None]], axis=1)))
-    return Selection("optimal", best_set, max(best_mse, 0.0), time.perf_counter() - t0, nodes)
+            expand = False
+            depth -= 1  # back to the leaves' parent's level
+            if depth < 0:
+                break
+            continue
+        # Next child at this depth, or back up.
+        if cursor[depth] >= n_child[depth] or child_bound[depth, cursor[depth]] >= best_mse - tol:
+            if depth == 0:
+                break
+            depth -= 1
+            continue
+        t = child[depth, cursor[depth]]
+        cursor[depth] += 1
+        # The child's state: one more row of the incremental Cholesky factor.
+        st = math.sqrt(s[depth, t])
+        for j in range(n):
+            acc = kz[t, j]
+            for d in range(depth):
+                acc -= u[d, t] * u[d, j]
+            u[depth, j] = acc / st
+        v0, v1 = b[t, 0], b[t, 1]
+        for d in range(depth):
+            v0 -= u[d, t] * v[d, 0]
+            v1 -= u[d, t] * v[d, 1]
+        v[depth, 0], v[depth, 1] = v0 / st, v1 / st
+        for j in range(n):
+            r = u[depth, j]
+            s[depth + 1, j] = s[depth, j] - r * r
+            g[depth + 1, j, 0] = g[depth, j, 0] - r * v[depth, 0]
+            g[depth + 1, j, 1] = g[depth, j, 1] - r * v[depth, 1]
+        gt0, gt1, stt = g[depth, t, 0], g[depth, t, 1], s[depth, t]
+        post[depth + 1, 0, 0] = post[depth, 0, 0] - gt0 * gt0 / stt
+        post[depth + 1, 0, 1] = post[depth, 0, 1] - gt0 * gt1 / stt
+        post[depth + 1, 1, 0] = post[depth + 1, 0, 1]
+        post[depth + 1, 1, 1] = post[depth, 1, 1] - gt1 * gt1 / stt
+        mse[depth + 1] = mse[depth] - (gt0 * gt0 + gt1 * gt1) / stt
+        chosen[depth] = t
+        depth += 1
+        last = t
+        expand = True
+    return best_mse, best_pos, nodes
 
 
-_CHUNK = 16384  # nodes per frontier chunk: bounds the search's memory (~k n 8 bytes each)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _push_top(top, m, value, total):
+    """Keep top[:m] the m largest values seen (ascending) and return their new sum."""
+    if m <= 0 or value <= top[0]:
+        return total
+    total += value - top[0]
+    i = 0
+    while i + 1 < m and top[i + 1] < value:
+        top[i] = top[i + 1]
+        i += 1
+    top[i] = value
+    return total
 
 
-@dataclass
-class _Frontier:
-    u: np.ndarray
-    v: np.ndarray
-    s: np.ndarray
-    g: np.ndarray
-    p: np.ndarray
-    mse: np.ndarray
-    last: np.ndarray
-    sets: np.ndarray
-
-
-def _suffix_top_sums(values: np.ndarray, m: int) -> np.ndarray:
-    """out[b, t] = sum of the m largest values[b, t'] over t' > t (fewer if fewer exist)."""
-    bsz, n = values.shape
-    out = np.zeros((bsz, n))
-    if m <= 0:
-        return out
-    top = np.zeros((bsz, m))  # the m largest seen so far (values are >= 0)
-    for t in range(n - 1, -1, -1):
-        out[:, t] = top.sum(1)
-        top = np.sort(np.concatenate([top, values[:, t : t + 1]], axis=1), axis=1)[:, 1:]
-    return out
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _water_filling(p00, p01, p11, budget):
+    """completion_bound for one posterior [[p00, p01], [p01, p11]]."""
+    mean = 0.5 * (p00 + p11)
+    rad = math.sqrt(max(0.25 * (p00 - p11) ** 2 + p01 * p01, 0.0))
+    l1 = max(mean + rad, 0.0)
+    l2 = max(mean - rad, 0.0)
+    if (1.0 + budget) ** 2 * l2 <= l1:
+        return l1 / (1.0 + budget) + l2
+    return (math.sqrt(l1) + math.sqrt(l2)) ** 2 / (2.0 + budget)
 
 
 def completion_bound(p: np.ndarray, budget: np.ndarray) -> np.ndarray:

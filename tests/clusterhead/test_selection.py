@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from clusterhead.geometry import RoomModel
-from clusterhead.metric import prepare_metric
+from clusterhead.metric import MetricConfig, prepare_metric
 from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
 from clusterhead.selection import (
     METHODS,
@@ -34,11 +34,13 @@ def _small_scene(seed: int, n: int):
     return make(np.random.default_rng(seed), n_cameras=n)
 
 
-@settings(max_examples=12, deadline=None)
-@given(seed=st.integers(0, 5000), n=st.integers(5, 12), k=st.integers(1, 6))
-def test_optimal_equals_plain_enumeration_and_greedy_never_beats_it(seed, n, k):
+@settings(max_examples=16, deadline=None)
+@given(seed=st.integers(0, 5000), n=st.integers(5, 12), k=st.integers(1, 6), model=st.sampled_from(["exact", "paper"]))
+def test_optimal_equals_plain_enumeration_and_greedy_never_beats_it(seed, n, k, model):
     k = min(k, n)
-    metric = _metric(_small_scene(seed, n))
+    scene = _small_scene(seed, n)
+    metric = prepare_metric(RoomModel(scene), scene.target, scene.moving_occluders.priors,
+                            scene.moving_occluders.diameter, MetricConfig(occlusion_model=model))
     best = enumerate_optimum(metric, k)
     opt = optimal(metric, k)
     g = greedy(metric, k)
@@ -48,9 +50,12 @@ def test_optimal_equals_plain_enumeration_and_greedy_never_beats_it(seed, n, k):
     assert metric.mse(g.cameras) == pytest.approx(g.mse, rel=1e-9, abs=1e-9)
 
 
-def test_optimal_on_the_paper_room_matches_enumeration_for_small_k():
-    metric = _metric(paper_fig9_scene(np.random.default_rng(3)))
-    for k in (2, 3):
+@pytest.mark.parametrize("seed", [3, 11])
+def test_optimal_on_the_paper_room_matches_enumeration(seed):
+    """The experiment's room (16 cameras, D = 12 in): large occluders, so the part of each camera's
+    variance that is not linear in the target (what the signal-to-noise bound discounts) is large."""
+    metric = _metric(paper_fig9_scene(np.random.default_rng(seed)))
+    for k in (2, 3, 4):
         assert optimal(metric, k).mse == pytest.approx(enumerate_optimum(metric, k).mse, rel=1e-9)
 
 
