@@ -74,12 +74,13 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
     steady = [r for r in records if r.published_ts - t_start > warmup and r.capture_ts is not None]
     lat = np.array([r.published_ts - r.capture_ts for r in steady]) * 1e3
     comp = np.array([r.compute_s for r in steady]) * 1e3
+    cpu = np.array([r.compute_cpu_s for r in steady]) * 1e3
     wait = np.array([r.query_ts - r.capture_ts for r in steady]) * 1e3
     rtt = np.array([r.answers_ts - r.query_ts for r in steady]) * 1e3
     after = np.array([r.published_ts - r.answers_ts for r in steady]) * 1e3
     pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
     return {"ticks": len(steady), "latency_p50": pct(lat, 50), "latency_p99": pct(lat, 99),
-            "compute_p50": pct(comp, 50), "compute_p99": pct(comp, 99),
+            "compute_p50": pct(comp, 50), "compute_p99": pct(comp, 99), "cpu_p50": pct(cpu, 50),
             "timeouts": summary["link"]["timeouts"], "rate_hz": len(steady) / seconds,
             "reused": summary.get("selections_reused", 0), "all_ticks": summary["ticks"],
             "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
@@ -111,7 +112,8 @@ def main(argv=None) -> int:
     print(f"  capture -> published estimate: p50 {r['latency_p50']:.1f} ms, p99 {r['latency_p99']:.1f} ms "
           f"(target p99 <= 20 ms; ratio {r['latency_p99'] / 20.0:.2f})")
     print(f"  selection + localization per tick: median {r['compute_p50']:.2f} ms, p99 {r['compute_p99']:.2f} ms "
-          f"(target median <= 5 ms; ratio {r['compute_p50'] / 5.0:.2f})")
+          f"(target median <= 5 ms; ratio {r['compute_p50'] / 5.0:.2f}); the head thread's CPU time in it: "
+          f"median {r['cpu_p50']:.2f} ms (the rest: preempted by the node processes)")
     print("  latency breakdown p50/p99: " + ", ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["breakdown"].items()))
     print(f"  queries that timed out: {r['timeouts']}; selections reused (priors unchanged, --reuse-kl "
           f"{args.reuse_kl}): {r['reused']} of {r['all_ticks']} ticks")

@@ -53,6 +53,9 @@ class CameraModel:
         return CameraModel(np.asarray(camera.position, float), float(camera.theta), float(camera.tilt),
                            camera.height, intr, float(camera.sigma_o), float(camera.zeta))
 
+    def __post_init__(self):
+        object.__setattr__(self, "_rotation", self.rotation())  # used by every projection
+
     def rotation(self) -> np.ndarray:
         """World (X, Y floor, Z up) to OpenCV camera frame (x right, y down, z forward)."""
         c, s = math.cos(self.theta), math.sin(self.theta)
@@ -71,17 +74,18 @@ class CameraModel:
         """
         pts = np.atleast_2d(np.asarray(points, float))
         cam_h = 0.0 if self.height is None else float(self.height)
-        z = cam_h if target_height is None else float(target_height)
-        world = np.column_stack([pts - self.position, np.full(len(pts), z - cam_h)])
-        cam = world @ self.rotation().T
-        depth = cam[:, 2]
-        safe = np.where(depth > 1e-9, depth, 1e-9)
-        xn, yn = cam[:, 0] / safe, cam[:, 1] / safe
+        dz = (cam_h if target_height is None else float(target_height)) - cam_h
+        dx, dy = pts[:, 0] - self.position[0], pts[:, 1] - self.position[1]
+        rot = self._rotation
+        depth = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
+        inv = 1.0 / np.where(depth > 1e-9, depth, 1e-9)
+        xn = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
+        yn = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
         k = tuple(self.intrinsics.distortion) + (0.0,) * 5
         k1, k2, p1, p2, k3 = k[:5]
         if any(k[:5]):
             r2 = xn * xn + yn * yn
-            radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2**3
+            radial = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
             xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
         else:
             xd = xn
@@ -90,8 +94,9 @@ class CameraModel:
 
     def column_sigma(self, points: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """σ_u(x) in pixels: the noise model's lateral σ_v(x) seen at depth(x)."""
-        d = np.linalg.norm(np.atleast_2d(points) - self.position, axis=1)
-        sigma_v = np.sqrt(self.sigma_o**2 + self.zeta * d * d)
+        pts = np.atleast_2d(points)
+        dx, dy = pts[:, 0] - self.position[0], pts[:, 1] - self.position[1]
+        sigma_v = np.sqrt(self.sigma_o**2 + self.zeta * (dx * dx + dy * dy))
         return self.intrinsics.fx * sigma_v / np.maximum(depth, 1e-9)
 
 
@@ -286,8 +291,8 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
 
     def log_post(g: _Grid, projections=None):
         points = g.points
-        d = points - mu
-        lp = -0.5 * np.einsum("gi,ij,gj->g", d, sx_inv, d)
+        dx, dy = points[:, 0] - mu[0], points[:, 1] - mu[1]
+        lp = -0.5 * (sx_inv[0, 0] * dx * dx + (sx_inv[0, 1] + sx_inv[1, 0]) * dx * dy + sx_inv[1, 1] * dy * dy)
         if inside_room is not None:
             lp = np.where(inside_room(points), lp, -np.inf)
         if observations:

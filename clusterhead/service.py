@@ -487,6 +487,7 @@ class TickRecord:
     seen: tuple[str, ...]
     query_ts: float = 0.0  # time.time() when the queries went out
     answers_ts: float = 0.0  # ... when the last answer was in
+    compute_cpu_s: float = 0.0  # the head thread's CPU time in compute_s (less: preempted by other processes)
 
 
 def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, timestamp: float) -> P.Estimate:
@@ -556,9 +557,9 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
                 try:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.thread_time()
                     plan = head.plan(query_at if query_at is not None else now, alive)
-                    t_plan = time.perf_counter() - t0
+                    t_plan, c_plan = time.perf_counter() - t0, time.thread_time() - c0
                     plan_costs.append(t_plan)
                     if query_at is not None and plan is not None:
                         # The cameras just chosen may differ from the last tick's: wait for theirs.
@@ -570,16 +571,17 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         t_query = time.time()
                         answers = link.query(reqs, query_timeout, max_age)
                         t_answers = time.time()
-                        t1 = time.perf_counter()
+                        t1, c1 = time.perf_counter(), time.thread_time()
                         sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
                         fix = head.finish(plan, answers, sizes)
                         compute = t_plan + time.perf_counter() - t1
+                        compute_cpu = c_plan + time.thread_time() - c1
                         stamps = [m.timestamp for m in answers.values() if m is not None]
                         capture = max(stamps) if stamps else None
                         est = make_estimate(room_name, tick, plan, fix, capture or now)
                         link.publish(est)
                         rec = TickRecord(tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
-                                         t_query, t_answers)
+                                         t_query, t_answers, compute_cpu)
                         records.append(rec)
                         if on_tick:
                             on_tick(rec)
