@@ -25,11 +25,11 @@ from clusterhead.geometry import RoomModel
 from clusterhead.occlusion import (
     MODELS,
     OccluderPriors,
+    camera_stadium_probability,
     cover_probability,
     mahalanobis_distance,
     pair_log_factor,
     sight_angles,
-    stadium_probability,
 )
 from clusterhead.quadrature import (
     DEFAULT_COARSE,
@@ -88,7 +88,12 @@ class Metric:
         # Moving-occluder factors on the coarse lattice, interpolated (in log) to the fine points.
         self.m = occluders.m
         if self.m:
-            q = stadium_probability(pos[:, None, :], coarse[None, :, :], occluders, config.occlusion_model)
+            # q only where it can matter: coarse nodes that some fine point camera i sees
+            # interpolates from, directly or through the pair lattice (elsewhere p_ii = 0).
+            needed = _needed_coarse_nodes(visible, rule.fine_from_coarse.index, rule.fine_from_coarse.weight,
+                                          rule.fine_from_pair.index, rule.fine_from_pair.weight,
+                                          rule.pair_stencil.index, rule.pair_stencil.weight, len(coarse))
+            q = camera_stadium_probability(pos, coarse, occluders, config.occlusion_model, needed)
             # p_ii's occluder factor at the fine points; q and 1 - q on the coarser pair
             # lattice, where the pair corrections live; whether s can block camera i at all.
             fine, pairs = rule.fine_from_coarse, rule.pair_stencil
@@ -170,18 +175,24 @@ class Metric:
         if col is not None:
             return col
         g, wg = self._g, self._wg
+        # Entries with cameras whose columns are already known: Sigma_z is symmetric.
+        known = np.zeros(len(self.active), bool)
+        known[list(self._columns)] = True
         base = wg @ g[j]  # a_i^T E[p_ii p_jj x~ x~^T] a_j: visibilities as if independent
         if self.m:
-            log_f = self._pair_log_factor(j)  # (n_active, Lp)
+            log_f = self._pair_log_factor(j, known)  # (n_active, Lp)
             stencil = self.rule.fine_from_pair
             _apply_pair_factors(base, log_f, wg, g[j], stencil.index, stencil.weight, j)
         col = base - self._rho * self._rho[j]
+        for c, other in self._columns.items():
+            col[c] = other[j]
         col[j] = self._kdiag[j]
         self._columns[j] = col
         return col
 
-    def _pair_log_factor(self, j: int) -> np.ndarray:
-        """log of p_ij / (p_ii p_jj) at the pair-lattice points for all active i, camera j (local).
+    def _pair_log_factor(self, j: int, skip: np.ndarray | None = None) -> np.ndarray:
+        """log of p_ij / (p_ii p_jj) at the pair-lattice points for all active i, camera j (local);
+        rows where `skip` is true are left 0.
 
         Only occluders that can block camera j (or cover the target) change the factor from 1.
         """
@@ -191,9 +202,9 @@ class Metric:
         if self.config.occlusion_model == "paper":
             empty2, empty3 = np.zeros((0, 0)), np.zeros((0, 0, 0))
             return pair_log_factor(j, relevant, self._q, self._keep, empty2, empty2, empty2, empty2, empty3,
-                                   self.pair_points, self.occluders, "paper")
+                                   self.pair_points, self.occluders, "paper", skip)
         return pair_log_factor(j, relevant, self._q, self._keep, self._cover, self._mahalanobis, self._length,
-                               self._sight_angle, self._toward, self.pair_points, self.occluders, "exact")
+                               self._sight_angle, self._toward, self.pair_points, self.occluders, "exact", skip)
 
     def z_covariance(self, idx) -> np.ndarray:
         """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""
@@ -239,6 +250,33 @@ def _exp_near_zero(e):
     if abs(e) < 0.03125:
         return 1.0 + e * (1.0 + e * (0.5 + e * (1 / 6 + e * (1 / 24 + e * (1 / 120 + e * (1 / 720 + e / 5040))))))
     return math.exp(e)
+
+
+@_jit
+def _needed_coarse_nodes(visible, fine_index, fine_weight, pair_fine_index, pair_fine_weight, pair_index, pair_weight,
+                         n_coarse):
+    """(cameras, coarse nodes): whether a coarse node feeds a fine point the camera sees, directly
+    or through a pair node (through the stencils' nonzero weights)."""
+    n, n_fine = visible.shape
+    needed = np.zeros((n, n_coarse), np.bool_)
+    pair_needed = np.zeros(pair_index.shape[0], np.bool_)
+    for i in range(n):
+        pair_needed[:] = False
+        for p in range(n_fine):
+            if not visible[i, p]:
+                continue
+            for k in range(fine_index.shape[1]):
+                if fine_weight[p, k] != 0.0:
+                    needed[i, fine_index[p, k]] = True
+            for k in range(pair_fine_index.shape[1]):
+                if pair_fine_weight[p, k] != 0.0:
+                    pair_needed[pair_fine_index[p, k]] = True
+        for l in range(pair_index.shape[0]):
+            if pair_needed[l]:
+                for k in range(pair_index.shape[1]):
+                    if pair_weight[l, k] != 0.0:
+                        needed[i, pair_index[l, k]] = True
+    return needed
 
 
 @_jit

@@ -218,6 +218,37 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
     return out
 
 
+@_jit
+def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, exact):
+    out = np.zeros((cameras.shape[0], points.shape[0], centres.shape[0]))
+    det = np.empty(centres.shape[0])
+    for s in range(centres.shape[0]):
+        det[s] = moments[s, 0] * moments[s, 2] - moments[s, 1] * moments[s, 1]
+    sqrt_det = np.sqrt(det)
+    inv_det = 1.0 / det
+    for i in range(cameras.shape[0]):
+        sx, sy = cameras[i, 0], cameras[i, 1]
+        for p in range(points.shape[0]):
+            if not needed[i, p]:
+                continue
+            ell, ex, ey = _segment_frame(sx, sy, points[p, 0], points[p, 1])
+            for s in range(centres.shape[0]):
+                out[i, p, s] = _stadium_one(sx, sy, ell, ex, ey, radius, centres[s, 0], centres[s, 1], moments[s, 0],
+                                            moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], min_std[s], exact)
+    return out
+
+
+def camera_stadium_probability(cameras: np.ndarray, points: np.ndarray, occ: OccluderPriors, model: str = "exact",
+                               needed: np.ndarray | None = None) -> np.ndarray:
+    """stadium_probability from each camera (n, 2) to each point (P, 2): (n, P, M), computed only
+    where `needed` (n, P) is true (0 elsewhere)."""
+    exact = _check_model(model)
+    if needed is None:
+        needed = np.ones((len(cameras), len(points)), np.bool_)
+    return _stadium_grid(_flat(cameras, 2), _flat(points, 2), np.ascontiguousarray(needed, np.bool_),
+                         occ.diameter / 2.0, occ._centres, occ._moments, occ.min_std, exact)
+
+
 def _check_model(model: str) -> bool:
     if model not in MODELS:
         raise ValueError(f"unknown occlusion model {model!r}")
@@ -450,9 +481,10 @@ def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderPriors
 
 
 @_jit
-def _pair_log_factor(j, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres, precision,
+def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres, precision,
                      norm, min_std, exact, out):
-    """out[i, l] = log(p_ij / (p_ii p_jj)) at pair-lattice point l, for camera j and every i.
+    """out[i, l] = log(p_ij / (p_ii p_jj)) at pair-lattice point l, for camera j and every i
+    but the skipped ones (left 0).
 
     The log of the product over occluders s of (1 - P(s blocks i or j)) / ((1 - q_i^s)(1 - q_j^s));
     a factor is exactly 1 where s cannot block one of the two, so only those that can are computed.
@@ -461,7 +493,7 @@ def _pair_log_factor(j, occluders, q, keep, cover, mahalanobis, length, beta_sta
     """
     n_cams, n_points = out.shape
     for i in range(n_cams):
-        if i == j:
+        if i == j or skip[i]:
             continue
         for l in range(n_points):
             ratio = 1.0
@@ -499,8 +531,9 @@ def _pair_log_factor(j, occluders, q, keep, cover, mahalanobis, length, beta_sta
 
 def pair_log_factor(j: int, occluders: np.ndarray, q: np.ndarray, keep: np.ndarray, cover: np.ndarray,
                     mahalanobis: np.ndarray, length: np.ndarray, beta_star: np.ndarray, toward: np.ndarray,
-                    points: np.ndarray, occ: OccluderPriors, model: str) -> np.ndarray:
+                    points: np.ndarray, occ: OccluderPriors, model: str, skip: np.ndarray | None = None) -> np.ndarray:
     """log(p_ij / (p_ii p_jj)) for every camera i and camera j (row j is 0): (cameras, points).
+    Rows where `skip` is true are left 0 (their entries are known from earlier columns).
 
     q, keep: (cameras, points, M) blocking probabilities and 1 - q (floored at 1e-12); cover, mahalanobis:
     (points, M); length, beta_star, toward: each camera's sight line from the points, its
@@ -510,7 +543,8 @@ def pair_log_factor(j: int, occluders: np.ndarray, q: np.ndarray, keep: np.ndarr
     """
     exact = _check_model(model)
     out = np.zeros(q.shape[:2])
-    _pair_log_factor(int(j), np.asarray(occluders, np.int64), q, keep, cover, mahalanobis, length, beta_star, toward,
+    skip = np.zeros(q.shape[0], np.bool_) if skip is None else np.asarray(skip, np.bool_)
+    _pair_log_factor(int(j), skip, np.asarray(occluders, np.int64), q, keep, cover, mahalanobis, length, beta_star, toward,
                      points,
                      occ.diameter / 2.0, occ._centres, occ._precision_table, occ._norm, occ.min_std, exact, out)
     return out
