@@ -26,6 +26,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from clusterhead.localization import distort_normalized
 from clusterhead.scene import Camera, GaussianPrior, Intrinsics
 
 DEFAULT_IMAGE_WIDTH = 640
@@ -81,14 +82,7 @@ class CameraModel:
         inv = 1.0 / np.where(depth > 1e-9, depth, 1e-9)
         xn = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
         yn = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
-        k = tuple(self.intrinsics.distortion) + (0.0,) * 5
-        k1, k2, p1, p2, k3 = k[:5]
-        if any(k[:5]):
-            r2 = xn * xn + yn * yn
-            radial = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
-            xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
-        else:
-            xd = xn
+        xd, _ = distort_normalized(xn, yn, self.intrinsics.distortion)
         u = self.intrinsics.fx * xd + self.intrinsics.cx
         return u, depth
 

@@ -38,20 +38,44 @@ def undistort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.n
         pts = np.stack([np.ravel(x), np.ravel(y)], axis=-1).astype(np.float64)[:, None, :]
         out = cv2.undistortPoints(pts, np.eye(3), np.array(d)).reshape(-1, 2)
         return out[:, 0].reshape(np.shape(x)), out[:, 1].reshape(np.shape(y))
-    d = d + [0.0] * (12 - len(d))
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[:12]
     if not any(d):
         return x, y
     xd, yd = np.asarray(x, float), np.asarray(y, float)
     xu, yu = xd.copy(), yd.copy()
     for _ in range(20):
-        r2 = xu * xu + yu * yu
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        dx = 2 * p1 * xu * yu + p2 * (r2 + 2 * xu * xu) + r2 * (s1 + s2 * r2)
-        dy = p1 * (r2 + 2 * yu * yu) + 2 * p2 * xu * yu + r2 * (s3 + s4 * r2)
+        radial, dx, dy = _lens_terms(xu, yu, d)
         xu = (xd - dx) / radial
         yu = (yd - dy) / radial
     return xu, yu
+
+
+def distort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's lens model forward (undistorted to distorted normalized coordinates), for the same
+    4, 5, 8 or 12 coefficients as `undistort_normalized` (tilted-sensor models via cv2)."""
+    d = [float(c) for c in distortion]
+    if len(d) > 12 and any(d[12:]):
+        import cv2
+
+        obj = np.stack([np.ravel(x), np.ravel(y), np.ones(np.size(x))], axis=-1).astype(np.float64)
+        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), np.eye(3), np.array(d))
+        img = img.reshape(-1, 2)
+        return img[:, 0].reshape(np.shape(x)), img[:, 1].reshape(np.shape(y))
+    if not any(d):
+        return x, y
+    radial, dx, dy = _lens_terms(x, y, d)
+    return x * radial + dx, y * radial + dy
+
+
+def _lens_terms(x, y, d):
+    """Radial factor and tangential + thin-prism offsets of OpenCV's model at undistorted (x, y)."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = (list(d) + [0.0] * 12)[:12]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    if k4 or k5 or k6:
+        radial = radial / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + r2 * (s1 + s2 * r2)
+    dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + r2 * (s3 + s4 * r2)
+    return radial, dx, dy
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from clusterhead.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
 from clusterhead.scene import Camera, GaussianPrior, Intrinsics
@@ -39,12 +40,17 @@ def test_projection_matches_the_team_convention():
     assert abs(u[0] - expected) < 1e-9
 
 
-def test_tilted_camera_at_height_projects_like_opencv():
+@pytest.mark.parametrize("distortion", [
+    (-0.2, 0.05, 0.001, -0.001, 0.0),
+    (-0.2, 0.05, 0.001, -0.001, 0.01, 0.1, -0.02, 0.01),  # rational
+    (-0.2, 0.05, 0.001, -0.001, 0.01, 0.1, -0.02, 0.01, 0.002, -0.001, 0.001, 0.0005),  # thin prism
+])
+def test_tilted_camera_at_height_projects_like_opencv(distortion):
     import cv2
 
     m = camera(10.0, 20.0, tilt_deg=12.0, height=48.0)
     m = CameraModel(m.position, m.theta, m.tilt, m.height,
-                    Intrinsics(640, 480, 500.0, 500.0, 320.0, 240.0, (-0.2, 0.05, 0.001, -0.001, 0.0)), 1.0, 0.0)
+                    Intrinsics(640, 480, 500.0, 500.0, 320.0, 240.0, distortion), 1.0, 0.0)
     pts = np.array([[120.0, 90.0], [150.0, 140.0], [90.0, 130.0]])
     u, _ = m.project(pts, target_height=30.0)
     world = np.column_stack([pts, np.full(3, 30.0)])
