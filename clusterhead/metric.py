@@ -10,7 +10,7 @@ With x~ = x - mu, y_i = eta_i a_i^T x~ and n_i = E[p_ii] sigma_i^2 (eta_i v_i is
 
 `Metric` holds everything one tick's priors decide; entries of Sigma_z between different cameras
 are computed lazily, column by column, because the greedy selector needs only k columns.
-Pure numpy; no I/O.
+Pure numpy and compiled loops (numba); no I/O.
 """
 
 from __future__ import annotations
