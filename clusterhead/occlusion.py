@@ -202,13 +202,16 @@ def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_de
 
 
 @_jit
+def _determinants(moments):
+    """1/det and sqrt(det) of each occluder covariance, from its (sxx, sxy, syy) rows."""
+    det = moments[:, 0] * moments[:, 2] - moments[:, 1] * moments[:, 1]
+    return 1.0 / det, np.sqrt(det)
+
+
+@_jit
 def _stadium_table(start, end, radius, centres, moments, min_std, exact):
     out = np.zeros((start.shape[0], centres.shape[0]))
-    det = np.empty(centres.shape[0])
-    for s in range(centres.shape[0]):
-        det[s] = moments[s, 0] * moments[s, 2] - moments[s, 1] * moments[s, 1]
-    sqrt_det = np.sqrt(det)
-    inv_det = 1.0 / det
+    inv_det, sqrt_det = _determinants(moments)
     for p in range(start.shape[0]):
         sx, sy = start[p, 0], start[p, 1]
         ell, ex, ey = _segment_frame(sx, sy, end[p, 0], end[p, 1])
@@ -221,11 +224,7 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
 @_jit
 def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, exact):
     out = np.zeros((cameras.shape[0], points.shape[0], centres.shape[0]))
-    det = np.empty(centres.shape[0])
-    for s in range(centres.shape[0]):
-        det[s] = moments[s, 0] * moments[s, 2] - moments[s, 1] * moments[s, 1]
-    sqrt_det = np.sqrt(det)
-    inv_det = 1.0 / det
+    inv_det, sqrt_det = _determinants(moments)
     for i in range(cameras.shape[0]):
         sx, sy = cameras[i, 0], cameras[i, 1]
         for p in range(points.shape[0]):

@@ -75,3 +75,19 @@ def test_lens_area_closed_form(phi_deg, length):
     inside = (dist(u1) < r) & (dist(u2) < r) & (np.linalg.norm(p, axis=1) >= r)
     numeric = inside.sum() * h * h
     assert lens_area(np.cos(phi), np.array(length), r) == pytest.approx(numeric, rel=0.02, abs=0.5)
+
+
+def test_camera_stadium_probability_is_the_segment_form_where_needed():
+    from clusterhead.occlusion import camera_stadium_probability
+
+    rng = np.random.default_rng(5)
+    means = rng.uniform(-20, 20, (4, 2))
+    covs = np.array([rotated_cov((rng.uniform(5, 100), rng.uniform(1, 50)), rng.uniform(0, math.pi)) for _ in range(4)])
+    occ = OccluderPriors(means, covs, 6.0)
+    cams = rng.uniform(-60, 60, (3, 2))
+    pts = rng.uniform(-15, 15, (25, 2))
+    needed = rng.uniform(size=(3, 25)) < 0.6
+    full = stadium_probability(cams[:, None, :], pts[None, :, :], occ)
+    grid = camera_stadium_probability(cams, pts, occ, needed=needed)
+    np.testing.assert_array_equal(grid[needed], full[needed])
+    assert not grid[~needed].any() and full.any()
