@@ -50,7 +50,7 @@ def tracking_session(path: Path = TRACKING) -> Path:
 
 
 def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: int, tick: str,
-          reuse_kl: float) -> dict:
+          reuse_kl: float, node_nice: int = 0) -> dict:
     session = load_session(session_path)
     scene = session.scene
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -62,7 +62,7 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
 
         def launch():
             time.sleep(0.5)  # let the head listen first
-            nodes.update(start_nodes(session, scene.room.name, ep, session.fps, Path(tmp)))
+            nodes.update(start_nodes(session, scene.room.name, ep, session.fps, Path(tmp), nice=node_nice))
 
         threading.Thread(target=launch, daemon=True).start()
         try:
@@ -95,6 +95,8 @@ def main(argv=None) -> int:
     p.add_argument("--k", type=int, default=3)
     p.add_argument("--tick", default="frame", choices=("frame", "timer"))
     p.add_argument("--reuse-kl", type=float, default=0.05, help="0: select at every tick")
+    p.add_argument("--node-nice", type=int, default=0,
+                   help="run the node processes at this nice value (> 0: below the head, as on their own PCs)")
     p.add_argument("--session", choices=("tracking", "demo"), default="tracking",
                    help="tracking: the target walks an ellipse (default); demo: recordings/demo's placements")
     args = p.parse_args(argv)
@@ -105,9 +107,10 @@ def main(argv=None) -> int:
         path = SESSION
     else:
         path = tracking_session()
-    r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl)
+    r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl, args.node_nice)
     print(f"bench_service: 16 lab-node processes at 15 fps ({args.session} session), k = {args.k} greedy, "
-          f"{args.localizer} localizer, {args.tick} ticks, {r['ticks']} ticks in {args.seconds:.0f} s "
+          f"{args.localizer} localizer, {args.tick} ticks, nodes at nice {args.node_nice}, {r['ticks']} ticks in "
+          f"{args.seconds:.0f} s "
           f"({r['rate_hz']:.1f} Hz)")
     print(f"  capture -> published estimate: p50 {r['latency_p50']:.1f} ms, p99 {r['latency_p99']:.1f} ms "
           f"(target p99 <= 20 ms; ratio {r['latency_p99'] / 20.0:.2f})")

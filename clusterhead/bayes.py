@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from clusterhead.localization import distort_normalized
+from clusterhead.localization import _project_floor, distort_normalized, lens_coefficients
 from clusterhead.scene import Camera, GaussianPrior, Intrinsics
 
 DEFAULT_IMAGE_WIDTH = 640
@@ -73,18 +73,29 @@ class CameraModel:
 
         A point behind the camera gets depth <= 0 (and a meaningless column).
         """
-        pts = np.atleast_2d(np.asarray(points, float))
+        u, depth, _ = self.project_with_sigma(points, target_height)
+        return u, depth
+
+    def project_with_sigma(self, points: np.ndarray, target_height: float | None = None):
+        """(u, depth, σ_u) of floor points: `project` and `column_sigma` in one compiled pass."""
+        pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
         cam_h = 0.0 if self.height is None else float(self.height)
         dz = (cam_h if target_height is None else float(target_height)) - cam_h
+        intr = self.intrinsics
+        d = lens_coefficients(intr.distortion)
+        if d is not None:
+            return _project_floor(pts, float(self.position[0]), float(self.position[1]), self._rotation, dz,
+                                  float(intr.fx), float(intr.cx), d, bool(d.any()), float(self.sigma_o) ** 2,
+                                  float(self.zeta))
+        # A tilted-sensor lens: only OpenCV has its model.
         dx, dy = pts[:, 0] - self.position[0], pts[:, 1] - self.position[1]
         rot = self._rotation
         depth = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
         inv = 1.0 / np.where(depth > 1e-9, depth, 1e-9)
         xn = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
         yn = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
-        xd, _ = distort_normalized(xn, yn, self.intrinsics.distortion)
-        u = self.intrinsics.fx * xd + self.intrinsics.cx
-        return u, depth
+        xd, _ = distort_normalized(xn, yn, intr.distortion)
+        return intr.fx * xd + intr.cx, depth, self.column_sigma(pts, depth)
 
     def column_sigma(self, points: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """σ_u(x) in pixels: the noise model's lateral σ_v(x) seen at depth(x)."""
@@ -190,8 +201,7 @@ def _smooth_on_grid(grid: _Grid, fn: VisibilityFn, m: int) -> np.ndarray:
 
 
 def _projection(obs: Observation, points: np.ndarray, target_height: float | None):
-    u, depth = obs.camera.project(points, target_height)
-    return u, depth, obs.camera.column_sigma(points, depth)
+    return obs.camera.project_with_sigma(points, target_height)
 
 
 def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,

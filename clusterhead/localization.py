@@ -1,4 +1,4 @@
-"""Localizers for the measurements of the selected cameras (pure numpy).
+"""Localizers for the measurements of the selected cameras (numpy; the lens model compiled).
 
 - `linear_estimate`: the paper's best linear estimator. A camera that did not see the target
   reports a_i^T mu (no information); the estimator's gain is the one the metric was built on,
@@ -12,8 +12,10 @@ offset from camera i's optical axis, obtained from the image column by `measurem
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from clusterhead.metric import Metric, solve_psd
@@ -31,14 +33,14 @@ def undistort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.n
     """Invert OpenCV's lens model by fixed-point iteration: radial (k1, k2, k3 and the rational
     k4, k5, k6), tangential (p1, p2) and thin prism (s1..s4), i.e. 4, 5, 8 or 12 coefficients in
     OpenCV's order. A 14-coefficient (tilted-sensor) model goes to cv2.undistortPoints."""
-    d = [float(c) for c in distortion]
-    if len(d) > 12 and any(d[12:]):
+    d = lens_coefficients(distortion)
+    if d is None:
         import cv2  # only for tilted-sensor lenses: keeps the core free of OpenCV otherwise
 
         pts = np.stack([np.ravel(x), np.ravel(y)], axis=-1).astype(np.float64)[:, None, :]
-        out = cv2.undistortPoints(pts, np.eye(3), np.array(d)).reshape(-1, 2)
+        out = cv2.undistortPoints(pts, np.eye(3), np.array([float(c) for c in distortion])).reshape(-1, 2)
         return out[:, 0].reshape(np.shape(x)), out[:, 1].reshape(np.shape(y))
-    if not any(d):
+    if not d.any():
         return x, y
     xd, yd = np.asarray(x, float), np.asarray(y, float)
     xu, yu = xd.copy(), yd.copy()
@@ -52,30 +54,63 @@ def undistort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.n
 def distort_normalized(x: np.ndarray, y: np.ndarray, distortion) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV's lens model forward (undistorted to distorted normalized coordinates), for the same
     4, 5, 8 or 12 coefficients as `undistort_normalized` (tilted-sensor models via cv2)."""
-    d = [float(c) for c in distortion]
-    if len(d) > 12 and any(d[12:]):
+    d = lens_coefficients(distortion)
+    if d is None:
         import cv2
 
         obj = np.stack([np.ravel(x), np.ravel(y), np.ones(np.size(x))], axis=-1).astype(np.float64)
-        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), np.eye(3), np.array(d))
+        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), np.eye(3), np.array([float(c) for c in distortion]))
         img = img.reshape(-1, 2)
         return img[:, 0].reshape(np.shape(x)), img[:, 1].reshape(np.shape(y))
-    if not any(d):
+    if not d.any():
         return x, y
-    radial, dx, dy = _lens_terms(x, y, d)
+    radial, dx, dy = _lens_terms(np.asarray(x, float), np.asarray(y, float), d)
     return x * radial + dx, y * radial + dy
 
 
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _lens_terms(x, y, d):
-    """Radial factor and tangential + thin-prism offsets of OpenCV's model at undistorted (x, y)."""
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = (list(d) + [0.0] * 12)[:12]
+    """Radial factor and tangential + thin-prism offsets of OpenCV's model at undistorted (x, y)
+    (scalars or arrays); d: the 12 coefficients k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], \
+        d[10], d[11]
     r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    if k4 or k5 or k6:
-        radial = radial / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
     dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + r2 * (s1 + s2 * r2)
     dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + r2 * (s3 + s4 * r2)
     return radial, dx, dy
+
+
+def lens_coefficients(distortion) -> np.ndarray | None:
+    """OpenCV distortion coefficients as the 12 that `_lens_terms` takes (None: a tilted-sensor
+    14-coefficient model, which only cv2 handles)."""
+    d = [float(c) for c in distortion]
+    if len(d) > 12 and any(d[12:]):
+        return None
+    return np.array((d + [0.0] * 12)[:12])
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _project_floor(points, px, py, rot, dz, fx, cx, d, distorted, sigma_o2, zeta):
+    """Image column, depth and column noise σ_u = f_x σ_v / depth of floor points (see
+    bayes.CameraModel.project and column_sigma), in one pass."""
+    n = points.shape[0]
+    u = np.empty(n)
+    depth = np.empty(n)
+    sigma = np.empty(n)
+    for e in range(n):
+        dx, dy = points[e, 0] - px, points[e, 1] - py
+        z = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
+        inv = 1.0 / (z if z > 1e-9 else 1e-9)
+        xn = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
+        if distorted:
+            yn = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
+            radial, off_x, _ = _lens_terms(xn, yn, d)
+            xn = xn * radial + off_x
+        u[e] = fx * xn + cx
+        depth[e] = z
+        sigma[e] = fx * math.sqrt(sigma_o2 + zeta * (dx * dx + dy * dy)) / max(z, 1e-9)
+    return u, depth, sigma
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:

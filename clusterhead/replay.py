@@ -394,7 +394,10 @@ def node_toml(room: str, camera_id: str, video: Path, background: Path | None, c
     return "\n".join(lines) + "\n"
 
 
-def start_nodes(session, room: str, connect: str, fps: float, workdir: Path, skip: Iterable[str] = ()) -> dict[str, NodeProcess]:
+def start_nodes(session, room: str, connect: str, fps: float, workdir: Path, skip: Iterable[str] = (),
+                nice: int = 0) -> dict[str, NodeProcess]:
+    """One `labnode run` process per camera of the session (`file:` sources), logging to workdir.
+    `nice` > 0 runs them at a lower CPU priority than the head, as if they had their own PCs."""
     skip = set(skip)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     out = {}
@@ -407,7 +410,8 @@ def start_nodes(session, room: str, connect: str, fps: float, workdir: Path, ski
         log_path = workdir / f"node-{cam.camera_id}.log"
         fh = open(log_path, "wb")
         proc = subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
-                                stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+                                stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                preexec_fn=(lambda: os.nice(nice)) if nice > 0 else None)
         fh.close()
         out[cam.camera_id] = NodeProcess(cam.camera_id, proc, log_path, cfg)
     return out

@@ -58,6 +58,8 @@ def test_tilted_camera_at_height_projects_like_opencv(distortion):
     t = -r @ np.array([*m.position, 48.0])
     img, _ = cv2.projectPoints(world, cv2.Rodrigues(r)[0], t, m.intrinsics.matrix, np.array(m.intrinsics.distortion))
     assert np.allclose(u, img[:, 0, 0], atol=1e-6)
+    _, depth, sigma = m.project_with_sigma(pts, target_height=30.0)
+    np.testing.assert_allclose(sigma, m.column_sigma(pts, depth), rtol=1e-12)
 
 
 def simulate(models, truth, rng):
