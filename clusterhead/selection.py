@@ -77,10 +77,10 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
     """The exact minimum of MSE(S) over |S| = k, by branch and bound.
 
     Subsets are enumerated depth first in a fixed camera order; a partial subset S (with m picks
-    left from the cameras after its last) is pruned when the lower bound of docs/math.md,
-    `completion_bound`, is no better than the best complete subset found (greedy's to start).
-    Children are visited lowest bound first, and a child's bound is checked again when its turn
-    comes, against the incumbent as it is then.
+    left from the cameras after its last) is pruned when a lower bound of docs/math.md section 5
+    (the signal-to-noise and the variance bound, each a `completion_bound`) is no better than the
+    best complete subset found (greedy's to start). Children are visited lowest bound first, and a
+    child's bound is checked again when its turn comes, against the incumbent as it is then.
     """
     t0 = time.perf_counter()
     k = _check_k(metric, k)
@@ -95,7 +95,8 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
     single = (b_all * b_all).sum(1) / np.maximum(kd_all, 1e-300)
     useful_set = set(useful.tolist())
     picked = [c for c in incumbent.cameras if c in useful_set]
-    order = picked + [int(c) for c in useful[np.argsort(-single)] if c not in set(picked)]
+    picked_set = set(picked)
+    order = picked + [int(c) for c in useful[np.argsort(-single)] if c not in picked_set]
     idx = np.array(order)
     kz = np.ascontiguousarray(metric.z_covariance(idx))
     b = np.ascontiguousarray(metric.cross_covariance(idx))

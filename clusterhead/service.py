@@ -542,6 +542,10 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
         plan_costs: deque = deque(maxlen=60)  # s, recent selection times: select this far ahead
         failed_ticks = 0
         last_alive: set[str] = set()
+        # Frame mode selects the next tick's cameras right after publishing (the tracker already
+        # holds this tick's fix, and the head's caches are still warm), then sleeps until the
+        # frames are due. (plan, its wall and CPU seconds, the alive set and occluder priors it used)
+        ahead: tuple | None = None
         try:
             while not stop.is_set():
                 if duration is not None and time.monotonic() - t_start >= duration:
@@ -557,9 +561,13 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
                 try:
-                    t0, c0 = time.perf_counter(), time.thread_time()
-                    plan = head.plan(query_at if query_at is not None else now, alive)
-                    t_plan, c_plan = time.perf_counter() - t0, time.thread_time() - c0
+                    if ahead is not None and ahead[3] == alive and ahead[4] is head.occluder_priors:
+                        plan, t_plan, c_plan = ahead[:3]
+                    else:
+                        t0, c0 = time.perf_counter(), time.thread_time()
+                        plan = head.plan(query_at if query_at is not None else now, alive)
+                        t_plan, c_plan = time.perf_counter() - t0, time.thread_time() - c0
+                    ahead = None
                     plan_costs.append(t_plan)
                     if query_at is not None and plan is not None:
                         # The cameras just chosen may differ from the last tick's: wait for theirs.
@@ -610,9 +618,19 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         next_t = time.monotonic()
                         delay = 0.0
                 else:
-                    # Select before the frames are due, so the query goes out the moment they are.
+                    # Select now, for the frames due at `wake`, so the query goes out the moment
+                    # they are there.
                     query_at = wake
-                    lead = min(float(np.max(plan_costs)), 0.6 * period) if plan_costs else 0.02
+                    try:
+                        t0, c0 = time.perf_counter(), time.thread_time()
+                        alive_now = link.alive()
+                        nxt = head.plan(wake, alive_now)
+                        ahead = (nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
+                                 head.occluder_priors)
+                    except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged
+                        ahead = None
+                    lead = 0.0 if ahead is not None else (min(float(np.max(plan_costs)), 0.6 * period)
+                                                          if plan_costs else 0.02)
                     delay = wake - lead - 0.003 - time.time()
                     next_t = time.monotonic() + max(delay, 0.0)
                 if delay > 0:
