@@ -264,9 +264,52 @@ def _posterior(points, log_post, step):
     return mean, 0.5 * (cov + cov.T), w
 
 
+@dataclass(frozen=True)
+class FirstPass:
+    """What the first grid pass needs before any answer is in, for cameras `cameras` (in order):
+    computed while waiting for the frames (`prepare_first_pass`), used by `bayes_estimate`."""
+
+    cameras: tuple[CameraModel, ...]
+    grid: _Grid
+    prior_log: np.ndarray  # (G,) log prior density, -inf outside the room
+    p_seen: np.ndarray  # (n_cams, G) P(camera sees a target at x)
+    projections: tuple  # per camera: (u, depth, σ_u) on the grid
+
+
+def prepare_first_pass(prior: GaussianPrior, cameras: Sequence[CameraModel], visibility: VisibilityFn,
+                       config: BayesConfig | None = None, inside_room: Callable[[np.ndarray], np.ndarray] | None = None,
+                       target_height: float | None = None, smooth_visibility: VisibilityFn | None = None) -> FirstPass:
+    """The first pass's grid and tables for these cameras (rows of the visibility functions)."""
+    cfg = config or BayesConfig()
+    mu = np.asarray(prior.mean, float)
+    sx = np.asarray(prior.cov, float)
+    grid = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
+    prior_log = _prior_log(grid.points, mu, np.linalg.inv(sx), inside_room)
+    p_seen = _seen_probability(grid, visibility, smooth_visibility, cfg) if cameras else np.zeros((0, len(grid.points)))
+    projections = tuple(c.project_with_sigma(grid.points, target_height) for c in cameras)
+    return FirstPass(tuple(cameras), grid, prior_log, p_seen, projections)
+
+
+def _prior_log(points: np.ndarray, mu: np.ndarray, sx_inv: np.ndarray, inside_room) -> np.ndarray:
+    dx, dy = points[:, 0] - mu[0], points[:, 1] - mu[1]
+    lp = -0.5 * (sx_inv[0, 0] * dx * dx + (sx_inv[0, 1] + sx_inv[1, 0]) * dx * dy + sx_inv[1, 1] * dy * dy)
+    if inside_room is not None:
+        lp = np.where(inside_room(points), lp, -np.inf)
+    return lp
+
+
+def _seen_probability(g: _Grid, visibility: VisibilityFn, smooth_visibility: VisibilityFn | None,
+                      cfg: BayesConfig) -> np.ndarray:
+    p_seen = visibility(g.points)
+    if smooth_visibility is not None:
+        p_seen = p_seen * _smooth_on_grid(g, smooth_visibility, cfg.smooth_nodes)
+    return p_seen
+
+
 def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], visibility: VisibilityFn,
                    config: BayesConfig | None = None, inside_room: Callable[[np.ndarray], np.ndarray] | None = None,
-                   target_height: float | None = None, smooth_visibility: VisibilityFn | None = None) -> BayesResult:
+                   target_height: float | None = None, smooth_visibility: VisibilityFn | None = None,
+                   first_pass: FirstPass | None = None) -> BayesResult:
     """Posterior mean and covariance of the target position (scene units).
 
     `visibility` is evaluated at every grid point (sharp: FOV edges, static occluders);
@@ -278,35 +321,34 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     when the first already resolves it). With no
     camera seen, the result is the prior reshaped by the negative information. A column no point
     of the coarse grid explains is dropped as an outlier; if every grid point is ruled out, the
-    prior is returned.
+    prior is returned. `first_pass`: the first grid's tables, prepared by `prepare_first_pass`
+    for these observations' cameras (in order) under the same prior and functions.
     """
     cfg = config or BayesConfig()
     mu = np.asarray(prior.mean, float)
     sx = np.asarray(prior.cov, float)
     sx_inv = np.linalg.inv(sx)
-    grid = _grid(mu, sx, cfg.grid, cfg.span_sigmas)
+    if first_pass is not None and (len(first_pass.cameras) != len(observations)
+                                   or any(c is not o.camera for c, o in zip(first_pass.cameras, observations))):
+        first_pass = None
+    if first_pass is None:
+        first_pass = prepare_first_pass(prior, [o.camera for o in observations], visibility, cfg, inside_room,
+                                        target_height, smooth_visibility)
+    grid = first_pass.grid
     pts, step = grid.points, grid.step
-    first_proj = [_projection(o, pts, target_height) if o.seen else None for o in observations]
+    first_proj = [first_pass.projections[j] if o.seen else None for j, o in enumerate(observations)]
     rejected = tuple(j for j, o in enumerate(observations) if o.seen and not _plausible(o, first_proj[j], cfg))
     keep = [j for j in range(len(observations)) if j not in rejected]
     observations = [observations[j] for j in keep]
     first_proj = [first_proj[j] for j in keep]
     n_seen = sum(o.seen for o in observations)
 
-    def log_post(g: _Grid, projections=None):
-        points = g.points
-        dx, dy = points[:, 0] - mu[0], points[:, 1] - mu[1]
-        lp = -0.5 * (sx_inv[0, 0] * dx * dx + (sx_inv[0, 1] + sx_inv[1, 0]) * dx * dy + sx_inv[1, 1] * dy * dy)
-        if inside_room is not None:
-            lp = np.where(inside_room(points), lp, -np.inf)
-        if observations:
-            p_seen = visibility(points)[keep]
-            if smooth_visibility is not None:
-                p_seen = p_seen * _smooth_on_grid(g, smooth_visibility, cfg.smooth_nodes)[keep]
-            lp = lp + log_likelihood(points, observations, p_seen, cfg, target_height, projections)
-        return lp
+    def log_post(points, prior_log, p_seen, projections=None):
+        if not observations:
+            return prior_log
+        return prior_log + log_likelihood(points, observations, p_seen[keep], cfg, target_height, projections)
 
-    first = _posterior(pts, log_post(grid, first_proj), step)
+    first = _posterior(pts, log_post(pts, first_pass.prior_log, first_pass.p_seen, first_proj), step)
     if first is None:
         return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
     mean, cov, _ = first
@@ -317,7 +359,9 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     coarse_cell = math.sqrt(step)
     w = np.maximum(w, (coarse_cell / 2.0) ** 2)
     grid2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
-    second = _posterior(grid2.points, log_post(grid2), grid2.step)
+    p_seen2 = _seen_probability(grid2, visibility, smooth_visibility, cfg) if observations else None
+    second = _posterior(grid2.points, log_post(grid2.points, _prior_log(grid2.points, mu, sx_inv, inside_room),
+                                               p_seen2), grid2.step)
     if second is None:
         return BayesResult(mean, cov, n_seen, rejected)
     mean2, cov2, _ = second

@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from clusterhead import localization
-from clusterhead.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
+from clusterhead.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric
 from clusterhead.occlusion import OccluderPriors, stadium_probability
@@ -129,13 +129,25 @@ def inside_polygon_fn(scene):
     return lambda points: point_in_polygon(points, boundary)
 
 
+def prepare_bayes(room: RoomModel, metric: Metric, cams: Sequence[int], models: Mapping[int, CameraModel],
+                  prior: GaussianPrior, bayes_config: BayesConfig | None = None,
+                  target_height: float | None = None) -> FirstPass:
+    """The Bayes localizer's first pass for cameras `cams` (room indices, in the order they will
+    answer), before their answers are in: `localize(..., first_pass=)` then only adds the answers."""
+    return prepare_first_pass(prior, [models[i] for i in cams], static_visibility_fn(room, cams), bayes_config,
+                              inside_polygon_fn(room.scene), target_height,
+                              unoccluded_fn(room, metric.occluders, cams, metric.config.occlusion_model))
+
+
 def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[Answer],
              models: Mapping[int, CameraModel], bayes_config: BayesConfig | None = None,
-             target_height: float | None = None, prior: GaussianPrior | None = None) -> Fix:
+             target_height: float | None = None, prior: GaussianPrior | None = None,
+             first_pass: FirstPass | None = None) -> Fix:
     """Estimate the target position from the answers (scene units), under the metric's priors.
 
     `prior` overrides the metric's target prior for the `visibility` and `bayes` localizers (a
     selection reused from an earlier tick); `linear` needs the metric built on the tick's prior.
+    `first_pass`: from `prepare_bayes` with the same cameras, models and prior (bayes only).
     """
     if prior is None:
         prior = metric.target
@@ -158,7 +170,7 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
         res = bayes_estimate(prior, obs, static_visibility_fn(room, idx), bayes_config,
                              inside_room=inside_polygon_fn(room.scene), target_height=target_height,
                              smooth_visibility=unoccluded_fn(room, metric.occluders, idx,
-                                                             metric.config.occlusion_model))
+                                                             metric.config.occlusion_model), first_pass=first_pass)
         used = tuple(i for j, (i, s) in enumerate(zip(idx, seen_mask)) if s and j not in res.rejected)
         return Fix(res.mean, res.cov, used, "bayes")
     raise ValueError(f"unknown localizer {localizer!r} (expected one of {', '.join(LOCALIZERS)})")

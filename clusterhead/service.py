@@ -30,7 +30,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from clusterhead.errors import UserError
-from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, scaled_column
+from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric, MetricConfig, prepare_metric
 from clusterhead.quadrature import DEFAULT_POINTS
@@ -111,6 +111,7 @@ class Plan:
     occluders: tuple = ()  # the moving-occluder priors it was selected with
     tick_prior: GaussianPrior | None = None  # this tick's prior, when the selection is reused
     reused: bool = False
+    prepared: tuple | None = None  # (image sizes, camera models, Bayes first pass): see prepare_fusion
 
     @property
     def prior(self) -> GaussianPrior:
@@ -138,19 +139,46 @@ def plan_tick(candidates: Candidates, alive: Iterable[str], target: GaussianPrio
                 frozenset(room.cameras.ids), tuple(occluders))
 
 
+def _image_sizes(plan: Plan, answers: Mapping[str, P.Measurement | None],
+                 image_sizes: Mapping[str, tuple[int, int]] | None) -> dict[int, tuple]:
+    """Room index -> (width, height) of the selected cameras: from the nodes' info, else from
+    their answers (width only)."""
+    index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
+    sizes = {}
+    for cid in plan.camera_ids:
+        m = answers.get(cid)
+        if image_sizes and cid in image_sizes:
+            sizes[index[cid]] = tuple(image_sizes[cid])
+        elif m is not None:
+            sizes[index[cid]] = (m.image_width, None)
+    return sizes
+
+
+def prepare_fusion(plan: Plan, localizer: str, image_sizes: Mapping[str, tuple[int, int]] | None = None,
+                   target_height: float | None = None) -> Plan:
+    """The plan with what its localization can compute before the answers (the Bayes first pass),
+    for the image sizes known now; `fuse` uses it when the answers bring no other sizes."""
+    if localizer != "bayes":
+        return plan
+    sizes = _image_sizes(plan, {}, image_sizes)
+    index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
+    cams = [index[c] for c in plan.camera_ids]
+    models = camera_models(plan.room, sizes, only=cams)
+    first = prepare_bayes(plan.room, plan.metric, cams, models, plan.prior, target_height=target_height)
+    return replace(plan, prepared=(sizes, models, first))
+
+
 def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str,
          image_sizes: Mapping[str, tuple[int, int]] | None = None, target_height: float | None = None) -> Fix:
     """Localize from the selected cameras' answers (None = not seen / no answer)."""
     room = plan.room
     index = {cid: i for i, cid in enumerate(room.cameras.ids)}
-    sizes = {}
-    for cid, m in answers.items():
-        if cid in index:
-            if image_sizes and cid in image_sizes:
-                sizes[index[cid]] = image_sizes[cid]
-            elif m is not None:
-                sizes[index[cid]] = (m.image_width, None)
-    models = camera_models(room, sizes, only=[index[c] for c in plan.camera_ids])
+    sizes = _image_sizes(plan, answers, image_sizes)
+    first = None
+    if localizer == "bayes" and plan.prepared is not None and plan.prepared[0] == sizes:
+        _, models, first = plan.prepared
+    else:
+        models = camera_models(room, sizes, only=[index[c] for c in plan.camera_ids])
     ans = []
     for cid in plan.camera_ids:
         m = answers.get(cid)
@@ -158,7 +186,8 @@ def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str
         if m is not None and m.seen:
             col = scaled_column(room.scene.cameras[index[cid]], m.center_col, m.image_width)
         ans.append(Answer(index[cid], col))
-    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior)
+    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
+                    first_pass=first)
 
 
 def symmetric_kl(p: GaussianPrior, q: GaussianPrior) -> float:
@@ -186,7 +215,13 @@ class Head:
         self.last: Plan | None = None
         self.reused = 0
 
-    def plan(self, time_s: float, alive: Iterable[str]) -> Plan | None:
+    def plan(self, time_s: float, alive: Iterable[str],
+             image_sizes: Mapping[str, tuple[int, int]] | None = None) -> Plan | None:
+        """The tick's selection, and what its localization can prepare before the answers."""
+        plan = self._select(time_s, alive)
+        return None if plan is None else prepare_fusion(plan, self.config.localizer, image_sizes)
+
+    def _select(self, time_s: float, alive: Iterable[str]) -> Plan | None:
         prior = self.tracker.prior(time_s) if self.config.track else self.scene.target
         alive = frozenset(alive) & frozenset(self.scene.camera_ids)
         last = self.last
@@ -333,6 +368,10 @@ class NodeLink:
             self.session.get(P.info_key(self.room, cid), on_reply, timeout=timeout)
 
     # --- queries
+    def image_sizes(self) -> dict[str, tuple[int, int]]:
+        """Camera id -> (width, height) from the nodes' info replies."""
+        return {cid: tuple(info.resolution) for cid, info in self.infos.items()}
+
     def _drop(self, what: str, exc: Exception | str) -> None:
         with self._lock:
             self.stats.malformed += 1
@@ -565,7 +604,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         plan, t_plan, c_plan = ahead[:3]
                     else:
                         t0, c0 = time.perf_counter(), time.thread_time()
-                        plan = head.plan(query_at if query_at is not None else now, alive)
+                        plan = head.plan(query_at if query_at is not None else now, alive, link.image_sizes())
                         t_plan, c_plan = time.perf_counter() - t0, time.thread_time() - c0
                     ahead = None
                     plan_costs.append(t_plan)
@@ -580,8 +619,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         answers = link.query(reqs, query_timeout, max_age)
                         t_answers = time.time()
                         t1, c1 = time.perf_counter(), time.thread_time()
-                        sizes = {cid: tuple(info.resolution) for cid, info in link.infos.items()}
-                        fix = head.finish(plan, answers, sizes)
+                        fix = head.finish(plan, answers, link.image_sizes())
                         compute = t_plan + time.perf_counter() - t1
                         compute_cpu = c_plan + time.thread_time() - c1
                         stamps = [m.timestamp for m in answers.values() if m is not None]
@@ -624,7 +662,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     try:
                         t0, c0 = time.perf_counter(), time.thread_time()
                         alive_now = link.alive()
-                        nxt = head.plan(wake, alive_now)
+                        nxt = head.plan(wake, alive_now, link.image_sizes())
                         ahead = (nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                  head.occluder_priors)
                     except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged

@@ -47,6 +47,34 @@ def test_a_tick_selects_among_alive_cameras_and_localizes(localizer):
     assert np.trace(nxt.cov) < np.trace(scene.target.cov)
 
 
+def test_the_bayes_pass_prepared_before_the_answers_gives_the_same_fix():
+    """The head prepares the Bayes first pass while waiting for the frames (`prepare_fusion`);
+    with the image sizes it was prepared for, the fix is the one computed from scratch, and with
+    other sizes the preparation is not used."""
+    from dataclasses import replace
+
+    from clusterhead.service import fuse
+
+    scene = paper_fig9_scene(np.random.default_rng(4))
+    head = Head(scene, HeadConfig(k=3, method="greedy", localizer="bayes"))
+    sizes = {cid: (640, 480) for cid in scene.camera_ids}
+    plan = head.plan(0.0, scene.camera_ids, sizes)
+    assert plan.prepared is not None
+    truth = scene.target.mean + np.array([-4.0, 5.0])
+    answers = {cid: measurement(scene, cid, truth, np.random.default_rng(1)) for cid in plan.camera_ids}
+    answers[plan.camera_ids[1]] = None  # one camera did not answer
+    prepared = fuse(plan, answers, "bayes", sizes)
+    scratch = fuse(replace(plan, prepared=None), answers, "bayes", sizes)
+    np.testing.assert_allclose(prepared.mean, scratch.mean, rtol=1e-12)
+    np.testing.assert_allclose(prepared.cov, scratch.cov, rtol=1e-12)
+    assert prepared.seen == scratch.seen
+    # Different sizes (a node reporting half resolution): prepared for 640 x 480, not reused.
+    half = {cid: (320, 240) for cid in scene.camera_ids}
+    other = fuse(plan, answers, "bayes", half)
+    again = fuse(replace(plan, prepared=None), answers, "bayes", half)
+    np.testing.assert_allclose(other.mean, again.mean, rtol=1e-12)
+
+
 def test_no_camera_alive_means_no_plan():
     scene = paper_fig9_scene()
     assert Head(scene, HeadConfig()).plan(0.0, set()) is None
