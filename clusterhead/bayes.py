@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 
 from clusterhead.localization import _project_floor, distort_normalized, lens_coefficients
@@ -204,23 +205,43 @@ def _projection(obs: Observation, points: np.ndarray, target_height: float | Non
     return obs.camera.project_with_sigma(points, target_height)
 
 
-def log_likelihood(points: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
-                   config: BayesConfig, target_height: float | None = None,
-                   projections: Sequence | None = None) -> np.ndarray:
-    """Σ_j log p(answer_j | x) over grid points (G,). `projections[j]` = (u, depth, σ_u) of a seen
-    observation on these points, when already computed."""
-    out = np.zeros(len(points))
-    for j, obs in enumerate(observations):
-        ps = np.clip((1.0 - config.miss) * p_seen[j], 0.0, 1.0)
-        if obs.seen:
-            u, depth, sig = (projections[j] if projections is not None and projections[j] is not None
-                             else _projection(obs, points, target_height))
-            r = (obs.column - u) / sig
-            ll = -0.5 * r * r - np.log(sig) - 0.5 * math.log(2 * math.pi)
-            ll = np.where(depth > 0, ll, -np.inf)
-            out += np.log(np.maximum(ps, config.false_seen)) + ll
-        else:
-            out += np.log(np.maximum(1.0 - ps, 1e-300))
+def _answers_log_posterior(prior_log: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
+                           config: BayesConfig, projections: Sequence) -> np.ndarray:
+    """prior_log + Σ_j log p(answer_j | x): one compiled pass over the grid."""
+    n = len(prior_log)
+    stack = np.ones((3, len(observations), n))  # u, depth, σ_u of the seen ones (1s elsewhere)
+    for j, o in enumerate(observations):
+        if o.seen:
+            stack[:, j] = projections[j]
+    columns = np.array([o.column if o.seen else 0.0 for o in observations], float)
+    seen = np.array([o.seen for o in observations], np.bool_)
+    return _log_posterior_kernel(np.ascontiguousarray(prior_log, float), np.ascontiguousarray(p_seen, float),
+                                 stack, columns, seen, float(config.miss), float(config.false_seen))
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _log_posterior_kernel(prior_log, p_seen, stack, columns, seen, miss, false_seen):
+    """A camera that saw: P(seen | x) times the Gaussian likelihood of its column (−inf behind
+    it); one that did not: P(not seen | x)."""
+    n = prior_log.shape[0]
+    out = np.empty(n)
+    half_log_2pi = 0.5 * math.log(2 * math.pi)
+    for g in range(n):
+        lp = prior_log[g]
+        for j in range(columns.shape[0]):
+            if lp == -np.inf:
+                break
+            ps = min(max((1.0 - miss) * p_seen[j, g], 0.0), 1.0)
+            if seen[j]:
+                if not stack[1, j, g] > 0:
+                    lp = -np.inf
+                    break
+                sig = stack[2, j, g]
+                r = (columns[j] - stack[0, j, g]) / sig
+                lp += math.log(max(ps, false_seen)) - 0.5 * r * r - math.log(sig) - half_log_2pi
+            else:
+                lp += math.log(max(1.0 - ps, 1e-300))
+        out[g] = lp
     return out
 
 
@@ -249,19 +270,42 @@ def _resolved(grid: _Grid, mean: np.ndarray, cov: np.ndarray, cells: float) -> b
 
 
 def _posterior(points, log_post, step):
-    finite = np.isfinite(log_post)
-    if not finite.any():
-        return None
-    lp = np.where(finite, log_post, -np.inf)
-    w = np.exp(lp - lp.max())
-    total = w.sum()
-    w /= total
-    mean = w @ points
-    d = points - mean
-    cov = (d * w[:, None]).T @ d
-    # A cell of the grid is the resolution limit: add its own second moment (uniform cell).
-    cov = cov + np.eye(2) * step / 12.0
-    return mean, 0.5 * (cov + cov.T), w
+    """Mean and covariance of the grid posterior (None if every point is ruled out); a grid cell
+    is the resolution limit, so its own second moment (uniform cell, step / 12) is added."""
+    ok, mean, cov = _grid_moments(np.ascontiguousarray(points, float), np.ascontiguousarray(log_post, float),
+                                  float(step))
+    return (mean, cov) if ok else None
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _grid_moments(points, log_post, step):
+    top = -np.inf
+    for g in range(log_post.shape[0]):
+        if np.isfinite(log_post[g]) and log_post[g] > top:
+            top = log_post[g]
+    mean = np.zeros(2)
+    cov = np.zeros((2, 2))
+    if top == -np.inf:
+        return False, mean, cov
+    w = np.zeros(log_post.shape[0])
+    total = 0.0
+    for g in range(log_post.shape[0]):
+        if np.isfinite(log_post[g]):
+            w[g] = math.exp(log_post[g] - top)
+            total += w[g]
+    for g in range(w.shape[0]):
+        w[g] /= total
+        mean[0] += w[g] * points[g, 0]
+        mean[1] += w[g] * points[g, 1]
+    for g in range(w.shape[0]):
+        dx, dy = points[g, 0] - mean[0], points[g, 1] - mean[1]
+        cov[0, 0] += w[g] * dx * dx
+        cov[0, 1] += w[g] * dx * dy
+        cov[1, 1] += w[g] * dy * dy
+    cov[1, 0] = cov[0, 1]
+    cov[0, 0] += step / 12.0
+    cov[1, 1] += step / 12.0
+    return True, mean, cov
 
 
 @dataclass(frozen=True)
@@ -346,12 +390,14 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     def log_post(points, prior_log, p_seen, projections=None):
         if not observations:
             return prior_log
-        return prior_log + log_likelihood(points, observations, p_seen[keep], cfg, target_height, projections)
+        if projections is None:
+            projections = [_projection(o, points, target_height) if o.seen else None for o in observations]
+        return _answers_log_posterior(prior_log, observations, p_seen[keep], cfg, projections)
 
     first = _posterior(pts, log_post(pts, first_pass.prior_log, first_pass.p_seen, first_proj), step)
     if first is None:
         return BayesResult(mu.copy(), sx.copy(), n_seen, rejected)
-    mean, cov, _ = first
+    mean, cov = first
     if _resolved(grid, mean, cov, cfg.resolved_cells):
         return BayesResult(mean, cov, n_seen, rejected)
     # Refine where the posterior is: ±5 of its σ, but never finer than needed to hold a coarse cell.
@@ -364,5 +410,5 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
                                                p_seen2), grid2.step)
     if second is None:
         return BayesResult(mean, cov, n_seen, rejected)
-    mean2, cov2, _ = second
+    mean2, cov2 = second
     return BayesResult(mean2, cov2, n_seen, rejected)
