@@ -17,6 +17,7 @@ The brain (`Head`) is free of I/O; `NodeLink` is the zenoh edge; `run_live` is t
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import math
@@ -639,6 +640,12 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                             viz.log_errors(plan.predicted_mse, None)
                             viz.log_series("error/estimate_rms", math.sqrt(max(float(np.trace(fix.cov)), 0.0)))
                         tick += 1
+                        if tick == 1:
+                            # Everything loaded so far (numpy, numba, zenoh, Rerun: ~150 000 objects)
+                            # lives for the whole run: move it out of the cyclic collector's way, or
+                            # its full collections pause a tick for tens of milliseconds.
+                            gc.collect()
+                            gc.freeze()
                 except Exception:  # noqa: BLE001 - one bad tick must not stop the service
                     failed_ticks += 1
                     plan = None
