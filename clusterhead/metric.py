@@ -35,6 +35,7 @@ from clusterhead.quadrature import (
     DEFAULT_COARSE,
     DEFAULT_PAIR,
     DEFAULT_POINTS,
+    RADIUS,
     place_pair_points,
     place_rule,
     prior_sqrt,
@@ -50,6 +51,21 @@ class MetricConfig:
     quadrature_points: int = DEFAULT_POINTS
     coarse_nodes: int = DEFAULT_COARSE  # 0: occluder factors at every quadrature point
     pair_nodes: int = DEFAULT_PAIR  # lattice of the pair corrections (<= coarse_nodes; 0: the coarse one)
+    adaptive_lattice: bool = True  # fewer lattice nodes for a prior small against the occluders' spread
+
+    def lattices(self, sigma_x: np.ndarray, occluders: OccluderPriors) -> tuple[int, int]:
+        """Coarse and pair lattice nodes per axis for this tick. The occluder factors vary in x on
+        the scale L of the occluders' smallest standard deviation, so a prior whose support radius
+        R is not much larger than L needs fewer nodes: 2 ceil(R / L) + 3 (at least 5, at most
+        `coarse_nodes`), pairs about half (docs/math.md section 3)."""
+        if not self.adaptive_lattice or self.coarse_nodes <= 0 or occluders.m == 0:
+            return self.coarse_nodes, self.pair_nodes
+        support = RADIUS * math.sqrt(max(float(np.linalg.eigvalsh(sigma_x)[-1]), 0.0))
+        spread = float(occluders.min_std.min())
+        coarse = self.coarse_nodes if spread <= 0 else int(min(self.coarse_nodes,
+                                                                max(5, 2 * math.ceil(support / spread) + 3)))
+        pair = self.pair_nodes if self.pair_nodes <= 0 else int(min(self.pair_nodes, max(3, (coarse + 1) // 2)))
+        return coarse, pair
 
     def __post_init__(self):
         if self.occlusion_model not in MODELS:
@@ -69,7 +85,7 @@ class Metric:
         self.prior_trace = float(np.trace(self.sigma_x))
         cams = room.cameras
         n = cams.n
-        rule = unit_rule(config.quadrature_points, config.coarse_nodes, config.pair_nodes)
+        rule = unit_rule(config.quadrature_points, *config.lattices(self.sigma_x, occluders))
         self.rule = rule
         root = prior_sqrt(self.sigma_x)
         points, offsets, coarse = place_rule(rule, np.asarray(target.mean, float), self.sigma_x, root)

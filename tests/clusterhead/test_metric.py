@@ -95,6 +95,26 @@ def test_quadrature_default_is_converged():
         assert default.mse(subset) == pytest.approx(ref.mse(subset), rel=0.01)
 
 
+@pytest.mark.parametrize("relative_std", [0.1, 0.25, 0.5])
+def test_the_adaptive_lattice_of_a_small_prior_keeps_the_mse(relative_std):
+    """A tracker's prior (a fraction of the occluders' smallest spread) against D = 12 in
+    occluders: fewer lattice nodes, the same MSE to well within the quadrature's own 1 % (1e-3)."""
+    from clusterhead.occlusion import OccluderPriors
+    from clusterhead.scene import GaussianPrior
+
+    scene = paper_fig9_scene(np.random.default_rng(8))
+    room = RoomModel(scene)
+    occ = scene.moving_occluders
+    spread = float(OccluderPriors.from_priors(occ.priors, occ.diameter).min_std.min())
+    prior_std = relative_std * spread
+    target = GaussianPrior(scene.target.mean, np.diag([prior_std**2, (0.7 * prior_std) ** 2]))
+    adaptive = prepare_metric(room, target, occ.priors, occ.diameter)
+    full = prepare_metric(room, target, occ.priors, occ.diameter, MetricConfig(adaptive_lattice=False))
+    assert len(adaptive.rule.coarse_points) < len(full.rule.coarse_points)
+    for subset in ([0, 5], [2, 7, 11], [1, 4, 9, 13, 15]):
+        assert adaptive.mse(subset) == pytest.approx(full.mse(subset), rel=1e-3)
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), k=st.integers(1, 8))
 def test_adding_a_camera_never_raises_the_mse(seed, k):
