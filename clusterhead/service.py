@@ -469,51 +469,91 @@ class OccluderPriorFeed:
 # ============================================================================ the live loop
 
 
+RETRY_AFTER = 0.003  # s: a camera that answered with its previous frame is asked again this much later
+
+
 class FrameLock:
     """Schedules ticks just after the asked nodes' frames are captured (and processed).
 
-    From each answer it knows a camera's last capture time; the next frame of camera c is due at
-    last_c + period. The tick waits for the latest of them plus a margin for the node's scan-line,
-    which adapts: an answer that turns out to be the previous frame (we asked too early) widens
-    it, answers on time narrow it slowly.
+    From the answers it learns each camera's frame clock: frames at t + n·period. A capture
+    timestamp can only be late (a node busy when its frame came), never early, so the schedule is
+    the earliest that the camera's recent answers (up to `HISTORY`, within `HORIZON` s) agree
+    with; one late frame then does not delay the following ticks. The tick waits for the latest
+    of the asked cameras' next frames plus a margin for the node's scan-line, which adapts: an
+    answer that turns out to be the previous frame (we asked too early) widens it, answers on
+    time narrow it slowly.
     """
+
+    HISTORY = 8
+    HORIZON = 2.0
 
     def __init__(self, period: float, margin: float = 0.004, max_margin: float = 0.025):
         self.period = period
         self.margin = margin
         self.max_margin = max_margin
         self.last: dict[str, float] = {}
+        self.recent: dict[str, deque] = {}
 
-    def observe(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None]) -> None:
-        late = False
+    def stale(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], asked_at: float) -> list[str]:
+        """The asked cameras that answered with an older frame than the one due by `asked_at`
+        (its new one was not ready yet)."""
+        out = []
         for cid in asked:
             m = answers.get(cid)
             if m is None:
                 continue
-            prev = self.last.get(cid)
-            if prev is not None and m.timestamp <= prev + 1e-6:
-                late = True  # the same frame again: the new one was not ready when we asked
+            expected = self.next_frame(cid, asked_at - self.period)  # the latest frame due by asked_at
+            if (expected is not None and m.timestamp < expected - self.period / 2) or \
+                    (cid in self.last and m.timestamp <= self.last[cid] + 1e-6):
+                out.append(cid)
+        return out
+
+    def widen(self) -> None:
+        self.margin = min(self.max_margin, self.margin * 1.5 + 0.001)
+
+    def observe(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], late: bool = False) -> None:
+        """Learn the cameras' clocks from the answers; `late`: some answer was an older frame
+        than the one due when asked (see `stale`), so the margin widens."""
+        for cid in asked:
+            m = answers.get(cid)
+            if m is None or (cid in self.last and m.timestamp <= self.last[cid] + 1e-6):
+                continue
             self.last[cid] = m.timestamp
-        self.margin = min(self.max_margin, self.margin * 1.5 + 0.001) if late else max(0.002, self.margin * 0.97)
+            self.recent.setdefault(cid, deque(maxlen=self.HISTORY)).append(m.timestamp)
+        if late:
+            self.widen()
+        else:
+            self.margin = max(0.002, self.margin * 0.97)
+
+    def next_frame(self, cid: str, now: float) -> float | None:
+        """When camera `cid`'s first frame after `now - margin` is captured; None if unknown."""
+        stamps = self.recent.get(cid)
+        if not stamps:
+            return None
+        best = None
+        for t in stamps:
+            if t < stamps[-1] - self.HORIZON:
+                continue
+            nxt = t + max(1, math.ceil((now - self.margin - t) / self.period)) * self.period
+            best = nxt if best is None else min(best, nxt)
+        return best
 
     def due(self, cams: Sequence[str], now: float) -> float | None:
         """When every camera in `cams` will have a frame newer than `now` ready; None if one's
         clock is unknown (never answered)."""
         due = []
         for cid in cams:
-            t = self.last.get(cid)
-            if t is None:
+            nxt = self.next_frame(cid, now)
+            if nxt is None:
                 return None
-            nxt = t + self.period
-            if nxt + self.margin < now:
-                nxt += math.ceil((now - self.margin - nxt) / self.period) * self.period
             due.append(nxt)
         if not due:
             return None
         return min(max(due) + self.margin, now + 1.5 * self.period)
 
-    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None]) -> float | None:
-        self.observe(asked, answers)
+    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None],
+                  late: bool = False) -> float | None:
+        self.observe(asked, answers, late)
         return self.due(asked, time.time())
 
 
@@ -618,6 +658,13 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         reqs = {cid: P.MeasurementRequest() for cid in plan.camera_ids}
                         t_query = time.time()
                         answers = link.query(reqs, query_timeout, max_age)
+                        stale = locker.stale(plan.camera_ids, answers, t_query) if query_at is not None else []
+                        if stale:  # their new frames were not ready yet: ask those cameras once more
+                            stop.wait(RETRY_AFTER)
+                            again = link.query({cid: P.MeasurementRequest() for cid in stale}, query_timeout, max_age)
+                            for cid, m in again.items():
+                                if m is not None and (answers.get(cid) is None or m.timestamp > answers[cid].timestamp):
+                                    answers[cid] = m
                         t_answers = time.time()
                         t1, c1 = time.perf_counter(), time.thread_time()
                         fix = head.finish(plan, answers, link.image_sizes())
@@ -652,7 +699,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                     if failed_ticks & (failed_ticks - 1) == 0:
                         log.exception("tick %d failed (%d so far); carrying on", tick, failed_ticks)
                 if tick_mode == "frame" and plan is not None:
-                    wake = locker.next_tick(plan.camera_ids, answers)
+                    wake = locker.next_tick(plan.camera_ids, answers, late=bool(stale))
                 else:
                     wake = None
                 if wake is None:
@@ -672,6 +719,9 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         nxt = head.plan(wake, alive_now, link.image_sizes())
                         ahead = (nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                  head.occluder_priors)
+                        if nxt is not None:  # wake for the cameras just chosen, not this tick's
+                            wake = locker.due(nxt.camera_ids, time.time()) or wake
+                            query_at = wake
                     except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged
                         ahead = None
                     lead = 0.0 if ahead is not None else (min(float(np.max(plan_costs)), 0.6 * period)

@@ -238,3 +238,31 @@ def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
         half[cid] = dc_replace(m, image_width=320, center_col=(m.center_col + 0.5) / 2 - 0.5)
     a, b = head.finish(plan, full), head.finish(plan, half)
     assert np.allclose(a.mean, b.mean, atol=1e-6)
+
+
+def test_the_frame_lock_is_not_delayed_by_one_late_capture():
+    """A node busy when its frame came stamps it late; the next frames come on schedule again,
+    so the head should not wait for them as if the whole clock had moved."""
+    from clusterhead.service import FrameLock
+
+    period = 1 / 15
+    lock = FrameLock(period, margin=0.002)
+    t0 = 1000.0
+    for n in range(5):
+        late = 0.015 if n == 4 else 0.0  # the last answer's frame was grabbed 15 ms late
+        ts = t0 + n * period + late
+        m = P.Measurement(room="r", camera_id="cam01", frame_index=n, timestamp=ts, seen=False, center_col=None,
+                          width_px=0.0, image_width=640)
+        lock.observe(["cam01"], {"cam01": m})
+    now = t0 + 4 * period + 0.02
+    due = lock.due(["cam01"], now)
+    assert due == pytest.approx(t0 + 5 * period + lock.margin, abs=1e-9)
+    assert FrameLock(period).due(["cam02"], now) is None  # never answered: unknown
+    # Asked when frame 5 is due, an answer with frame 4 is stale (its node had not processed 5).
+    asked_at = t0 + 5 * period + 0.003
+    old = P.Measurement(room="r", camera_id="cam01", frame_index=4, timestamp=t0 + 4 * period + 0.015, seen=False,
+                        center_col=None, width_px=0.0, image_width=640)
+    assert lock.stale(["cam01"], {"cam01": old}, asked_at) == ["cam01"]
+    new = P.Measurement(room="r", camera_id="cam01", frame_index=5, timestamp=t0 + 5 * period, seen=False,
+                        center_col=None, width_px=0.0, image_width=640)
+    assert lock.stale(["cam01"], {"cam01": new}, asked_at) == []
