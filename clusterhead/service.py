@@ -496,15 +496,14 @@ class FrameLock:
 
     def stale(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], asked_at: float) -> list[str]:
         """The asked cameras that answered with an older frame than the one due by `asked_at`
-        (its new one was not ready yet)."""
+        (its new one was not ready yet; a camera whose clock is unknown is never stale)."""
         out = []
         for cid in asked:
             m = answers.get(cid)
             if m is None:
                 continue
             expected = self.next_frame(cid, asked_at - self.period)  # the latest frame due by asked_at
-            if (expected is not None and m.timestamp < expected - self.period / 2) or \
-                    (cid in self.last and m.timestamp <= self.last[cid] + 1e-6):
+            if expected is not None and m.timestamp < expected - self.period / 2:
                 out.append(cid)
         return out
 
