@@ -71,9 +71,6 @@ class OccluderPriors:
         object.__setattr__(self, "min_std", np.sqrt(np.linalg.eigvalsh(c)[:, 0]) if len(c) else np.zeros(0))
         object.__setattr__(self, "_centres", np.ascontiguousarray(np.asarray(self.means, float).reshape(-1, 2)))
 
-    def subset(self, mask: np.ndarray) -> "OccluderPriors":
-        return OccluderPriors(self.means[mask], self.covs[mask], self.diameter)
-
 
 # ---------------------------------------------------------------------------- stadiums
 
@@ -277,15 +274,6 @@ def _flat(a: np.ndarray, width: int = 0) -> np.ndarray:
 def cover_probability(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
     """P(occluder s covers point x): its centre within D/2 of x (the stadium's end disc). (P, M)."""
     return stadium_probability(points, points, occ, "exact")
-
-
-def density(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
-    """Occluder centre densities at points (..., 2): (..., M)."""
-    dx = points[..., 0, None] - occ.means[:, 0]
-    dy = points[..., 1, None] - occ.means[:, 1]
-    pxx, pxy, pyy = occ._precision
-    maha = pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy
-    return np.exp(-0.5 * maha) * occ._norm
 
 
 def mahalanobis_distance(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
