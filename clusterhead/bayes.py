@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
-from clusterhead.localization import _project_floor, distort_normalized, lens_coefficients
+from clusterhead.localization import distort_normalized, lens_coefficients, project_floor
 from clusterhead.scene import Camera, GaussianPrior, Intrinsics
 
 DEFAULT_IMAGE_WIDTH = 640
@@ -85,7 +85,7 @@ class CameraModel:
         intr = self.intrinsics
         d = lens_coefficients(intr.distortion)
         if d is not None:
-            return _project_floor(pts, float(self.position[0]), float(self.position[1]), self._rotation, dz,
+            return project_floor(pts, float(self.position[0]), float(self.position[1]), self._rotation, dz,
                                   float(intr.fx), float(intr.cx), d, bool(d.any()), float(self.sigma_o) ** 2,
                                   float(self.zeta))
         # A tilted-sensor lens: only OpenCV has its model.

@@ -91,9 +91,11 @@ def lens_coefficients(distortion) -> np.ndarray | None:
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def _project_floor(points, px, py, rot, dz, fx, cx, d, distorted, sigma_o2, zeta):
-    """Image column, depth and column noise σ_u = f_x σ_v / depth of floor points (see
-    bayes.CameraModel.project and column_sigma), in one pass."""
+def project_floor(points, px, py, rot, dz, fx, cx, d, distorted, sigma_o2, zeta):
+    """Image column, depth and column noise σ_u = f_x σ_v / depth of floor points (points (G, 2),
+    camera at (px, py), `rot` world → camera, `dz` the target's height above the camera; d the 12
+    lens coefficients of `lens_coefficients`): bayes.CameraModel.project and column_sigma in one
+    compiled pass."""
     n = points.shape[0]
     u = np.empty(n)
     depth = np.empty(n)
