@@ -410,8 +410,9 @@ def start_nodes(session, room: str, connect: str, fps: float, workdir: Path, ski
         log_path = workdir / f"node-{cam.camera_id}.log"
         fh = open(log_path, "wb")
         proc = subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
-                                stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-                                preexec_fn=(lambda: os.nice(nice)) if nice > 0 else None)
+                                stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        if nice > 0:  # after the start: a preexec_fn is unsafe while other threads run
+            os.setpriority(os.PRIO_PROCESS, proc.pid, nice)
         fh.close()
         out[cam.camera_id] = NodeProcess(cam.camera_id, proc, log_path, cfg)
     return out
