@@ -371,7 +371,6 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     cfg = config or BayesConfig()
     mu = np.asarray(prior.mean, float)
     sx = np.asarray(prior.cov, float)
-    sx_inv = np.linalg.inv(sx)
     if first_pass is not None and (len(first_pass.cameras) != len(observations)
                                    or any(c is not o.camera for c, o in zip(first_pass.cameras, observations))):
         first_pass = None
@@ -406,7 +405,7 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     w = np.maximum(w, (coarse_cell / 2.0) ** 2)
     grid2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
     p_seen2 = _seen_probability(grid2, visibility, smooth_visibility, cfg) if observations else None
-    second = _posterior(grid2.points, log_post(grid2.points, _prior_log(grid2.points, mu, sx_inv, inside_room),
+    second = _posterior(grid2.points, log_post(grid2.points, _prior_log(grid2.points, mu, np.linalg.inv(sx), inside_room),
                                                p_seen2), grid2.step)
     if second is None:
         return BayesResult(mean, cov, n_seen, rejected)

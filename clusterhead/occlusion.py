@@ -59,14 +59,13 @@ class OccluderPriors:
 
     def __post_init__(self):
         # Precomputed once per tick, as contiguous arrays for the kernels: covariance entries
-        # (M, 3), precision entries (M, 3), density normaliser, smallest std.
+        # (M, 3), precision entries (M, 3), density normaliser, smallest std, centres (M, 2).
         c = np.asarray(self.covs, float).reshape(-1, 2, 2)
         det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] ** 2
         object.__setattr__(self, "_moments", np.ascontiguousarray(
             np.column_stack([c[:, 0, 0], c[:, 0, 1], c[:, 1, 1]]).reshape(-1, 3)))
         object.__setattr__(self, "_precision_table", np.ascontiguousarray(
             np.column_stack([c[:, 1, 1] / det, -c[:, 0, 1] / det, c[:, 0, 0] / det]).reshape(-1, 3)))
-        object.__setattr__(self, "_precision", tuple(self._precision_table.T))
         object.__setattr__(self, "_norm", 1.0 / (2 * math.pi * np.sqrt(det)))
         object.__setattr__(self, "min_std", np.sqrt(np.linalg.eigvalsh(c)[:, 0]) if len(c) else np.zeros(0))
         object.__setattr__(self, "_centres", np.ascontiguousarray(np.asarray(self.means, float).reshape(-1, 2)))
@@ -280,7 +279,7 @@ def mahalanobis_distance(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
     """Mahalanobis distance of points (..., 2) from each occluder mean: (..., M)."""
     dx = points[..., 0, None] - occ.means[:, 0]
     dy = points[..., 1, None] - occ.means[:, 1]
-    pxx, pxy, pyy = occ._precision
+    pxx, pxy, pyy = occ._precision_table.T
     return np.sqrt(np.maximum(pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy, 0.0))
 
 

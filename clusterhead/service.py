@@ -31,6 +31,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from clusterhead.errors import UserError
+from clusterhead.bayes import CameraModel, FirstPass
 from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
 from clusterhead.geometry import RoomModel
 from clusterhead.metric import Metric, MetricConfig, prepare_metric
@@ -112,7 +113,7 @@ class Plan:
     occluders: tuple = ()  # the moving-occluder priors it was selected with
     tick_prior: GaussianPrior | None = None  # this tick's prior, when the selection is reused
     reused: bool = False
-    prepared: tuple | None = None  # (image sizes, camera models, Bayes first pass): see prepare_fusion
+    prepared: "PreparedFusion | None" = None  # see prepare_fusion
 
     @property
     def prior(self) -> GaussianPrior:
@@ -138,6 +139,15 @@ def plan_tick(candidates: Candidates, alive: Iterable[str], target: GaussianPrio
     sel = select(method, metric, min(k, room.n))
     return Plan(time_s, room, metric, sel, tuple(room.cameras.ids[i] for i in sel.cameras),
                 frozenset(room.cameras.ids), tuple(occluders))
+
+
+@dataclass(frozen=True)
+class PreparedFusion:
+    """What a tick's localization computed before the answers, for these image sizes."""
+
+    sizes: dict[int, tuple]  # room index -> (width, height)
+    models: dict[int, CameraModel]
+    first_pass: FirstPass
 
 
 def _image_sizes(plan: Plan, answers: Mapping[str, P.Measurement | None],
@@ -166,7 +176,7 @@ def prepare_fusion(plan: Plan, localizer: str, image_sizes: Mapping[str, tuple[i
     cams = [index[c] for c in plan.camera_ids]
     models = camera_models(plan.room, sizes, only=cams)
     first = prepare_bayes(plan.room, plan.metric, cams, models, plan.prior, target_height=target_height)
-    return replace(plan, prepared=(sizes, models, first))
+    return replace(plan, prepared=PreparedFusion(sizes, models, first))
 
 
 def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str,
@@ -176,8 +186,8 @@ def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str
     index = {cid: i for i, cid in enumerate(room.cameras.ids)}
     sizes = _image_sizes(plan, answers, image_sizes)
     first = None
-    if localizer == "bayes" and plan.prepared is not None and plan.prepared[0] == sizes:
-        _, models, first = plan.prepared
+    if localizer == "bayes" and plan.prepared is not None and plan.prepared.sizes == sizes:
+        models, first = plan.prepared.models, plan.prepared.first_pass
     else:
         models = camera_models(room, sizes, only=[index[c] for c in plan.camera_ids])
     ans = []
@@ -469,6 +479,17 @@ class OccluderPriorFeed:
 # ============================================================================ the live loop
 
 
+@dataclass(frozen=True)
+class _AheadPlan:
+    """The next tick's plan, made right after publishing, and what it was made with."""
+
+    plan: Plan | None
+    wall_s: float
+    cpu_s: float
+    alive: set
+    occluders: tuple
+
+
 RETRY_AFTER = 0.003  # s: a camera that answered with its previous frame is asked again this much later
 
 
@@ -491,8 +512,7 @@ class FrameLock:
         self.period = period
         self.margin = margin
         self.max_margin = max_margin
-        self.last: dict[str, float] = {}
-        self.recent: dict[str, deque] = {}
+        self.recent: dict[str, deque] = {}  # per camera, its newest capture timestamps (last is newest)
 
     def stale(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], asked_at: float) -> list[str]:
         """The asked cameras that answered with an older frame than the one due by `asked_at`
@@ -515,10 +535,9 @@ class FrameLock:
         than the one due when asked (see `stale`), so the margin widens."""
         for cid in asked:
             m = answers.get(cid)
-            if m is None or (cid in self.last and m.timestamp <= self.last[cid] + 1e-6):
-                continue
-            self.last[cid] = m.timestamp
-            self.recent.setdefault(cid, deque(maxlen=self.HISTORY)).append(m.timestamp)
+            stamps = self.recent.setdefault(cid, deque(maxlen=self.HISTORY))
+            if m is not None and (not stamps or m.timestamp > stamps[-1] + 1e-6):
+                stamps.append(m.timestamp)
         if late:
             self.widen()
         else:
@@ -623,8 +642,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
         last_alive: set[str] = set()
         # Frame mode selects the next tick's cameras right after publishing (the tracker already
         # holds this tick's fix, and the head's caches are still warm), then sleeps until the
-        # frames are due. (plan, its wall and CPU seconds, the alive set and occluder priors it used)
-        ahead: tuple | None = None
+        # frames are due.
+        ahead: _AheadPlan | None = None
         try:
             while not stop.is_set():
                 if duration is not None and time.monotonic() - t_start >= duration:
@@ -640,8 +659,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                 if feed.priors is not None:
                     head.occluder_priors = feed.priors
                 try:
-                    if ahead is not None and ahead[3] == alive and ahead[4] is head.occluder_priors:
-                        plan, t_plan, c_plan = ahead[:3]
+                    if ahead is not None and ahead.alive == alive and ahead.occluders is head.occluder_priors:
+                        plan, t_plan, c_plan = ahead.plan, ahead.wall_s, ahead.cpu_s
                     else:
                         t0, c0 = time.perf_counter(), time.thread_time()
                         plan = head.plan(query_at if query_at is not None else now, alive, link.image_sizes())
@@ -716,8 +735,8 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
                         t0, c0 = time.perf_counter(), time.thread_time()
                         alive_now = link.alive()
                         nxt = head.plan(wake, alive_now, link.image_sizes())
-                        ahead = (nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
-                                 head.occluder_priors)
+                        ahead = _AheadPlan(nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
+                                           head.occluder_priors)
                         if nxt is not None:  # wake for the cameras just chosen, not this tick's
                             wake = locker.due(nxt.camera_ids, time.time()) or wake
                             query_at = wake
