@@ -10,6 +10,9 @@ from pathlib import Path
 
 
 def main(argv: list[str]) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     here = Path(__file__).resolve().parent
     names = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
     wanted = [a for a in argv if not a.startswith("-")]

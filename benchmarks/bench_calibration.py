@@ -30,6 +30,9 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)

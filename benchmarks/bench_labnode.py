@@ -111,7 +111,9 @@ def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
     frames per second it actually published (a subscriber in this process counts them)."""
     import zenoh
 
-    from labnode import protocol as P
+    from camnet import protocol as P
+
+    from camnet.network import zenoh_config
     from labnode import synthetic as S
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,7 +137,7 @@ def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
                 counts[cam] += 1
 
         try:
-            with zenoh.open(P.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 s.declare_subscriber(P.measurement_wildcard("bench"), on_sample)
                 deadline = time.monotonic() + 30
                 while sum(counts.values()) < 60 and time.monotonic() < deadline:
@@ -160,9 +162,9 @@ def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
 _PUBLISHER = r"""
 import sys, time, zenoh
 sys.path.insert(0, sys.argv[1])
-from labnode import protocol as P
+from camnet import protocol as P
 port, n, rate = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
-with zenoh.open(P.zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s:
+with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s:
     pub = s.declare_publisher(P.measurement_key("bench", "lat"), express=True)
     while not pub.matching_status.matching:
         time.sleep(0.01)
@@ -182,7 +184,7 @@ def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
     on loopback, including JSON encode + decode and validation."""
     import zenoh
 
-    from labnode import protocol as P
+    from camnet import protocol as P
 
     port = _free_port()
     lat: list[float] = []
@@ -195,7 +197,7 @@ def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
         if m.frame_index == n - 1:
             done.set()
 
-    with zenoh.open(P.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+    with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
         s.declare_subscriber(P.measurement_key("bench", "lat"), on_sample)
         pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(REPO), str(port), str(n), str(rate)])
         try:

@@ -67,7 +67,7 @@ def bench_demo() -> dict[str, float]:
 
 def bench_render(n: int = 30) -> tuple[float, float]:
     """Seconds to set up one 320x240 camera (static room, 3x3 rays per pixel); ms per frame with the target."""
-    from clusterhead.presets import paper_fig9_scene
+    from camnet.presets import paper_fig9_scene
     from recordings.synth import (METRES, CameraRenderer, RenderOptions, Room3D, complete_scene, pinhole,
                                   tripod_objects)
 

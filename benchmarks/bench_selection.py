@@ -22,13 +22,13 @@ from math import comb
 
 import numpy as np
 
-from clusterhead.geometry import RoomModel
-from clusterhead.metric import MetricConfig, prepare_metric, solve_psd
-from clusterhead.occlusion import OccluderPriors, cover_probability, lens_geometry, lens_probability, stadium_probability
-from clusterhead.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
-from clusterhead.quadrature import place_rule, unit_rule
-from clusterhead.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
-from clusterhead.selection import greedy, optimal
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import MetricConfig, prepare_metric, solve_psd
+from clusterhead.core.occlusion import OccluderPriors, cover_probability, lens_geometry, lens_probability, stadium_probability
+from camnet.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
+from clusterhead.core.quadrature import place_rule, unit_rule
+from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
+from clusterhead.core.selection import greedy, optimal
 
 
 def pin_one_core() -> str:
@@ -140,6 +140,9 @@ def timed(fn, repeats: int) -> list[float]:
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ticks", type=int, default=30, help="priors timed per figure")
     ap.add_argument("--quick", action="store_true", help="fewer repeats")

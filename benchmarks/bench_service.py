@@ -88,6 +88,9 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--warmup", type=float, default=6.0, help="seconds ignored at the start (node start-up)")

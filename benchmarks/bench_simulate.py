@@ -12,7 +12,7 @@ import os
 import sys
 import time
 
-from clusterhead.selection import METHODS
+from clusterhead.core.selection import METHODS
 from clusterhead.simulate import PRESET_DEFAULTS, SimulationConfig, run_simulation
 from clusterhead.simulate_report import summary_json
 
@@ -39,6 +39,9 @@ def bench(methods: tuple[str, ...], workers: int | None = None) -> dict:
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--without-optimal", action="store_true", help="also time the run without optimal")
     parser.add_argument("--workers", type=int, default=None)

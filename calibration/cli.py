@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from clusterhead.errors import UserError, run_cli
-from clusterhead.scene import Camera, Intrinsics, Scene, SceneError, intrinsics_to_table, load_scene, update_cameras
+from camnet.errors import UserError, run_cli
+from camnet.scene import Camera, Intrinsics, Scene, SceneError, intrinsics_to_table, load_scene, update_cameras
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 DEFAULT_MAX_VIDEO_VIEWS = 60
@@ -260,7 +260,7 @@ def _marker_height(args, session) -> float | None:
 def cmd_pose(args) -> int:
     from calibration.pose import (REFINABLE, fit_pose, horizontal_fov, min_points, missed_points, predicted_bearings,
                                   scale_focal)
-    from clusterhead.geometry import scene_segments
+    from clusterhead.core.geometry import scene_segments
 
     refine = tuple(_ids(args.refine) or ())
     bad = [r for r in refine if r not in REFINABLE]
@@ -475,7 +475,7 @@ def cmd_import(args) -> int:
 
 def cmd_export(args) -> int:
     from calibration.interop import aniposelib_toml
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
 
     scene = load_scene(args.scene)
     ids = _ids(args.cameras)

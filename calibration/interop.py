@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from clusterhead.errors import UserError
-from clusterhead.scene import METRES_PER_UNIT, Camera, Intrinsics
+from camnet.errors import UserError
+from camnet.scene import METRES_PER_UNIT, Camera, Intrinsics
 
 LENGTH_IN_M = METRES_PER_UNIT  # the scene's own table of units
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from clusterhead.errors import UserError
-from clusterhead.scene import Intrinsics
+from camnet.errors import UserError
+from camnet.scene import Intrinsics
 
 MIN_VIEWS = 4
 """Views with the board found that a calibration needs (OpenCV runs with fewer, but the

@@ -19,8 +19,8 @@ import numpy as np
 
 from calibration.pose import bearings, expected_rows, project_columns
 from calibration.variance import ml_variance_fit
-from clusterhead.errors import UserError
-from clusterhead.scene import Camera, Intrinsics
+from camnet.errors import UserError
+from camnet.scene import Camera, Intrinsics
 
 MIN_NOISE_POINTS = 8
 """Distinct floor points a camera must see to fit two noise parameters with a usable interval."""

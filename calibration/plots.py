@@ -15,7 +15,7 @@ def save_png(fig, path) -> None:
     """Write the figure as a PNG, atomically, and close it."""
     import matplotlib.pyplot as plt
 
-    from clusterhead.atomic import atomic_write_bytes
+    from camnet.files import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)

@@ -18,9 +18,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calibration.variance import ml_variance_fit
-from clusterhead.errors import UserError
-from clusterhead.geometry import wrap_angle
-from clusterhead.scene import Intrinsics
+from camnet.errors import UserError
+from clusterhead.core.geometry import wrap_angle
+from camnet.scene import Intrinsics
 
 REFINABLE = ("position", "focal")
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
@@ -324,10 +324,10 @@ def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, th
     """Indices of measurements where the camera should have seen the target but did not.
 
     "Should have": the point projects inside the image (with a margin), in front of the camera,
-    and no line-of-sight blocker (segments (E, 2, 2), `clusterhead.geometry.scene_segments`: the
+    and no line-of-sight blocker (segments (E, 2, 2), `clusterhead.core.geometry.scene_segments`: the
     scene's static occluders and walls) lies between them.
     """
-    from clusterhead.geometry import segments_cross
+    from clusterhead.core.geometry import segments_cross
 
     points = np.asarray(points, float).reshape(-1, 2)
     expected = in_view(points, position, theta, intr, tilt, margin_px)

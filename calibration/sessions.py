@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration.measurements import CameraMeasurements
-from clusterhead.errors import UserError, read_user_text
-from clusterhead.scene import Scene
+from camnet.errors import UserError, read_user_text
+from camnet.scene import Scene
 
 
 @dataclass(frozen=True)

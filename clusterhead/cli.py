@@ -10,15 +10,15 @@ import math
 import sys
 import time
 
-from clusterhead.errors import UserError, run_cli
+from camnet.errors import UserError, run_cli
 
 SUBCOMMAND_MODULES = ("clusterhead.simulate", "clusterhead.service", "clusterhead.replay")
 
 
 def _metric_for(scene, model: str | None, points: int | None):
-    from clusterhead.geometry import RoomModel
-    from clusterhead.metric import MetricConfig, prepare_metric
-    from clusterhead.quadrature import DEFAULT_POINTS
+    from clusterhead.core.geometry import RoomModel
+    from clusterhead.core.metric import MetricConfig, prepare_metric
+    from clusterhead.core.quadrature import DEFAULT_POINTS
 
     sel = scene.selection
     config = MetricConfig(model or sel.occlusion_model, points or sel.quadrature_points or DEFAULT_POINTS)
@@ -35,8 +35,8 @@ def _add_metric_flags(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_select(args) -> int:
-    from clusterhead.scene import check_k, load_scene
-    from clusterhead.selection import select
+    from camnet.scene import check_k, load_scene
+    from clusterhead.core.selection import select
 
     scene = load_scene(args.scene)
     k = args.k if args.k is not None else scene.selection.k
@@ -62,7 +62,7 @@ def cmd_select(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from clusterhead.scene import load_scene
+    from camnet.scene import load_scene
 
     scene = load_scene(args.scene)
     ids = [c.strip() for c in args.cameras.split(",") if c.strip()]
@@ -82,7 +82,7 @@ def cmd_evaluate(args) -> int:
 
 
 def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> None:
-    from clusterhead.quadrature import MIN_POINTS
+    from clusterhead.core.quadrature import MIN_POINTS
 
     if points is not None and points < MIN_POINTS:
         raise UserError(f"must be >= {MIN_POINTS}, got {points}", source=flag)
@@ -122,6 +122,9 @@ def _main(argv=None) -> int:
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     return run_cli(_main, argv)
 
 

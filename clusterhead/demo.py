@@ -5,7 +5,7 @@ placed 100 times) it replays it through 16 real lab-node processes with the pape
 occluders (`clusterhead replay`, default settings) and prints the Fig. 9 analogue: RMS error per
 selection method and k, with the metric's prediction; it writes the JSON, a PNG plot and a Rerun
 recording into --out. Without the session it prints the selection comparison on the paper's room
-(`clusterhead.presets.paper_fig9_scene`): the predicted RMS of greedy / optimal / closest / uniform
+(`camnet.presets.paper_fig9_scene`): the predicted RMS of greedy / optimal / closest / uniform
 for k = 2..7, averaged over random moving-occluder priors.
 
     python -m clusterhead.demo --out out
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clusterhead.errors import UserError, run_cli
+from camnet.errors import UserError, run_cli
 
 DEMO_SESSION = Path(__file__).resolve().parents[1] / "recordings" / "demo"
 KS = (2, 3, 4, 5, 6, 7)
@@ -30,10 +30,10 @@ KS = (2, 3, 4, 5, 6, 7)
 
 def selection_comparison(scenes: int = 20, seed: int = 0, ks=KS, methods=("greedy", "optimal", "closest", "uniform")) -> dict:
     """Predicted RMS per method and k on the paper's room, over `scenes` random occluder priors."""
-    from clusterhead.geometry import RoomModel
-    from clusterhead.metric import prepare_metric
-    from clusterhead.presets import paper_fig9_scene
-    from clusterhead.selection import select
+    from clusterhead.core.geometry import RoomModel
+    from clusterhead.core.metric import prepare_metric
+    from camnet.presets import paper_fig9_scene
+    from clusterhead.core.selection import select
 
     rng = np.random.default_rng(seed)
     mse = {m: np.zeros(len(ks)) for m in methods}
@@ -68,7 +68,7 @@ def plot(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from clusterhead.atomic import atomic_write_bytes
+    from camnet.files import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
     ks = report["k"]
@@ -93,7 +93,7 @@ def plot(report: dict, path: Path) -> None:
 
 
 def _main(argv=None) -> int:
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
 
     p = argparse.ArgumentParser(prog="python -m clusterhead.demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="out", help="output folder (default out/)")
@@ -134,6 +134,9 @@ def _main(argv=None) -> int:
 
 
 def main(argv=None) -> int:
+    from clusterhead.blas import limit_blas_threads
+
+    limit_blas_threads()
     return run_cli(_main, argv)
 
 

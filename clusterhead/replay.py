@@ -42,17 +42,18 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from clusterhead.errors import UserError
-from clusterhead.fusion import column_z, linear_batch, scaled_column, visibility_batch
-from clusterhead.geometry import discs_block, polygon_edges, segments_cross
-from clusterhead.metric import MetricConfig
-from clusterhead.presets import random_occluder_priors, rotation
-from clusterhead.quadrature import DEFAULT_POINTS
-from clusterhead.scene import GaussianPrior, Scene, StaticOccluder
-from clusterhead.selection import METHODS
+from camnet.errors import UserError
+from clusterhead.core.fusion import column_z, linear_batch, scaled_column, visibility_batch
+from clusterhead.core.geometry import discs_block, polygon_edges, segments_cross
+from clusterhead.core.metric import MetricConfig
+from camnet.presets import random_occluder_priors, rotation
+from clusterhead.core.quadrature import DEFAULT_POINTS
+from camnet.scene import GaussianPrior, Scene, StaticOccluder
+from clusterhead.core.selection import METHODS
 from clusterhead.service import Candidates, NodeLink, Plan, plan_tick
 from clusterhead.simulate import parse_methods
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 log = logging.getLogger("clusterhead.replay")
 
@@ -241,7 +242,7 @@ def _prefix(plan: Plan, k: int) -> Plan:
 
 def _reuse(previous: Plan, method: str, k: int) -> Plan:
     """Another selection on the same tick's metric (same priors, same alive cameras)."""
-    from clusterhead.selection import select
+    from clusterhead.core.selection import select
 
     sel = select(method, previous.metric, min(k, previous.room.n))
     return Plan(previous.time, previous.room, previous.metric, sel, tuple(previous.room.cameras.ids[i] for i in sel.cameras))
@@ -319,7 +320,7 @@ def evaluate(selections: Selections, truth: np.ndarray, z: np.ndarray, alive_at:
 
 def _bayes_errors(plan: Plan, cols: np.ndarray, seen: np.ndarray, truth: np.ndarray, sizes: dict,
                   target_height: float | None) -> np.ndarray:
-    from clusterhead.fusion import Answer, camera_models, localize
+    from clusterhead.core.fusion import Answer, camera_models, localize
 
     index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
     idx = [index[c] for c in plan.camera_ids]
@@ -562,7 +563,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
     fps = session.fps * options.speed
     listen = options.listen or f"tcp/127.0.0.1:{free_port()}"
     try:
-        zenoh_conf = P.zenoh_config(listen=[listen])
+        zenoh_conf = zenoh_config(listen=[listen])
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--listen") from None
     kills: dict[int, list[str]] = {}
@@ -705,7 +706,7 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> dict:
         write_rrd(options.rrd, scene, virtual, truth, details, report, show_k)
         report["rrd"] = str(options.rrd)
     if options.json_path:
-        from clusterhead.atomic import atomic_write_text
+        from camnet.files import atomic_write_text
 
         atomic_write_text(options.json_path, json.dumps(report, indent=1) + "\n")
     return report
@@ -730,7 +731,7 @@ def _fetch_frame(link: NodeLink, clock: FrameClock, camera_id: str, frame: int, 
 def columns_z(scene: Scene, columns: np.ndarray, sizes: dict[str, tuple[int, int]]) -> np.ndarray:
     """The paper's z_i (P, C) of the reported centre columns (P, C) (NaN: not seen), each camera's
     bearing model for its recorded image size."""
-    from clusterhead.bayes import CameraModel
+    from clusterhead.core.bayes import CameraModel
 
     z = np.empty_like(columns)
     for i, cam in enumerate(scene.cameras):

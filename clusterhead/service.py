@@ -30,16 +30,17 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from clusterhead.errors import UserError
-from clusterhead.bayes import CameraModel, FirstPass
-from clusterhead.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
-from clusterhead.geometry import RoomModel
-from clusterhead.metric import Metric, MetricConfig, prepare_metric
-from clusterhead.quadrature import DEFAULT_POINTS
-from clusterhead.scene import GaussianPrior, Scene, load_scene
-from clusterhead.selection import METHODS, Selection, select
-from clusterhead.tracker import Tracker, TrackerConfig
-from labnode import protocol as P
+from camnet.errors import UserError
+from clusterhead.core.bayes import CameraModel, FirstPass
+from clusterhead.core.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import Metric, MetricConfig, prepare_metric
+from clusterhead.core.quadrature import DEFAULT_POINTS
+from camnet.scene import GaussianPrior, Scene, load_scene
+from clusterhead.core.selection import METHODS, Selection, select
+from clusterhead.core.tracker import Tracker, TrackerConfig
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 log = logging.getLogger("clusterhead")
 
@@ -625,7 +626,7 @@ def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: S
             viz.log_event(f"node {ev.camera_id} {ev.kind}", level="INFO" if ev.kind == "appeared" else "WARN")
 
     try:
-        conf = P.zenoh_config(list(connect), list(listen), multicast_scouting)
+        conf = zenoh_config(list(connect), list(listen), multicast_scouting)
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
     period = 1.0 / rate
@@ -815,7 +816,7 @@ def register(subparsers) -> None:
 
 
 def _cmd_run(args) -> int:
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
     from clusterhead.viz import parse_sink
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")

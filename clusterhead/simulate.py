@@ -29,12 +29,12 @@ from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
-from clusterhead.errors import UserError
-from clusterhead.geometry import RoomModel, true_visibility
-from clusterhead.metric import Metric, MetricConfig, prepare_metric, solve_psd
-from clusterhead.presets import PRESETS, preset_scene
-from clusterhead.scene import GaussianPrior, Scene
-from clusterhead.selection import METHODS, select
+from camnet.errors import UserError
+from clusterhead.core.geometry import RoomModel, true_visibility
+from clusterhead.core.metric import Metric, MetricConfig, prepare_metric, solve_psd
+from camnet.presets import PRESETS, preset_scene
+from camnet.scene import GaussianPrior, Scene
+from clusterhead.core.selection import METHODS, select
 
 # Defaults per preset: (scenes, drops, ks). Fig. 6: 20 scenes x 5000 drops, k = 3..9 (the paper's).
 # Fig. 9: the paper draws 100 occluder-prior sets x 100 placements; we keep its 100 prior sets and
@@ -387,13 +387,13 @@ def _output_path(path: str | None, flag: str, suffixes: tuple[str, ...]) -> Path
 def config_from_args(args) -> SimulationConfig:
     """Validate the flags (UserError: one line, exit 2) and build the configuration."""
     from clusterhead.cli import check_quadrature_points
-    from clusterhead.quadrature import DEFAULT_POINTS
+    from clusterhead.core.quadrature import DEFAULT_POINTS
 
     for flag in ("scenes", "drops", "workers"):
         _positive(getattr(args, flag), f"--{flag}")
     check_quadrature_points(args.quadrature_points)
     if args.scene is not None:
-        from clusterhead.scene import load_scene
+        from camnet.scene import load_scene
 
         scene = load_scene(args.scene)
         if args.scenes not in (None, 1):
@@ -414,7 +414,7 @@ def config_from_args(args) -> SimulationConfig:
 
 
 def cmd_simulate(args) -> int:
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
     from clusterhead.simulate_report import format_report, plot_png, summary_json
 
     json_path = _output_path(args.json, "--json", (".json",))
@@ -436,7 +436,7 @@ def cmd_simulate(args) -> int:
 
         atomic_write_text(json_path, json.dumps(summary, indent=1) + "\n")
     if plot_path:
-        from clusterhead.atomic import atomic_write_bytes
+        from camnet.files import atomic_write_bytes
 
         atomic_write_bytes(plot_path, plot_png(summary))
     return 0

@@ -38,8 +38,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from clusterhead.errors import UserError
-from clusterhead.scene import Camera, GaussianPrior, Scene
+from camnet.errors import UserError
+from camnet.scene import Camera, GaussianPrior, Scene
 
 APPLICATION_ID = "camnet"
 ELLIPSE_SIGMAS = 2.0

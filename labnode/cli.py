@@ -12,10 +12,11 @@ import sys
 import threading
 import time
 
-from clusterhead.errors import UserError, run_cli
+from camnet.errors import UserError, run_cli
 
 from labnode._version import __version__
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 log = logging.getLogger("labnode")
 
@@ -252,7 +253,7 @@ def cmd_query(args) -> int:
             key = P.info_wildcard(room) if args.info else P.query_wildcard(room)
         else:
             key = P.info_key(room, args.camera) if args.info else P.query_key(room, args.camera)
-        conf = P.zenoh_config(args.connect, args.listen, bool(args.multicast_scouting))
+        conf = zenoh_config(args.connect, args.listen, bool(args.multicast_scouting))
         payload = None if args.info else P.MeasurementRequest(timestamp=args.timestamp).to_bytes()
     except P.ProtocolError as exc:
         raise UserError(str(exc)) from None

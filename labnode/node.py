@@ -4,10 +4,10 @@ One :class:`Node` serves one or more cameras, each in its own thread with its ow
 background model and ring buffer, so cameras never slow each other down (the paper's PCs
 each served two cameras, processed independently). Per camera it
 
-- publishes a :class:`~labnode.protocol.Measurement` on ``measurement_key`` every frame,
+- publishes a :class:`~camnet.protocol.Measurement` on ``measurement_key`` every frame,
 - holds a liveliness token on ``liveliness_key`` while the camera delivers frames
   (withdrawn while the source is failing or has ended, restored when it recovers),
-- answers ``info_key`` with :class:`~labnode.protocol.NodeInfo`, and
+- answers ``info_key`` with :class:`~camnet.protocol.NodeInfo`, and
 - answers ``query_key`` with the latest measurement, or the one nearest the requested
   timestamp from a ring buffer of the last ``ring_size`` frames.
 
@@ -31,7 +31,8 @@ from typing import Any
 import cv2
 
 from labnode._version import __version__
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult
 from labnode.sources import ResilientSource, SourceStatus, open_source
 
@@ -352,7 +353,7 @@ class Node:
 
         self.workers = {c.camera_id: CameraWorker(self, c) for c in self.config.cameras}
         if self._session is None:
-            conf = P.zenoh_config(list(self.config.connect), list(self.config.listen), self.config.multicast_scouting)
+            conf = zenoh_config(list(self.config.connect), list(self.config.listen), self.config.multicast_scouting)
             self._session = zenoh.open(conf)
         for w in self.workers.values():
             w.declare(self._session)
@@ -407,8 +408,8 @@ class Node:
 
 
 def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = None) -> NodeConfig:
-    """Read ``node.toml`` (see docs/labnode.md); raises clusterhead.errors.UserError naming the field."""
-    from clusterhead.errors import UserError, read_user_toml
+    """Read ``node.toml`` (see docs/labnode.md); raises camnet.errors.UserError naming the field."""
+    from camnet.errors import UserError, read_user_toml
 
     path = Path(path)
     src = str(path)

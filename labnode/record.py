@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from clusterhead.errors import UserError
+from camnet.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +124,7 @@ def cmd_record(args) -> int:
     if (out / "session.toml").exists():
         raise SessionError("already holds a session; choose another --out or delete it", source=str(out))
     if args.scene:
-        from clusterhead.scene import load_scene
+        from camnet.scene import load_scene
 
         scene = load_scene(args.scene)
         missing = [c.camera_id for c in cams if c.camera_id not in scene.camera_ids]

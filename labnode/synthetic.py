@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-TARGET_BGR = (40, 220, 40)
+from camnet.conventions import TARGET_BGR  # noqa: F401  (re-exported: tests draw with it)
 _SHIFT = 4  # fractional bits for sub-pixel drawing
 
 

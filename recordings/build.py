@@ -31,9 +31,9 @@ from typing import Sequence
 
 import numpy as np
 
-from clusterhead.errors import UserError, run_cli
-from clusterhead.presets import paper_fig9_scene
-from clusterhead.scene import Intrinsics, MovingOccluders, Scene
+from camnet.errors import UserError, run_cli
+from camnet.presets import paper_fig9_scene
+from camnet.scene import Intrinsics, MovingOccluders, Scene
 
 from recordings.session import Session
 from recordings.synth import (Plan, RenderOptions, grid_points, placement_plan, prior_placements,

@@ -19,11 +19,12 @@ from typing import Any, Iterator, Mapping
 import cv2
 import numpy as np
 
-from clusterhead.atomic import atomic_write_bytes, atomic_write_text
-from clusterhead.errors import UserError, read_user_toml
-from clusterhead.scene import Scene, _Reader, _shape_str, load_scene, save_scene, scene_from_dict
+from camnet.files import atomic_write_bytes, atomic_write_text
+from camnet.errors import UserError, read_user_toml
+from camnet.fields import FieldReader, shape_str
+from camnet.scene import Scene, load_scene, save_scene, scene_from_dict
 
-from labnode.protocol import ProtocolError, validate_name
+from camnet.protocol import ProtocolError, validate_name
 from recordings.avi import MjpegAviWriter, read_frame_bytes, scan_avi, write_all
 
 FORMAT_VERSION = 1
@@ -127,7 +128,7 @@ class Session:
 # ---------------------------------------------------------------------------- reading
 
 
-class _Check(_Reader):
+class _Check(FieldReader):
     """The scene file's TOML checks, failing with SessionError; arrays may hold NaN, paths stay inside the folder."""
 
     def fail(self, key: str, reason: str) -> SessionError:
@@ -141,7 +142,7 @@ class _Check(_Reader):
         if arr.size == 0 and len(shape) == 2 and shape[1] is not None:
             arr = arr.reshape(0, shape[1])
         if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
-            raise self.fail(key, f"must have shape {_shape_str(shape)}, got {list(arr.shape)}")
+            raise self.fail(key, f"must have shape {shape_str(shape)}, got {list(arr.shape)}")
         bad = ~np.isfinite(arr) if not allow_nan else np.isinf(arr)
         if bad.any():
             raise self.fail(key, f"holds a non-finite value at index {np.argwhere(bad)[0].tolist()}")
@@ -748,6 +749,6 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     import sys
 
-    from clusterhead.errors import run_cli
+    from camnet.errors import run_cli
 
     sys.exit(run_cli(main))

@@ -25,11 +25,11 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from clusterhead.errors import UserError, run_cli
-from clusterhead.scene import (METRES_PER_UNIT, Camera, Intrinsics, Scene, load_scene, parse_scene, point_in_polygon,
+from camnet.errors import UserError, run_cli
+from camnet.scene import (METRES_PER_UNIT, Camera, Intrinsics, Scene, load_scene, parse_scene, point_in_polygon,
                                save_scene, scene_to_toml)
 
-from labnode.synthetic import TARGET_BGR  # the target's nominal colour (team convention)
+from camnet.conventions import TARGET_BGR
 from recordings.session import GroundTruth, Person, Session, SessionWriter, load_session
 
 METRES = {unit: 1 / metres for unit, metres in METRES_PER_UNIT.items()}  # scene units per metre
@@ -106,7 +106,7 @@ def trajectory_plan(times: np.ndarray, xy: np.ndarray, fps: float) -> Plan:
 
 
 def _inside_with_margin(scene: Scene, p: np.ndarray, margin: float) -> bool:
-    from clusterhead.scene import distance_to_polygon_edges
+    from camnet.scene import distance_to_polygon_edges
 
     b = scene.room.boundary
     return bool(point_in_polygon(p[None], b)[0] and distance_to_polygon_edges(p[None], b)[0] >= margin)

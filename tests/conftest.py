@@ -7,6 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from clusterhead.blas import limit_blas_threads
+
+limit_blas_threads()  # as the head's entry points do: the metric's small matrices on one BLAS thread
+
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"

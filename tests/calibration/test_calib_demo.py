@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from calibration.cli import main
-from clusterhead.scene import load_scene
+from camnet.scene import load_scene
 
 from .conftest import REPO
 

@@ -13,7 +13,7 @@ import pytest
 from calibration.cli import main
 from calibration.interop import aniposelib_toml, floor_from_spec, floor_pose, parse_calibration
 from calibration.synthetic import fig9_cameras
-from clusterhead.scene import load_scene
+from camnet.scene import load_scene
 
 from .conftest import bytes_of, data_dir
 
@@ -93,7 +93,7 @@ def test_export_then_import_is_the_identity(tmp_path, capsys):
                         "tilt_deg": 4.0, "height": h, "intrinsics": {k: getattr(c.intrinsics, k) for k in
                                                                         ("width", "height", "fx", "fy", "cx", "cy")}
                         | {"distortion": list(c.intrinsics.distortion)}}
-    from clusterhead.scene import update_cameras
+    from camnet.scene import update_cameras
 
     before = update_cameras(scene_src, updates)
     out = tmp_path / "calibration.toml"

@@ -10,8 +10,8 @@ import pytest
 
 from calibration.cli import main
 from calibration.intrinsics import BoardDetector, calibrate, calibration_flags, judge_views, parse_board
-from clusterhead.errors import UserError
-from clusterhead.scene import load_scene
+from camnet.errors import UserError
+from camnet.scene import load_scene
 
 from .conftest import bytes_of, data_dir
 

@@ -18,7 +18,7 @@ from calibration.noise import camera_residuals, fit_noise, lateral_residuals
 from calibration.variance import ml_variance_fit
 from calibration.pose import bearings, fit_pose, missed_points, project_columns
 from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
-from clusterhead.errors import UserError
+from camnet.errors import UserError
 
 
 ROOM_LO, ROOM_HI = np.array([6.0, 6.0]), np.array([258.0, 222.0])

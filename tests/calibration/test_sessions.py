@@ -16,7 +16,7 @@ import pytest
 
 from calibration.cli import main
 from calibration.synthetic import TrueNoise, grid_points, lab_intrinsics
-from clusterhead.scene import load_scene, update_cameras
+from camnet.scene import load_scene, update_cameras
 
 from .conftest import REPO, bytes_of, write_session
 

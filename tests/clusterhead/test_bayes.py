@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
-from clusterhead.scene import Camera, GaussianPrior, Intrinsics
+from clusterhead.core.bayes import BayesConfig, CameraModel, Observation, bayes_estimate
+from camnet.scene import Camera, GaussianPrior, Intrinsics
 
 PRIOR = GaussianPrior(np.array([150.0, 110.0]), np.array([[35.5, -43.5], [-43.5, 126.5]]))
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from clusterhead.geometry import RoomModel, true_visibility
-from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
-from clusterhead.scene import parse_scene
+from clusterhead.core.geometry import RoomModel, true_visibility
+from camnet.presets import paper_fig6_scene, paper_fig9_scene
+from camnet.scene import parse_scene
 
 
 def test_depth_map_agrees_with_exact_segment_tests():

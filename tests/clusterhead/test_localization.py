@@ -8,17 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.geometry import RoomModel, true_visibility
-from clusterhead.localization import (
+from clusterhead.core.geometry import RoomModel, true_visibility
+from clusterhead.core.localization import (
     axis_depth,
     column_tangent,
     linear_estimate,
     measurement_from_column,
     visibility_aware_estimate,
 )
-from clusterhead.metric import prepare_metric
-from clusterhead.presets import paper_fig9_scene
-from clusterhead.scene import Camera, GaussianPrior, Intrinsics
+from clusterhead.core.metric import prepare_metric
+from camnet.presets import paper_fig9_scene
+from camnet.scene import Camera, GaussianPrior, Intrinsics
 
 
 def _draws(scene, room, metric, subset, n, rng):
@@ -101,7 +101,7 @@ def test_undistortion_inverts_opencvs_lens_model(distortion):
     """Against OpenCV's own projection (cv2 is used here only as the reference)."""
     import cv2
 
-    from clusterhead.localization import undistort_normalized
+    from clusterhead.core.localization import undistort_normalized
 
     rng = np.random.default_rng(0)
     pts = rng.uniform(-0.5, 0.5, (200, 2))

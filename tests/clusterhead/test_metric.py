@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from clusterhead.geometry import RoomModel
-from clusterhead.metric import MetricConfig, information_form_mse, prepare_metric
-from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_metric
+from camnet.presets import paper_fig6_scene, paper_fig9_scene
 
 from .helpers import empirical_mse, ring_scene
 
@@ -40,9 +40,9 @@ def test_empty_subset_and_blind_cameras_fall_back_to_the_prior():
 
 @pytest.mark.parametrize("model", ["exact", "paper"])
 def test_no_camera_can_see_the_prior_with_moving_occluders(model):
-    from clusterhead.localization import linear_estimate
-    from clusterhead.scene import GaussianPrior
-    from clusterhead.selection import METHODS, select
+    from clusterhead.core.localization import linear_estimate
+    from camnet.scene import GaussianPrior
+    from clusterhead.core.selection import METHODS, select
 
     scene = ring_scene(n=4, fov_deg=1.0, target_mean=(50.0, 50.0), target_cov=((1.0, 0.0), (0.0, 1.0)))
     occluders = [GaussianPrior(np.zeros(2), np.eye(2) * 50.0)]
@@ -99,8 +99,8 @@ def test_quadrature_default_is_converged():
 def test_the_adaptive_lattice_of_a_small_prior_keeps_the_mse(relative_std):
     """A tracker's prior (a fraction of the occluders' smallest spread) against D = 12 in
     occluders: fewer lattice nodes, the same MSE to well within the quadrature's own 1 % (1e-3)."""
-    from clusterhead.occlusion import OccluderPriors
-    from clusterhead.scene import GaussianPrior
+    from clusterhead.core.occlusion import OccluderPriors
+    from camnet.scene import GaussianPrior
 
     scene = paper_fig9_scene(np.random.default_rng(8))
     room = RoomModel(scene)

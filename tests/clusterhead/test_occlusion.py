@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.occlusion import OccluderPriors, lens_area, stadium_probability
-from clusterhead.presets import rotated_cov
+from clusterhead.core.occlusion import OccluderPriors, lens_area, stadium_probability
+from camnet.presets import rotated_cov
 
 
 def _mc_stadium(start, end, mean, cov, r, n, rng):
@@ -78,7 +78,7 @@ def test_lens_area_closed_form(phi_deg, length):
 
 
 def test_camera_stadium_probability_is_the_segment_form_where_needed():
-    from clusterhead.occlusion import camera_stadium_probability
+    from clusterhead.core.occlusion import camera_stadium_probability
 
     rng = np.random.default_rng(5)
     means = rng.uniform(-20, 20, (4, 2))

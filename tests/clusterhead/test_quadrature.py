@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clusterhead.quadrature import place_rule, unit_rule
+from clusterhead.core.quadrature import place_rule, unit_rule
 
 
 @pytest.mark.parametrize("n", [64, 256, 512, 2048])

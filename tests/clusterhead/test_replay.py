@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.errors import UserError
-from clusterhead.presets import paper_fig9_scene
+from camnet.errors import UserError
+from camnet.presets import paper_fig9_scene
 from clusterhead.replay import (ExperimentConfig, FrameClock, ReplayOptions, Selections, draw_virtual, evaluate,
                                 parse_kill, parse_ks, parse_methods, results_table, virtually_blocked, with_static)
-from labnode import protocol as P
+from camnet import protocol as P
 
 
 def test_a_disc_on_the_sight_line_blocks_and_one_beside_it_does_not():

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from clusterhead.geometry import RoomModel
-from clusterhead.metric import MetricConfig, prepare_metric
-from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
-from clusterhead.selection import (
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import MetricConfig, prepare_metric
+from camnet.presets import paper_fig6_scene, paper_fig9_scene
+from clusterhead.core.selection import (
     METHODS,
     closest,
     completion_bound,
@@ -29,7 +29,7 @@ def _metric(scene):
 
 def _small_scene(seed: int, n: int):
     """A fig6-like room with n <= 12 cameras."""
-    from clusterhead.presets import paper_fig6_scene as make
+    from camnet.presets import paper_fig6_scene as make
 
     return make(np.random.default_rng(seed), n_cameras=n)
 

@@ -6,10 +6,11 @@ import time
 import numpy as np
 import pytest
 
-from clusterhead.bayes import CameraModel
-from clusterhead.presets import paper_fig9_scene
+from clusterhead.core.bayes import CameraModel
+from camnet.presets import paper_fig9_scene
 from clusterhead.service import Head, HeadConfig, NodeLink
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 
 def free_port() -> int:
@@ -97,7 +98,7 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     truth = scene.target.mean
-    with zenoh.open(P.zenoh_config(listen=[ep])) as head_s, zenoh.open(P.zenoh_config(connect=[ep])) as node_s:
+    with zenoh.open(zenoh_config(listen=[ep])) as head_s, zenoh.open(zenoh_config(connect=[ep])) as node_s:
         link = NodeLink(head_s, room, scene.camera_ids)
         replies = {
             "cam01": lambda q: q.reply(P.query_key(room, "cam01"), measurement(scene, "cam01", truth).to_bytes()),
@@ -134,10 +135,10 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
 
 
 def test_batch_estimators_equal_the_selection_cores_estimators():
-    from clusterhead import localization
-    from clusterhead.fusion import linear_batch, visibility_batch
-    from clusterhead.geometry import RoomModel
-    from clusterhead.metric import prepare_metric
+    from clusterhead.core import localization
+    from clusterhead.core.fusion import linear_batch, visibility_batch
+    from clusterhead.core.geometry import RoomModel
+    from clusterhead.core.metric import prepare_metric
 
     scene = paper_fig9_scene(np.random.default_rng(4))
     room = RoomModel.from_scene(scene)
@@ -165,7 +166,7 @@ def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
     scene = paper_fig9_scene()
     room = scene.room.name
     ep = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(P.zenoh_config(listen=[ep])) as head_s, zenoh.open(P.zenoh_config(connect=[ep])) as other:
+    with zenoh.open(zenoh_config(listen=[ep])) as head_s, zenoh.open(zenoh_config(connect=[ep])) as other:
         link = NodeLink(head_s, room, scene.camera_ids)
         feed = OccluderPriorFeed(head_s, room, link)
         time.sleep(0.3)
@@ -186,7 +187,7 @@ def test_run_refuses_bad_flags_in_one_line(tmp_path):
     import subprocess
     import sys
 
-    from clusterhead.scene import save_scene
+    from camnet.scene import save_scene
 
     path = tmp_path / "room.toml"
     save_scene(paper_fig9_scene(), path)
@@ -224,7 +225,7 @@ def test_the_selection_is_kept_while_the_priors_stay_put_and_redone_when_they_ch
 def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
     from dataclasses import replace as dc_replace
 
-    from clusterhead.scene import Intrinsics
+    from camnet.scene import Intrinsics
 
     scene = paper_fig9_scene(np.random.default_rng(2))
     cams = tuple(dc_replace(c, intrinsics=Intrinsics.from_fov(640, 480, c.fov)) for c in scene.cameras)

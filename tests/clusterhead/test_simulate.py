@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from clusterhead.cli import main as cli_main
-from clusterhead.geometry import RoomModel, true_visibility
-from clusterhead.localization import linear_estimate, visibility_aware_estimate
-from clusterhead.metric import MetricConfig, information_form_mse, prepare_metric
-from clusterhead.presets import paper_fig9_scene
+from clusterhead.core.geometry import RoomModel, true_visibility
+from clusterhead.core.localization import linear_estimate, visibility_aware_estimate
+from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_metric
+from camnet.presets import paper_fig9_scene
 from clusterhead.simulate import SimulationConfig, _subset, localization_errors, run_simulation, sample_gaussian
 from clusterhead.simulate_report import format_report, plot_png, summary_json
 from tests.clusterhead.helpers import ring_scene

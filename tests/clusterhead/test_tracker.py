@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from clusterhead.scene import GaussianPrior
-from clusterhead.tracker import Tracker, TrackerConfig, absorb_posterior, predict, start
+from camnet.scene import GaussianPrior
+from clusterhead.core.tracker import Tracker, TrackerConfig, absorb_posterior, predict, start
 
 SCENE_PRIOR = GaussianPrior(np.array([100.0, 100.0]), np.diag([400.0, 400.0]))
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clusterhead.errors import UserError
-from clusterhead.presets import paper_fig9_scene
+from camnet.errors import UserError
+from camnet.presets import paper_fig9_scene
 from clusterhead.viz import RoomViz, ellipse, parse_sink, verify_rrd
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
@@ -59,7 +59,7 @@ def test_sink_specs():
 
 
 def test_ellipse_is_the_two_sigma_contour():
-    from clusterhead.scene import GaussianPrior
+    from camnet.scene import GaussianPrior
 
     prior = GaussianPrior(np.array([1.0, 2.0]), np.array([[4.0, 1.0], [1.0, 2.0]]))
     pts = ellipse(prior)

@@ -7,7 +7,8 @@ import time
 import numpy as np
 
 from clusterhead.viz import verify_rrd
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 from .conftest import free_port, popen_cli, start_node, static_clip
 
@@ -55,7 +56,7 @@ def test_live_head_localizes_a_still_target_and_survives_a_killed_node(session_p
                      "--listen", ep, "--duration", 10, "--rerun", f"save:{rrd}", "--summary-json", summary)
     nodes = {}
     try:
-        with zenoh.open(P.zenoh_config(connect=[ep])) as client:
+        with zenoh.open(zenoh_config(connect=[ep])) as client:
             sub = client.declare_subscriber(P.estimate_key(room),
                                             lambda s: estimates.append(P.Estimate.from_bytes(s.payload)))
             nodes = {c: start_node(c, v, bg, room, ep, tmp_path) for c, (v, bg) in clips.items()}

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from clusterhead.viz import verify_rrd
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 
 from .conftest import free_port, popen_cli, run_cli
 
@@ -81,7 +82,7 @@ def test_a_killed_node_and_a_malformed_node_do_not_stop_the_replay(session_path,
         payload = b"\xff{not json" if answers["n"] % 2 else json.dumps({"v": 1, "type": "measurement"}).encode()
         query.reply(P.query_key(room, "cam09"), payload)
 
-    with zenoh.open(P.zenoh_config(connect=[ep])) as impostor:
+    with zenoh.open(zenoh_config(connect=[ep])) as impostor:
         q = impostor.declare_queryable(P.query_key(room, "cam09"), garbage)
         token = impostor.liveliness().declare_token(P.liveliness_key(room, "cam09"))
         proc = popen_cli("replay", session_path, "--trials", 3, "--k", "3", "--methods", "greedy,closest",

@@ -54,7 +54,7 @@ def client_session():
     """Open a zenoh peer session connected to given endpoints; closed at teardown."""
     import zenoh
 
-    from labnode.protocol import zenoh_config
+    from camnet.network import zenoh_config
 
     sessions = []
 

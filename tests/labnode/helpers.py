@@ -67,7 +67,7 @@ def wait_for(predicate, timeout: float = 15.0, interval: float = 0.05, what: str
 
 
 def alive_cameras(session, room: str) -> set[str]:
-    from labnode.protocol import camera_id_from_key, liveliness_wildcard
+    from camnet.protocol import camera_id_from_key, liveliness_wildcard
 
     out = set()
     for reply in session.liveliness().get(liveliness_wildcard(room), timeout=1.0):

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from tests.labnode.helpers import REPO, alive_cameras, endpoint, free_port, get_one, wait_for
-from labnode import protocol as P
+from camnet import protocol as P
+from camnet.network import zenoh_config
 from labnode import synthetic as S
 from labnode.node import CameraSpec, MeasurementRing, Node, NodeConfig, load_node_config
 
@@ -247,8 +248,9 @@ def test_bad_payloads_from_another_process_do_not_hurt_the_node(video, start_nod
     script = f"""
 import sys, time, zenoh
 sys.path.insert(0, {str(REPO)!r})
-from labnode import protocol as P
-with zenoh.open(P.zenoh_config(connect=[{endpoint(port)!r}])) as s:
+from camnet import protocol as P
+from camnet.network import zenoh_config
+with zenoh.open(zenoh_config(connect=[{endpoint(port)!r}])) as s:
     deadline = time.time() + 20
     while not list(s.liveliness().get(P.liveliness_key("junk", "c1"), timeout=1.0)):
         assert time.time() < deadline
@@ -316,7 +318,7 @@ def test_settings_a_camera_refuses_end_the_run_with_exit_2(aravis, port):
 
 
 def test_config_background_errors_name_the_field(tmp_path):
-    from clusterhead.errors import UserError
+    from camnet.errors import UserError
 
     cfg = tmp_path / "node.toml"
     for value, reason in (('"nope.png"', "no such file"), ("5", "must be a path")):
@@ -327,7 +329,7 @@ def test_config_background_errors_name_the_field(tmp_path):
 
 
 def test_config_multicast_scouting_must_be_a_boolean(tmp_path):
-    from clusterhead.errors import UserError
+    from camnet.errors import UserError
 
     cfg = tmp_path / "node.toml"
     cfg.write_text('multicast_scouting = "false"\n[[camera]]\nid = "c1"\nsource = "file:a.mp4"\n')

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clusterhead.presets import paper_fig9_scene
-from clusterhead.scene import SelectionConfig, StaticOccluder
+from camnet.presets import paper_fig9_scene
+from camnet.scene import SelectionConfig, StaticOccluder
 
 REPO = Path(__file__).resolve().parents[2]
 

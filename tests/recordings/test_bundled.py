@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.presets import FIG9_TARGET
-from clusterhead.scene import load_scene
+from camnet.presets import FIG9_TARGET
+from camnet.scene import load_scene
 from recordings.build import calib_recipe, demo_recipe, folder_bytes, render
 from recordings.session import iter_frames, load_session
 from recordings.synth import sigma_v, target_views

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clusterhead.scene import save_scene
+from camnet.scene import save_scene
 from recordings.session import SessionWriter, iter_frames, load_session
 
 from .conftest import REPO, run_py, small_scene

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from clusterhead.errors import UserError
+from camnet.errors import UserError
 from recordings.avi import MjpegAviWriter, scan_avi
 from recordings.session import (GroundTruth, Person, SessionError, SessionWriter, iter_frames, load_session,
                                 read_background)
@@ -275,7 +275,7 @@ def test_bad_scene_in_a_session_names_the_scene_file(good_session, tmp_path):
 def test_a_video_size_that_does_not_match_the_scene_intrinsics_is_refused(tmp_path):
     from dataclasses import replace
 
-    from clusterhead.scene import Intrinsics
+    from camnet.scene import Intrinsics
 
     scene = small_scene(2)
     scene = replace(scene, cameras=(replace(scene.cameras[0], intrinsics=Intrinsics.from_fov(640, 480, 0.8)),

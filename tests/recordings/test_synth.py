@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from clusterhead.scene import SelectionConfig, StaticOccluder, load_scene, save_scene
+from camnet.scene import SelectionConfig, StaticOccluder, load_scene, save_scene
 from recordings.build import compare_folders
 from recordings.session import iter_frames, load_session
 from recordings.synth import (RenderOptions, complete_scene, pinhole, placement_plan, render_session, sigma_v,

@@ -4,11 +4,11 @@
   that did not see the target reports a_iᵀμ; gain and error covariance come from the tick's
   metric tables, so the covariance is the predicted MSE matrix.
 - `visibility`: the linear estimator over the cameras that actually saw the target.
-- `bayes`: the grid posterior of clusterhead.bayes with the full pinhole model and negative
+- `bayes`: the grid posterior of clusterhead.core.bayes with the full pinhole model and negative
   information, its visibility probabilities from the room model and the occluder priors.
 
-Columns become the paper's z_i (length units) with clusterhead.localization.measurement_from_column,
-and one tick is localized with clusterhead.localization's estimators; `linear_batch` /
+Columns become the paper's z_i (length units) with clusterhead.core.localization.measurement_from_column,
+and one tick is localized with clusterhead.core.localization's estimators; `linear_batch` /
 `visibility_batch` are the same estimators vectorized over many draws of one subset (the replay
 evaluates thousands per placement).
 Pure functions; the service and the replay call them.
@@ -21,12 +21,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from clusterhead import localization
-from clusterhead.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
-from clusterhead.geometry import RoomModel
-from clusterhead.metric import Metric
-from clusterhead.occlusion import OccluderPriors, stadium_probability
-from clusterhead.scene import Camera, GaussianPrior
+from clusterhead.core import localization
+from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import Metric
+from clusterhead.core.occlusion import OccluderPriors, stadium_probability
+from camnet.scene import Camera, GaussianPrior
 
 LOCALIZERS = ("linear", "visibility", "bayes")
 
@@ -123,7 +123,7 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int
 
 
 def inside_polygon_fn(scene):
-    from clusterhead.scene import point_in_polygon
+    from camnet.scene import point_in_polygon
 
     boundary = scene.room.boundary
     return lambda points: point_in_polygon(points, boundary)
@@ -183,7 +183,7 @@ def linear_batch(metric: Metric, cams: Sequence[int], z: np.ndarray, seen: np.nd
     E z_i = a_iᵀ(μ − c_i) + ρ_i; z in localization.measurement_from_column's convention.
     The error covariance is the metric's (the same for every draw): returns means (T, 2), covs (T, 2, 2).
     """
-    from clusterhead.metric import solve_psd
+    from clusterhead.core.metric import solve_psd
 
     mu = np.asarray(metric.target.mean, float)
     idx = np.asarray(list(cams), int)

@@ -20,10 +20,11 @@ from functools import lru_cache
 
 import numpy as np
 
+from camnet.scene import MIN_QUADRATURE_POINTS as MIN_POINTS
+
 RADIUS = 4.0  # whitened radius covered (the Gaussian tail beyond it holds 3e-4 of the mass)
 DEFAULT_POINTS = 512  # with DEFAULT_COARSE: within 1 % of a 16k-point rule (docs/math.md)
 DEFAULT_COARSE = 13  # coarse lattice nodes per axis for the occluder factors
-MIN_POINTS = 16  # smallest rule accepted (users' --quadrature-points, [selection] quadrature_points)
 DEFAULT_PAIR = 7  # pair lattice nodes per axis for the (smoother) pair corrections p_ij / (p_ii p_jj)
 
 

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from clusterhead.geometry import RoomModel, wrap_angle
-from clusterhead.metric import Metric
+from camnet.scene import SELECTION_METHODS
 
-METHODS = ("greedy", "optimal", "closest", "uniform")
+from clusterhead.core.geometry import RoomModel, wrap_angle
+from clusterhead.core.metric import Metric
+
+METHODS = SELECTION_METHODS  # the names are the scene file's contract (camnet.scene)
 _TINY = 1e-12
 
 

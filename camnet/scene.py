@@ -15,12 +15,14 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from clusterhead.errors import UserError, read_user_text
+from camnet.errors import UserError, read_user_text
+from camnet.fields import FieldReader
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
 METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.001}
 OCCLUSION_MODELS = ("exact", "paper")
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
+MIN_QUADRATURE_POINTS = 16  # smallest quadrature rule accepted ([selection] quadrature_points, --quadrature-points)
 CIRCLE_POLYGON_VERTICES = 256
 
 
@@ -126,7 +128,7 @@ class SelectionConfig:
     k: int | None = None
     method: str = "greedy"
     occlusion_model: str = "exact"
-    quadrature_points: int | None = None  # None: the converged default of clusterhead.quadrature
+    quadrature_points: int | None = None  # None: the converged default of clusterhead.core.quadrature
 
 
 @dataclass(frozen=True)
@@ -209,68 +211,10 @@ def circle_polygon(center: np.ndarray, radius: float, n: int = CIRCLE_POLYGON_VE
 # ---------------------------------------------------------------------------- loading
 
 
-class _Reader:
-    """Walks a parsed TOML table, checking keys and types, with the dotted path for errors."""
+class _Reader(FieldReader):
+    """The scene file's reader: the generic field checks plus polygons and Gaussian priors."""
 
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, reason: str) -> SceneError:
-        return SceneError(reason, source=self.source, field=key)
-
-    def table(self, data: Any, key: str) -> Mapping[str, Any]:
-        if not isinstance(data, Mapping):
-            raise self.fail(key, f"must be a table, got {type(data).__name__}")
-        return data
-
-    def keys(self, data: Mapping[str, Any], key: str, allowed: Iterable[str]) -> None:
-        allowed = tuple(allowed)
-        for k in data:
-            if k not in allowed:
-                where = f"{key}.{k}" if key else k
-                raise self.fail(where, f"unknown key (expected one of: {', '.join(allowed)})")
-
-    def require(self, data: Mapping[str, Any], key: str, name: str) -> Any:
-        if name not in data:
-            raise self.fail(f"{key}.{name}" if key else name, "missing")
-        return data[name]
-
-    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number, got {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise self.fail(key, f"must be finite, got {value!r}")
-        if positive and v <= 0:
-            raise self.fail(key, f"must be > 0, got {value!r}")
-        if nonneg and v < 0:
-            raise self.fail(key, f"must be >= 0, got {value!r}")
-        return v
-
-    def integer(self, value: Any, key: str, *, minimum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(key, f"must be an integer, got {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be >= {minimum}, got {value}")
-        return int(value)
-
-    def string(self, value: Any, key: str, choices: Iterable[str] | None = None) -> str:
-        if not isinstance(value, str) or not value:
-            raise self.fail(key, f"must be a non-empty string, got {value!r}")
-        if choices is not None and value not in tuple(choices):
-            raise self.fail(key, f"must be one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def array(self, value: Any, key: str, shape: tuple[int | None, ...]) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(key, f"must be a numeric array of shape {_shape_str(shape)}") from None
-        if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
-            raise self.fail(key, f"must have shape {_shape_str(shape)}, got {list(arr.shape)}")
-        if not np.all(np.isfinite(arr)):
-            raise self.fail(key, "must be finite")
-        return arr
+    error = SceneError
 
     def polygon(self, value: Any, key: str) -> np.ndarray:
         poly = self.array(value, key, (None, 2))
@@ -292,10 +236,6 @@ class _Reader:
         if eig.min() <= 0:
             raise self.fail(f"{key}.cov", f"not positive definite (eigenvalues {eig[0]:.4g}, {eig[1]:.4g})")
         return GaussianPrior(mean, 0.5 * (cov + cov.T))
-
-
-def _shape_str(shape: tuple[int | None, ...]) -> str:
-    return "[" + ", ".join("N" if s is None else str(s) for s in shape) + "]"
 
 
 _TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection")
@@ -372,7 +312,7 @@ def _read_room(r: _Reader, data: Any) -> Room:
 
 def _key_name(r: _Reader, value: Any, key: str, what: str) -> str:
     """Room names and camera ids name zenoh keys: the wire contract's rule decides what is valid."""
-    from labnode.protocol import ProtocolError, validate_name
+    from camnet.protocol import ProtocolError, validate_name
 
     name = r.string(value, key)
     try:
@@ -439,9 +379,7 @@ def _read_selection(r: _Reader, data: Any, n_cameras: int) -> SelectionConfig:
     model = r.string(data.get("occlusion_model", "exact"), "selection.occlusion_model", OCCLUSION_MODELS)
     q = None
     if "quadrature_points" in data:
-        from clusterhead.quadrature import MIN_POINTS
-
-        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=MIN_POINTS)
+        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=MIN_QUADRATURE_POINTS)
     return SelectionConfig(k, method, model, q)
 
 
@@ -551,7 +489,7 @@ def _toml_value(v: Any) -> str:
 
 
 def save_scene(scene: Scene, path: str | Path, header: str = "") -> None:
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
 
     atomic_write_text(path, scene_to_toml(scene, header))
 
@@ -565,7 +503,7 @@ def update_cameras(path: str | Path, updates: Mapping[str, Mapping[str, Any]]) -
     """
     import tomlkit
 
-    from clusterhead.atomic import atomic_write_text
+    from camnet.files import atomic_write_text
 
     path = Path(path)
     load_scene(path)  # the file must be valid before we touch it

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clusterhead.scene import METRES_PER_UNIT, GaussianPrior
+from camnet.scene import METRES_PER_UNIT, GaussianPrior
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clusterhead.presets import paper_fig6_scene, paper_fig9_scene
-from clusterhead.scene import SceneError, load_scene, parse_scene, save_scene, scene_to_toml, update_cameras
+from camnet.presets import paper_fig6_scene, paper_fig9_scene
+from camnet.scene import SceneError, load_scene, parse_scene, save_scene, scene_to_toml, update_cameras
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
 

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from clusterhead.scene import (
+from camnet.scene import (
     Camera,
     GaussianPrior,
     MovingOccluders,

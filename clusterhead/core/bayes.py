@@ -27,8 +27,8 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
-from clusterhead.localization import distort_normalized, lens_coefficients, project_floor
-from clusterhead.scene import Camera, GaussianPrior, Intrinsics
+from clusterhead.core.localization import distort_normalized, lens_coefficients, project_floor
+from camnet.scene import Camera, GaussianPrior, Intrinsics
 
 DEFAULT_IMAGE_WIDTH = 640
 DEFAULT_IMAGE_HEIGHT = 480

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from clusterhead.geometry import RoomModel
-from clusterhead.occlusion import (
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.occlusion import (
     MODELS,
     OccluderPriors,
     camera_stadium_probability,
@@ -31,7 +31,7 @@ from clusterhead.occlusion import (
     pair_log_factor,
     sight_angles,
 )
-from clusterhead.quadrature import (
+from clusterhead.core.quadrature import (
     DEFAULT_COARSE,
     DEFAULT_PAIR,
     DEFAULT_POINTS,
@@ -41,7 +41,7 @@ from clusterhead.quadrature import (
     prior_sqrt,
     unit_rule,
 )
-from clusterhead.scene import GaussianPrior
+from camnet.scene import GaussianPrior
 
 
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from clusterhead.metric import Metric, solve_psd
-from clusterhead.scene import Camera, GaussianPrior
+from clusterhead.core.metric import Metric, solve_psd
+from camnet.scene import Camera, GaussianPrior
 
 
 @dataclass(frozen=True)

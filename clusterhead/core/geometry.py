@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from clusterhead.scene import Scene
+from camnet.scene import Scene
 
 DEFAULT_BEARING_RESOLUTION = math.radians(0.02)
 

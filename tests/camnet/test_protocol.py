@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from labnode import protocol as P
+from camnet import protocol as P
+
+from camnet.network import zenoh_config
 
 
 def measurement(**kw) -> P.Measurement:
@@ -159,11 +161,11 @@ def test_parse_request_from_payload_or_parameters():
 
 
 def test_zenoh_config_is_explicit_peer_without_multicast():
-    conf = P.zenoh_config(connect=["tcp/127.0.0.1:7447"], listen=["tcp/127.0.0.1:7448"])
+    conf = zenoh_config(connect=["tcp/127.0.0.1:7447"], listen=["tcp/127.0.0.1:7448"])
     assert json.loads(conf.get_json("mode")) == "peer"
     assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7448"]
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
-    assert json.loads(P.zenoh_config(multicast_scouting=True).get_json("scouting/multicast/enabled")) is True
+    assert json.loads(zenoh_config(multicast_scouting=True).get_json("scouting/multicast/enabled")) is True
     with pytest.raises(P.ProtocolError, match="endpoint"):
-        P.zenoh_config(connect=["127.0.0.1:7447"])
+        zenoh_config(connect=["127.0.0.1:7447"])

@@ -27,9 +27,11 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from camnet.scene import OCCLUSION_MODELS
+
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _INV_SQRT_2 = 1.0 / math.sqrt(2.0)
-MODELS = ("exact", "paper")
+MODELS = OCCLUSION_MODELS  # the names are the scene file's contract (camnet.scene)
 LENS_RESOLUTION = 1e-3  # lens probabilities below this are not computed
 
 # Compiled once per machine and cached beside the sources; error_model="numpy": x / 0 gives inf
