@@ -1,10 +1,15 @@
-"""Atomic file writes: a reader sees the old file or the new one, never half of one."""
+"""Writing files: atomically (a reader sees the old file or the new one, never half of one), and
+TOML through one writer."""
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -31,3 +36,42 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# ---------------------------------------------------------------------------- the one TOML writer
+# camnet writes its TOML files (scenes, sessions, node.toml, exports) line by line with these two
+# functions, so their layout is stable byte for byte (the bundled recordings are rebuilt and
+# compared); tomlkit is used where a user's file is edited in place, keeping its comments.
+
+
+def toml_float(x: float, digits: int | None = None) -> str:
+    """A float as TOML: `repr` (shortest round-trip), or rounded to `digits` decimals; nan and inf
+    spelled as TOML spells them."""
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    if digits is not None:
+        return repr(round(x, digits)).replace("e+", "e")
+    return repr(x)
+
+
+def toml_value(value: Any, digits: int | None = None) -> str:
+    """A Python or numpy value as a TOML value: strings (escaped), booleans, integers, floats,
+    arrays (nested lists, tuples, numpy arrays) and inline tables (mappings)."""
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return toml_float(value, digits)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_value(v, digits) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {toml_value(v, digits)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")

@@ -17,8 +17,10 @@ import numpy as np
 
 from camnet.errors import UserError, read_user_text
 from camnet.fields import FieldReader
+from camnet.files import toml_float, toml_value
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
+_DIGITS = 10  # decimals a scene file keeps (its values are measured to far less)
 METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.001}
 OCCLUSION_MODELS = ("exact", "paper")
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
@@ -397,7 +399,7 @@ def check_k(scene: Scene, k: int, flag: str = "-k") -> int:
 
 
 def _fmt(x: float) -> str:
-    return repr(round(float(x), 10)).replace("e+", "e")
+    return toml_float(x, _DIGITS)
 
 
 def _vec(v: Iterable[float]) -> str:
@@ -475,17 +477,7 @@ def scene_to_toml(scene: Scene, header: str = "") -> str:
 
 
 def _toml_value(v: Any) -> str:
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return _fmt(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
+    return toml_value(v, _DIGITS)
 
 
 def save_scene(scene: Scene, path: str | Path, header: str = "") -> None:

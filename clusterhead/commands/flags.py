@@ -1,0 +1,76 @@
+"""The head's shared flags, spelled once: subset sizes, selection methods and the Rerun sink.
+
+(The zenoh network flags every camnet command shares are in `camnet.flags`.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from camnet.errors import UserError
+from camnet.scene import SELECTION_METHODS
+
+RERUN_SINK_HELP = "Rerun output: save:FILE.rrd | serve[:PORT] | connect[:URL]"
+
+
+def parse_ks(text: str, n_cameras: int | None = None, flag: str = "--k") -> tuple[int, ...]:
+    """'3-9', '2,4,6', '5' or a mix ('2-4,7') -> sorted unique subset sizes, each >= 1 (and at most
+    `n_cameras` when it is known)."""
+    ks: set[int] = set()
+    example = f"expected sizes like 3-9 or 2,4,6, got {text!r}"
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                low_text, high_text = part.split("-", 1)
+                low, high = int(low_text), int(high_text)
+                if low > high:
+                    raise UserError(f"empty range {part!r} (write LOW-HIGH)", field=flag)
+                ks.update(range(low, high + 1))
+            else:
+                ks.add(int(part))
+        except ValueError:
+            raise UserError(example, field=flag) from None
+    if not ks:
+        raise UserError(example, field=flag)
+    if min(ks) < 1:
+        raise UserError(f"k must be >= 1, got {text!r}", field=flag)
+    if n_cameras is not None and max(ks) > n_cameras:
+        raise UserError(f"k = {max(ks)} is outside 1..{n_cameras} (the number of cameras)", field=flag)
+    return tuple(sorted(ks))
+
+
+def parse_methods(text: str, flag: str = "--methods") -> tuple[str, ...]:
+    """'greedy,optimal' -> the selection methods in the order given, without repeats."""
+    out: list[str] = []
+    for method in (p.strip() for p in str(text).split(",")):
+        if not method:
+            continue
+        if method not in SELECTION_METHODS:
+            raise UserError(f"unknown method {method!r} (expected some of {', '.join(SELECTION_METHODS)})", field=flag)
+        if method not in out:
+            out.append(method)
+    if not out:
+        raise UserError(f"give at least one of {', '.join(SELECTION_METHODS)}", field=flag)
+    return tuple(out)
+
+
+def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
+    """--rerun SINK, the one spelling of the Rerun output (--rrd FILE still works, deprecated).
+
+    Rerun's own `script_add_args` flags are not used: its --connect would collide with zenoh's."""
+    parser.add_argument("--rerun", default=None, metavar="SINK", help=RERUN_SINK_HELP)
+    parser.add_argument("--rrd", default=None, metavar="FILE", help=argparse.SUPPRESS)
+
+
+def rerun_sink(args: argparse.Namespace) -> str | None:
+    """The sink the user asked for; `--rrd FILE` is read as `--rerun save:FILE`, with one warning."""
+    rrd = getattr(args, "rrd", None)
+    if rrd is None:
+        return args.rerun
+    if args.rerun is not None:
+        raise UserError("give --rerun save:FILE.rrd only (--rrd is its deprecated spelling)", field="--rrd")
+    print(f"warning: --rrd is deprecated; use --rerun save:{rrd}", file=sys.stderr)
+    return f"save:{rrd}"
