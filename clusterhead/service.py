@@ -24,457 +24,30 @@ import math
 import signal
 import threading
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, field, replace
-from typing import Callable, Iterable, Mapping, Sequence
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from camnet.errors import UserError
-from clusterhead.core.bayes import CameraModel, FirstPass
-from clusterhead.core.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
-from clusterhead.core.geometry import RoomModel
-from clusterhead.core.metric import Metric, MetricConfig, prepare_metric
-from clusterhead.core.quadrature import DEFAULT_POINTS
-from camnet.scene import GaussianPrior, Scene, load_scene
-from clusterhead.core.selection import METHODS, Selection, select
-from clusterhead.core.tracker import Tracker, TrackerConfig
+from clusterhead.core.fusion import LOCALIZERS
+from camnet.scene import Scene, load_scene
+from clusterhead.core.selection import METHODS
 from camnet import protocol as P
 from camnet.network import zenoh_config
+
+from clusterhead.core.planning import (  # noqa: F401 - re-exported while users move to the new modules
+    Candidates, Head, HeadConfig, PreparedFusion, TickPlan, fuse, make_estimate, plan_tick, prepare_fusion, symmetric_kl,
+)
+from clusterhead.link import LinkStats, NodeEvent, NodeLink, OccluderPriorFeed  # noqa: F401
+
+Plan = TickPlan  # the old name, until replay moves to clusterhead.core.planning
 
 log = logging.getLogger("clusterhead")
 
 DEFAULT_QUERY_TIMEOUT = 0.030  # s: a tick never waits longer for its answers
 DEFAULT_MAX_AGE = 0.5  # s: an answer older than this (stale frame) counts as not seen
-
-
-# ============================================================================ the brain (no I/O)
-
-
-@dataclass(frozen=True)
-class HeadConfig:
-    k: int = 3
-    method: str = "greedy"
-    localizer: str = "bayes"
-    occlusion_model: str = "exact"
-    quadrature_points: int | None = None
-    track: bool = True  # False: every tick uses the scene prior (placements, not motion)
-    tracker: TrackerConfig | None = None  # None: TrackerConfig.for_units(the scene's units)
-    # Keep the last selection while the priors have not changed: same candidates and occluder
-    # priors, a target prior within this KL divergence (nats, both ways) of the one it was
-    # selected for, at most reselect_after seconds ago. 0 selects every tick. Not for `linear`,
-    # whose gain needs the metric of each tick's prior.
-    reuse_kl: float = 0.05
-    reselect_after: float = 1.0
-
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise UserError(f"unknown method {self.method!r} (expected one of {', '.join(METHODS)})", field="--method")
-        if self.localizer not in LOCALIZERS:
-            raise UserError(f"unknown localizer {self.localizer!r} (expected one of {', '.join(LOCALIZERS)})",
-                            field="--localizer")
-        if self.k < 1:
-            raise UserError(f"k must be >= 1, got {self.k}", field="--k")
-
-    def metric_config(self) -> MetricConfig:
-        return MetricConfig(self.occlusion_model, self.quadrature_points or DEFAULT_POINTS)
-
-
-class Candidates:
-    """Room models of the sub-scenes made of the alive cameras (cached: the alive set rarely changes)."""
-
-    def __init__(self, scene: Scene):
-        self.scene = scene
-        self._cache: dict[tuple[str, ...], RoomModel] = {}
-        self._index = {c.id: i for i, c in enumerate(scene.cameras)}
-
-    def room(self, alive: Iterable[str]) -> RoomModel:
-        alive = set(alive)
-        ids = tuple(c for c in self.scene.camera_ids if c in alive)
-        room = self._cache.get(ids)
-        if room is None:
-            sub = replace(self.scene, cameras=tuple(self.scene.cameras[self._index[c]] for c in ids))
-            room = RoomModel.from_scene(sub)
-            if len(self._cache) > 32:
-                self._cache.clear()
-            self._cache[ids] = room
-        return room
-
-
-@dataclass(frozen=True)
-class Plan:
-    """What a tick decided before asking anybody."""
-
-    time: float
-    room: RoomModel  # the alive cameras
-    metric: Metric
-    selection: Selection
-    camera_ids: tuple[str, ...]  # selected, in the order chosen
-    alive: frozenset = frozenset()
-    occluders: tuple = ()  # the moving-occluder priors it was selected with
-    tick_prior: GaussianPrior | None = None  # this tick's prior, when the selection is reused
-    reused: bool = False
-    prepared: "PreparedFusion | None" = None  # see prepare_fusion
-
-    @property
-    def prior(self) -> GaussianPrior:
-        return self.tick_prior if self.tick_prior is not None else self.metric.target
-
-    @property
-    def predicted_mse(self) -> float:
-        return float(self.selection.mse)
-
-    def visibility(self) -> dict[str, float]:
-        """Camera id -> E_x[P(sees target)] under this tick's priors."""
-        return dict(zip(self.room.cameras.ids, (float(v) for v in self.metric.visibility_probability())))
-
-
-def plan_tick(candidates: Candidates, alive: Iterable[str], target: GaussianPrior,
-              occluders: Sequence[GaussianPrior], diameter: float, method: str, k: int,
-              metric_config: MetricConfig, time_s: float = 0.0) -> Plan | None:
-    """Select among the alive cameras; None when no camera is alive."""
-    room = candidates.room(alive)
-    if room.n == 0:
-        return None
-    metric = prepare_metric(room, target, list(occluders), diameter, metric_config)
-    sel = select(method, metric, min(k, room.n))
-    return Plan(time_s, room, metric, sel, tuple(room.cameras.ids[i] for i in sel.cameras),
-                frozenset(room.cameras.ids), tuple(occluders))
-
-
-@dataclass(frozen=True)
-class PreparedFusion:
-    """What a tick's localization computed before the answers, for these image sizes."""
-
-    sizes: dict[int, tuple]  # room index -> (width, height)
-    models: dict[int, CameraModel]
-    first_pass: FirstPass
-
-
-def _image_sizes(plan: Plan, answers: Mapping[str, P.Measurement | None],
-                 image_sizes: Mapping[str, tuple[int, int]] | None) -> dict[int, tuple]:
-    """Room index -> (width, height) of the selected cameras: from the nodes' info, else from
-    their answers (width only)."""
-    index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
-    sizes = {}
-    for cid in plan.camera_ids:
-        m = answers.get(cid)
-        if image_sizes and cid in image_sizes:
-            sizes[index[cid]] = tuple(image_sizes[cid])
-        elif m is not None:
-            sizes[index[cid]] = (m.image_width, None)
-    return sizes
-
-
-def prepare_fusion(plan: Plan, localizer: str, image_sizes: Mapping[str, tuple[int, int]] | None = None,
-                   target_height: float | None = None) -> Plan:
-    """The plan with what its localization can compute before the answers (the Bayes first pass),
-    for the image sizes known now; `fuse` uses it when the answers bring no other sizes."""
-    if localizer != "bayes":
-        return plan
-    sizes = _image_sizes(plan, {}, image_sizes)
-    index = {cid: i for i, cid in enumerate(plan.room.cameras.ids)}
-    cams = [index[c] for c in plan.camera_ids]
-    models = camera_models(plan.room, sizes, only=cams)
-    first = prepare_bayes(plan.room, plan.metric, cams, models, plan.prior, target_height=target_height)
-    return replace(plan, prepared=PreparedFusion(sizes, models, first))
-
-
-def fuse(plan: Plan, answers: Mapping[str, P.Measurement | None], localizer: str,
-         image_sizes: Mapping[str, tuple[int, int]] | None = None, target_height: float | None = None) -> Fix:
-    """Localize from the selected cameras' answers (None = not seen / no answer)."""
-    room = plan.room
-    index = {cid: i for i, cid in enumerate(room.cameras.ids)}
-    sizes = _image_sizes(plan, answers, image_sizes)
-    first = None
-    if localizer == "bayes" and plan.prepared is not None and plan.prepared.sizes == sizes:
-        models, first = plan.prepared.models, plan.prepared.first_pass
-    else:
-        models = camera_models(room, sizes, only=[index[c] for c in plan.camera_ids])
-    ans = []
-    for cid in plan.camera_ids:
-        m = answers.get(cid)
-        col = None
-        if m is not None and m.seen:
-            col = scaled_column(room.scene.cameras[index[cid]], m.center_col, m.image_width)
-        ans.append(Answer(index[cid], col))
-    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
-                    first_pass=first)
-
-
-def symmetric_kl(p: GaussianPrior, q: GaussianPrior) -> float:
-    """max(KL(p‖q), KL(q‖p)) of two 2-D Gaussians, nats."""
-
-    def kl(a: GaussianPrior, b: GaussianPrior) -> float:
-        bi = np.linalg.inv(b.cov)
-        d = np.asarray(b.mean) - np.asarray(a.mean)
-        return 0.5 * float(np.trace(bi @ a.cov) + d @ bi @ d - 2.0
-                           + math.log(np.linalg.det(b.cov) / np.linalg.det(a.cov)))
-
-    return max(kl(p, q), kl(q, p))
-
-
-class Head:
-    """Per-tick decisions for the live service: tracker prior, selection, fusion, tracker update."""
-
-    def __init__(self, scene: Scene, config: HeadConfig):
-        self.scene = scene
-        self.config = config
-        self.candidates = Candidates(scene)
-        self.tracker = Tracker(scene.target, config.tracker or TrackerConfig.for_units(scene.units))
-        self.occluder_priors: tuple[GaussianPrior, ...] = scene.moving_occluders.priors
-
-        self.last: Plan | None = None
-        self.reused = 0
-
-    def plan(self, time_s: float, alive: Iterable[str],
-             image_sizes: Mapping[str, tuple[int, int]] | None = None) -> Plan | None:
-        """The tick's selection, and what its localization can prepare before the answers."""
-        plan = self._select(time_s, alive)
-        return None if plan is None else prepare_fusion(plan, self.config.localizer, image_sizes)
-
-    def _select(self, time_s: float, alive: Iterable[str]) -> Plan | None:
-        prior = self.tracker.prior(time_s) if self.config.track else self.scene.target
-        alive = frozenset(alive) & frozenset(self.scene.camera_ids)
-        last = self.last
-        cfg = self.config
-        if (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.alive == alive
-                and last.occluders == tuple(self.occluder_priors) and 0 <= time_s - last.time <= cfg.reselect_after
-                and symmetric_kl(prior, last.metric.target) <= cfg.reuse_kl):
-            self.reused += 1
-            return replace(last, time=time_s, tick_prior=prior, reused=True)
-        plan = plan_tick(self.candidates, alive, prior, self.occluder_priors, self.scene.moving_occluders.diameter,
-                         cfg.method, cfg.k, cfg.metric_config(), time_s)
-        self.last = plan
-        return plan
-
-    def finish(self, plan: Plan, answers: Mapping[str, P.Measurement | None],
-               image_sizes: Mapping[str, tuple[int, int]] | None = None) -> Fix:
-        fix = fuse(plan, answers, self.config.localizer, image_sizes)
-        if self.config.track:
-            self.tracker.update(plan.time, GaussianPrior(fix.mean, fix.cov), fix.informative)
-        return fix
-
-
-# ============================================================================ the zenoh edge
-
-
-@dataclass
-class LinkStats:
-    queries: int = 0
-    answers: int = 0
-    seen: int = 0
-    timeouts: int = 0  # no reply in time
-    error_replies: int = 0  # the node answered with an ErrorReply (no frame, too far, ...)
-    stale: int = 0
-    malformed: int = 0  # dropped: not a valid payload, or not what was asked
-    by_reason: Counter = field(default_factory=Counter)
-    error_codes: Counter = field(default_factory=Counter)
-
-    def as_dict(self) -> dict:
-        d = {k: v for k, v in self.__dict__.items() if k not in ("by_reason", "error_codes")}
-        d["malformed_by_reason"] = dict(self.by_reason)
-        d["error_replies_by_code"] = dict(self.error_codes)
-        return d
-
-
-@dataclass(frozen=True)
-class NodeEvent:
-    time: float  # time.time()
-    camera_id: str
-    kind: str  # "appeared" | "lost"
-
-
-class NodeLink:
-    """Discovery by liveliness, parallel queries with a deadline, estimate publication."""
-
-    def __init__(self, session, room: str, scene_ids: Iterable[str] = (),
-                 on_event: Callable[[NodeEvent], None] | None = None):
-        self.session = session
-        self.room = room
-        self.scene_ids = set(scene_ids)
-        self.stats = LinkStats()
-        self.events: list[NodeEvent] = []
-        self._alive: set[str] = set()
-        self._lock = threading.Lock()
-        self._on_event = on_event
-        self._changed = threading.Event()
-        self.infos: dict[str, P.NodeInfo] = {}
-        self._estimates = session.declare_publisher(P.estimate_key(room))
-        self._other_rooms: set[tuple[str, str]] = set()
-        # Every room's tokens: a node started in the wrong room is named in the log, not just missed.
-        self._sub = session.liveliness().declare_subscriber(P.liveliness_wildcard("*"), self._on_liveliness,
-                                                            history=True)
-
-    # --- discovery
-    def _on_liveliness(self, sample) -> None:
-        import zenoh
-
-        try:
-            room, cam = P.parse_key(sample.key_expr)
-        except P.ProtocolError as exc:
-            self._drop("bad liveliness key", exc)
-            return
-        if room != self.room:
-            key = (room, cam)
-            if key not in self._other_rooms:
-                self._other_rooms.add(key)
-                log.warning("node %s is alive in room %r, but this head serves room %r (the scene's [room] name): "
-                            "ignored; start the node with --room %s", cam, room, self.room, self.room)
-            return
-        if self.scene_ids and cam not in self.scene_ids:
-            with self._lock:
-                self.stats.by_reason["node not in scene"] += 1
-            log.warning("node %s is alive but not in the scene: ignored", cam)
-            return
-        kind = "appeared" if sample.kind == zenoh.SampleKind.PUT else "lost"
-        with self._lock:
-            before = cam in self._alive
-            if kind == "appeared":
-                self._alive.add(cam)
-            else:
-                self._alive.discard(cam)
-            changed = before != (kind == "appeared")
-        if changed:
-            ev = NodeEvent(time.time(), cam, kind)
-            self.events.append(ev)
-            (log.info if kind == "appeared" else log.warning)("node %s %s", cam, kind)
-            self._changed.set()
-            if self._on_event:
-                self._on_event(ev)
-
-    def alive(self) -> set[str]:
-        with self._lock:
-            return set(self._alive)
-
-    def wait_for(self, ids: Iterable[str], timeout: float) -> set[str]:
-        """Block until all `ids` are alive or `timeout` passes; returns the alive set."""
-        want = set(ids)
-        deadline = time.monotonic() + timeout
-        while True:
-            alive = self.alive()
-            if want <= alive or time.monotonic() >= deadline:
-                return alive
-            self._changed.wait(min(0.05, max(0.0, deadline - time.monotonic())))
-            self._changed.clear()
-
-    def fetch_info(self, ids: Iterable[str], timeout: float = 1.0) -> None:
-        """Ask new nodes for their NodeInfo without waiting: answers land in `self.infos`."""
-        for cid in ids:
-            if cid in self.infos:
-                continue
-
-            def on_reply(reply, cid=cid):
-                if reply.ok is None:
-                    return
-                try:
-                    info = P.NodeInfo.from_bytes(reply.ok.payload)
-                except P.ProtocolError as exc:
-                    self._drop(f"info from {cid}", exc)
-                    return
-                if info.camera_id == cid:
-                    self.infos[cid] = info
-                else:
-                    self._drop(f"unexpected info from {cid}", f"it is for {info.camera_id}")
-
-            self.session.get(P.info_key(self.room, cid), on_reply, timeout=timeout)
-
-    # --- queries
-    def image_sizes(self) -> dict[str, tuple[int, int]]:
-        """Camera id -> (width, height) from the nodes' info replies."""
-        return {cid: tuple(info.resolution) for cid, info in self.infos.items()}
-
-    def _drop(self, what: str, exc: Exception | str) -> None:
-        with self._lock:
-            self.stats.malformed += 1
-            self.stats.by_reason[what.split(" from ")[0]] += 1
-            n = self.stats.malformed
-        if n & (n - 1) == 0 or n % 1000 == 0:
-            log.warning("dropped %s: %s (%d dropped so far)", what, exc, n)
-
-    def query(self, requests: Mapping[str, P.MeasurementRequest], timeout: float,
-              max_age: float | None = None) -> dict[str, P.Measurement | None]:
-        """Ask each camera at once; wait at most `timeout` in total. Missing/bad answers are None."""
-        handles = {}
-        for cid, req in requests.items():
-            self.stats.queries += 1
-            handles[cid] = self.session.get(P.query_key(self.room, cid), payload=req.to_bytes(), timeout=timeout)
-        out: dict[str, P.Measurement | None] = {}
-        for cid, replies in handles.items():
-            # Every get carries the same zenoh timeout, issued together: iterating ends by the deadline.
-            out[cid] = None
-            got_reply = False
-            for reply in replies:
-                got_reply = True
-                if reply.ok is None:
-                    got_reply = self._error_reply(cid, reply)
-                    continue
-                m = self._parse_measurement(cid, reply.ok.payload)
-                if m is None:
-                    continue
-                if max_age is not None and time.time() - m.timestamp > max_age:
-                    self.stats.stale += 1
-                    continue
-                out[cid] = m
-            if out[cid] is not None:
-                self.stats.answers += 1
-                self.stats.seen += int(out[cid].seen)
-            elif not got_reply:
-                self.stats.timeouts += 1
-        return out
-
-    def _error_reply(self, cid: str, reply) -> bool:
-        """Count an error reply; False when it is zenoh's own timeout (no node answered)."""
-        raw = reply.err.payload
-        try:
-            err = P.ErrorReply.from_bytes(raw)
-            self.stats.error_replies += 1
-            self.stats.error_codes[err.code] += 1
-            log.debug("node %s: %s: %s", cid, err.code, err.message)
-        except P.ProtocolError:
-            text = raw.to_bytes()[:40]
-            if text.lower() == b"timeout":  # zenoh's own timeout reply
-                return False
-            self._drop(f"error reply from {cid}", text)
-        return True
-
-    def _parse_measurement(self, cid: str, payload) -> P.Measurement | None:
-        try:
-            m = P.Measurement.from_bytes(payload)
-        except P.ProtocolError as exc:
-            self._drop(f"malformed measurement from {cid}", exc)
-            return None
-        if m.camera_id != cid or m.room != self.room:
-            self._drop(f"unexpected measurement from {cid}", f"it is for {m.room}/{m.camera_id}")
-            return None
-        return m
-
-    def publish(self, estimate: P.Estimate) -> None:
-        self._estimates.put(estimate.to_bytes())
-
-    def close(self) -> None:
-        for h in (self._sub, self._estimates):
-            try:
-                h.undeclare()
-            except Exception:  # noqa: BLE001 - session already closed
-                pass
-
-
-class OccluderPriorFeed:
-    """Moving-occluder priors published by another tracker on `occluders_key(room)` (optional)."""
-
-    def __init__(self, session, room: str, link: NodeLink):
-        self.priors: tuple[GaussianPrior, ...] | None = None
-        self.link = link
-        self._sub = session.declare_subscriber(P.occluders_key(room), self._on_sample)
-
-    def _on_sample(self, sample) -> None:
-        try:
-            msg = P.OccluderPriors.from_bytes(sample.payload)
-        except P.ProtocolError as exc:
-            self.link._drop("malformed occluder priors", exc)
-            return
-        self.priors = tuple(GaussianPrior(np.array(m, float), np.array(c, float)) for m, c in zip(msg.means, msg.covs))
 
 
 # ============================================================================ the live loop
@@ -588,14 +161,6 @@ class TickRecord:
     answers_ts: float = 0.0  # ... when the last answer was in
     compute_cpu_s: float = 0.0  # the head thread's CPU time in compute_s (less: preempted by other processes)
 
-
-def make_estimate(room: str, tick: int, plan: Plan, fix: Fix, timestamp: float) -> P.Estimate:
-    cov = 0.5 * (fix.cov + fix.cov.T)
-    seen_ids = tuple(plan.room.cameras.ids[i] for i in fix.seen)
-    return P.Estimate(room=room, tick=tick, timestamp=timestamp, mean=(float(fix.mean[0]), float(fix.mean[1])),
-                      cov=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
-                      cameras_asked=plan.camera_ids, cameras_seen=seen_ids,
-                      method=fix.localizer if fix.informative else "prior")
 
 
 def run_live(scene: Scene, config: HeadConfig, connect: Sequence[str], listen: Sequence[str], *,
@@ -792,8 +357,13 @@ def head_config_from_args(scene: Scene, args, **extra) -> HeadConfig:
     k = args.k if args.k is not None else (sel.k or 3)
     if k > len(scene.cameras):
         raise UserError(f"k = {k} is larger than the number of cameras ({len(scene.cameras)})", field="--k")
-    return HeadConfig(k=k, method=args.method or sel.method, localizer=args.localizer,
-                      occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points, **extra)
+    from clusterhead.core.planning import HeadConfigError
+
+    try:
+        return HeadConfig(k=k, method=args.method or sel.method, localizer=args.localizer,
+                          occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points, **extra)
+    except HeadConfigError as exc:
+        raise UserError(str(exc), field=f"--{exc.setting}") from None
 
 
 def register(subparsers) -> None:
