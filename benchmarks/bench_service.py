@@ -22,7 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from clusterhead.replay import free_port, start_nodes, stop_nodes  # noqa: E402
-from clusterhead.service import HeadConfig, run_live  # noqa: E402
+from camnet.network import zenoh_config  # noqa: E402
+from clusterhead import live  # noqa: E402
+from clusterhead.core.planning import HeadConfig  # noqa: E402
 from recordings.session import load_session  # noqa: E402
 
 SESSION = ROOT / "recordings" / "demo"
@@ -66,9 +68,9 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
 
         threading.Thread(target=launch, daemon=True).start()
         try:
-            summary = run_live(scene, HeadConfig(k=k, method="greedy", localizer=localizer, reuse_kl=reuse_kl), [], [ep],
-                               rate=session.fps, duration=seconds + warmup, stop=stop, tick_mode=tick,
-                               on_tick=lambda r: records.append(r))
+            config = HeadConfig(k=k, method="greedy", localizer=localizer, reuse_kl=reuse_kl)
+            summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=session.fps, duration=seconds + warmup,
+                                stop=stop, tick_mode=tick, on_tick=lambda r: records.append(r))
         finally:
             stop_nodes(nodes)
     steady = [r for r in records if r.published_ts - t_start > warmup and r.capture_ts is not None]
@@ -81,8 +83,8 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
     pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
     return {"ticks": len(steady), "latency_p50": pct(lat, 50), "latency_p99": pct(lat, 99),
             "compute_p50": pct(comp, 50), "compute_p99": pct(comp, 99), "cpu_p50": pct(cpu, 50),
-            "timeouts": summary["link"]["timeouts"], "rate_hz": len(steady) / seconds,
-            "reused": summary.get("selections_reused", 0), "all_ticks": summary["ticks"],
+            "timeouts": summary.link.timeouts, "rate_hz": len(steady) / seconds,
+            "reused": summary.selections_reused, "all_ticks": summary.ticks,
             "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
                           (("capture->query", wait), ("query->answers", rtt), ("answers->published", after))}}
 
@@ -120,7 +122,8 @@ def main(argv=None) -> int:
     print(f"  selection + localization per tick: median {r['compute_p50']:.2f} ms, p99 {r['compute_p99']:.2f} ms "
           f"(target median <= 5 ms; ratio {r['compute_p50'] / 5.0:.2f}); the head thread's CPU time in it: "
           f"median {r['cpu_p50']:.2f} ms (the rest: preempted by the node processes)")
-    print("  latency breakdown p50/p99: " + ", ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["breakdown"].items()))
+    breakdown = ", ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["breakdown"].items())
+    print(f"  latency breakdown p50/p99: {breakdown}")
     print(f"  queries that timed out: {r['timeouts']}; selections reused (priors unchanged, --reuse-kl "
           f"{args.reuse_kl}): {r['reused']} of {r['all_ticks']} ticks")
     return 0

@@ -57,6 +57,10 @@ ESTIMATE = (60, 140, 255)
 TRUTH = (40, 230, 40)
 
 
+class SinkError(UserError):
+    """A Rerun sink that is not save:FILE.rrd, serve[:PORT] or connect[:URL] (the command names its flag)."""
+
+
 @dataclass(frozen=True)
 class SinkSpec:
     kind: str  # "save" | "serve" | "connect"
@@ -64,20 +68,19 @@ class SinkSpec:
 
 
 def parse_sink(text: str) -> SinkSpec:
-    """`save:FILE.rrd`, `serve[:PORT]` or `connect[:URL]`; anything else is a UserError."""
+    """`save:FILE.rrd`, `serve[:PORT]` or `connect[:URL]`; anything else is a SinkError."""
     kind, _, rest = text.partition(":")
     if kind == "save":
         if not rest:
-            raise UserError("save needs a file: save:FILE.rrd", field="--rerun")
+            raise SinkError("save needs a file: save:FILE.rrd")
         return SinkSpec("save", rest)
     if kind == "serve":
         if rest and not rest.isdigit():
-            raise UserError(f"serve takes a port number, got {rest!r}", field="--rerun")
+            raise SinkError(f"serve takes a port number, got {rest!r}")
         return SinkSpec("serve", rest or None)
     if kind == "connect":
         return SinkSpec("connect", rest or None)
-    raise UserError(f"unknown sink {text!r} (expected save:FILE.rrd, serve[:PORT] or connect[:URL])",
-                    field="--rerun")
+    raise SinkError(f"unknown sink {text!r} (expected save:FILE.rrd, serve[:PORT] or connect[:URL])")
 
 
 def ellipse(prior: GaussianPrior, sigmas: float = ELLIPSE_SIGMAS, n: int = 72) -> np.ndarray:
@@ -217,8 +220,9 @@ class RoomViz:
     def log_estimate(self, mean: np.ndarray, cov: np.ndarray, method: str = "") -> None:
         self.rec.log("map/room/estimate", rr.Points2D([mean], colors=[ESTIMATE], radii=[2.5], draw_order=6.0,
                                                      labels=[method] if method else None))
-        self.rec.log("map/room/estimate/cov", rr.LineStrips2D([ellipse(GaussianPrior(np.asarray(mean), np.asarray(cov)))],
-                                                             colors=[ESTIMATE], radii=[0.5], draw_order=6.0))
+        cov_ellipse = ellipse(GaussianPrior(np.asarray(mean), np.asarray(cov)))
+        self.rec.log("map/room/estimate/cov", rr.LineStrips2D([cov_ellipse], colors=[ESTIMATE], radii=[0.5],
+                                                             draw_order=6.0))
 
     def log_truth(self, position: np.ndarray | None) -> None:
         if position is None:

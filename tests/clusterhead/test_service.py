@@ -8,7 +8,8 @@ import pytest
 
 from clusterhead.core.bayes import CameraModel
 from camnet.presets import paper_fig9_scene
-from clusterhead.service import Head, HeadConfig, NodeLink
+from clusterhead.core.planning import Head, HeadConfig
+from clusterhead.link import NodeLink
 from camnet import protocol as P
 from camnet.network import zenoh_config
 
@@ -54,7 +55,7 @@ def test_the_bayes_pass_prepared_before_the_answers_gives_the_same_fix():
     other sizes the preparation is not used."""
     from dataclasses import replace
 
-    from clusterhead.service import fuse
+    from clusterhead.core.planning import fuse
 
     scene = paper_fig9_scene(np.random.default_rng(4))
     head = Head(scene, HeadConfig(k=3, method="greedy", localizer="bayes"))
@@ -153,15 +154,16 @@ def test_batch_estimators_equal_the_selection_cores_estimators():
     for t in range(5):
         ref = localization.linear_estimate(metric, cams, z[t], seen[t])
         assert np.allclose(means[t], ref.mean) and np.allclose(covs[t], ref.cov)
-        vref = localization.visibility_aware_estimate(ca.position[cams], ca.a[cams], ca.noise_variance(scene.target.mean)[cams],
-                                                      scene.target, z[t], seen[t])
+        variance = ca.noise_variance(scene.target.mean)[cams]
+        vref = localization.visibility_aware_estimate(ca.position[cams], ca.a[cams], variance, scene.target,
+                                                      z[t], seen[t])
         assert np.allclose(vmeans[t], vref.mean) and np.allclose(vcovs[t], vref.cov)
 
 
 def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
     import zenoh
 
-    from clusterhead.service import OccluderPriorFeed
+    from clusterhead.link import OccluderPriorFeed
 
     scene = paper_fig9_scene()
     room = scene.room.name
@@ -195,8 +197,8 @@ def test_run_refuses_bad_flags_in_one_line(tmp_path):
     for args, key in ((["--k", "40", *ep], "--k"), (["--rerun", "spawn", *ep], "--rerun"),
                       (["--timeout-ms", "-5", *ep], "--timeout-ms"),
                       (["--connect", "nonsense"], "--connect"), ([], "--listen")):
-        proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(path), "--duration", "0.1",
-                               *args], capture_output=True, text=True, timeout=60)
+        proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(path),
+                               "--duration", "0.1", *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.startswith(f"error: {key}") and "Traceback" not in proc.stderr, proc.stderr
 
@@ -244,7 +246,7 @@ def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
 def test_the_frame_lock_is_not_delayed_by_one_late_capture():
     """A node busy when its frame came stamps it late; the next frames come on schedule again,
     so the head should not wait for them as if the whole clock had moved."""
-    from clusterhead.service import FrameLock
+    from clusterhead.live import FrameLock
 
     period = 1 / 15
     lock = FrameLock(period, margin=0.002)

@@ -1,0 +1,131 @@
+"""`clusterhead run`: run the cluster head live (discover nodes, select, query, localize, publish).
+
+The flags become plain values for `clusterhead.live.main`; a library's error is reported as the
+flag that caused it, in one line (exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import threading
+
+from camnet.errors import UserError
+from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float, positive_float
+from camnet.scene import SELECTION_METHODS, Scene
+from clusterhead.commands.flags import add_rerun_arguments, rerun_sink
+from clusterhead.core.fusion import LOCALIZERS
+from clusterhead.core.planning import HeadConfig, HeadConfigError
+
+HELP = "run the cluster head live: discover nodes, select, query, localize, publish"
+CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  # HeadConfig field -> its flag
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """The `run` sub-command and its flags."""
+    from clusterhead.live import DEFAULT_QUERY_TIMEOUT, TICK_MODES
+
+    p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", required=True, help="scene file (TOML)")
+    p.add_argument("--k", type=int, default=None,
+                   help="cameras to ask per tick (default: the scene's [selection] k, else 3)")
+    p.add_argument("--method", choices=SELECTION_METHODS, default=None,
+                   help="selection method (default: the scene's, else greedy)")
+    p.add_argument("--localizer", choices=LOCALIZERS, default="bayes", help="localizer (default bayes)")
+    add_network_arguments(p, listen_example="tcp/0.0.0.0:7447")
+    p.add_argument("--rate", type=float, default=15.0, help="ticks per second: the nodes' frame rate (default 15)")
+    p.add_argument("--tick", choices=TICK_MODES, default="frame",
+                   help="frame: tick just after the asked nodes' frames are captured (default); timer: fixed rate")
+    p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3,
+                   help="query timeout per tick (default 30 ms)")
+    add_rerun_arguments(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--no-track", action="store_true", help="use the scene's target prior every tick (no tracker)")
+    p.add_argument("--reuse-kl", type=float, default=0.05, metavar="NATS",
+                   help="keep the last selection while the target prior stays within this KL divergence of "
+                        "the one it was made for, up to 1 s (default 0.05; 0 selects every tick)")
+    p.add_argument("--summary-json", default=None, help="write a run summary (latency, counters, node events) here")
+    p.set_defaults(func=run)
+    return p
+
+
+def head_config(scene: Scene, k: int | None, method: str | None, localizer: str, **extra) -> HeadConfig:
+    """The head's settings: the flags, else the scene's `[selection]`; a bad value names its flag."""
+    sel = scene.selection
+    k = k if k is not None else (sel.k or 3)
+    if k > len(scene.cameras):
+        raise UserError(f"k = {k} is larger than the number of cameras ({len(scene.cameras)})", field="--k")
+    try:
+        return HeadConfig(k=k, method=method or sel.method, localizer=localizer,
+                          occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points, **extra)
+    except HeadConfigError as exc:
+        raise UserError(str(exc), field=CONFIG_FLAGS.get(exc.setting, f"--{exc.setting}")) from None
+
+
+def _network(args: argparse.Namespace) -> NetworkSettings:
+    """The network flags; at least one endpoint (the nodes have to reach the head somehow)."""
+    net = network_settings(args)
+    if not net.has_endpoint:
+        raise UserError("no zenoh endpoint: give --listen (e.g. tcp/0.0.0.0:7447) for the nodes to connect to, "
+                        "and/or --connect tcp/<node>:PORT", field="--listen")
+    return net
+
+
+def _zenoh_config(net: NetworkSettings):
+    """The zenoh configuration of the network flags; a malformed endpoint names the flags."""
+    from camnet import protocol as P
+    from camnet.network import zenoh_config
+
+    try:
+        return zenoh_config(list(net.connect), list(net.listen), net.multicast_scouting)
+    except P.ProtocolError as exc:
+        raise UserError(str(exc), field="--connect/--listen") from None
+
+
+def _check_sink(sink: str | None) -> None:
+    from clusterhead.viz import SinkError, parse_sink
+
+    if sink:
+        try:
+            parse_sink(sink)
+        except SinkError as exc:
+            raise UserError(exc.reason, field="--rerun") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """`clusterhead run`: the live head until Ctrl-C/SIGTERM or --duration; prints a one-line summary."""
+    from camnet.files import atomic_write_text
+    from camnet.scene import load_scene
+    from clusterhead import live
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    scene = load_scene(args.scene)
+    net = _network(args)
+    reuse_kl = nonnegative_float(args.reuse_kl, "--reuse-kl")
+    config = head_config(scene, args.k, args.method, args.localizer, track=not args.no_track, reuse_kl=reuse_kl)
+    rate = positive_float(args.rate, "--rate")
+    timeout_ms = positive_float(args.timeout_ms, "--timeout-ms")  # zenoh refuses a negative timeout
+    sink = rerun_sink(args)
+    _check_sink(sink)
+    conf = _zenoh_config(net)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):  # finish the tick, close zenoh and Rerun, print the summary
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3, rerun=sink,
+                            duration=args.duration, stop=stop, tick_mode=args.tick)
+    except KeyboardInterrupt:
+        return 130
+    if args.summary_json:
+        atomic_write_text(args.summary_json, json.dumps(summary.as_dict(), indent=2) + "\n")
+    lat = summary.latency_ms
+    print(f"{summary.ticks} ticks; capture->estimate latency p50 {_ms(lat.p50)}, p99 {_ms(lat.p99)}; "
+          f"dropped {summary.link.malformed} malformed, {summary.link.timeouts} timeouts")
+    return 0
+
+
+def _ms(v: float | None) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.1f} ms"
