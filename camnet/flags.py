@@ -9,22 +9,10 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass
+from pathlib import Path
 
 from camnet.errors import UserError
-
-
-@dataclass(frozen=True)
-class NetworkSettings:
-    """The zenoh session a command opens: explicit endpoints, multicast scouting off unless asked."""
-
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    multicast_scouting: bool = False
-
-    @property
-    def has_endpoint(self) -> bool:
-        return bool(self.connect or self.listen or self.multicast_scouting)
+from camnet.network import NetworkSettings
 
 
 def add_network_arguments(parser: argparse.ArgumentParser, *, listen_example: str = "tcp/127.0.0.1:7447",
@@ -37,11 +25,18 @@ def add_network_arguments(parser: argparse.ArgumentParser, *, listen_example: st
                        help=f"zenoh endpoint to listen on, e.g. {listen_example} (repeatable)")
     group.add_argument("--multicast-scouting", action="store_true", default=None,
                        help="turn zenoh multicast scouting on (off by default: nothing leaves the given endpoints)")
+    group.add_argument("--keys", default=None, metavar="DIR",
+                       help="the lab's keys folder (clusterhead keys init): mutual TLS and access control; "
+                            "required for any endpoint beyond loopback")
+    group.add_argument("--insecure", action="store_true",
+                       help="allow an unauthenticated, unencrypted link beyond loopback (warns at every start)")
 
 
 def network_settings(args: argparse.Namespace) -> NetworkSettings:
     """The network flags as settings (scouting stays off unless the flag was given)."""
-    return NetworkSettings(tuple(args.connect or ()), tuple(args.listen or ()), bool(args.multicast_scouting))
+    keys = getattr(args, "keys", None)
+    return NetworkSettings(tuple(args.connect or ()), tuple(args.listen or ()), bool(args.multicast_scouting),
+                           Path(keys) if keys else None, bool(getattr(args, "insecure", False)))
 
 
 def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:

@@ -1,25 +1,132 @@
-"""The zenoh session every camnet process opens: peer mode, explicit endpoints, no multicast.
+"""The zenoh session every camnet process opens: peer mode, explicit endpoints, no multicast, and
+on a lab network mutual TLS with the lab's certificates and generated access control.
 
-The one module of camnet that imports zenoh (lazily, inside the function), so the contracts stay
-importable without it. The lab-network settings (endpoints, scouting) are built here and nowhere
-else; the commands' flags for them are in `camnet.flags`.
+The one place a zenoh configuration is built (zenoh is imported lazily, inside the functions); the
+commands' flags for it are in `camnet.flags`.
+
+Secure by default: an endpoint on anything but a loopback address, or multicast scouting, needs
+the lab's keys (`--keys DIR`: then every endpoint must be `tls/`), unless the user says
+`--insecure` (then one warning line per start). Loopback stays open without keys, so a demo and
+the tests run as they always did.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
+from dataclasses import dataclass
+from pathlib import Path
 
+from camnet.errors import UserError
 from camnet.protocol import ProtocolError
+
+LOOPBACK_HOSTS = ("localhost",)
+MAKE_KEYS = "make the lab's keys with `clusterhead keys init --scene SCENE --out DIR` and pass --keys DIR"
+
+
+class NetworkError(UserError):
+    """A network setting that cannot be used as given (one line, exit code 2)."""
+
+
+@dataclass(frozen=True)
+class Security:
+    """Who this process is on the lab network: its identity in a keys folder (`camnet.keys`)."""
+
+    keys: Path
+    identity: str  # the certificate's common name: a camera id, "head" or an observer's name
+
+
+@dataclass(frozen=True)
+class NetworkSettings:
+    """The zenoh session a command opens: explicit endpoints, multicast scouting off unless asked."""
+
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    keys: Path | None = None  # the lab's keys folder (mutual TLS and access control)
+    insecure: bool = False  # the user accepts an open, unencrypted link beyond loopback
+
+    @property
+    def has_endpoint(self) -> bool:
+        return bool(self.connect or self.listen or self.multicast_scouting)
+
+    def security(self, identity: str) -> Security | None:
+        return None if self.keys is None else Security(Path(self.keys), identity)
+
+
+def endpoint_host(endpoint: str) -> tuple[str, str]:
+    """(protocol, host) of `proto/host:port` (IPv6 in brackets); ProtocolError when malformed."""
+    proto, sep, rest = str(endpoint).partition("/")
+    if not sep or not proto or not rest:
+        raise ProtocolError(f"bad endpoint {endpoint!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
+    rest = rest.split("#", 1)[0].split("?", 1)[0]
+    if rest.startswith("["):
+        host = rest[1:].partition("]")[0]
+    else:
+        host = rest.rpartition(":")[0] or rest
+    return proto, host
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_HOSTS:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_exposure(settings: NetworkSettings) -> str | None:
+    """Refuse (NetworkError) an open link beyond loopback; return the one warning to log when the
+    user said --insecure, else None. With keys, every endpoint must be TLS."""
+    endpoints = [(kind, e) for kind, eps in (("listen", settings.listen), ("connect", settings.connect)) for e in eps]
+    exposed = []
+    for kind, endpoint in endpoints:
+        try:
+            proto, host = endpoint_host(endpoint)
+        except ProtocolError as exc:
+            raise NetworkError(str(exc), field=f"--{kind}") from None
+        if settings.keys is not None and proto != "tls":
+            raise NetworkError(f"{endpoint} is not encrypted: with --keys every endpoint is tls/HOST:PORT",
+                               field=f"--{kind}")
+        if not is_loopback(host):
+            exposed.append(f"--{kind} {endpoint}")
+    if settings.multicast_scouting:
+        exposed.append("--multicast-scouting")
+    if not exposed or settings.keys is not None:
+        return None
+    if not settings.insecure:
+        raise NetworkError(f"{exposed[0]} reaches beyond this machine without authentication or encryption: "
+                           f"{MAKE_KEYS}, or give --insecure to accept an open link", field=exposed[0].split()[0])
+    return (f"INSECURE: {', '.join(exposed)} without keys: anyone who reaches it can read and forge "
+            "camnet messages (--insecure)")
+
+
+def _tls_section(security: Security) -> tuple[dict, dict]:
+    """zenoh's transport.link.tls and access_control sections for this identity."""
+    from camnet.access import access_control
+    from camnet.keys import load_identity, read_lab
+
+    ident = load_identity(security.keys, security.identity)
+    lab = read_lab(security.keys)
+    tls = {"root_ca_certificate": str(ident.ca), "enable_mtls": True,
+           "listen_certificate": str(ident.certificate), "listen_private_key": str(ident.private_key),
+           "connect_certificate": str(ident.certificate), "connect_private_key": str(ident.private_key),
+           "verify_name_on_connect": False,  # peers are authenticated by the lab's CA and their common name
+           "close_link_on_expiration": True}
+    return tls, access_control(lab)
 
 
 def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | tuple[str, ...] = (),
-                 multicast_scouting: bool = False):
+                 multicast_scouting: bool = False, *, security: Security | None = None):
     """A peer-mode ``zenoh.Config`` with exactly these endpoints (e.g. ``"tcp/127.0.0.1:7447"``).
 
     Multicast scouting is off unless asked for, so nothing leaves the configured links; gossip
     stays on so peers that share a router/peer learn about each other. Connecting peers keep
     retrying (a node may start before the cluster head). Listening on nothing is allowed (then
-    the session only connects). Raises :class:`ProtocolError` for a malformed endpoint.
+    the session only connects). With `security`, links are mutual TLS with the identity's
+    certificate and the lab's access control applies. Raises :class:`ProtocolError` for a
+    malformed endpoint, a KeysError for unusable keys.
     """
     import zenoh
 
@@ -40,4 +147,14 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
         "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 4000, "period_increase_factor": 2})
     )
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    if security is not None:
+        tls, acl = _tls_section(security)
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
+        conf.insert_json5("access_control", json.dumps(acl))
     return conf
+
+
+def session_config(settings: NetworkSettings, identity: str):
+    """The zenoh config for `settings` as `identity` (a camera id, "head" or an observer)."""
+    return zenoh_config(settings.connect, settings.listen, settings.multicast_scouting,
+                        security=settings.security(identity))

@@ -83,6 +83,16 @@ def occluders_key(room: str) -> str:
     return f"{KEY_PREFIX}/{validate_name(room, 'room')}/occluders"
 
 
+def room_keys(room: str) -> str:
+    """Every key of ``room`` (access-control rules and a room's observers)."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/**"
+
+
+def node_keys(room: str, camera_id: str) -> str:
+    """Every key a camera's node publishes or answers on."""
+    return _node_key(room, camera_id, "**")
+
+
 def _room_or_star(room: str) -> str:
     return "*" if room == "*" else validate_name(room, "room")
 
@@ -335,7 +345,8 @@ class NodeInfo(_Payload):
         res = self.resolution
         if not isinstance(res, (list, tuple)) or len(res) != 2:
             raise ProtocolError("resolution must be [width, height]")
-        _set(self, "resolution", (_int(res[0], "resolution width", minimum=1), _int(res[1], "resolution height", minimum=1)))
+        _set(self, "resolution", (_int(res[0], "resolution width", minimum=1),
+                                  _int(res[1], "resolution height", minimum=1)))
         _str(self.source, "source")
         _set(self, "fps", _finite(self.fps, "fps", minimum=0.0))
         _str(self.version, "version", max_len=64)
@@ -407,12 +418,14 @@ class Estimate(_Payload):
             raise ProtocolError("mean must be [x, y]")
         _set(self, "mean", (_finite(self.mean[0], "mean x"), _finite(self.mean[1], "mean y")))
         c = self.cov
-        if not isinstance(c, (list, tuple)) or len(c) != 2 or any(not isinstance(r, (list, tuple)) or len(r) != 2 for r in c):
+        if not isinstance(c, (list, tuple)) or len(c) != 2 or any(
+                not isinstance(r, (list, tuple)) or len(r) != 2 for r in c):
             raise ProtocolError("cov must be a 2x2 nested list")
         cov = tuple(tuple(_finite(v, "cov entry") for v in row) for row in c)
         if abs(cov[0][1] - cov[1][0]) > 1e-9 * max(1.0, abs(cov[0][1])):
             raise ProtocolError("cov must be symmetric")
-        if cov[0][0] < 0 or cov[1][1] < 0 or cov[0][0] * cov[1][1] - cov[0][1] ** 2 < -1e-9 * max(1.0, cov[0][0] * cov[1][1]):
+        determinant = cov[0][0] * cov[1][1] - cov[0][1] ** 2
+        if cov[0][0] < 0 or cov[1][1] < 0 or determinant < -1e-9 * max(1.0, cov[0][0] * cov[1][1]):
             raise ProtocolError("cov must be positive semi-definite")
         _set(self, "cov", cov)
         asked = _name_list(self.cameras_asked, "cameras_asked")

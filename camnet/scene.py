@@ -362,7 +362,8 @@ def _read_intrinsics(r: _Reader, data: Any, key: str) -> Intrinsics:
     r.keys(data, key, _INTRINSICS_KEYS)
     w = r.integer(r.require(data, key, "width"), f"{key}.width", minimum=1)
     h = r.integer(r.require(data, key, "height"), f"{key}.height", minimum=1)
-    vals = [r.number(r.require(data, key, n), f"{key}.{n}", positive=n in ("fx", "fy")) for n in ("fx", "fy", "cx", "cy")]
+    vals = [r.number(r.require(data, key, n), f"{key}.{n}", positive=n in ("fx", "fy"))
+            for n in ("fx", "fy", "cx", "cy")]
     dist = tuple(r.array(data.get("distortion", [0.0] * 5), f"{key}.distortion", (None,)).tolist())
     if len(dist) not in (4, 5, 8, 12, 14):
         raise r.fail(f"{key}.distortion", f"OpenCV takes 4, 5, 8, 12 or 14 coefficients, got {len(dist)}")

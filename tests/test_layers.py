@@ -16,7 +16,10 @@ REPO = Path(__file__).resolve().parents[1]
 # Layer of a module: the longest prefix that matches.
 LAYERS = {
     "camnet": "contracts",
-    "camnet.network": "contracts-net",  # the one contracts module that opens zenoh sessions
+    "camnet.network": "contracts-net",  # the zenoh session configuration (imports zenoh)
+    "camnet.keys": "contracts-net",  # the lab's certificates (imports cryptography)
+    "camnet.access": "contracts-net",  # access control generated from the lab's keys folder
+    "camnet.flags": "contracts-net",  # the commands' shared network flags
     "recordings": "recordings",
     "labnode": "labnode",
     "clusterhead.core": "head-core",
@@ -27,7 +30,7 @@ LAYERS = {
 # layer -> the project layers it may import (itself always allowed)
 ALLOWED = {
     "contracts": {"contracts"},
-    "contracts-net": {"contracts"},
+    "contracts-net": {"contracts", "contracts-net"},
     "recordings": {"contracts"},
     "labnode": {"contracts", "contracts-net", "recordings"},
     "head-core": {"contracts"},
@@ -37,7 +40,8 @@ ALLOWED = {
 
 # layer -> third-party packages it must not import (the standard library and the rest are free)
 FORBIDDEN = {
-    "contracts": {"zenoh", "rerun", "cv2", "gi", "numba", "scipy", "matplotlib", "usb", "tqdm", "threadpoolctl"},
+    "contracts": {"zenoh", "rerun", "cv2", "gi", "numba", "scipy", "matplotlib", "usb", "tqdm", "threadpoolctl",
+                  "cryptography"},
     "contracts-net": {"rerun", "cv2", "gi", "numba", "scipy", "matplotlib", "usb", "tqdm"},
     "recordings": {"zenoh", "rerun", "numba", "gi", "usb"},
     "labnode": {"rerun", "numba", "matplotlib"},
