@@ -11,7 +11,8 @@ receives a message checks it against the sender's certificate common name:
 
 zenoh checks a message against the rules of the *remote* end's subject, in the direction it
 travels, so the rules also allow what flows *to* each role (the head's subscriptions and queries
-towards the cameras, the answers towards the head and observers): in peer mode a subscriber's
+towards the cameras; the answers, and an observer's subscriptions, towards the head and the
+observers — what they may not send is refused where it arrives): in peer mode a subscriber's
 `declare_subscriber` leaves on egress and must be allowed there, or no publication ever comes back.
 A subscriber's key expression must lie inside a rule's keys, hence `camnet/<room>/**`.
 """
@@ -37,7 +38,7 @@ def access_control(lab: Lab) -> dict[str, Any]:
     rules = [_rule("head-sends", "ingress", READS, everything),
              _rule("head-publishes", "ingress", ["put"], [estimate_key(lab.room), occluders_key(lab.room)]),
              _rule("observer-sends", "ingress", READS, everything),
-             _rule("to-readers", "egress", ANSWERS, everything),
+             _rule("to-readers", "egress", ANSWERS + READS, everything),
              _rule("to-cameras", "egress", READS, everything)]
     subjects = [{"id": HEAD, "cert_common_names": [HEAD]}]
     policies = [{"rules": ["head-sends", "head-publishes", "to-readers"], "subjects": [HEAD]}]

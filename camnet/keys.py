@@ -185,7 +185,8 @@ def add_identity(folder: str | Path, name: str, role: str, *, hosts: tuple[str, 
                   alt_names=_alt_names(name, hosts), not_before=not_before)
     atomic_write_bytes(folder / f"{name}.key", _key_pem(key), mode=PRIVATE)
     atomic_write_bytes(folder / f"{name}.pem", _cert_pem(cert))
-    return load_identity(folder, name)
+    return Identity(name, role, folder / f"{name}.pem", folder / f"{name}.key", folder / "ca.pem",
+                    cert.not_valid_after_utc)
 
 
 def write_lab(folder: Path, lab: Lab) -> None:
