@@ -68,6 +68,12 @@ def query_key(room: str, camera_id: str) -> str:
     return _node_key(room, camera_id, "query")
 
 
+def clock_key(room: str, camera_id: str) -> str:
+    """Queryable answering a clock exchange with a :class:`ClockReply` (the node's receive and send
+    times), from which the head measures the node's clock offset."""
+    return _node_key(room, camera_id, "clock")
+
+
 def liveliness_key(room: str, camera_id: str) -> str:
     """Liveliness token a node holds while the camera is served (gone = node dead or stopped)."""
     return f"{KEY_PREFIX}/{validate_name(room, 'room')}/alive/{validate_name(camera_id, 'camera id')}"
@@ -118,7 +124,7 @@ def liveliness_wildcard(room: str = "*") -> str:
 
 
 _KEY_RE = re.compile(
-    rf"^{KEY_PREFIX}/(?P<room>[^/]+)/(?:node/(?P<cam>[^/]+)/(?:measurement|info|query)|alive/(?P<alive>[^/]+))$"
+    rf"^{KEY_PREFIX}/(?P<room>[^/]+)/(?:node/(?P<cam>[^/]+)/(?:measurement|info|query|clock)|alive/(?P<alive>[^/]+))$"
 )
 
 
@@ -490,8 +496,27 @@ class OccluderPriors(_Payload):
         return d
 
 
+@dataclass(frozen=True)
+class ClockReply(_Payload):
+    """A node's answer on :func:`clock_key`: when the query arrived and when the answer left, on the
+    node's own clock (s since the epoch). With its own send and receive times t0 and t3 the head
+    gets the offset ((t1 - t0) + (t2 - t3)) / 2 and the round trip (t3 - t0) - (t2 - t1), as NTP does."""
+
+    TYPE: ClassVar[str] = "clock"
+
+    receive_time: float
+    send_time: float
+
+    def __post_init__(self):
+        _set(self, "receive_time", _finite(self.receive_time, "receive_time", minimum=0.0))
+        _set(self, "send_time", _finite(self.send_time, "send_time", minimum=0.0))
+        if self.send_time < self.receive_time:
+            raise ProtocolError("send_time must not be before receive_time")
+
+
 PAYLOAD_TYPES: dict[str, type[_Payload]] = {
-    cls.TYPE: cls for cls in (Measurement, NodeInfo, MeasurementRequest, ErrorReply, Estimate, OccluderPriors)
+    cls.TYPE: cls for cls in (Measurement, NodeInfo, MeasurementRequest, ErrorReply, Estimate, OccluderPriors,
+                              ClockReply)
 }
 
 
