@@ -33,7 +33,8 @@ def convergence(scenes: int, sizes=(128, 256, 512, 1024, 2048), lattices=((9, 5)
             truth = [ref.mse(sub) for sub in subsets]
             for size in sizes:
                 for coarse, pair in lattices:
-                    m = prepare_metric(*args, MetricConfig(quadrature_points=size, coarse_nodes=coarse, pair_nodes=pair))
+                    config = MetricConfig(quadrature_points=size, coarse_nodes=coarse, pair_nodes=pair)
+                    m = prepare_metric(*args, config)
                     errs[(size, (coarse, pair))] += [abs(m.mse(sub) / t - 1) for sub, t in zip(subsets, truth)]
     print(f"|MSE / MSE_ref - 1| against 16384 points on a 25x25 lattice; {scenes} scenes per preset x 4 subsets")
     print("fine points | " + " | ".join(f"lattice {c}x{c}, pairs {p}x{p}: mean / p95" for c, p in lattices))

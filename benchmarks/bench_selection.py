@@ -24,7 +24,9 @@ import numpy as np
 
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, prepare_metric, solve_psd
-from clusterhead.core.occlusion import OccluderPriors, cover_probability, lens_geometry, lens_probability, stadium_probability
+from clusterhead.core.occlusion import (
+    OccluderTables, cover_probability, lens_geometry, lens_probability, stadium_probability,
+)
 from camnet.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
 from clusterhead.core.quadrature import place_rule, unit_rule
 from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
@@ -81,7 +83,7 @@ def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float
                  points: int = 512) -> tuple[tuple[int, ...], float]:
     """Fig. 5 as written: for every candidate, compute p_ij(x_l) for all pairs in S ∪ {i} on
     the full quadrature and MSE(S ∪ {i}) from scratch. Same models, no reuse."""
-    occ = OccluderPriors.from_priors(priors, diameter)
+    occ = OccluderTables.from_priors(priors, diameter)
     rule = unit_rule(points, 0)
     pts, off, _ = place_rule(rule, target.mean, target.cov)
     w = rule.weights

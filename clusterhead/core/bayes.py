@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
-from clusterhead.core.localization import distort_normalized, lens_coefficients, project_floor
+from camnet import camera as cam_model
 from camnet.scene import Camera, GaussianPrior, Intrinsics
 
 DEFAULT_IMAGE_WIDTH = 640
@@ -36,7 +36,11 @@ DEFAULT_IMAGE_HEIGHT = 480
 
 @dataclass(frozen=True)
 class CameraModel:
-    """What the bearing likelihood needs about one camera (pixels, radians, scene units)."""
+    """What the bearing likelihood needs about one camera (pixels, radians, scene units).
+
+    The projection is `camnet.camera`'s (rotation and OpenCV's lens, all 14 coefficients); only
+    the per-point geometry and the column noise run in this file's compiled kernel.
+    """
 
     position: np.ndarray  # (2,)
     theta: float
@@ -56,18 +60,13 @@ class CameraModel:
                            camera.height, intr, float(camera.sigma_o), float(camera.zeta))
 
     def __post_init__(self):
-        object.__setattr__(self, "_rotation", self.rotation())  # used by every projection
+        # Used by every projection: camnet's rotation, and whether the lens does anything.
+        object.__setattr__(self, "_rotation", cam_model.rotation(self.theta, self.tilt))
+        object.__setattr__(self, "_distorted", bool(cam_model.lens_coefficients(self.intrinsics.distortion).any()))
 
     def rotation(self) -> np.ndarray:
-        """World (X, Y floor, Z up) to OpenCV camera frame (x right, y down, z forward)."""
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        ct, st = math.cos(self.tilt), math.sin(self.tilt)
-        forward = np.array([c, s, 0.0])
-        down = np.array([0.0, 0.0, -1.0])
-        right = np.array([s, -c, 0.0])
-        f_t = ct * forward + st * down
-        d_t = ct * down - st * forward
-        return np.stack([right, d_t, f_t])
+        """World (X, Y floor, Z up) to OpenCV camera frame (x right, y down, z forward): `camnet.camera.rotation`."""
+        return self._rotation
 
     def project(self, points: np.ndarray, target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Image column u (pixels) and depth (scene units, along the optical axis) of floor points.
@@ -78,25 +77,18 @@ class CameraModel:
         return u, depth
 
     def project_with_sigma(self, points: np.ndarray, target_height: float | None = None):
-        """(u, depth, σ_u) of floor points: `project` and `column_sigma` in one compiled pass."""
+        """(u, depth, σ_u) of floor points: `camnet.camera.PinholeCamera.project_floor`'s arithmetic
+        and `column_sigma`, the geometry in one compiled pass and the lens by `camnet.camera.distort`."""
         pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
         cam_h = 0.0 if self.height is None else float(self.height)
         dz = (cam_h if target_height is None else float(target_height)) - cam_h
         intr = self.intrinsics
-        d = lens_coefficients(intr.distortion)
-        if d is not None:
-            return project_floor(pts, float(self.position[0]), float(self.position[1]), self._rotation, dz,
-                                  float(intr.fx), float(intr.cx), d, bool(d.any()), float(self.sigma_o) ** 2,
-                                  float(self.zeta))
-        # A tilted-sensor lens: only OpenCV has its model.
-        dx, dy = pts[:, 0] - self.position[0], pts[:, 1] - self.position[1]
-        rot = self._rotation
-        depth = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
-        inv = 1.0 / np.where(depth > 1e-9, depth, 1e-9)
-        xn = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
-        yn = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
-        xd, _ = distort_normalized(xn, yn, intr.distortion)
-        return intr.fx * xd + intr.cx, depth, self.column_sigma(pts, depth)
+        xn, yn, depth, sigma = _floor_geometry(pts, float(self.position[0]), float(self.position[1]), self._rotation,
+                                               dz, float(intr.fx), float(self.sigma_o) ** 2, float(self.zeta),
+                                               self._distorted)
+        if self._distorted:
+            xn, _ = cam_model.distort(xn, yn, intr.distortion)
+        return float(intr.fx) * xn + float(intr.cx), depth, sigma
 
     def column_sigma(self, points: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """σ_u(x) in pixels: the noise model's lateral σ_v(x) seen at depth(x)."""
@@ -104,6 +96,31 @@ class CameraModel:
         dx, dy = pts[:, 0] - self.position[0], pts[:, 1] - self.position[1]
         sigma_v = np.sqrt(self.sigma_o**2 + self.zeta * (dx * dx + dy * dy))
         return self.intrinsics.fx * sigma_v / np.maximum(depth, 1e-9)
+
+
+# The compiled kernel calls nothing outside this file: numba's cache checks only the caller's file,
+# so a kernel inlining `camnet.camera.lens_terms` would keep a stale lens after camera.py changed.
+# The lens is applied afterwards by camnet.camera (numpy), which gives the same bits.
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _floor_geometry(points, px, py, rot, dz, fx, sigma_o2, zeta, with_y):
+    """Undistorted normalized x (and y when `with_y`, else 0), depth and column noise σ_u = f_x σ_v / depth
+    of floor points (points (G, 2), camera at (px, py), `rot` world → camera, `dz` the target's
+    height above the camera)."""
+    n = points.shape[0]
+    xn = np.empty(n)
+    yn = np.zeros(n)
+    depth = np.empty(n)
+    sigma = np.empty(n)
+    for e in range(n):
+        dx, dy = points[e, 0] - px, points[e, 1] - py
+        z = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
+        inv = 1.0 / (z if z > 1e-9 else 1e-9)
+        xn[e] = (rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz) * inv
+        if with_y:
+            yn[e] = (rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz) * inv
+        depth[e] = z
+        sigma[e] = fx * math.sqrt(sigma_o2 + zeta * (dx * dx + dy * dy)) / max(z, 1e-9)
+    return xn, yn, depth, sigma
 
 
 @dataclass(frozen=True)
@@ -405,8 +422,8 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
     w = np.maximum(w, (coarse_cell / 2.0) ** 2)
     grid2 = _grid(mean, (v * w) @ v.T, cfg.grid, 5.0)
     p_seen2 = _seen_probability(grid2, visibility, smooth_visibility, cfg) if observations else None
-    second = _posterior(grid2.points, log_post(grid2.points, _prior_log(grid2.points, mu, np.linalg.inv(sx), inside_room),
-                                               p_seen2), grid2.step)
+    prior_log2 = _prior_log(grid2.points, mu, np.linalg.inv(sx), inside_room)
+    second = _posterior(grid2.points, log_post(grid2.points, prior_log2, p_seen2), grid2.step)
     if second is None:
         return BayesResult(mean, cov, n_seen, rejected)
     mean2, cov2 = second

@@ -25,7 +25,7 @@ from clusterhead.core import localization
 from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import Metric
-from clusterhead.core.occlusion import OccluderPriors, stadium_probability
+from clusterhead.core.occlusion import OccluderTables, stadium_probability
 from camnet.scene import Camera, GaussianPrior
 
 LOCALIZERS = ("linear", "visibility", "bayes")
@@ -108,7 +108,7 @@ def static_visibility_fn(room: RoomModel, cams: Sequence[int]):
     return vis
 
 
-def unoccluded_fn(room: RoomModel, occluders: OccluderPriors, cams: Sequence[int], model: str = "exact"):
+def unoccluded_fn(room: RoomModel, occluders: OccluderTables, cams: Sequence[int], model: str = "exact"):
     """points -> (len(cams), G): Π_s (1 − q_i^s(x)), no moving occluder blocks (smooth, costly)."""
     cams = np.asarray(cams, int)
 

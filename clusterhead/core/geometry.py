@@ -179,8 +179,8 @@ def _static_visibility(points, cams, position, theta, fov, bin_width, n_bins, bi
         i = cams[a]
         half = fov[i] / 2
         ax, ay = math.cos(theta[i]), math.sin(theta[i])
-        for l in range(points.shape[0]):
-            rx, ry = points[l, 0] - position[i, 0], points[l, 1] - position[i, 1]
+        for pt in range(points.shape[0]):
+            rx, ry = points[pt, 0] - position[i, 0], points[pt, 1] - position[i, 1]
             along = ax * rx + ay * ry
             if along <= 0.0 and half < 0.5 * np.pi:  # behind the camera (FOV < 180°)
                 continue
@@ -189,7 +189,7 @@ def _static_visibility(points, cams, position, theta, fov, bin_width, n_bins, bi
                 continue
             dist = math.sqrt(rx * rx + ry * ry)
             b = min(max(int(math.floor((phi + half) / bin_width[i])), 0), n_bins[i] - 1) + bin_offset[i]
-            out[a, l] = dist < depth[b] and dist > eps
+            out[a, pt] = dist < depth[b] and dist > eps
     return out
 
 

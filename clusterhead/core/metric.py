@@ -24,7 +24,7 @@ import numpy as np
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.occlusion import (
     MODELS,
-    OccluderPriors,
+    OccluderTables,
     camera_stadium_probability,
     cover_probability,
     mahalanobis_distance,
@@ -53,7 +53,7 @@ class MetricConfig:
     pair_nodes: int = DEFAULT_PAIR  # lattice of the pair corrections (<= coarse_nodes; 0: the coarse one)
     adaptive_lattice: bool = True  # fewer lattice nodes for a prior small against the occluders' spread
 
-    def lattices(self, sigma_x: np.ndarray, occluders: OccluderPriors) -> tuple[int, int]:
+    def lattices(self, sigma_x: np.ndarray, occluders: OccluderTables) -> tuple[int, int]:
         """Coarse and pair lattice nodes per axis for this tick. The occluder factors vary in x on
         the scale L of the occluders' smallest standard deviation, so a prior whose support radius
         R is not much larger than L needs fewer nodes: 2 ceil(R / L) + 3 (at least 5, at most
@@ -75,7 +75,7 @@ class MetricConfig:
 class Metric:
     """One tick's tables for MSE(S): all that the target and moving-occluder priors decide."""
 
-    def __init__(self, room: RoomModel, target: GaussianPrior, occluders: OccluderPriors,
+    def __init__(self, room: RoomModel, target: GaussianPrior, occluders: OccluderTables,
                  config: MetricConfig = MetricConfig()):
         self.room = room
         self.config = config
@@ -287,16 +287,16 @@ def _needed_coarse_nodes(visible, fine_index, fine_weight, pair_fine_index, pair
             for k in range(pair_fine_index.shape[1]):
                 if pair_fine_weight[p, k] != 0.0:
                     pair_needed[pair_fine_index[p, k]] = True
-        for l in range(pair_index.shape[0]):
-            if pair_needed[l]:
+        for pair_node in range(pair_index.shape[0]):
+            if pair_needed[pair_node]:
                 for k in range(pair_index.shape[1]):
-                    if pair_weight[l, k] != 0.0:
-                        needed[i, pair_index[l, k]] = True
+                    if pair_weight[pair_node, k] != 0.0:
+                        needed[i, pair_index[pair_node, k]] = True
     return needed
 
 
 @_jit
-def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):
+def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):  # noqa: C901 - one numba pass over q
     """From q (cameras, coarse nodes, M): prod_s (1 - q) at the fine points (interpolated in
     log), q and 1 - q (floored at 1e-12) at the pair nodes, and whether each occluder can block each camera."""
     n, n_coarse, m = q.shape
@@ -373,7 +373,7 @@ def solve_psd(k: np.ndarray, b: np.ndarray) -> np.ndarray:
 def prepare_metric(room: RoomModel, target: GaussianPrior, occluder_priors, diameter: float,
                    config: MetricConfig = MetricConfig()) -> Metric:
     """Build one tick's metric from the priors (a list of GaussianPrior for the occluders)."""
-    return Metric(room, target, OccluderPriors.from_priors(occluder_priors, diameter), config)
+    return Metric(room, target, OccluderTables.from_priors(occluder_priors, diameter), config)
 
 
 def information_form_mse(sigma_x: np.ndarray, a: np.ndarray, noise_variance: np.ndarray) -> float:

@@ -40,8 +40,9 @@ _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 
 @dataclass(frozen=True)
-class OccluderPriors:
-    """M moving occluders as arrays: means (M, 2), covariances (M, 2, 2), one diameter."""
+class OccluderTables:
+    """M moving occluders' priors as the kernels' tables: means (M, 2), covariances (M, 2, 2), one
+    diameter (scene units); not the wire's `camnet.protocol.OccluderPriors`."""
 
     means: np.ndarray
     covs: np.ndarray
@@ -52,11 +53,11 @@ class OccluderPriors:
         return len(self.means)
 
     @staticmethod
-    def from_priors(priors, diameter: float) -> "OccluderPriors":
+    def from_priors(priors, diameter: float) -> "OccluderTables":
         priors = list(priors)
         if not priors or diameter <= 0:
-            return OccluderPriors(np.zeros((0, 2)), np.zeros((0, 2, 2)), float(diameter))
-        return OccluderPriors(np.array([p.mean for p in priors], float), np.array([p.cov for p in priors], float),
+            return OccluderTables(np.zeros((0, 2)), np.zeros((0, 2, 2)), float(diameter))
+        return OccluderTables(np.array([p.mean for p in priors], float), np.array([p.cov for p in priors], float),
                               float(diameter))
 
     def __post_init__(self):
@@ -235,7 +236,7 @@ def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, ex
     return out
 
 
-def camera_stadium_probability(cameras: np.ndarray, points: np.ndarray, occ: OccluderPriors, model: str = "exact",
+def camera_stadium_probability(cameras: np.ndarray, points: np.ndarray, occ: OccluderTables, model: str = "exact",
                                needed: np.ndarray | None = None) -> np.ndarray:
     """stadium_probability from each camera (n, 2) to each point (P, 2): (n, P, M), computed only
     where `needed` (n, P) is true (0 elsewhere)."""
@@ -252,7 +253,7 @@ def _check_model(model: str) -> bool:
     return model == "exact"
 
 
-def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderPriors, model: str = "exact",
+def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderTables, model: str = "exact",
                         radius: float | np.ndarray | None = None) -> np.ndarray:
     """P(occluder centre within D/2 of segment start→end) for each segment and occluder.
 
@@ -272,12 +273,12 @@ def _flat(a: np.ndarray, width: int = 0) -> np.ndarray:
     return np.array(a.reshape((-1, width) if width else -1), float, order="C")
 
 
-def cover_probability(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
+def cover_probability(points: np.ndarray, occ: OccluderTables) -> np.ndarray:
     """P(occluder s covers point x): its centre within D/2 of x (the stadium's end disc). (P, M)."""
     return stadium_probability(points, points, occ, "exact")
 
 
-def mahalanobis_distance(points: np.ndarray, occ: OccluderPriors) -> np.ndarray:
+def mahalanobis_distance(points: np.ndarray, occ: OccluderTables) -> np.ndarray:
     """Mahalanobis distance of points (..., 2) from each occluder mean: (..., M)."""
     dx = points[..., 0, None] - occ.means[:, 0]
     dy = points[..., 1, None] - occ.means[:, 1]
@@ -455,7 +456,7 @@ def _lens_probability_table(points, cos_angle, area, half, reach, bisector, r, w
     return out
 
 
-def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderPriors, which: np.ndarray) -> np.ndarray:
+def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderTables, which: np.ndarray) -> np.ndarray:
     """P(occluder centre in the lens between two sight lines that meet at x, outside x's disc).
 
     One entry per row: point x (E, 2), its lens geometry, and the index of the occluder (E,).
@@ -469,9 +470,9 @@ def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderPriors
 
 
 @_jit
-def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres, precision,
-                     norm, min_std, exact, out):
-    """out[i, l] = log(p_ij / (p_ii p_jj)) at pair-lattice point l, for camera j and every i
+def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres,
+                     precision, norm, min_std, exact, out):
+    """out[i, pt] = log(p_ij / (p_ii p_jj)) at pair-lattice point pt, for camera j and every i
     but the skipped ones (left 0).
 
     The log of the product over occluders s of (1 - P(s blocks i or j)) / ((1 - q_i^s)(1 - q_j^s));
@@ -483,43 +484,43 @@ def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, be
     for i in range(n_cams):
         if i == j or skip[i]:
             continue
-        for l in range(n_points):
+        for pt in range(n_points):
             ratio = 1.0
             have_lens = False
             cos_angle = area = half = reach = bx = by = 0.0
             for s in occluders:
-                qi = q[i, l, s]
-                qj = q[j, l, s]
+                qi = q[i, pt, s]
+                qj = q[j, pt, s]
                 if qi <= 0.0 or qj <= 0.0:
                     continue
                 if exact:
-                    both = cover[l, s]
+                    both = cover[pt, s]
                     smaller = min(qi, qj)
                     if smaller > both + LENS_RESOLUTION:
                         if not have_lens:
-                            near = i if length[i, l] <= length[j, l] else j
+                            near = i if length[i, pt] <= length[j, pt] else j
                             cos_angle, area, half, reach, bx, by = _lens_shape(
-                                toward[i, l, 0], toward[i, l, 1], toward[j, l, 0], toward[j, l, 1],
-                                length[near, l], beta_star[near, l], r)
+                                toward[i, pt, 0], toward[i, pt, 1], toward[j, pt, 0], toward[j, pt, 1],
+                                length[near, pt], beta_star[near, pt], r)
                             have_lens = True
                         # area x the largest density within reach of x
-                        gap = max(mahalanobis[l, s] - reach / min_std[s], 0.0)
+                        gap = max(mahalanobis[pt, s] - reach / min_std[s], 0.0)
                         if area * norm[s] * math.exp(-0.5 * gap * gap) > LENS_RESOLUTION:
-                            both += _lens_probability_one(points[l, 0], points[l, 1], cos_angle, area, half, reach,
+                            both += _lens_probability_one(points[pt, 0], points[pt, 1], cos_angle, area, half, reach,
                                                           bx, by, r, centres[s, 0], centres[s, 1], precision[s, 0],
                                                           precision[s, 1], precision[s, 2], norm[s])
                     union = qi + qj - min(both, smaller)
                 else:
                     union = qi + qj  # approximation (c)
-                ratio *= max(1.0 - union, 1e-12) / (keep[i, l, s] * keep[j, l, s])
+                ratio *= max(1.0 - union, 1e-12) / (keep[i, pt, s] * keep[j, pt, s])
             if ratio != 1.0:
                 acc = math.log(ratio)
-                out[i, l] = acc if abs(acc) >= 1e-12 else 0.0  # no denormals into the interpolation
+                out[i, pt] = acc if abs(acc) >= 1e-12 else 0.0  # no denormals into the interpolation
 
 
 def pair_log_factor(j: int, occluders: np.ndarray, q: np.ndarray, keep: np.ndarray, cover: np.ndarray,
                     mahalanobis: np.ndarray, length: np.ndarray, beta_star: np.ndarray, toward: np.ndarray,
-                    points: np.ndarray, occ: OccluderPriors, model: str, skip: np.ndarray | None = None) -> np.ndarray:
+                    points: np.ndarray, occ: OccluderTables, model: str, skip: np.ndarray | None = None) -> np.ndarray:
     """log(p_ij / (p_ii p_jj)) for every camera i and camera j (row j is 0): (cameras, points).
     Rows where `skip` is true are left 0 (their entries are known from earlier columns).
 
@@ -532,7 +533,7 @@ def pair_log_factor(j: int, occluders: np.ndarray, q: np.ndarray, keep: np.ndarr
     exact = _check_model(model)
     out = np.zeros(q.shape[:2])
     skip = np.zeros(q.shape[0], np.bool_) if skip is None else np.asarray(skip, np.bool_)
-    _pair_log_factor(int(j), skip, np.asarray(occluders, np.int64), q, keep, cover, mahalanobis, length, beta_star, toward,
-                     points,
-                     occ.diameter / 2.0, occ._centres, occ._precision_table, occ._norm, occ.min_std, exact, out)
+    _pair_log_factor(int(j), skip, np.asarray(occluders, np.int64), q, keep, cover, mahalanobis, length, beta_star,
+                     toward, points, occ.diameter / 2.0, occ._centres, occ._precision_table, occ._norm, occ.min_std,
+                     exact, out)
     return out

@@ -114,7 +114,7 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def _branch_and_bound(kz, b, noise, sigma_x, prior_trace, k, best_mse, tol):
+def _branch_and_bound(kz, b, noise, sigma_x, prior_trace, k, best_mse, tol):  # noqa: C901 - numba kernel: one loop
     """Depth-first branch and bound over k-subsets of the n cameras in order (positions).
 
     Per depth d the search keeps L_S^-1 Sigma_z[S, :] (row u[d]) and L_S^-1 Sigma_xz[S]^T (v[d]),

@@ -101,7 +101,7 @@ def test_undistortion_inverts_opencvs_lens_model(distortion):
     """Against OpenCV's own projection (cv2 is used here only as the reference)."""
     import cv2
 
-    from clusterhead.core.localization import undistort_normalized
+    from camnet.camera import undistort as undistort_normalized
 
     rng = np.random.default_rng(0)
     pts = rng.uniform(-0.5, 0.5, (200, 2))

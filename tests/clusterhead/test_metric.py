@@ -99,13 +99,13 @@ def test_quadrature_default_is_converged():
 def test_the_adaptive_lattice_of_a_small_prior_keeps_the_mse(relative_std):
     """A tracker's prior (a fraction of the occluders' smallest spread) against D = 12 in
     occluders: fewer lattice nodes, the same MSE to well within the quadrature's own 1 % (1e-3)."""
-    from clusterhead.core.occlusion import OccluderPriors
+    from clusterhead.core.occlusion import OccluderTables
     from camnet.scene import GaussianPrior
 
     scene = paper_fig9_scene(np.random.default_rng(8))
     room = RoomModel(scene)
     occ = scene.moving_occluders
-    spread = float(OccluderPriors.from_priors(occ.priors, occ.diameter).min_std.min())
+    spread = float(OccluderTables.from_priors(occ.priors, occ.diameter).min_std.min())
     prior_std = relative_std * spread
     target = GaussianPrior(scene.target.mean, np.diag([prior_std**2, (0.7 * prior_std) ** 2]))
     adaptive = prepare_metric(room, target, occ.priors, occ.diameter)

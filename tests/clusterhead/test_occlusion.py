@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.core.occlusion import OccluderPriors, lens_area, stadium_probability
+from clusterhead.core.occlusion import OccluderTables, lens_area, stadium_probability
 from camnet.presets import rotated_cov
 
 
@@ -24,7 +24,7 @@ def test_exact_stadium_probability_matches_monte_carlo(diameter, eigs):
     for _ in range(6):
         mean = rng.uniform(-10, 10, 2)
         cov = rotated_cov(eigs, rng.uniform(0, math.pi))
-        occ = OccluderPriors(mean[None], cov[None], diameter)
+        occ = OccluderTables(mean[None], cov[None], diameter)
         start = rng.uniform(-40, 40, 2)
         end = mean + rng.uniform(-8, 8, 2)
         q = stadium_probability(start, end, occ)[0]
@@ -34,11 +34,10 @@ def test_exact_stadium_probability_matches_monte_carlo(diameter, eigs):
 
 def test_paper_model_is_eq_b_and_matches_for_small_discs():
     """Eq. (b): D x the Gaussian integrated along the segment; close to exact when D << sigma."""
-    rng = np.random.default_rng(3)
     mean = np.array([3.0, 1.0])
     cov = rotated_cov((100.0, 40.0), 0.7)
     start, end = np.array([-60.0, -20.0]), np.array([30.0, 15.0])
-    occ = OccluderPriors(mean[None], cov[None], 0.5)
+    occ = OccluderTables(mean[None], cov[None], 0.5)
     paper = stadium_probability(start, end, occ, "paper")[0]
     # direct numeric version of eq. (b): D * integral of the pdf along the segment
     t = np.linspace(0, 1, 20001)
@@ -53,7 +52,7 @@ def test_paper_model_is_eq_b_and_matches_for_small_discs():
 
 
 def test_far_occluders_contribute_nothing():
-    occ = OccluderPriors(np.array([[500.0, 500.0]]), np.eye(2)[None] * 100.0, 12.0)
+    occ = OccluderTables(np.array([[500.0, 500.0]]), np.eye(2)[None] * 100.0, 12.0)
     assert stadium_probability(np.zeros(2), np.array([10.0, 0.0]), occ)[0] == 0.0
 
 
@@ -83,7 +82,7 @@ def test_camera_stadium_probability_is_the_segment_form_where_needed():
     rng = np.random.default_rng(5)
     means = rng.uniform(-20, 20, (4, 2))
     covs = np.array([rotated_cov((rng.uniform(5, 100), rng.uniform(1, 50)), rng.uniform(0, math.pi)) for _ in range(4)])
-    occ = OccluderPriors(means, covs, 6.0)
+    occ = OccluderTables(means, covs, 6.0)
     cams = rng.uniform(-60, 60, (3, 2))
     pts = rng.uniform(-15, 15, (25, 2))
     needed = rng.uniform(size=(3, 25)) < 0.6
