@@ -44,7 +44,8 @@ class FieldReader:
             raise self.fail(f"{key}.{name}" if key else name, "missing")
         return data[name]
 
-    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False,
+               minimum: float | None = None, maximum: float | None = None) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(key, f"must be a number, got {value!r}")
         v = float(value)
@@ -54,13 +55,19 @@ class FieldReader:
             raise self.fail(key, f"must be > 0, got {value!r}")
         if nonneg and v < 0:
             raise self.fail(key, f"must be >= 0, got {value!r}")
+        if minimum is not None and v < minimum:
+            raise self.fail(key, f"must be >= {minimum:g}, got {value!r}")
+        if maximum is not None and v > maximum:
+            raise self.fail(key, f"must be <= {maximum:g}, got {value!r}")
         return v
 
-    def integer(self, value: Any, key: str, *, minimum: int | None = None) -> int:
+    def integer(self, value: Any, key: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(key, f"must be an integer, got {value!r}")
         if minimum is not None and value < minimum:
             raise self.fail(key, f"must be >= {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise self.fail(key, f"must be <= {maximum}, got {value}")
         return int(value)
 
     def string(self, value: Any, key: str, choices: Iterable[str] | None = None) -> str:

@@ -51,15 +51,17 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, mode: int | None = 
 
 
 def toml_float(x: float, digits: int | None = None) -> str:
-    """A float as TOML: `repr` (shortest round-trip), or rounded to `digits` decimals; nan and inf
-    spelled as TOML spells them."""
+    """A float as TOML: `repr` (shortest round-trip), or rounded to `digits` decimals — keeping 12
+    significant digits of a value below 1e-3, which decimals alone would wipe out (a noise
+    coefficient ζ of 1e-7); nan and inf spelled as TOML spells them."""
     x = float(x)
     if math.isnan(x):
         return "nan"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     if digits is not None:
-        return repr(round(x, digits)).replace("e+", "e")
+        kept = round(x, digits) if abs(x) >= 1e-3 or x == 0.0 else float(f"{x:.12g}")
+        return repr(kept).replace("e+", "e")
     return repr(x)
 
 

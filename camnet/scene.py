@@ -25,6 +25,7 @@ METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.0
 OCCLUSION_MODELS = ("exact", "paper")
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
 MIN_QUADRATURE_POINTS = 16  # smallest quadrature rule accepted ([selection] quadrature_points, --quadrature-points)
+MAX_QUADRATURE_POINTS = 8192  # largest: the metric's tables grow with it (512 is converged to 1 %, docs/math.md)
 CIRCLE_POLYGON_VERTICES = 256
 
 
@@ -277,10 +278,14 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
         occ = r.table(occ, key)
         r.keys(occ, key, ("polygon", "height"))
         poly = r.polygon(r.require(occ, key, "polygon"), f"{key}.polygon")
+        if not room.contains(poly).any() and not room.contains(poly.mean(axis=0)[None, :])[0]:
+            raise r.fail(f"{key}.polygon", "lies entirely outside the room (check its units and the room's)")
         h = r.number(occ["height"], f"{key}.height", positive=True) if "height" in occ else None
         static.append(StaticOccluder(poly, h))
 
     target = r.gaussian(r.require(data, "", "target"), "target")
+    if not room.contains(np.asarray(target.mean, float)[None, :])[0]:
+        raise r.fail("target.mean", f"{np.asarray(target.mean).tolist()} is outside the room: the target is in it")
 
     mo_data = r.table(data.get("moving_occluders", {"diameter": 0.0}), "moving_occluders")
     r.keys(mo_data, "moving_occluders", ("diameter", "priors"))
@@ -367,7 +372,35 @@ def _read_intrinsics(r: _Reader, data: Any, key: str) -> Intrinsics:
     dist = tuple(r.array(data.get("distortion", [0.0] * 5), f"{key}.distortion", (None,)).tolist())
     if len(dist) not in (4, 5, 8, 12, 14):
         raise r.fail(f"{key}.distortion", f"OpenCV takes 4, 5, 8, 12 or 14 coefficients, got {len(dist)}")
+    fx, fy, cx, cy = vals
+    for name, value, size in (("cx", cx, w), ("cy", cy, h)):
+        if not 0.0 <= value <= size:
+            raise r.fail(f"{key}.{name}", f"the principal point must lie in the image (0..{size}), got {value:g}")
+    problem = _lens_problem(fx, fy, cx, cy, w, h, dist)
+    if problem:
+        raise r.fail(f"{key}.distortion", problem)
     return Intrinsics(w, h, *vals, distortion=dist)
+
+
+def _lens_problem(fx: float, fy: float, cx: float, cy: float, width: int, height: int,
+                  distortion: tuple[float, ...]) -> str | None:
+    """Why these coefficients are no lens (the image folds over itself before its corners), or None.
+
+    A real lens maps the undistorted radius to the distorted one monotonically across the image;
+    coefficients that fold it (or flip its sign) give two scene directions for one pixel."""
+    from camnet.camera import distort
+
+    if not any(distortion):
+        return None
+    corner = max(math.hypot(max(cx, width - cx) / fx, max(cy, height - cy) / fy), 1e-6)
+    t = np.linspace(0.0, 1.0, 256)
+    for dx, dy in ((1.0, 0.0), (0.0, 1.0), (math.sqrt(0.5), math.sqrt(0.5))):
+        x, y = distort(t * corner * dx, t * corner * dy, distortion)
+        radius = np.hypot(x, y)
+        if not np.all(np.isfinite(radius)) or np.any(np.diff(radius) <= 0):
+            return ("no lens has these coefficients: the image would fold over itself before its corners "
+                    "(recalibrate, or give fewer coefficients)")
+    return None
 
 
 def _read_selection(r: _Reader, data: Any, n_cameras: int) -> SelectionConfig:
@@ -382,7 +415,8 @@ def _read_selection(r: _Reader, data: Any, n_cameras: int) -> SelectionConfig:
     model = r.string(data.get("occlusion_model", "exact"), "selection.occlusion_model", OCCLUSION_MODELS)
     q = None
     if "quadrature_points" in data:
-        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=MIN_QUADRATURE_POINTS)
+        q = r.integer(data["quadrature_points"], "selection.quadrature_points", minimum=MIN_QUADRATURE_POINTS,
+                      maximum=MAX_QUADRATURE_POINTS)
     return SelectionConfig(k, method, model, q)
 
 
