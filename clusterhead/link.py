@@ -225,7 +225,8 @@ class NodeLink:
 
 
 class OccluderPriorFeed:
-    """Moving-occluder priors published by another tracker on `occluders_key(room)` (optional)."""
+    """Moving-occluder priors published by another tracker on `occluders_key(room)` (optional): a
+    `camnet.protocol.OccluderPriors` (means, covs in scene units); a malformed one is dropped and counted."""
 
     def __init__(self, session, room: str, link: NodeLink):
         self.priors: tuple[GaussianPrior, ...] | None = None
