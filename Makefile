@@ -8,7 +8,7 @@ OUT    ?= out
 
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: demo test bench venv clean recordings check-recordings
+.PHONY: demo test lint bench venv clean recordings check-recordings
 
 venv: $(STAMP)
 
@@ -33,7 +33,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	@$(ANALYTICS_OFF)
+	$(PY) -m ruff check .
 	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
 
 bench: $(STAMP)
 	@$(ANALYTICS_OFF)
