@@ -1,8 +1,10 @@
 """The paper's noise model sigma_v^2 = sigma_o^2 + zeta * d^2, fitted to measurement residuals.
 
 The measurement z_i of the paper is in length units: the target's lateral offset a_i . (x - c_i)
-read from the image, i.e. depth * tan(bearing) with the depth along the optical axis. Its
-residual against the known floor point is v_i; d is the distance from the camera to the point.
+read from the image, i.e. depth * tan(bearing) with the depth along the optical axis, the tan
+being the head's `PinholeCamera.column_tangent` (`calibration.pose.column_tangents`) at the row
+where the target appears. Its residual against the known floor point is v_i; d is the distance
+from the camera to the point.
 
 The fit is maximum likelihood for Gaussian v with a variance linear in (sigma_o^2, zeta); its
 score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, so it is
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.pose import bearings, expected_rows, project_columns
+from calibration.pose import column_tangents, expected_rows, project_columns
 from calibration.variance import ml_variance_fit
 from camnet.errors import UserError
 from camnet.scene import Camera, Intrinsics
@@ -32,11 +34,17 @@ thing, a half-occluded marker), not the Gaussian noise the model describes; they
 
 def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr: Intrinsics,
                       rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(residual z_measured - a.(p - c), distance d) per measurement, both in length units."""
-    rel = np.asarray(points, float) - cam.position
+    """(residual z_measured - a.(p - c), distance d) per measurement, both in length units.
+
+    `rows` (pixels): where the target's centre appears, for undistorting its column; None: where
+    the camera sees a target at its own height at these points (`expected_rows`).
+    """
+    points = np.asarray(points, float)
+    rel = points - cam.position
     depth = rel @ cam.axis
-    phi = bearings(columns, intr, cam.tilt, rows)
-    z = depth * np.tan(phi)
+    if rows is None:
+        rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None)
+    z = depth * column_tangents(columns, intr, cam.tilt, rows)
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
 
 
