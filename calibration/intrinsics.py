@@ -4,7 +4,8 @@ Each view is detected (chessboard: `findChessboardCorners` + `cornerSubPix`, fal
 `findChessboardCornersSB`; ChArUco: `cv2.aruco.CharucoDetector`), judged (blurred, partial,
 duplicate) and the kept views go to `cv2.calibrateCameraExtended`; views whose reprojection
 error is far above the others are dropped and the calibration is run once more.
-Arrays in, dataclasses out: no file I/O here.
+Arrays in, dataclasses out: no file I/O here (`calibration.views` reads the images and videos);
+errors about the board spec name the input "board".
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from calibration.errors import BadInput
 from camnet.errors import UserError
 from camnet.scene import Intrinsics
 
@@ -67,58 +69,76 @@ class Board:
                 f"{self.dictionary}" + (", inverted" if self.inverted else ""))
 
 
-_BOARD_HELP = ("chessboard:COLSxROWS:SQUARE (inner corners) or "
-               "charuco:COLSxROWS:SQUARE:MARKER:DICT[:inverted][:legacy] (squares)")
+BOARD_HELP = ("chessboard:COLSxROWS:SQUARE (inner corners) or "
+              "charuco:COLSxROWS:SQUARE:MARKER:DICT[:inverted][:legacy] (squares)")
+
+
+def _bad_board(message: str) -> BadInput:
+    return BadInput(message, parameter="board")
+
+
+def _number(text: str, fail: BadInput) -> float:
+    """A number from the spec; `fail` when it is not one."""
+    try:
+        return float(text)
+    except ValueError:
+        raise fail from None
+
+
+def _chessboard(parts: list[str], cols: int, rows: int, square: float, fail: BadInput) -> Board:
+    if len(parts) != 3:
+        raise fail
+    if cols < 2 or rows < 2:
+        raise _bad_board(f"a chessboard needs at least 2x2 inner corners, got {cols}x{rows}")
+    return Board("chessboard", cols, rows, square)
+
+
+def _aruco_dictionary(name: str) -> str:
+    """OpenCV's name of an ArUco dictionary (DICT_ added when missing), checked."""
+    dictionary = name.upper()
+    if not dictionary.startswith("DICT_"):
+        dictionary = "DICT_" + dictionary
+    if not hasattr(cv2.aruco, dictionary):
+        known = [n for n in dir(cv2.aruco) if n.startswith("DICT_")]
+        raise _bad_board(f"unknown ArUco dictionary {name!r} (e.g. {', '.join(known[:6])}, ...)")
+    return dictionary
+
+
+def _charuco(parts: list[str], cols: int, rows: int, square: float, fail: BadInput) -> Board:
+    if len(parts) < 5:
+        raise fail
+    marker = _number(parts[3], fail)
+    if not 0 < marker < square:
+        raise _bad_board(f"marker side must be in (0, square = {square:g}), got {parts[3]}")
+    dictionary = _aruco_dictionary(parts[4])
+    options = {p.lower() for p in parts[5:]}
+    unknown = options - {"inverted", "legacy"}
+    if unknown:
+        raise _bad_board(f"unknown ChArUco option(s) {', '.join(sorted(unknown))} (inverted, legacy)")
+    if cols < 3 or rows < 3:
+        raise _bad_board(f"a ChArUco board needs at least 3x3 squares, got {cols}x{rows}")
+    return Board("charuco", cols, rows, square, marker, dictionary, "inverted" in options, "legacy" in options)
+
+
+_BOARD_KINDS = {"chessboard": _chessboard, "charuco": _charuco}
 
 
 def parse_board(spec: str) -> Board:
-    """Parse the --board option."""
+    """A board spec (`BOARD_HELP`) as a Board; errors name the input "board"."""
     parts = spec.strip().split(":")
-    fail = UserError(f"cannot read {spec!r}; expected {_BOARD_HELP}", source="--board")
+    fail = _bad_board(f"cannot read {spec!r}; expected {BOARD_HELP}")
     if len(parts) < 3:
         raise fail
     m = re.fullmatch(r"(\d+)[xX](\d+)", parts[1])
     if not m:
         raise fail
-    cols, rows = int(m[1]), int(m[2])
-    try:
-        square = float(parts[2])
-    except ValueError:
-        raise fail from None
+    square = _number(parts[2], fail)
     if square <= 0 or not math.isfinite(square):
-        raise UserError(f"square size must be > 0, got {parts[2]}", source="--board")
-    kind = parts[0].lower()
-    if kind == "chessboard":
-        if len(parts) != 3:
-            raise fail
-        if cols < 2 or rows < 2:
-            raise UserError(f"a chessboard needs at least 2x2 inner corners, got {cols}x{rows}", source="--board")
-        return Board("chessboard", cols, rows, square)
-    if kind == "charuco":
-        if len(parts) < 5:
-            raise fail
-        try:
-            marker = float(parts[3])
-        except ValueError:
-            raise fail from None
-        if not 0 < marker < square:
-            raise UserError(f"marker side must be in (0, square = {square:g}), got {parts[3]}", source="--board")
-        dictionary = parts[4].upper()
-        if not dictionary.startswith("DICT_"):
-            dictionary = "DICT_" + dictionary
-        if not hasattr(cv2.aruco, dictionary):
-            known = [n for n in dir(cv2.aruco) if n.startswith("DICT_")]
-            raise UserError(f"unknown ArUco dictionary {parts[4]!r} (e.g. {', '.join(known[:6])}, ...)",
-                            source="--board")
-        flags = {p.lower() for p in parts[5:]}
-        unknown = flags - {"inverted", "legacy"}
-        if unknown:
-            raise UserError(f"unknown ChArUco option(s) {', '.join(sorted(unknown))} (inverted, legacy)",
-                            source="--board")
-        if cols < 3 or rows < 3:
-            raise UserError(f"a ChArUco board needs at least 3x3 squares, got {cols}x{rows}", source="--board")
-        return Board("charuco", cols, rows, square, marker, dictionary, "inverted" in flags, "legacy" in flags)
-    raise fail
+        raise _bad_board(f"square size must be > 0, got {parts[2]}")
+    kind = _BOARD_KINDS.get(parts[0].lower())
+    if kind is None:
+        raise fail
+    return kind(parts, int(m[1]), int(m[2]), square, fail)
 
 
 # ---------------------------------------------------------------------------- detection

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calibration.errors import NoGroundTruth
 from calibration.measurements import CameraMeasurements
 from camnet.errors import UserError, read_user_text
 from camnet.scene import Scene
@@ -46,7 +47,8 @@ def read_placements_csv(path: str | Path) -> tuple[TimedPlacement, ...]:
         except ValueError:
             if was_first:
                 continue  # a header line
-            raise UserError(f"expected 4 numbers x,y,t_start,t_end, got {line!r}", source=src, field=f"line {n}") from None
+            raise UserError(f"expected 4 numbers x,y,t_start,t_end, got {line!r}", source=src,
+                            field=f"line {n}") from None
         if len(vals) != 4 or not all(np.isfinite(vals)):
             raise UserError(f"expected 4 finite numbers x,y,t_start,t_end, got {line!r}", source=src, field=f"line {n}")
         if vals[3] <= vals[2]:
@@ -90,12 +92,15 @@ def frame_truth(session, camera_id: str,
 
 
 def check_session_against_scene(session, scene: Scene, cameras: list[str] | None, scene_path: str,
-                                need: str, timed: tuple[TimedPlacement, ...] | None = None) -> list[str]:
-    """The camera ids to calibrate; refuses a session that does not fit the scene (one line)."""
+                                timed: tuple[TimedPlacement, ...] | None = None) -> list[str]:
+    """The camera ids to calibrate; refuses a session that does not fit the scene (one line).
+
+    A session without ground truth and no `timed` placements raises `NoGroundTruth` (the command
+    says how to give the placements).
+    """
     src = str(session.path)
     if session.ground_truth is None and timed is None:
-        raise UserError(f"has no ground truth (target floor positions); `calibrate {need}` needs a calibration "
-                        "session with the target at known points (or --placements CSV)", source=src)
+        raise NoGroundTruth("has no ground truth (target floor positions)", source=src)
     if session.scene is not None and session.scene.units != scene.units:
         raise UserError(f"inconsistent units: the session's ground truth is in {session.scene.units}, "
                         f"the scene {scene_path} in {scene.units}", source=src)
@@ -176,5 +181,6 @@ def measure_session(session, scene: Scene, camera_ids: list[str], config=None, p
 
 
 def image_size(session, camera_id: str) -> tuple[int, int]:
+    """(width, height) in pixels of one camera's video."""
     rec = session.camera(camera_id)
     return rec.width, rec.height
