@@ -112,7 +112,6 @@ def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
     import zenoh
 
     from camnet import protocol as P
-
     from camnet.network import zenoh_config
     from labnode import synthetic as S
 
@@ -163,6 +162,7 @@ _PUBLISHER = r"""
 import sys, time, zenoh
 sys.path.insert(0, sys.argv[1])
 from camnet import protocol as P
+from camnet.network import zenoh_config
 port, n, rate = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s:
     pub = s.declare_publisher(P.measurement_key("bench", "lat"), express=True)
@@ -185,6 +185,7 @@ def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
     import zenoh
 
     from camnet import protocol as P
+    from camnet.network import zenoh_config
 
     port = _free_port()
     lat: list[float] = []

@@ -24,8 +24,7 @@ import socket
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -33,48 +32,13 @@ import cv2
 from labnode._version import __version__
 from camnet import protocol as P
 from camnet.network import zenoh_config
-from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult
+from labnode.config import CameraSpec, NodeConfig, load_node_config
+from labnode.scanline import CameraProcessor, ScanResult
 from labnode.sources import ResilientSource, SourceStatus, open_source
 
 log = logging.getLogger(__name__)
 
-
-@dataclass(frozen=True)
-class CameraSpec:
-    """One camera served by the node."""
-
-    camera_id: str
-    source: str  # URI, see labnode.sources
-    source_options: dict[str, Any] = field(default_factory=dict)
-    scanline: ScanlineConfig = field(default_factory=ScanlineConfig)
-    background_image: str | None = None  # optional image of the empty scene (else learned)
-
-    def __post_init__(self):
-        P.validate_name(self.camera_id, "camera id")
-
-
-@dataclass(frozen=True)
-class NodeConfig:
-    cameras: tuple[CameraSpec, ...]
-    room: str = "lab"
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    multicast_scouting: bool = False
-    ring_size: int = 64  # measurements kept per camera for nearest-timestamp queries (~2 s at 30 fps)
-    backoff_s: float = 0.5  # first retry delay after a source failure, doubling...
-    backoff_max_s: float = 10.0  # ...up to this
-
-    def __post_init__(self):
-        P.validate_name(self.room, "room")
-        ids = [c.camera_id for c in self.cameras]
-        if not ids:
-            raise ValueError("a node needs at least one camera")
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"camera ids must be unique, got {ids}")
-        if self.ring_size < 1:
-            raise ValueError("ring_size must be >= 1")
-        if not isinstance(self.multicast_scouting, bool):  # a truthy "false" must not turn scouting on
-            raise ValueError(f"multicast_scouting must be true or false, got {self.multicast_scouting!r}")
+__all__ = ["CameraSpec", "CameraStats", "CameraWorker", "MeasurementRing", "Node", "NodeConfig", "load_node_config"]
 
 
 @dataclass
@@ -196,7 +160,8 @@ class CameraWorker:
         elif state in ("failed", "ended", "stopped"):
             self._set_alive(False)
         if state == "failed":
-            log.warning("camera %s: source failed (%d so far): %s", self.spec.camera_id, status.failures, status.last_error)
+            log.warning("camera %s: source failed (%d so far): %s", self.spec.camera_id, status.failures,
+                        status.last_error)
         elif state == "running" and status.failures:
             log.info("camera %s: source recovered after %d failure(s)", self.spec.camera_id, status.failures)
 
@@ -274,7 +239,8 @@ class CameraWorker:
             self._reply_error(query, "no_frame", f"camera {self.spec.camera_id} has no measurement yet")
             return
         if req.timestamp is not None and req.max_dt is not None and abs(m.timestamp - req.timestamp) > req.max_dt:
-            self._reply_error(query, "too_far", f"nearest frame is {m.timestamp - req.timestamp:+.3f} s from the request")
+            self._reply_error(query, "too_far",
+                              f"nearest frame is {m.timestamp - req.timestamp:+.3f} s from the request")
             return
         self._reply(query, P.query_key(self.room, self.spec.camera_id), m.to_bytes())
 
@@ -402,74 +368,3 @@ class Node:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-
-# --------------------------------------------------------------------------- node.toml
-
-
-def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = None) -> NodeConfig:
-    """Read ``node.toml`` (see docs/labnode.md); raises camnet.errors.UserError naming the field."""
-    from camnet.errors import UserError, read_user_toml
-
-    path = Path(path)
-    src = str(path)
-    data = read_user_toml(path)
-    known = {"room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
-             "scanline", "camera"}
-    for key in data:
-        if key not in known:
-            raise UserError(f"unknown key (known: {', '.join(sorted(known))})", source=src, field=key)
-    base_scan = data.get("scanline", {})
-    if not isinstance(base_scan, dict):
-        raise UserError("must be a table", source=src, field="scanline")
-    cams_raw = data.get("camera", [])
-    if not isinstance(cams_raw, list) or not cams_raw:
-        raise UserError("at least one [[camera]] table is required", source=src, field="camera")
-    base_dir = path.parent
-    cameras = []
-    for i, c in enumerate(cams_raw):
-        where = f"camera[{i}]"
-        if not isinstance(c, dict):
-            raise UserError("must be a table", source=src, field=where)
-        extra = set(c) - {"id", "source", "options", "scanline", "background"}
-        if extra:
-            raise UserError(f"unknown key(s) {', '.join(sorted(extra))} (known: id, source, options, scanline, background)",
-                            source=src, field=where)
-        for req in ("id", "source"):
-            if not isinstance(c.get(req), str):
-                raise UserError("is required (a string)", source=src, field=f"{where}.{req}")
-        try:
-            scan = ScanlineConfig.from_dict({**base_scan, **c.get("scanline", {})})
-        except (TypeError, ValueError) as exc:
-            raise UserError(str(exc), source=src, field=f"{where}.scanline") from None
-        source = c["source"]
-        if source.startswith("file:") and not Path(source[5:].split("?")[0]).is_absolute():
-            source = f"file:{(base_dir / source[5:]).as_posix()}"  # relative to the config file
-        background = c.get("background")
-        if background is not None:
-            if not isinstance(background, str):
-                raise UserError("must be a path (a string)", source=src, field=f"{where}.background")
-            background = str(base_dir / background)
-            if not Path(background).is_file():
-                raise UserError(f"no such file {background}", source=src, field=f"{where}.background")
-        options = c.get("options", {})
-        if not isinstance(options, dict):
-            raise UserError("must be a table", source=src, field=f"{where}.options")
-        try:
-            from labnode.sources import check_source_uri
-
-            check_source_uri(source, **options)
-            cameras.append(CameraSpec(c["id"], source, dict(options), scan, background))
-        except ValueError as exc:
-            raise UserError(str(exc), source=src, field=where) from None
-    fields = {k: data[k] for k in ("room", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s") if k in data}
-    for k in ("connect", "listen"):
-        if k in data:
-            if not isinstance(data[k], list) or not all(isinstance(e, str) for e in data[k]):
-                raise UserError("must be a list of endpoint strings", source=src, field=k)
-            fields[k] = tuple(data[k])
-    fields.update(overrides or {})
-    try:
-        return NodeConfig(cameras=tuple(cameras), **fields)
-    except (TypeError, ValueError) as exc:
-        raise UserError(str(exc), source=src) from None

@@ -1,279 +1,321 @@
-"""``labnode record``: record one or several cameras into a session folder (docs/recordings.md).
-
-    labnode record --camera cam01 --source v4l2:serial=XXXX [--camera ID --source URI ...] --out DIR
-                   [--frames N | --seconds S] [--scene SCENE.toml] [--kind tracking|placements|calibration]
-    labnode record ... --points POINTS.csv [--frames-per-point N] [--background-frames N]
-
-With --points (x,y per line, scene units) it records step by step for calibration: it asks for an
-empty room, then for the target at each point in turn (Enter when placed), records the same number
-of frames from every camera at each step and writes the ground truth (which frames show which point).
+"""Recording cameras into a session folder (docs/recordings.md); ``labnode record`` is its command
+(labnode/commands/record.py).
 
 One reader thread per camera pulls frames from its source and appends them, with their capture
-timestamps, through `recordings.session.SessionWriter`, which checkpoints about every second. Ctrl-C
-(SIGINT) or SIGTERM stops after the current frame and closes the session normally; a source that
-ends or is lost stops that camera; a full disk stops the recording. In every case the folder is a
-valid session holding what was captured; even after SIGKILL it holds the last checkpoint.
+timestamps, through `recordings.session.SessionWriter`, which checkpoints about every second.
+`Recorder.interrupt` (the command calls it on SIGINT/SIGTERM) stops after the current frame and
+closes the session normally; a source that ends or is lost stops that camera; a full disk stops
+the recording. In every case the folder is a valid session holding what was captured; even after
+SIGKILL it holds the last checkpoint.
+
+Step mode (`points` given, for calibration): an empty room first, then the target at each point
+in turn (the operator answers `prompt`), the same number of frames from every camera at each step,
+and the ground truth (which frames show which point) checkpointed at each step boundary.
+
+Errors name no flag: `SourceProblem` says which camera's source failed to start; the command maps
+it to the flag.
 """
 
 from __future__ import annotations
 
 import errno
 import logging
-import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
 
 from camnet.errors import UserError
+from labnode.sources import FrameSource, SourceError, open_source, split_uri
+from recordings.session import GroundTruth, SessionWriter
 
 log = logging.getLogger(__name__)
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+FAILED_STATUSES = ("lost", "failed", "write failed", "disk full")  # a camera status starting so fails the run
 
 
-def register(subparsers) -> None:
-    """Add the `record` subcommand to labnode's CLI (dispatched by `args.func(args)`)."""
-    p = subparsers.add_parser(
-        "record", help="record cameras into a session folder",
-        description="Record cameras (--camera ID --source URI, repeatable) into a session folder: one MJPEG "
-                    "AVI and one timestamp file per camera plus session.toml. Interrupting (Ctrl-C) keeps "
-                    "what was captured.")
-    p.add_argument("--camera", action="append", default=[], metavar="ID", help="camera id (pairs with --source)")
-    p.add_argument("--source", action="append", default=[], metavar="URI",
-                   help="file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX or aravis:DEVICE-ID")
-    p.add_argument("--out", required=True, metavar="DIR", help="new session folder")
-    stop = p.add_mutually_exclusive_group()
-    stop.add_argument("--frames", type=int, metavar="N", help="stop after N frames per camera")
-    stop.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--scene", metavar="SCENE.toml", help="scene file to store in the session")
-    p.add_argument("--kind", default=None, choices=("tracking", "placements", "calibration"),
-                   help="default: calibration with --points, else tracking")
-    p.add_argument("--points", metavar="CSV", help="step mode: floor points (x,y per line, scene units) to place "
-                                                   "the target at, one prompt each")
-    p.add_argument("--frames-per-point", type=int, default=15, metavar="N", help="step mode: frames per point")
-    p.add_argument("--background-frames", type=int, default=15, metavar="N",
-                   help="step mode: empty-room frames first (0: none)")
-    p.add_argument("--quality", type=int, default=90, help="JPEG quality of the MJPG videos (1-100, default 90)")
-    p.add_argument("--sync-every", type=float, default=1.0, metavar="S",
-                   help="checkpoint interval: at most this many seconds of frames are lost on a hard kill")
-    p.add_argument("--no-pace", action="store_true", help="file: sources run as fast as possible")
-    p.set_defaults(func=cmd_record)
+class SourceProblem(Exception):
+    """A camera's source cannot start (bad URI or option, cannot open, no first frame)."""
+
+    def __init__(self, camera_id: str, reason: str):
+        super().__init__(f"{camera_id}: {reason}")
+        self.camera_id, self.reason = camera_id, reason
+
+
+@dataclass(frozen=True)
+class RecordSettings:
+    """What to record, as plain values (counts, seconds, a JPEG quality 1-100)."""
+
+    out: Path
+    cameras: tuple[tuple[str, str], ...]  # (camera id, source URI), in session order
+    kind: str
+    frames: int | None = None  # stop after this many frames per camera
+    seconds: float | None = None  # s, stop after this long
+    scene: str | None = None  # scene file copied into the session byte for byte
+    quality: int = 90
+    sync_every_s: float = 1.0  # s between checkpoints
+    pace: bool = True  # False: file: sources as fast as they decode
+    points: np.ndarray | None = None  # step mode: (P, 2) floor points, scene units
+    frames_per_point: int = 15
+    background_frames: int = 15
+
+
+@dataclass(frozen=True)
+class RecordResult:
+    """How a recording ended: frames per camera, the reason written to the session, exit status."""
+
+    out: Path
+    frames: tuple[tuple[str, int], ...]
+    end_reason: str
+    interrupted: bool  # by the operator (SIGINT)
+    failed: bool  # a camera was lost or failed, or the disk filled
+
+    def summary(self) -> str:
+        counts = ", ".join(f"{cid} {n}" for cid, n in self.frames)
+        return f"recorded {self.out}: {counts} frames ({self.end_reason})"
 
 
 @dataclass
 class _Camera:
     camera_id: str
     uri: str
-    source: object = None
+    source: FrameSource | None = None
     frames: int = 0
     status: str = "recording"  # -> "done" | "ended" | "lost: ..." | "stopped"
     thread: threading.Thread | None = None
-    last_t: float = field(default=float("-inf"))
+    last_t: float = field(default=float("-inf"))  # s, last timestamp written
 
 
-def _parse_pairs(args) -> list[_Camera]:
-    if not args.camera:
-        raise UserError("give at least one --camera ID --source URI pair", source="--camera")
-    if len(args.camera) != len(args.source):
-        raise UserError(f"{len(args.camera)} --camera but {len(args.source)} --source: give them in pairs",
-                        source="--source")
-    seen = set()
-    for cid in args.camera:
-        if cid in seen:
-            raise UserError(f"camera {cid!r} given twice", source="--camera")
-        seen.add(cid)
-    return [_Camera(c, u) for c, u in zip(args.camera, args.source)]
-
-
-def _open(cam: _Camera, no_pace: bool):
-    from labnode.sources import SourceError, open_source, split_uri
-
+def _open(cam: _Camera, pace: bool) -> FrameSource:
     try:
-        opts = {"pace": False} if no_pace and split_uri(cam.uri)[0] == "file" else {}
+        opts = {"pace": False} if not pace and split_uri(cam.uri)[0] == "file" else {}
         return open_source(cam.uri, **opts)
     except (ValueError, SourceError) as exc:
-        raise UserError(str(exc), source="--source", field=cam.camera_id) from None
+        raise SourceProblem(cam.camera_id, str(exc)) from None
 
 
-def cmd_record(args) -> int:
-    from recordings.session import SessionError, SessionWriter
+class Recorder:
+    """Opens the sources (`open`, before anything is created on disk), then records (`run`)."""
 
-    cams = _parse_pairs(args)
-    if args.frames is not None and args.frames < 1:
-        raise UserError(f"must be >= 1, got {args.frames}", source="--frames")
-    if args.seconds is not None and not args.seconds > 0:
-        raise UserError(f"must be > 0, got {args.seconds}", source="--seconds")
-    if not 1 <= args.quality <= 100:
-        raise UserError(f"must be in 1..100, got {args.quality}", source="--quality")
-    if not args.sync_every > 0:
-        raise UserError(f"must be > 0, got {args.sync_every}", source="--sync-every")
-    points = None
-    if args.points:
-        from recordings.synth import read_points
+    def __init__(self, settings: RecordSettings, prompt: Callable[[str], str] | None = None,
+                 say: Callable[[str], None] | None = None):
+        self.settings = settings
+        self.cams = [_Camera(cid, uri) for cid, uri in settings.cameras]
+        self.prompt = prompt or (lambda text: "")  # step mode: shows text, returns the answer ("" = end)
+        self.say = say or log.info
+        self.stop = threading.Event()
+        self.at_prompt = threading.Event()
+        self.reason: list[str] = []
+        self.first: dict = {}
+        self.fps = 30.0
+        self.t_origin = 0.0
+        self.writer: SessionWriter | None = None
+        self.steps: _Steps | None = None
 
-        if args.frames is not None or args.seconds is not None:
-            raise UserError("step mode records --frames-per-point at each point; drop --frames/--seconds",
-                            source="--points")
-        if args.frames_per_point < 1 or args.background_frames < 0:
-            raise UserError("needs --frames-per-point >= 1 and --background-frames >= 0", source="--points")
-        points = read_points(args.points, 2)
-    kind = args.kind or ("calibration" if points is not None else "tracking")
-    out = Path(args.out)
-    if (out / "session.toml").exists():
-        raise SessionError("already holds a session; choose another --out or delete it", source=str(out))
-    if args.scene:
-        from camnet.scene import load_scene
+    # -- start
+    def open(self) -> None:
+        """Open every source and read its first frame, so a bad source leaves no half-made folder."""
+        self.t_origin = time.time()  # timestamps in the session count from here
+        try:
+            for cam in self.cams:
+                cam.source = _open(cam, self.settings.pace)
+                try:
+                    frame = cam.source.read()
+                except SourceError as exc:
+                    raise SourceProblem(cam.camera_id, f"cannot read a first frame: {exc}") from None
+                if frame is None:
+                    raise SourceProblem(cam.camera_id, "the source gave no frame")
+                self.first[cam.camera_id] = frame
+        except BaseException:
+            self._close_sources()
+            raise
+        self.fps = next((float(c.source.fps) for c in self.cams if getattr(c.source, "fps", 0) > 0), 30.0)
 
-        scene = load_scene(args.scene)
-        missing = [c.camera_id for c in cams if c.camera_id not in scene.camera_ids]
-        if missing:
-            raise UserError(f"camera {missing[0]!r} is not in the scene (has {', '.join(scene.camera_ids)})",
-                            source=args.scene, field="cameras")
-
-    # Open every source and read its first frame before creating anything, so a bad source
-    # leaves no half-made folder; the session lists cameras in command-line order.
-    from labnode.sources import SourceError
-
-    t_origin = time.time()  # timestamps in the session count from here
-    first = {}
-    try:
-        for cam in cams:
-            cam.source = _open(cam, args.no_pace)
-            try:
-                frame = cam.source.read()
-            except SourceError as exc:
-                raise UserError(f"cannot read a first frame: {exc}", source="--source", field=cam.camera_id) from None
-            if frame is None:
-                raise UserError("the source gave no frame", source="--source", field=cam.camera_id)
-            first[cam.camera_id] = frame
-    except BaseException:
-        for cam in cams:
-            if cam.source is not None:
-                cam.source.close()
-        raise
-    fps = next((float(c.source.fps) for c in cams if getattr(c.source, "fps", 0) > 0), 30.0)
-
-    stop = threading.Event()
-    at_prompt = threading.Event()
-    reason: list[str] = []
-    previous = {}
-
-    def on_signal(signum, _frame):
-        if not stop.is_set():
-            reason.append("interrupted" if signum == signal.SIGINT else f"stopped by signal {signum}")
-            stop.set()
-        if at_prompt.is_set():
+    def interrupt(self, reason: str) -> None:
+        """Stop after the current frame (signal-safe); leaves a step-mode prompt at once."""
+        if not self.stop.is_set():
+            self.reason.append(reason)
+            self.stop.set()
+        if self.at_prompt.is_set():
             raise KeyboardInterrupt  # the step-mode prompt blocks in readline: leave it
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, on_signal)
-    deadline = time.monotonic() + args.seconds if args.seconds else None
-    writer = None
-    step = None
-    try:
-        writer = SessionWriter(out, fps=fps, kind=kind, scene=args.scene, quality=args.quality,
-                               sync_every_frames=None, sync_every_seconds=args.sync_every, time_origin=t_origin,
-                               meta={"recorded_by": "labnode record",
-                                     "sources": " ".join(f"{c.camera_id}={c.uri}" for c in cams)})
-        for cam in cams:
-            h, w = first[cam.camera_id].image.shape[:2]
-            writer.add_camera(cam.camera_id, w, h)
+    # -- record
+    def run(self) -> RecordResult:
+        """Record until the limit, the sources' end, `interrupt` or a full disk; close the session."""
+        s = self.settings
+        sources = " ".join(f"{c.camera_id}={c.uri}" for c in self.cams)
+        try:
+            self.writer = SessionWriter(
+                s.out, fps=self.fps, kind=s.kind, scene=s.scene, quality=s.quality, sync_every_frames=None,
+                sync_every_seconds=s.sync_every_s, time_origin=self.t_origin,
+                meta={"recorded_by": "labnode record", "sources": sources})
+            for cam in self.cams:
+                h, w = self.first[cam.camera_id].image.shape[:2]
+                self.writer.add_camera(cam.camera_id, w, h)
+            self.steps = _Steps(self.cams) if s.points is not None else None
+            deadline = time.monotonic() + s.seconds if s.seconds else None
+            for cam in self.cams:
+                cam.thread = threading.Thread(target=self._camera_loop, args=(cam, deadline),
+                                              name=f"record-{cam.camera_id}", daemon=True)
+                cam.thread.start()
+            if self.steps is not None:
+                try:
+                    self._run_steps()
+                except KeyboardInterrupt:
+                    pass
+                self.stop.set()
+            while any(c.thread.is_alive() for c in self.cams):
+                for c in self.cams:
+                    c.thread.join(timeout=0.1)
+                self.writer.sync_if_due()
+        finally:
+            self._finish()
+        end = self.reason[0] if self.reason else self._end_reason()
+        return RecordResult(s.out, tuple((c.camera_id, c.frames) for c in self.cams), end,
+                            bool(self.reason) and self.reason[0] == "interrupted",
+                            any(c.status.startswith(FAILED_STATUSES) for c in self.cams))
 
-        step = _Steps(cams) if points is not None else None
+    def _camera_loop(self, cam: _Camera, deadline: float | None) -> None:
+        pending = self.first.pop(cam.camera_id)
+        try:
+            while not self.stop.is_set():
+                if self._limit_reached(cam, deadline):
+                    cam.status = "done"
+                    return
+                try:
+                    frame, pending = (pending, None) if pending is not None else (cam.source.read(), None)
+                except SourceError as exc:
+                    cam.status = f"lost: {exc}"
+                    log.warning("%s: source lost: %s", cam.camera_id, exc)
+                    return
+                if frame is None:
+                    cam.status = "ended"
+                    return
+                if self.stop.is_set():
+                    break
+                self._store(cam, frame)
+            cam.status = "stopped"
+        except OSError as exc:
+            self._write_failed(cam, exc)
+        except Exception as exc:  # noqa: BLE001 - one camera's failure must not lose the others' frames
+            cam.status = f"failed: {exc!r}"
+            log.exception("%s: recording failed", cam.camera_id)
 
-        def run(cam: _Camera) -> None:
-            pending = first.pop(cam.camera_id)
-            try:
-                while not stop.is_set():
-                    if args.frames is not None and cam.frames >= args.frames:
-                        cam.status = "done"
-                        return
-                    if deadline is not None and time.monotonic() >= deadline:
-                        cam.status = "done"
-                        return
-                    try:
-                        frame, pending = (pending, None) if pending is not None else (cam.source.read(), None)
-                    except SourceError as exc:
-                        cam.status = f"lost: {exc}"
-                        log.warning("%s: source lost: %s", cam.camera_id, exc)
-                        return
-                    if frame is None:
-                        cam.status = "ended"
-                        return
-                    if stop.is_set():
-                        break
-                    if step is not None and not step.take(cam.camera_id):
-                        continue  # between steps: keep the stream fresh, store nothing
-                    t = max(frame.timestamp - t_origin, cam.last_t + 1e-6)  # strictly increasing
-                    writer.write(cam.camera_id, frame.image, t)
-                    if step is not None:
-                        step.written(cam.camera_id)
-                    cam.last_t = t
-                    cam.frames += 1
-                cam.status = "stopped"
-            except OSError as exc:
-                if exc.errno in DISK_FULL_ERRNOS or exc.errno is None:
-                    if not stop.is_set():
-                        reason.append(f"disk full ({exc.strerror or exc})")
-                        stop.set()
-                    cam.status = "disk full"
-                else:
-                    cam.status = f"write failed: {exc}"
-                    reason.append(f"write failed ({exc})")
-                    stop.set()
-            except Exception as exc:  # noqa: BLE001 - one camera's failure must not lose the others' frames
-                cam.status = f"failed: {exc!r}"
-                log.exception("%s: recording failed", cam.camera_id)
+    def _limit_reached(self, cam: _Camera, deadline: float | None) -> bool:
+        frames = self.settings.frames
+        return (frames is not None and cam.frames >= frames) or (deadline is not None and time.monotonic() >= deadline)
 
-        for cam in cams:
-            cam.thread = threading.Thread(target=run, args=(cam,), name=f"record-{cam.camera_id}", daemon=True)
-            cam.thread.start()
-        if step is not None:
-            try:
-                _run_steps(step, points, args, writer, stop, reason, cams, at_prompt)
-            except KeyboardInterrupt:
-                pass
-            stop.set()
-        while any(c.thread.is_alive() for c in cams):
-            for c in cams:
-                c.thread.join(timeout=0.1)
-            writer.sync_if_due()
-    finally:
-        for cam in cams:
+    def _store(self, cam: _Camera, frame) -> None:
+        steps = self.steps
+        if steps is not None and not steps.take(cam.camera_id):
+            return  # between steps: keep the stream fresh, store nothing
+        t = max(frame.timestamp - self.t_origin, cam.last_t + 1e-6)  # s, strictly increasing
+        self.writer.write(cam.camera_id, frame.image, t)
+        if steps is not None:
+            steps.written(cam.camera_id)
+        cam.last_t = t
+        cam.frames += 1
+
+    def _write_failed(self, cam: _Camera, exc: OSError) -> None:
+        if exc.errno in DISK_FULL_ERRNOS or exc.errno is None:
+            if not self.stop.is_set():
+                self.reason.append(f"disk full ({exc.strerror or exc})")
+                self.stop.set()
+            cam.status = "disk full"
+        else:
+            cam.status = f"write failed: {exc}"
+            self.reason.append(f"write failed ({exc})")
+            self.stop.set()
+
+    def _close_sources(self) -> None:
+        for cam in self.cams:
+            if cam.source is not None:
+                try:
+                    cam.source.close()
+                except Exception:  # noqa: BLE001 - closing a dead device may fail too
+                    pass
+
+    def _finish(self) -> None:
+        for cam in self.cams:
             if cam.thread is not None and cam.thread.is_alive():
-                stop.set()
+                self.stop.set()
                 cam.thread.join(timeout=5.0)
-        for cam in cams:
-            try:
-                cam.source.close()
-            except Exception:  # noqa: BLE001
-                pass
-        if writer is not None and points is not None and step is not None:
-            _finish_steps(step, points, writer)
-        if writer is not None:
-            end = reason[0] if reason else _end_reason(cams, args)
-            try:
-                writer.close(end)
-            except OSError as exc:
-                print(f"warning: could not finish the session ({exc.strerror}); it keeps the last checkpoint",
-                      file=sys.stderr)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        self._close_sources()
+        if self.writer is None:
+            return
+        if self.steps is not None:
+            self._finish_steps()
+        end = self.reason[0] if self.reason else self._end_reason()
+        try:
+            self.writer.close(end)
+        except OSError as exc:
+            self.say(f"warning: could not finish the session ({exc.strerror}); it keeps the last checkpoint")
 
-    counts = ", ".join(f"{c.camera_id} {c.frames}" for c in cams)
-    end = reason[0] if reason else _end_reason(cams, args)
-    print(f"recorded {out}: {counts} frames ({end})", file=sys.stderr)
-    if reason and reason[0] == "interrupted":
-        return 130
-    return 1 if any(c.status.startswith(("lost", "failed", "write failed", "disk full")) for c in cams) else 0
+    def _end_reason(self) -> str:
+        bad = [f"{c.camera_id} {c.status}" for c in self.cams if c.status not in ("done", "stopped")]
+        if bad:
+            return "; ".join(bad)
+        if self.settings.frames is not None:
+            return f"{self.settings.frames} frames"
+        if self.settings.seconds is not None:
+            return f"{self.settings.seconds:g} s"
+        return "done"
+
+    # -- step mode
+    def _step_list(self) -> list[tuple[int, str]]:
+        points, s = self.settings.points, self.settings
+        steps = [(-1, "clear the view of every camera (no target)")] if s.background_frames else []
+        return steps + [(i, f"place the target at point {i + 1}/{len(points)} ({points[i][0]:g}, {points[i][1]:g})")
+                        for i in range(len(points))]
+
+    def _ask(self, what: str) -> str | None:
+        """The operator's answer to a step's prompt; None when stopped meanwhile."""
+        self.at_prompt.set()
+        try:
+            if self.stop.is_set():
+                return None
+            line = self.prompt(f"{what}, then press Enter (s: skip, q: stop) ")
+        finally:
+            self.at_prompt.clear()
+        return None if self.stop.is_set() else line
+
+    def _run_steps(self) -> None:
+        s, steps = self.settings, self.steps
+        for placement, what in self._step_list():
+            n = s.background_frames if placement < 0 else s.frames_per_point
+            line = self._ask(what)
+            if line is None:
+                return
+            if not line or line.strip().lower() == "q":
+                self.reason.append("stopped at the prompt" if line else "input ended")
+                return
+            if line.strip().lower() == "s":
+                continue
+            steps.arm(placement, n)
+            if not steps.wait_done(self.stop, self.cams):
+                return
+            steps.frame_placement += [placement] * n
+            self.writer.set_ground_truth(GroundTruth.from_placements(s.points, steps.frame_placement))
+            self.writer.sync()  # a step boundary: every camera has the same frames
+            self.say(f"  recorded {n} frames")
+        self.reason.append(f"all {len(s.points)} points")
+
+    def _finish_steps(self) -> None:
+        """Label the frames of an interrupted step (the target was at its point) and line cameras up."""
+        steps = self.steps
+        n = self.writer.trim_to_common()
+        fp = steps.frame_placement[:n] + [steps.current] * max(0, n - len(steps.frame_placement))
+        self.writer.set_ground_truth(GroundTruth.from_placements(self.settings.points, fp))
 
 
 class _Steps:
     """Step mode: every camera stores exactly `n` frames per step, then waits for the next."""
 
-    def __init__(self, cams: list[_Camera]):
+    def __init__(self, cams: Sequence[_Camera]):
         self.remaining = {c.camera_id: 0 for c in cams}
         self.writing = {c.camera_id: 0 for c in cams}  # frames taken but not yet written
         self.cond = threading.Condition()
@@ -299,7 +341,7 @@ class _Steps:
             self.writing[camera_id] -= 1
             self.cond.notify_all()
 
-    def wait_done(self, stop: threading.Event, cams: list[_Camera]) -> bool:
+    def wait_done(self, stop: threading.Event, cams: Sequence[_Camera]) -> bool:
         with self.cond:
             while any(self.remaining.values()) or any(self.writing.values()):
                 if stop.is_set() or any(not c.thread.is_alive() for c in cams):
@@ -308,55 +350,12 @@ class _Steps:
             return True
 
 
-def _run_steps(step: _Steps, points, args, writer, stop: threading.Event, reason: list[str],
-               cams: list[_Camera], at_prompt: threading.Event) -> None:
-    from recordings.session import GroundTruth
+def check_scene_cameras(scene_path: str, camera_ids: Sequence[str]) -> None:
+    """Refuse a scene file that lacks one of the cameras (one line naming the file)."""
+    from camnet.scene import load_scene
 
-    plan = ([(-1, "clear the view of every camera (no target)")] if args.background_frames else [])
-    plan += [(i, f"place the target at point {i + 1}/{len(points)} ({points[i][0]:g}, {points[i][1]:g})")
-             for i in range(len(points))]
-    for placement, what in plan:
-        n = args.background_frames if placement < 0 else args.frames_per_point
-        print(f"{what}, then press Enter (s: skip, q: stop) ", end="", file=sys.stderr, flush=True)
-        at_prompt.set()
-        try:
-            if stop.is_set():
-                return
-            line = sys.stdin.readline()
-        finally:
-            at_prompt.clear()
-        if stop.is_set():
-            return
-        if not line or line.strip().lower() == "q":
-            reason.append("stopped at the prompt" if line else "input ended")
-            return
-        if line.strip().lower() == "s":
-            continue
-        step.arm(placement, n)
-        if not step.wait_done(stop, cams):
-            return
-        step.frame_placement += [placement] * n
-        writer.set_ground_truth(GroundTruth.from_placements(points, step.frame_placement))
-        writer.sync()  # a step boundary: every camera has the same frames
-        print(f"  recorded {n} frames", file=sys.stderr)
-    reason.append(f"all {len(points)} points")
-
-
-def _finish_steps(step: _Steps, points, writer) -> None:
-    """Label the frames of an interrupted step (the target was at its point) and line cameras up."""
-    from recordings.session import GroundTruth
-
-    n = writer.trim_to_common()
-    fp = step.frame_placement[:n] + [step.current] * max(0, n - len(step.frame_placement))
-    writer.set_ground_truth(GroundTruth.from_placements(points, fp))
-
-
-def _end_reason(cams: list[_Camera], args) -> str:
-    bad = [f"{c.camera_id} {c.status}" for c in cams if c.status not in ("done", "stopped")]
-    if bad:
-        return "; ".join(bad)
-    if args.frames is not None:
-        return f"{args.frames} frames"
-    if args.seconds is not None:
-        return f"{args.seconds:g} s"
-    return "done"
+    scene = load_scene(scene_path)
+    missing = [c for c in camera_ids if c not in scene.camera_ids]
+    if missing:
+        raise UserError(f"camera {missing[0]!r} is not in the scene (has {', '.join(scene.camera_ids)})",
+                        source=scene_path, field="cameras")

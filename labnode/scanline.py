@@ -54,6 +54,19 @@ class ScanlineConfig:
             if not 0 <= top < bottom:
                 raise ValueError("roi_rows must be (top, bottom) with 0 <= top < bottom")
             object.__setattr__(self, "roi_rows", (int(top), int(bottom)))
+        self._check_background()
+        for name in ("target_hsv_low", "target_hsv_high"):
+            v = tuple(int(x) for x in getattr(self, name))
+            if len(v) != 3 or not (0 <= v[0] <= 180 and 0 <= v[1] <= 255 and 0 <= v[2] <= 255):
+                raise ValueError(f"{name} must be (H 0-180, S 0-255, V 0-255)")
+            object.__setattr__(self, name, v)
+        if self.target_min_rows < 1 or self.target_min_pixels < 1:
+            raise ValueError("target_min_rows and target_min_pixels must be >= 1")
+        if self.merge_gap_px < 0 or self.min_run_px < 1:
+            raise ValueError("merge_gap_px must be >= 0 and min_run_px >= 1")
+
+    def _check_background(self) -> None:
+        """The background-subtraction parameters' ranges."""
         if not 0 <= self.diff_threshold <= 255:
             raise ValueError("diff_threshold must be in 0..255")
         if self.learn_frames < 1:
@@ -64,15 +77,6 @@ class ScanlineConfig:
             raise ValueError("update_every must be >= 1")
         if not 0.0 < self.occluder_min_fraction <= 1.0:
             raise ValueError("occluder_min_fraction must be in (0, 1]")
-        for name in ("target_hsv_low", "target_hsv_high"):
-            v = tuple(int(x) for x in getattr(self, name))
-            if len(v) != 3 or not (0 <= v[0] <= 180 and 0 <= v[1] <= 255 and 0 <= v[2] <= 255):
-                raise ValueError(f"{name} must be (H 0-180, S 0-255, V 0-255)")
-            object.__setattr__(self, name, v)
-        if self.target_min_rows < 1 or self.target_min_pixels < 1:
-            raise ValueError("target_min_rows and target_min_pixels must be >= 1")
-        if self.merge_gap_px < 0 or self.min_run_px < 1:
-            raise ValueError("merge_gap_px must be >= 0 and min_run_px >= 1")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -238,7 +242,8 @@ def occluder_runs(fg_cols: np.ndarray, scanned_rows: int, config: ScanlineConfig
     starts, ends = _run_bounds(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
     out = []
     for s, e in zip(starts.tolist(), ends.tolist()):
-        if target_run is not None and s >= target_run[0] - config.merge_gap_px and e <= target_run[1] + config.merge_gap_px:
+        if (target_run is not None and s >= target_run[0] - config.merge_gap_px
+                and e <= target_run[1] + config.merge_gap_px):
             continue
         out.append((float(s), float(e)))
     return tuple(out)

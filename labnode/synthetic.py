@@ -56,7 +56,8 @@ def render(base: np.ndarray, target_col: float | None, target_row: float = 200.0
         for o in occluders:
             x0 = int(round(o.left * (1 << _SHIFT)))
             x1 = int(round((o.left + o.width) * (1 << _SHIFT))) - 1
-            pts = np.array([[x0, o.top << _SHIFT], [x1, o.top << _SHIFT], [x1, (h - 1) << _SHIFT], [x0, (h - 1) << _SHIFT]])
+            pts = np.array([[x0, o.top << _SHIFT], [x1, o.top << _SHIFT], [x1, (h - 1) << _SHIFT],
+                            [x0, (h - 1) << _SHIFT]])
             cv2.fillConvexPoly(img, pts, o.bgr, cv2.LINE_AA, _SHIFT)
 
     if not occluders_in_front:

@@ -16,7 +16,6 @@ import pytest
 
 from tests.labnode.helpers import REPO, alive_cameras, endpoint, free_port, get_one, wait_for
 from camnet import protocol as P
-from camnet.network import zenoh_config
 from labnode import synthetic as S
 from labnode.node import CameraSpec, MeasurementRing, Node, NodeConfig, load_node_config
 
@@ -136,7 +135,7 @@ def test_node_config_file(tmp_path, video):
     path, _ = video
     shutil.copy(path, tmp_path / "cam.avi")
     cfg_path = tmp_path / "node.toml"
-    cfg_path.write_text(f"""
+    cfg_path.write_text("""
 room = "lab-b"
 listen = ["tcp/127.0.0.1:7451"]
 ring_size = 16
@@ -147,8 +146,8 @@ row_step = 2
 [[camera]]
 id = "c1"
 source = "file:cam.avi"
-options = {{ loop = true }}
-scanline = {{ diff_threshold = 25 }}
+options = { loop = true }
+scanline = { diff_threshold = 25 }
 
 [[camera]]
 id = "c2"

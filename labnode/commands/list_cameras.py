@@ -1,0 +1,47 @@
+"""``labnode list-cameras``: the USB video devices (sysfs and pyusb) and, with ``--aravis``, the
+GenICam cameras Aravis sees, each with the source URI to give ``labnode run``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("list-cameras", help="list USB video devices (and GenICam cameras with --aravis)")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--aravis", action="store_true", help="also list cameras Aravis sees")
+    p.add_argument("--fake", action="store_true", help="include Aravis's fake camera (with --aravis)")
+    p.add_argument("--sysfs", default="/sys", help=argparse.SUPPRESS)
+    p.set_defaults(func=run)
+    return p
+
+
+def _print_usb(cams) -> None:
+    if not cams:
+        print("no USB video devices found (nothing under /sys/class/video4linux and no UVC device on the USB bus)")
+    for c in cams:
+        nodes = ", ".join(c.video_nodes) or "no /dev/video node (driver not bound?)"
+        print(f"{c.vendor_id}:{c.product_id}  {c.manufacturer} {c.product}".rstrip())
+        print(f"    serial: {c.serial or '(none)'}   bus path: {c.bus_path}   device: {nodes}")
+        if c.uri:
+            print(f"    source: {c.uri}")
+
+
+def run(args) -> int:
+    from labnode.sources import list_aravis_devices, list_cameras
+
+    cams = list_cameras(args.sysfs)
+    arv = list_aravis_devices(include_fake=args.fake) if args.aravis else []
+    if args.json:
+        out = {"usb": [dict(c.__dict__, video_nodes=list(c.video_nodes), uri=c.uri) for c in cams],
+               "aravis": [{"device_id": d, "uri": f"aravis:{d}"} for d in arv]}
+        print(json.dumps(out, indent=1))
+        return 0
+    _print_usb(cams)
+    if args.aravis:
+        if not arv:
+            print("no GenICam camera found by Aravis")
+        for d in arv:
+            print(f"GenICam {d}\n    source: aravis:{d}")
+    return 0

@@ -1,0 +1,161 @@
+"""What a node serves (`CameraSpec`, `NodeConfig`) and its file, node.toml (docs/labnode.md).
+
+node.toml is read through `camnet.fields.FieldReader`, as the scene and session files are: every
+value is checked for type, finiteness and range, and a bad one is refused in one line naming the
+file and the dotted key (`camnet.errors.UserError`, exit code 2). The ranges of the scan-line
+parameters stay with `ScanlineConfig`, which owns them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from camnet import protocol as P
+from camnet.errors import UserError, read_user_toml
+from camnet.fields import FieldReader
+from labnode.scanline import ScanlineConfig
+from labnode.sources import check_source_uri
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """One camera served by the node."""
+
+    camera_id: str
+    source: str  # URI, see labnode.sources
+    source_options: dict[str, Any] = field(default_factory=dict)
+    scanline: ScanlineConfig = field(default_factory=ScanlineConfig)
+    background_image: str | None = None  # optional image of the empty scene (else learned)
+
+    def __post_init__(self):
+        P.validate_name(self.camera_id, "camera id")
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """A node's cameras and network; defaults are those of node.toml (docs/labnode.md)."""
+
+    cameras: tuple[CameraSpec, ...]
+    room: str = "lab"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    ring_size: int = 64  # measurements kept per camera for nearest-timestamp queries (~2 s at 30 fps)
+    backoff_s: float = 0.5  # s, first retry delay after a source failure, doubling...
+    backoff_max_s: float = 10.0  # s, ...up to this
+
+    def __post_init__(self):
+        P.validate_name(self.room, "room")
+        ids = [c.camera_id for c in self.cameras]
+        if not ids:
+            raise ValueError("a node needs at least one camera")
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"camera ids must be unique, got {ids}")
+        if self.ring_size < 1:
+            raise ValueError("ring_size must be >= 1")
+        if not isinstance(self.multicast_scouting, bool):  # a truthy "false" must not turn scouting on
+            raise ValueError(f"multicast_scouting must be true or false, got {self.multicast_scouting!r}")
+
+
+# --------------------------------------------------------------------------- node.toml
+
+TOP_KEYS = ("room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
+            "scanline", "camera")
+CAMERA_KEYS = ("id", "source", "options", "scanline", "background")
+_SCANLINE_DEFAULTS = {f.name: f.default for f in fields(ScanlineConfig)}
+
+
+class NodeFileReader(FieldReader):
+    """node.toml's checks: endpoint lists, paths relative to the file, scan-line value types."""
+
+    def endpoints(self, value: Any, key: str) -> tuple[str, ...]:
+        if not isinstance(value, list) or not all(isinstance(e, str) for e in value):
+            raise self.fail(key, "must be a list of endpoint strings")
+        return tuple(value)
+
+    def scanline_types(self, table: Mapping[str, Any], key: str) -> None:
+        """Each known scan-line value has the type of its default (numbers finite); ranges and
+        unknown names are ScanlineConfig's to refuse."""
+        for name, value in table.items():
+            default = _SCANLINE_DEFAULTS.get(name, None)
+            where = f"{key}.{name}"
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise self.fail(where, f"must be true or false, got {value!r}")
+            elif isinstance(default, (int, float)):
+                self.number(value, where)
+            elif name in _SCANLINE_DEFAULTS and value is not None:
+                self.array(value, where, (None,))
+
+
+def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = None) -> NodeConfig:
+    """Read ``node.toml`` (see docs/labnode.md); raises camnet.errors.UserError naming the field.
+
+    `overrides` (plain values from the command line) replace the file's top-level settings.
+    """
+    path = Path(path)
+    src = str(path)
+    reader = NodeFileReader(src)
+    data = read_user_toml(path)
+    reader.keys(data, "", TOP_KEYS)
+    base_scan = reader.table(data.get("scanline", {}), "scanline")
+    reader.scanline_types(base_scan, "scanline")
+    cams_raw = data.get("camera", [])
+    if not isinstance(cams_raw, list) or not cams_raw:
+        raise reader.fail("camera", "at least one [[camera]] table is required")
+    cameras = tuple(_read_camera(reader, c, f"camera[{i}]", base_scan, path.parent) for i, c in enumerate(cams_raw))
+    settings = {**_read_settings(reader, data), **(overrides or {})}
+    try:
+        return NodeConfig(cameras=cameras, **settings)
+    except (TypeError, ValueError) as exc:
+        raise UserError(str(exc), source=src) from None
+
+
+def _read_settings(reader: NodeFileReader, data: Mapping[str, Any]) -> dict[str, Any]:
+    """The top-level settings the file gives (the rest keep NodeConfig's defaults)."""
+    out: dict[str, Any] = {}
+    if "room" in data:
+        out["room"] = reader.string(data["room"], "room")
+    if "multicast_scouting" in data:
+        out["multicast_scouting"] = data["multicast_scouting"]  # NodeConfig refuses a non-boolean
+    if "ring_size" in data:
+        out["ring_size"] = reader.integer(data["ring_size"], "ring_size", minimum=1)
+    for key in ("backoff_s", "backoff_max_s"):
+        if key in data:
+            out[key] = reader.number(data[key], key, nonneg=True)  # s
+    for key in ("connect", "listen"):
+        if key in data:
+            out[key] = reader.endpoints(data[key], key)
+    return out
+
+
+def _read_camera(reader: NodeFileReader, c: Any, where: str, base_scan: Mapping[str, Any],
+                 base_dir: Path) -> CameraSpec:
+    """One [[camera]] table; relative paths (file: sources, background) are relative to the file."""
+    c = reader.table(c, where)
+    reader.keys(c, where, CAMERA_KEYS)
+    camera_id = reader.string(reader.require(c, where, "id"), f"{where}.id")
+    source = reader.string(reader.require(c, where, "source"), f"{where}.source")
+    own_scan = reader.table(c.get("scanline", {}), f"{where}.scanline")
+    reader.scanline_types(own_scan, f"{where}.scanline")
+    try:
+        scan = ScanlineConfig.from_dict({**base_scan, **own_scan})
+    except (TypeError, ValueError) as exc:
+        raise reader.fail(f"{where}.scanline", str(exc)) from None
+    if source.startswith("file:") and not Path(source[5:].split("?")[0]).is_absolute():
+        source = f"file:{(base_dir / source[5:]).as_posix()}"
+    background = None
+    if "background" in c:
+        if not isinstance(c["background"], str):
+            raise reader.fail(f"{where}.background", "must be a path (a string)")
+        background = str(base_dir / c["background"])
+        if not Path(background).is_file():
+            raise reader.fail(f"{where}.background", f"no such file {background}")
+    options = dict(reader.table(c.get("options", {}), f"{where}.options"))
+    try:
+        check_source_uri(source, **options)
+        return CameraSpec(camera_id, source, options, scan, background)
+    except ValueError as exc:
+        raise reader.fail(where, str(exc)) from None

@@ -1,0 +1,89 @@
+"""What every frame source shares: the `Frame`, the `FrameSource` interface, `SourceError`, and the
+checking of a source's keyword options (so a bad option is a configuration error, found before
+anything is opened)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+
+class SourceError(RuntimeError):
+    """The source failed (cannot open, device gone, read error); it may work after a reopen."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One captured image with its position in the stream and its capture time."""
+
+    image: np.ndarray  # BGR uint8 (H, W, 3)
+    index: int  # frame number in the stream: position in the file, or count since the device opened
+    timestamp: float  # s, capture time, time.time() clock
+
+
+class FrameSource:
+    """Base class: ``read()``, ``fps``, ``size`` (width, height), ``close()``, context manager."""
+
+    OPTIONS: dict[str, Callable[[object], object]] = {}  # keyword options of the constructor -> type/converter
+    TARGET_HINT: str = ""  # what must follow "scheme:" (empty: the target may be omitted)
+    uri: str = ""
+    fps: float = 0.0
+    size: tuple[int, int] = (0, 0)
+
+    def read(self) -> Frame | None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def parse_bool(value: object, name: str) -> bool:
+    """An option's boolean from a URI query string or a TOML value."""
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"option {name}={value!r} is not a boolean")
+
+
+def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], scheme: str) -> dict:
+    """`opts` converted by the source class's `OPTIONS`; ValueError naming an unknown or bad option."""
+    unknown = set(opts) - set(spec)
+    if unknown:
+        raise ValueError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
+                         f"(known: {', '.join(sorted(spec))})")
+    out = {}
+    for name, value in opts.items():
+        kind = spec[name]
+        try:
+            if kind is bool:
+                out[name] = parse_bool(value, name)
+            elif value is None:
+                out[name] = None
+            else:
+                out[name] = kind(value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"option {name}={value!r} for {scheme}: {exc}") from exc
+    return out
+
+
+
+def to_bgr(image: np.ndarray) -> np.ndarray:
+    """A decoded image as 3-channel BGR (grey and BGRA are converted), what the scan-line takes."""
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    return image

@@ -1,0 +1,74 @@
+"""``file:PATH``: recorded video through OpenCV, paced at the recorded frame rate or as fast as it
+decodes, optionally looping; a file that stops early is a failure, not an end."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
+
+
+class FileSource(FrameSource):
+    """Recorded video through OpenCV. ``pace``: deliver at the recorded frame rate (else as fast
+    as decoding goes); ``loop``: start again at the end; ``fps``: override a missing/odd rate."""
+
+    OPTIONS = {"pace": bool, "loop": bool, "fps": float}
+    TARGET_HINT = "a path, e.g. file:recordings/cam0.mp4"
+
+    def __init__(self, path: str | os.PathLike, *, pace: bool = True, loop: bool = False, fps: float | None = None):
+        self.path = Path(path)
+        self.uri = f"file:{path}"
+        self.pace = pace
+        self.loop = loop
+        self._cap = self._open()
+        rate = fps or self._cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(rate) if rate and np.isfinite(rate) and 0 < rate < 1000 else 30.0
+        self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        self._index = 0
+        self._t0 = time.monotonic()
+
+    def _open(self) -> cv2.VideoCapture:
+        if not self.path.is_file():
+            raise SourceError(f"{self.path}: no such video file")
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            cap.release()
+            raise SourceError(f"{self.path}: OpenCV cannot open this video")
+        return cap
+
+    def read(self) -> Frame | None:
+        ok, image = self._cap.read()
+        if not ok:
+            # A file that stops well before its announced length was truncated or damaged.
+            if self.frame_count and self._index < self.frame_count - 1:
+                raise SourceError(f"{self.path}: read failed at frame {self._index} of {self.frame_count}")
+            if self._index == 0:
+                raise SourceError(f"{self.path}: no frame could be decoded")
+            if not self.loop:
+                return None
+            self._cap.release()
+            self._cap = self._open()
+            self._index = 0
+            self._t0 = time.monotonic()
+            ok, image = self._cap.read()
+            if not ok:
+                raise SourceError(f"{self.path}: read failed after rewinding")
+        if self.pace:
+            due = self._t0 + self._index / self.fps
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -1.0:  # fell far behind (suspended, overloaded): do not burst to catch up
+                self._t0 = time.monotonic() - self._index / self.fps
+        frame = Frame(to_bgr(image), self._index, time.time())
+        self._index += 1
+        return frame
+
+    def close(self) -> None:
+        self._cap.release()
