@@ -12,8 +12,9 @@ import os
 import sys
 import time
 
-from clusterhead.core.selection import METHODS
-from clusterhead.simulate import PRESET_DEFAULTS, SimulationConfig, run_simulation
+from camnet.scene import SELECTION_METHODS as METHODS
+from clusterhead.core.simulation import PRESET_DEFAULTS, SimulationConfig
+from clusterhead.simulate import run_simulation
 from clusterhead.simulate_report import summary_json
 
 TARGET_S = 60.0

@@ -130,7 +130,8 @@ def format_report(summary: dict[str, Any]) -> str:
         lines += ["", "greedy vs optimal (same subset: fraction of scenes; excess: greedy's RMS over optimal's)",
                   " k  same subset  excess measured  excess predicted"]
         for i, k in enumerate(ks):
-            lines.append(f"{k:>2}  {same[i]:>11.0%}  {_pct(exc['rms'][i], 2):>15}  {_pct(exc['predicted_rms'][i], 2):>16}")
+            measured, predicted = _pct(exc['rms'][i], 2), _pct(exc['predicted_rms'][i], 2)
+            lines.append(f"{k:>2}  {same[i]:>11.0%}  {measured:>15}  {predicted:>16}")
     ref = "optimal" if "optimal" in methods else ("greedy" if "greedy" in methods else None)
     if ref is not None and len(names) > 1:
         base = np.array(methods[ref]["rms"])
@@ -180,7 +181,8 @@ def plot_png(summary: dict[str, Any]) -> bytes:
     if summary["prior_rms"] is not None:
         ax.axhline(summary["prior_rms"], color="gray", linestyle="--", linewidth=1,
                    label="no camera (predict the prior mean)")
-    top = max([summary["prior_rms"] or 0.0] + [max(np.add(m["rms"], m["rms_std_over_scenes"])) for m in methods.values()])
+    top = max([summary["prior_rms"] or 0.0]
+              + [max(np.add(m["rms"], m["rms_std_over_scenes"])) for m in methods.values()])
     ax.set_ylim(0, 1.08 * top)
     ax.legend(fontsize=8, title=bar_text, title_fontsize=7, loc="lower left", ncol=2)
     ax.set_xticks(summary["k"])

@@ -74,3 +74,22 @@ def rerun_sink(args: argparse.Namespace) -> str | None:
         raise UserError("give --rerun save:FILE.rrd only (--rrd is its deprecated spelling)", field="--rrd")
     print(f"warning: --rrd is deprecated; use --rerun save:{rrd}", file=sys.stderr)
     return f"save:{rrd}"
+
+
+def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
+    """--occlusion-model and --quadrature-points: the metric's settings, overriding the scene's [selection]."""
+    from camnet.scene import OCCLUSION_MODELS
+
+    parser.add_argument("--occlusion-model", choices=OCCLUSION_MODELS, default=None,
+                        help="the metric's moving-occluder model (default: the scene's [selection], else exact)")
+    parser.add_argument("--quadrature-points", type=int, default=None,
+                        help="the metric's quadrature size (default: converged)")
+
+
+def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> int | None:
+    """None (the default) or a quadrature size the metric accepts, else one line naming the flag."""
+    from camnet.scene import MIN_QUADRATURE_POINTS
+
+    if points is not None and points < MIN_QUADRATURE_POINTS:
+        raise UserError(f"must be >= {MIN_QUADRATURE_POINTS}, got {points}", field=flag)
+    return points

@@ -7,8 +7,12 @@ import pytest
 
 from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
-from clusterhead.replay import (ExperimentConfig, FrameClock, ReplayOptions, Selections, draw_virtual, evaluate,
-                                parse_kill, parse_ks, parse_methods, results_table, virtually_blocked, with_static)
+from clusterhead.commands.flags import parse_ks, parse_methods
+from clusterhead.commands.replay import parse_kill
+from clusterhead.commands.replay import replay_options as ReplayOptions  # the options, bad values named by flag
+from clusterhead.core.experiment import (ExperimentConfig, Selections, draw_virtual, evaluate, results_table,
+                                         virtually_blocked, with_static)
+from clusterhead.replay import FrameClock
 from camnet import protocol as P
 
 

@@ -16,7 +16,9 @@ from clusterhead.core.geometry import RoomModel, true_visibility
 from clusterhead.core.localization import linear_estimate, visibility_aware_estimate
 from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_metric
 from camnet.presets import paper_fig9_scene
-from clusterhead.simulate import SimulationConfig, _subset, localization_errors, run_simulation, sample_gaussian
+from clusterhead.core.simulation import SimulationConfig, localization_errors, sample_gaussian
+from clusterhead.core.simulation import subset_terms as _subset
+from clusterhead.simulate import run_simulation
 from clusterhead.simulate_report import format_report, plot_png, summary_json
 from tests.clusterhead.helpers import ring_scene
 
