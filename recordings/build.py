@@ -18,13 +18,10 @@ zeta = 1e-4), so calibration tests can check what they recover.
 
 from __future__ import annotations
 
-import argparse
 import filecmp
 import math
 import shutil
 import sys
-import tempfile
-import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
@@ -36,7 +33,7 @@ from camnet.presets import paper_fig9_scene
 from camnet.scene import Intrinsics, MovingOccluders, Scene
 
 from recordings.session import Session
-from recordings.synth import (Plan, RenderOptions, grid_points, placement_plan, prior_placements,
+from recordings.synth import (FrameSchedule, RenderOptions, grid_points, placement_plan, prior_placements,
                               render_session)
 
 RECORDINGS = Path(__file__).resolve().parent
@@ -45,10 +42,12 @@ NAMES = ("demo", "calib-demo")
 
 @dataclass(frozen=True)
 class Recipe:
+    """How a bundled session is rendered (everything `render` needs)."""
+
     name: str
     scene: Scene  # what the pixels are rendered from
     recorded_scene: Scene | None  # what the session says, when it differs (calibration)
-    plan: Plan
+    plan: FrameSchedule  # the target per frame
     seed: int
     opts: RenderOptions
     people: int = 0
@@ -139,37 +138,7 @@ def folder_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m recordings.build", description=__doc__.split("\n\n")[0])
-    p.add_argument("name", choices=[*NAMES, "all"])
-    p.add_argument("--out", help="write here instead of recordings/NAME (one session only)")
-    p.add_argument("--check", action="store_true", help="regenerate into a temporary folder and compare bytes")
-    args = p.parse_args(argv)
-    names = NAMES if args.name == "all" else (args.name,)
-    if args.out and len(names) > 1:
-        raise UserError("give one session name with --out", source="--out")
-    status = 0
-    for name in names:
-        t0 = time.perf_counter()
-        if args.check:
-            with tempfile.TemporaryDirectory() as tmp:
-                fresh = Path(tmp) / name
-                render(recipe(name), fresh)
-                bundled = Path(args.out) if args.out else RECORDINGS / name
-                diff = compare_folders(fresh, bundled) if bundled.is_dir() else ["(no bundled folder)"]
-            dt = time.perf_counter() - t0
-            if diff:
-                status = 1
-                print(f"{name}: DIFFERS from {bundled} in {', '.join(diff)} ({dt:.1f} s)")
-            else:
-                print(f"{name}: identical to {bundled} ({dt:.1f} s)")
-        else:
-            s = build(name, Path(args.out) if args.out else None)
-            dt = time.perf_counter() - t0
-            print(f"{name}: {s.path} ({len(s.cameras)} cameras x {s.n_frames} frames, "
-                  f"{folder_bytes(s.path) / 1e6:.2f} MB) in {dt:.1f} s")
-    return status
+if __name__ == "__main__":  # python -m recordings.build (the command is recordings.commands.build)
+    from recordings.commands.build import main
 
-
-if __name__ == "__main__":
     sys.exit(run_cli(main))
