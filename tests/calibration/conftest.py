@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from camnet.conventions import TARGET_BGR
+
 REPO = Path(__file__).parents[2]
 DATA = REPO.parent / "shared" / "data"
 EXAMPLE_SCENE = REPO / "docs" / "examples" / "paper-fig9.toml"
@@ -34,7 +36,7 @@ def bytes_of(path: Path) -> bytes:
 
 # ---------------------------------------------------------------------------- recorded sessions
 
-MARKER_BGR = (40, 220, 40)
+MARKER_BGR = TARGET_BGR  # the scan-line's default target colour
 
 
 def noisy_backgrounds(rng: np.random.Generator, width: int, height: int, n: int = 6) -> list[np.ndarray]:
