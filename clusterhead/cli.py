@@ -11,9 +11,9 @@ import sys
 from types import ModuleType
 
 from camnet.errors import run_cli
-from clusterhead.commands import demo, evaluate, replay, run, select, simulate
+from clusterhead.commands import demo, evaluate, keys, replay, run, select, simulate
 
-COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo)
+COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys)
 
 
 def build_parser() -> argparse.ArgumentParser:
