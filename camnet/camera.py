@@ -9,7 +9,7 @@ Conventions (radians inside; pixels in the image; scene length units in the worl
   roll: about the optical axis, right-handed about camera +z (forward): positive roll turns the
   camera's x (right) axis toward its y (down) axis, i.e. the camera turns clockwise as seen from
   behind it and the scene appears turned counter-clockwise in the image (the world horizon rises
-  to the right). Same sign as `calibration.interop.floor_pose` reports.
+  to the right). `floor_pose_from_rotation` is its inverse.
 - lens: OpenCV's model on normalized coordinates, 0, 4, 5, 8, 12 or 14 coefficients in OpenCV's
   order k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy; the tilted sensor (τx, τy) is applied after the
   radial/tangential/prism distortion, as `cv2.projectPoints` does.
@@ -183,8 +183,8 @@ def rotation(theta: float, tilt: float, roll: float = 0.0) -> np.ndarray:
 def floor_pose_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
     """(theta, tilt, roll) in radians of a world -> camera rotation (world z up): `rotation`'s inverse.
 
-    The same arithmetic as `calibration.interop.floor_pose` with the floor frame as the world
-    (rotate another world's R into the floor frame first: R @ [e1 e2 n]). A camera looking straight
+    Another world's R is rotated into the floor frame first (R @ [e1 e2 n]), as
+    `calibration.interop.floor_pose` does. A camera looking straight
     up or down has no defined roll: 0 is returned (and theta is then that of rounding).
     """
     r = np.asarray(r, float)
