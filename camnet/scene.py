@@ -25,6 +25,7 @@ METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.0
 OCCLUSION_MODELS = ("exact", "paper")
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
 MIN_QUADRATURE_POINTS = 16  # smallest quadrature rule accepted ([selection] quadrature_points, --quadrature-points)
+MIN_FOV_DEG = 0.1  # narrower is no lab camera (a telescope, or a value in radians)
 MAX_QUADRATURE_POINTS = 8192  # largest: the metric's tables grow with it (512 is converged to 1 %, docs/math.md)
 CIRCLE_POLYGON_VERTICES = 256
 
@@ -348,6 +349,8 @@ def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
         fov_deg = r.number(r.require(c, key, "fov_deg"), f"{key}.fov_deg")
         if not 0.0 < fov_deg < 180.0:
             raise r.fail(f"{key}.fov_deg", f"must be in (0, 180) degrees, got {fov_deg:g}")
+        if fov_deg < MIN_FOV_DEG:
+            raise r.fail(f"{key}.fov_deg", f"no camera sees less than {MIN_FOV_DEG:g} degrees, got {fov_deg:g}")
         sigma_o = r.number(r.require(c, key, "sigma_o"), f"{key}.sigma_o", nonneg=True)
         zeta = r.number(r.require(c, key, "zeta"), f"{key}.zeta", nonneg=True)
         if sigma_o == 0 and zeta == 0:
