@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", metavar="node.toml", help="cameras and network settings from a TOML file")
     run.add_argument("--camera", action="append", default=[], metavar="ID", help="camera id (pairs with --source)")
     run.add_argument("--source", action="append", default=[], metavar="URI",
-                     help="file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX or aravis:DEVICE-ID")
+                     help="file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX, aravis:DEVICE-ID or dc1394:guid=0xGUID")
     _add_network_args(run)
     run.add_argument("--loop", action="store_true", help="file: sources start again at the end")
     run.add_argument("--no-pace", action="store_true", help="file: sources run as fast as possible")
@@ -52,10 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="log each camera's frame rate, seen ratio and failures every S seconds (0 = never)")
     run.set_defaults(func=cmd_run)
 
-    lc = sub.add_parser("list-cameras", help="list USB video devices (and GenICam cameras with --aravis)")
+    lc = sub.add_parser("list-cameras", help="list USB video devices (GenICam with --aravis, FireWire with --firewire)")
     lc.add_argument("--json", action="store_true", help="machine-readable output")
     lc.add_argument("--aravis", action="store_true", help="also list cameras Aravis sees")
     lc.add_argument("--fake", action="store_true", help="include Aravis's fake camera (with --aravis)")
+    lc.add_argument("--firewire", action="store_true", help="also list FireWire (IIDC) cameras libdc1394 sees")
     lc.add_argument("--sysfs", default="/sys", help=argparse.SUPPRESS)
     lc.set_defaults(func=cmd_list_cameras)
 
@@ -215,9 +216,12 @@ def cmd_list_cameras(args) -> int:
 
     cams = list_cameras(args.sysfs)
     arv = list_aravis_devices(include_fake=args.fake) if args.aravis else []
+    fw = importlib.import_module("labnode.firewire").list_firewire_cameras() if args.firewire else None
     if args.json:
         out = {"usb": [dict(c.__dict__, video_nodes=list(c.video_nodes), uri=c.uri) for c in cams],
                "aravis": [{"device_id": d, "uri": f"aravis:{d}"} for d in arv]}
+        if fw is not None:
+            out["firewire"] = fw.as_json()
         print(json.dumps(out, indent=1))
         return 0
     if not cams:
@@ -233,6 +237,8 @@ def cmd_list_cameras(args) -> int:
             print("no GenICam camera found by Aravis")
         for d in arv:
             print(f"GenICam {d}\n    source: aravis:{d}")
+    if fw is not None:
+        print(fw.text())
     return 0
 
 

@@ -441,8 +441,9 @@ def list_aravis_devices(include_fake: bool = False) -> list[str]:
 def split_uri(uri: str) -> tuple[str, str, dict[str, str]]:
     """``scheme:rest?k=v&k=v`` -> (scheme, rest, options)."""
     scheme, sep, rest = uri.partition(":")
-    if not sep or scheme not in ("file", "v4l2", "aravis"):
-        raise ValueError(f"source {uri!r}: expected file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX or aravis:DEVICE-ID")
+    if not sep or scheme not in ("file", "v4l2", "aravis", "dc1394"):
+        raise ValueError(f"source {uri!r}: expected file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX, aravis:DEVICE-ID "
+                         "or dc1394:guid=0xGUID")
     opts: dict[str, str] = {}
     if "?" in rest:
         base, _, query = rest.rpartition("?")
@@ -454,7 +455,15 @@ def split_uri(uri: str) -> tuple[str, str, dict[str, str]]:
     return scheme, rest, opts
 
 
-_SOURCE_CLASSES: dict[str, type[FrameSource]] = {"file": FileSource, "v4l2": V4L2Source, "aravis": AravisSource}
+class _SourceClasses(dict):
+    def __missing__(self, scheme: str) -> type[FrameSource]:  # dc1394: imported on first use (labnode/firewire)
+        if scheme != "dc1394":
+            raise KeyError(scheme)
+        from labnode.firewire import Dc1394Source
+        return Dc1394Source
+
+
+_SOURCE_CLASSES: dict[str, type[FrameSource]] = _SourceClasses(file=FileSource, v4l2=V4L2Source, aravis=AravisSource)
 _EXAMPLE_TARGET = {"file": "a path, e.g. file:recordings/cam0.mp4",
                    "v4l2": "a device, e.g. v4l2:/dev/video0 or v4l2:serial=XXXX"}
 
