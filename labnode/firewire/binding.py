@@ -171,6 +171,9 @@ SUCCESS = 0  # dc1394error_t (log.h); the other codes are negative
 FAILURE = -1
 NO_BANDWIDTH = -8
 FUNCTION_NOT_SUPPORTED = -3
+# Codes of a bus or device in trouble (generic failure, not initialised, no ISO channel or bandwidth,
+# ioctl, raw1394); the others (INVALID_*, out of range, not supported, Format7 flags) refuse a setting.
+TRANSIENT_ERRORS = frozenset({-1, -4, -7, -8, -9, -12})
 QUERY_FROM_CAMERA = -1  # format7.h: special values of dc1394_format7_set_roi's arguments
 USE_RECOMMENDED = -3
 FALSE, TRUE = 0, 1  # dc1394bool_t

@@ -58,7 +58,7 @@ def video_mode(value: object) -> B.VideoMode:
     if isinstance(value, B.VideoMode):
         mode = value
     else:
-        mode = {m.label: m for m in B.VideoMode}.get(str(value).strip().upper())
+        mode = {m.label.upper(): m for m in B.VideoMode}.get(str(value).strip().upper())
     if mode is None or not (mode.is_format7 or fixed_mode_coding(mode) in SUPPORTED):
         usable = [m.label for m in B.VideoMode if m.is_format7 or fixed_mode_coding(m) in SUPPORTED]
         raise ValueError(f"mode {value!r} is not one of {', '.join(usable)}")
@@ -241,10 +241,13 @@ class Dc1394Source(FrameSource):
         return (SourceError if seen else Dc1394ConfigError)(f"{self.uri}: {message}")
 
     def _call(self, code: int, what: str) -> None:
+        """Check a return code: a refused setting is a set-up error; trouble on the bus may pass."""
         try:
             self.lib.check(code, what)
         except B.Dc1394Error as exc:
-            raise self._refuse(str(exc)) from None
+            if code in B.TRANSIENT_ERRORS:
+                raise self._refuse(str(exc)) from None
+            raise Dc1394ConfigError(f"{self.uri}: {exc}") from None
 
     def _open_camera(self) -> None:
         lib = self.lib
