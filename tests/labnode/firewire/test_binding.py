@@ -4,14 +4,19 @@ strings, and every struct layout and enum value checked by a C program compiled 
 from __future__ import annotations
 
 import ctypes
+import os
 import subprocess
+import sys
 from enum import IntEnum
+
+import pytest
 
 from labnode.firewire import binding as B
 from labnode.firewire.listing import list_firewire_cameras
 from labnode.firewire.source import NO_CAMERA_HINT, enumerate_ids
 
 from tests.labnode.firewire.conftest import compile_c
+from tests.labnode.helpers import REPO
 
 
 def test_real_library_context_and_enumeration(real_lib):
@@ -117,3 +122,16 @@ def test_every_prototype_resolves_in_the_real_library(real_lib):
     for name, (restype, argtypes) in B.PROTOTYPES.items():
         fn = getattr(real_lib, name)
         assert fn.restype == restype and fn.argtypes == argtypes, name
+
+
+@pytest.mark.parametrize("required, expected_rc, words", [("1", 1, ("error", "failed")), ("0", 0, ("skipped",))])
+def test_dc1394_gate_fails_in_ci_and_skips_elsewhere(required, expected_rc, words):
+    """Without libdc1394, CAMNET_REQUIRE_DC1394=1 (CI) turns the FireWire tests into failures."""
+    code = ("import sys; import labnode.firewire.binding as B; B.LIBRARY = 'libdc1394-absent.so.25'; import pytest; "
+            "sys.exit(pytest.main(['-q', '-p', 'no:cacheprovider', "
+            "'tests/labnode/firewire/test_binding.py::test_real_library_context_and_enumeration']))")
+    env = dict(os.environ, CAMNET_REQUIRE_DC1394=required)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    assert run.returncode == expected_rc, run.stdout[-2000:]
+    last = run.stdout.splitlines()[-1]
+    assert any(w in last for w in words) and "passed" not in last
