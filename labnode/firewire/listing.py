@@ -117,5 +117,6 @@ def _mode_info(lib: B.Lib, cam, mode: B.VideoMode) -> ModeInfo:
     lib.check(lib.dc1394_format7_get_max_image_size(cam, mode, ctypes.byref(w), ctypes.byref(h)), "Format7 size")
     codings = B.ColorCodings()
     lib.check(lib.dc1394_format7_get_color_codings(cam, mode, ctypes.byref(codings)), "Format7 codings")
-    names = tuple(B.ColorCoding(c).name for c in codings.codings[: codings.num] if c in B.ColorCoding._value2member_map_)
+    known = B.ColorCoding._value2member_map_
+    names = tuple(B.ColorCoding(c).name for c in codings.codings[: codings.num] if c in known)
     return ModeInfo(mode.label, (), (w.value, h.value), names)

@@ -280,7 +280,7 @@ class Dc1394Source(FrameSource):
     def _configure(self, fps: float | None, roi, packet_size: int | None, coding) -> None:
         lib, cam, mode = self.lib, self._cam, self.mode
         if self.iso >= 800 and not cam.contents.bmode_capable:
-            raise Dc1394ConfigError(f"{self.uri}: iso={self.iso} needs a 1394B camera; {self.model} is legacy (use 400)")
+            raise Dc1394ConfigError(f"{self.uri}: iso={self.iso} needs a 1394B camera; {self.model} is 1394a (use 400)")
         op = B.OperationMode.B1394 if self.iso >= 800 else B.OperationMode.LEGACY
         self._call(lib.dc1394_video_set_operation_mode(cam, op), "operation mode")
         self._call(lib.dc1394_video_set_iso_speed(cam, ISO_SPEEDS[self.iso]), f"iso speed S{self.iso}")
