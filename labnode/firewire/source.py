@@ -30,8 +30,8 @@ ISO_SPEEDS = {100: B.Speed.S100, 200: B.Speed.S200, 400: B.Speed.S400, 800: B.Sp
 RATES = {r.fps: r for r in B.Framerate}
 NO_CAMERA_HINT = ("libdc1394 finds no FireWire camera: either there is no FireWire bus (load firewire-ohci; "
                   "a card gives /dev/fw0) or this user may not open /dev/fw* (libdc1394 skips those devices "
-                  "silently: add the udev rule SUBSYSTEM==\"firewire\", GROUP=\"video\", MODE=\"0660\" and the "
-                  "user to group video)")
+                  "silently: a udev rule SUBSYSTEM==\"firewire\", ATTR{units}==\"*0x00a02d:*\", GROUP=\"video\", "
+                  "MODE=\"0660\" and the user in group video; see docs/labnode.md)")
 
 
 class Dc1394ConfigError(SourceError, ValueError):
