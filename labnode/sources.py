@@ -5,6 +5,7 @@
 - ``aravis:<device-id>`` (or ``aravis:`` for the first device): GenICam cameras through
   Aravis 0.8 via PyGObject, with a stream and a buffer pool. ``aravis:Fake_1`` is
   Aravis's built-in fake camera.
+- ``dc1394:guid=0x...`` (or ``dc1394:``): FireWire IIDC cameras through libdc1394 (``labnode.firewire``).
 - ``file:PATH``: recorded video through OpenCV, paced at the recorded frame rate or as
   fast as possible, optionally looping.
 
