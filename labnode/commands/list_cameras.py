@@ -1,5 +1,6 @@
 """``labnode list-cameras``: the USB video devices (sysfs and pyusb) and, with ``--aravis``, the
-GenICam cameras Aravis sees, each with the source URI to give ``labnode run``."""
+GenICam cameras Aravis sees, with ``--firewire`` the IIDC cameras libdc1394 sees, each with the
+source URI to give ``labnode run``."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ import json
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("list-cameras", help="list USB video devices (and GenICam cameras with --aravis)")
+    p = subparsers.add_parser("list-cameras",
+                              help="list USB video devices (GenICam with --aravis, FireWire with --firewire)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--aravis", action="store_true", help="also list cameras Aravis sees")
     p.add_argument("--fake", action="store_true", help="include Aravis's fake camera (with --aravis)")
+    p.add_argument("--firewire", action="store_true", help="also list FireWire (IIDC) cameras libdc1394 sees")
     p.add_argument("--sysfs", default="/sys", help=argparse.SUPPRESS)
     p.set_defaults(func=run)
     return p
@@ -33,9 +36,16 @@ def run(args) -> int:
 
     cams = list_cameras(args.sysfs)
     arv = list_aravis_devices(include_fake=args.fake) if args.aravis else []
+    firewire = None
+    if args.firewire:
+        from labnode.firewire import list_firewire_cameras
+
+        firewire = list_firewire_cameras()
     if args.json:
         out = {"usb": [dict(c.__dict__, video_nodes=list(c.video_nodes), uri=c.uri) for c in cams],
                "aravis": [{"device_id": d, "uri": f"aravis:{d}"} for d in arv]}
+        if firewire is not None:
+            out["firewire"] = firewire.as_json()
         print(json.dumps(out, indent=1))
         return 0
     _print_usb(cams)
@@ -44,4 +54,6 @@ def run(args) -> int:
             print("no GenICam camera found by Aravis")
         for d in arv:
             print(f"GenICam {d}\n    source: aravis:{d}")
+    if firewire is not None:
+        print(firewire.text())
     return 0

@@ -41,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="node.toml", help="cameras and network settings from a TOML file")
     p.add_argument("--camera", action="append", default=[], metavar="ID", help="camera id (pairs with --source)")
     p.add_argument("--source", action="append", default=[], metavar="URI",
-                   help="file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX or aravis:DEVICE-ID")
+                   help="file:PATH, v4l2:/dev/videoN, v4l2:serial=XXXX, aravis:DEVICE-ID or dc1394:guid=0xGUID")
     add_room_argument(p)
     add_network_arguments(p, listen_example="tcp/0.0.0.0:7447", connect_example="tcp/192.168.1.10:7447")
     p.add_argument("--loop", action="store_true", help="file: sources start again at the end")

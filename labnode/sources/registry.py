@@ -17,6 +17,7 @@ SOURCES: dict[str, tuple[str, str]] = {
     "file": ("labnode.sources.file:FileSource", "file:PATH"),
     "v4l2": ("labnode.sources.v4l2:V4L2Source", "v4l2:/dev/videoN, v4l2:serial=XXXX"),
     "aravis": ("labnode.sources.aravis:AravisSource", "aravis:DEVICE-ID"),
+    "dc1394": ("labnode.firewire:Dc1394Source", "dc1394:guid=0xGUID"),
 }
 
 
