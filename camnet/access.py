@@ -5,8 +5,8 @@ receives a message checks it against the sender's certificate common name:
 
 - camera `c` may put/delete measurements and node info, declare its queryables, answer queries
   and declare its liveliness token, on `camnet/<room>/node/c/**` and `camnet/<room>/alive/c` only;
-- the head may subscribe, query (nodes, their clocks, liveliness) and put the room's estimate
-  (and the occluder priors it forwards);
+- the head may subscribe, query (nodes, their clocks, liveliness), put the room's estimate (and
+  the occluder priors it forwards) and hold its own liveliness token (`camnet/<room>/head/*`);
 - an observer may only subscribe and query.
 
 zenoh checks a message against the rules of the *remote* end's subject, in the direction it
@@ -22,7 +22,7 @@ from __future__ import annotations
 from typing import Any
 
 from camnet.keys import HEAD, Lab
-from camnet.protocol import estimate_key, liveliness_key, node_keys, occluders_key, room_keys
+from camnet.protocol import estimate_key, head_wildcard, liveliness_key, node_keys, occluders_key, room_keys
 
 READS = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
 ANSWERS = ["put", "delete", "reply", "liveliness_token", "declare_queryable"]
@@ -37,11 +37,12 @@ def access_control(lab: Lab) -> dict[str, Any]:
     everything = [room_keys(lab.room)]
     rules = [_rule("head-sends", "ingress", READS, everything),
              _rule("head-publishes", "ingress", ["put"], [estimate_key(lab.room), occluders_key(lab.room)]),
+             _rule("head-alive", "ingress", ["liveliness_token"], [head_wildcard(lab.room)]),
              _rule("observer-sends", "ingress", READS, everything),
              _rule("to-readers", "egress", ANSWERS + READS, everything),
              _rule("to-cameras", "egress", READS, everything)]
     subjects = [{"id": HEAD, "cert_common_names": [HEAD]}]
-    policies = [{"rules": ["head-sends", "head-publishes", "to-readers"], "subjects": [HEAD]}]
+    policies = [{"rules": ["head-sends", "head-publishes", "head-alive", "to-readers"], "subjects": [HEAD]}]
     for camera in lab.cameras:
         rules.append(_rule(f"camera-{camera}-sends", "ingress", ANSWERS,
                            [node_keys(lab.room, camera), liveliness_key(lab.room, camera)]))

@@ -28,6 +28,10 @@ KEY_PREFIX = "camnet"
 
 MAX_PAYLOAD_BYTES = 1 << 20
 """Payloads larger than this are refused before parsing (1 MiB; a measurement is ~300 B)."""
+MAX_MEASUREMENT_BYTES = 64 << 10
+"""A measurement larger than this is refused before parsing (64 KiB: 1024 occluder runs fit)."""
+MAX_OCCLUDER_RUNS = 1024
+"""A measurement carries at most this many occluder runs (a 640-column scan-line has at most 320)."""
 
 
 class ProtocolError(ValueError):
@@ -77,6 +81,17 @@ def clock_key(room: str, camera_id: str) -> str:
 def liveliness_key(room: str, camera_id: str) -> str:
     """Liveliness token a node holds while the camera is served (gone = node dead or stopped)."""
     return f"{KEY_PREFIX}/{validate_name(room, 'room')}/alive/{validate_name(camera_id, 'camera id')}"
+
+
+def head_key(room: str, head_id: str) -> str:
+    """Liveliness token a cluster head holds while it serves ``room`` (``head_id``: host and process),
+    so that a second head of the same room notices the first."""
+    return f"{KEY_PREFIX}/{validate_name(room, 'room')}/head/{validate_name(head_id, 'head id')}"
+
+
+def head_wildcard(room: str) -> str:
+    """Liveliness subscription / get for every head of ``room``."""
+    return f"{KEY_PREFIX}/{_room_or_star(room)}/head/*"
 
 
 def estimate_key(room: str) -> str:
@@ -232,10 +247,12 @@ class _Payload:
         except (TypeError, ValueError) as exc:  # e.g. a list where a pair was expected
             raise ProtocolError(f"{cls.TYPE} payload: {exc}") from exc
 
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # refused before parsing when larger
+
     @classmethod
     def from_bytes(cls, data: object):
         """Parse and validate; raises :class:`ProtocolError` on anything malformed."""
-        return cls.from_dict(_loads(data))
+        return cls.from_dict(_loads(data, cls.MAX_BYTES))
 
 
 def _has_default(f) -> bool:
@@ -253,10 +270,10 @@ def _to_raw_bytes(data: object) -> bytes:
     raise ProtocolError(f"payload must be bytes, got {type(data).__name__}")
 
 
-def _loads(data: object) -> object:
+def _loads(data: object, limit: int = MAX_PAYLOAD_BYTES) -> object:
     raw = _to_raw_bytes(data)
-    if len(raw) > MAX_PAYLOAD_BYTES:
-        raise ProtocolError(f"payload of {len(raw)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    if len(raw) > limit:
+        raise ProtocolError(f"payload of {len(raw)} bytes exceeds {limit}")
     try:
         return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
@@ -280,6 +297,7 @@ class Measurement(_Payload):
     """
 
     TYPE: ClassVar[str] = "measurement"
+    MAX_BYTES: ClassVar[int] = MAX_MEASUREMENT_BYTES
 
     room: str
     camera_id: str
@@ -291,6 +309,7 @@ class Measurement(_Payload):
     image_width: int  # px
     occluder_runs: tuple[tuple[float, float], ...] = ()
     node_version: str = ""
+    blind: bool = False  # the node knows this camera cannot see now (ROI outside the image, a covered lens)
 
     def __post_init__(self):
         validate_name(self.room, "room")
@@ -311,6 +330,9 @@ class Measurement(_Payload):
         _set(self, "width_px", _finite(self.width_px, "width_px", minimum=0.0))
         if not isinstance(self.occluder_runs, (list, tuple)):
             raise ProtocolError("occluder_runs must be a list of [start, end] pairs")
+        if len(self.occluder_runs) > MAX_OCCLUDER_RUNS:
+            raise ProtocolError(f"{len(self.occluder_runs)} occluder runs exceed {MAX_OCCLUDER_RUNS}")
+        _bool(self.blind, "blind")
         runs = []
         for run in self.occluder_runs:
             if not isinstance(run, (list, tuple)) or len(run) != 2:
