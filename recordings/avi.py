@@ -231,3 +231,38 @@ def read_frame_bytes(path: str | os.PathLike, offset: int, length: int) -> bytes
     with open(path, "rb") as f:
         f.seek(offset)
         return f.read(length)
+
+
+def reindex(path: str | os.PathLike, scan: AviScan, n_frames: int, fps: float) -> None:
+    """Finish an AVI a killed writer left open, in place: cut a partial chunk after the last whole
+    frame (never a whole frame), append the idx1 index of its first `n_frames` frames and rewrite the
+    header with that count. Each step leaves a file `scan_avi` and OpenCV read: the index is written
+    and fsync'd before the header points at it.
+    """
+    path = Path(path)
+    if n_frames > len(scan.frames):
+        raise ValueError(f"{path.name} holds {len(scan.frames)} whole frames, cannot index {n_frames}")
+    movi_fourcc = HEADER_BYTES - 4  # the writer's layout: the 'movi' fourcc ends the header
+    with open(path, "r+b", buffering=0) as f:
+        head = f.read(HEADER_BYTES)
+        if len(head) < HEADER_BYTES or head[movi_fourcc:HEADER_BYTES] != b"movi":
+            raise ValueError(f"{path.name} was not written by camnet's muxer (no 'movi' at {movi_fourcc})")
+        if scan.frames:
+            off, size = scan.frames[-1]
+            end = off + size + (size & 1)
+        else:
+            end = HEADER_BYTES
+        f.seek(0, os.SEEK_END)
+        if f.tell() > end:
+            f.truncate(end)  # a partial chunk (or an old index): no whole frame lies here
+        f.seek(end)
+        frames = scan.frames[:n_frames]
+        idx = b"".join(b"00dc" + struct.pack("<III", AVIIF_KEYFRAME, off - 8 - movi_fourcc, size)
+                       for off, size in frames)
+        write_all(f, b"idx1" + struct.pack("<I", len(idx)) + idx)
+        os.fsync(f.fileno())
+        max_chunk = max((size for _, size in frames), default=0)
+        f.seek(0)
+        write_all(f, _header(scan.width, scan.height, fps, n_frames, max_chunk, 4 + end - HEADER_BYTES,
+                             end + 8 + len(idx), True))
+        os.fsync(f.fileno())

@@ -140,5 +140,7 @@ def folder_bytes(path: Path) -> int:
 
 if __name__ == "__main__":  # python -m recordings.build (the command is recordings.commands.build)
     from recordings.commands.build import main
+    from recordings.commands.options import sigterm_as_interrupt
 
+    sigterm_as_interrupt()
     sys.exit(run_cli(main))

@@ -3,7 +3,6 @@ sessions bit for bit, or (``--check``) render them into a temporary folder and c
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Sequence
 
 from camnet.errors import UserError
 from recordings.build import NAMES, RECORDINGS, build, compare_folders, folder_bytes, recipe, render
+from recordings.commands.options import OneLineParser
 
 DESCRIPTION = "Recipes of the bundled sessions; regenerates them bit-for-bit."
 
@@ -32,7 +32,7 @@ def _check(name: str, out: str | None) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m recordings.build", description=DESCRIPTION)
+    p = OneLineParser(prog="python -m recordings.build", description=DESCRIPTION)
     p.add_argument("name", choices=[*NAMES, "all"])
     p.add_argument("--out", help="write here instead of recordings/NAME (one session only)")
     p.add_argument("--check", action="store_true", help="regenerate into a temporary folder and compare bytes")

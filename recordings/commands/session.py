@@ -1,13 +1,16 @@
-"""``python -m recordings.session DIR [DIR ...]``: validate session folders and describe them (exit
-code 2 and one line on the first bad one)."""
+"""``python -m recordings.session [--repair [--dry-run]] DIR [DIR ...]``: validate session folders and
+describe them, or first commit the frames a hard-stopped recording wrote after its last checkpoint
+(`recordings.session.repair_session`). Exit codes: 0 all good, 2 and one line on the first bad
+folder, 130 interrupted (Ctrl-C or SIGTERM)."""
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from recordings.session import Session, load_session
+from camnet.errors import UserError
+
+from recordings.commands.options import OneLineParser
+from recordings.session import Session, load_session, repair_session
 
 
 def describe(session: Session) -> str:
@@ -20,6 +23,14 @@ def describe(session: Session) -> str:
         span = f"{c.timestamps[-1] - c.timestamps[0]:.2f} s" if c.n_frames > 1 else "-"
         lines.append(f"  {c.camera_id}: {c.n_frames} frames {c.width}x{c.height}, {span}, {c.video.name}"
                      + (f", background {c.background.name}" if c.background else ""))
+    if session.status == "recording":
+        pending = repair_session(session.path, dry_run=True).recovered
+        if pending:
+            lines.append(f"  {pending} frames on disk after the last checkpoint: "
+                         f"python -m recordings.session --repair {session.path}")
+    if session.repair:
+        lines.append(f"  repaired: {session.repair.get('recovered_frames', 0)} frames recovered after the last "
+                     f"checkpoint (was {session.repair.get('previous_status', 'recording')})")
     gt = session.ground_truth
     if gt is not None:
         lines.append(f"  ground truth: {gt.n_frames} frames, {len(gt.placements)} placements, "
@@ -31,10 +42,20 @@ def describe(session: Session) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m recordings.session",
-                                description="Validate session folders and describe them (exit 2 on the first bad one).")
+    p = OneLineParser(prog="python -m recordings.session",
+                      description="Validate session folders and describe them (exit 2 on the first bad one).")
     p.add_argument("sessions", nargs="+", metavar="DIR")
+    p.add_argument("--repair", action="store_true",
+                   help="commit the frames a killed recording wrote after its last checkpoint (status 'repaired')")
+    p.add_argument("--dry-run", action="store_true", help="with --repair: say what would be recovered, write nothing")
     args = p.parse_args(argv)
+    if args.dry_run and not args.repair:
+        raise UserError("only with --repair", source="--dry-run")
     for path in args.sessions:
+        if args.repair:
+            load_session(path)  # the folder must be a valid session before anything is written
+            print(repair_session(path, dry_run=args.dry_run).describe())
+            if args.dry_run:
+                continue
         print(describe(load_session(path)))
     return 0

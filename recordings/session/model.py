@@ -15,7 +15,15 @@ from camnet.scene import Scene
 FORMAT_VERSION = 1
 SESSION_FILE = "session.toml"
 KINDS = ("tracking", "placements", "calibration")
-STATUSES = ("complete", "recording")
+STATUSES = ("complete", "recording", "repaired")
+"""complete: closed normally; recording: stopped hard, the last checkpoint stands; repaired: stopped
+hard, then `python -m recordings.session --repair` committed the frames written after that checkpoint."""
+
+# The documented ranges of session.toml's numbers (docs/recordings.md): what a physical camera can do.
+MAX_FPS = 1000.0  # frames/s: above the fastest machine-vision cameras at full frame
+MAX_FRAMES = 10_000_000  # frames per camera: 2.8 h at 1000 fps, 3.9 days at 30 fps (an AVI ends at 2 GiB long before)
+MAX_TIME_ORIGIN = 4_102_444_800.0  # Unix seconds of 2100-01-01: a time origin is a date, not a counter
+MAX_MARKER_M = 10.0  # metres: a marker's height or diameter larger than a room is a unit mix-up
 
 
 class SessionError(UserError):
@@ -85,10 +93,11 @@ class Session:
     cameras: tuple[CameraRecording, ...]
     ground_truth: GroundTruth | None
     kind: str  # one of KINDS
-    status: str = "complete"  # "recording": the writer was stopped hard; the committed frames are valid
+    status: str = "complete"  # one of STATUSES; "recording"/"repaired": files may hold more than the committed frames
     end_reason: str | None = None
     time_origin: float | None = None  # Unix time of timestamp 0, when recorded live
     meta: Mapping[str, Any] = field(default_factory=dict)
+    repair: Mapping[str, Any] = field(default_factory=dict)  # [repair]: previous_status, recovered_frames, time
 
     @property
     def camera_ids(self) -> tuple[str, ...]:

@@ -14,9 +14,12 @@ import numpy as np
 from camnet.errors import read_user_toml
 from camnet.fields import FieldReader, shape_str
 from camnet.scene import Scene, load_scene, scene_from_dict
+from camnet.scene import METRES_PER_UNIT
 from recordings.avi import read_frame_bytes, scan_avi
-from recordings.session.model import (FORMAT_VERSION, KINDS, SESSION_FILE, STATUSES, CameraRecording, GroundTruth,
-                                      Person, Session, SessionError)
+from recordings.images import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, budget_reason, check_image
+from recordings.session.model import (FORMAT_VERSION, KINDS, MAX_FPS, MAX_FRAMES, MAX_MARKER_M, MAX_TIME_ORIGIN,
+                                      SESSION_FILE, STATUSES, CameraRecording, GroundTruth, Person, Session,
+                                      SessionError)
 
 
 class _Check(FieldReader):
@@ -51,7 +54,8 @@ class _Check(FieldReader):
 
 
 _TOP_KEYS = ("format_version", "kind", "status", "end_reason", "fps", "scene", "time_origin", "meta", "cameras",
-             "ground_truth")
+             "ground_truth", "repair")
+_REPAIR_KEYS = ("previous_status", "recovered_frames", "time")
 _CAMERA_KEYS = ("id", "video", "timestamps", "n_frames", "width", "height", "background")
 _GT_KEYS = ("placements", "frame_placement", "positions", "marker_height", "marker_diameter", "noise", "offsets",
             "people",
@@ -80,9 +84,12 @@ def load_session(path: str | os.PathLike, check_videos: bool = True) -> Session:
     kind = c.string(c.require(data, "", "kind"), "kind", KINDS)
     status = c.string(data.get("status", "complete"), "status", STATUSES)
     end_reason = c.string(data["end_reason"], "end_reason") if "end_reason" in data else None
-    fps = c.number(c.require(data, "", "fps"), "fps", positive=True)
-    time_origin = c.number(data["time_origin"], "time_origin") if "time_origin" in data else None
-    meta = dict(c.table(data.get("meta", {}), "meta"))
+    fps = c.number(c.require(data, "", "fps"), "fps", positive=True, maximum=MAX_FPS)
+    time_origin = None
+    if "time_origin" in data:
+        time_origin = c.number(data["time_origin"], "time_origin", minimum=0, maximum=MAX_TIME_ORIGIN)
+    meta = _read_meta(c, data.get("meta", {}))
+    repair = _read_repair(c, data["repair"], status) if "repair" in data else {}
 
     scene = _read_scene(c, folder, data["scene"]) if "scene" in data else None
     cameras = _read_cameras(c, folder, c.require(data, "", "cameras"), scene, status, check_videos)
@@ -90,7 +97,37 @@ def load_session(path: str | os.PathLike, check_videos: bool = True) -> Session:
     if "ground_truth" in data:
         gt = _read_ground_truth(c, c.table(data["ground_truth"], "ground_truth"), cameras, scene)
         cameras, gt = _line_up(c, cameras, gt, status)
-    return Session(folder, version, scene, fps, tuple(cameras), gt, kind, status, end_reason, time_origin, meta)
+    return Session(folder, version, scene, fps, tuple(cameras), gt, kind, status, end_reason, time_origin, meta,
+                   repair)
+
+
+def _read_meta(c: _Check, value: Any) -> dict[str, Any]:
+    """[meta]: free-form strings, booleans and finite numbers (or arrays of them)."""
+    meta = dict(c.table(value, "meta"))
+    for k, v in meta.items():
+        items = v if isinstance(v, list) else [v]
+        for item in items:
+            if isinstance(item, float) and not math.isfinite(item):
+                raise c.fail(f"meta.{k}", f"must be finite, got {item!r}")
+            if not isinstance(item, (str, int, float, bool)):
+                raise c.fail(f"meta.{k}", f"must be a string, a number or an array of them, got {item!r}")
+    return meta
+
+
+def _read_repair(c: _Check, value: Any, status: str) -> dict[str, Any]:
+    """[repair], written by `repair_session`: only in a repaired session."""
+    d = c.table(value, "repair")
+    c.keys(d, "repair", _REPAIR_KEYS)
+    if status != "repaired":
+        raise c.fail("repair", f'only a "repaired" session has one (status is {status!r})')
+    out: dict[str, Any] = {}
+    if "previous_status" in d:
+        out["previous_status"] = c.string(d["previous_status"], "repair.previous_status", ("recording", "repaired"))
+    if "recovered_frames" in d:
+        out["recovered_frames"] = c.integer(d["recovered_frames"], "repair.recovered_frames", minimum=0)
+    if "time" in d:
+        out["time"] = c.number(d["time"], "repair.time", minimum=0, maximum=MAX_TIME_ORIGIN)
+    return out
 
 
 def _read_scene(c: _Check, folder: Path, s: Any) -> Scene:
@@ -134,7 +171,7 @@ def _line_up(c: _Check, cameras: list[CameraRecording], gt: GroundTruth,
              status: str) -> tuple[list[CameraRecording], GroundTruth]:
     """Every camera has the ground truth's frames; a "recording" session is cut to the common ones."""
     counts = {cam.n_frames for cam in cameras}
-    if status == "recording":
+    if status != "complete":
         # Stopped hard: keep the frames every camera and the ground truth have.
         n = min(min(counts), gt.n_frames)
         return [_cut(cam, n) for cam in cameras], _cut_gt(gt, n)
@@ -164,15 +201,18 @@ def _read_camera(c: _Check, folder: Path, d: Mapping[str, Any], key: str, status
     c.keys(d, key, _CAMERA_KEYS)
     cid = c.string(c.require(d, key, "id"), f"{key}.id")
     video = c.relpath(folder, c.require(d, key, "video"), f"{key}.video")
-    n = c.integer(c.require(d, key, "n_frames"), f"{key}.n_frames", minimum=0)
-    width = c.integer(c.require(d, key, "width"), f"{key}.width", minimum=1)
-    height = c.integer(c.require(d, key, "height"), f"{key}.height", minimum=1)
+    n = c.integer(c.require(d, key, "n_frames"), f"{key}.n_frames", minimum=0, maximum=MAX_FRAMES)
+    width = c.integer(c.require(d, key, "width"), f"{key}.width", minimum=1, maximum=MAX_IMAGE_SIDE)
+    height = c.integer(c.require(d, key, "height"), f"{key}.height", minimum=1, maximum=MAX_IMAGE_SIDE)
+    if budget_reason(width, height):
+        raise c.fail(f"{key}.height", f"{width}x{height} is over the decoding budget of {MAX_IMAGE_PIXELS} pixels")
     ts_path = c.relpath(folder, c.require(d, key, "timestamps"), f"{key}.timestamps")
     timestamps = _read_timestamps(c, ts_path, n, status, f"{key}.timestamps")
     background = None
     if "background" in d:
         background = c.relpath(folder, d["background"], f"{key}.background")
         if check_videos:
+            check_image(background, SessionError, source=c.source, field=f"{key}.background")
             img = cv2.imread(str(background), cv2.IMREAD_COLOR)
             if img is None:
                 raise c.fail(f"{key}.background", f"{background} is not a readable image")
@@ -245,17 +285,25 @@ def _read_ground_truth(c: _Check, d: Mapping[str, Any], cameras: list[CameraReco
     c.keys(d, k, _GT_KEYS)
     placements = c.array(d.get("placements", []), f"{k}.placements", (None, 2))
     placement, positions = _read_frames(c, d, k, placements)
+    if scene is not None:
+        _inside_room(c, scene, placements, f"{k}.placements")
+        _inside_room(c, scene, positions, f"{k}.positions")
     F = len(placement)
-    mh = c.number(d["marker_height"], f"{k}.marker_height", positive=True) if "marker_height" in d else None
-    md = c.number(d["marker_diameter"], f"{k}.marker_diameter", positive=True) if "marker_diameter" in d else None
-    sig = zeta = None
+    # Lengths a room can hold: at most MAX_MARKER_M metres in the scene's units (unbounded without a scene).
+    top = MAX_MARKER_M / METRES_PER_UNIT[scene.units] if scene is not None else None
+    mh = md = sig = zeta = None
+    if "marker_height" in d:
+        mh = c.number(d["marker_height"], f"{k}.marker_height", positive=True, maximum=top)
+    if "marker_diameter" in d:
+        md = c.number(d["marker_diameter"], f"{k}.marker_diameter", positive=True, maximum=top)
     if "noise" in d:
         nd = c.table(d["noise"], f"{k}.noise")
         c.keys(nd, f"{k}.noise", ("sigma_o", "zeta"))
-        sig = c.number(c.require(nd, f"{k}.noise", "sigma_o"), f"{k}.noise.sigma_o", nonneg=True)
-        zeta = c.number(c.require(nd, f"{k}.noise", "zeta"), f"{k}.noise.zeta", nonneg=True)
+        sig = c.number(c.require(nd, f"{k}.noise", "sigma_o"), f"{k}.noise.sigma_o", nonneg=True, maximum=top)
+        # zeta = 1 is a standard deviation as large as the distance itself: no detector is that bad.
+        zeta = c.number(c.require(nd, f"{k}.noise", "zeta"), f"{k}.noise.zeta", nonneg=True, maximum=1.0)
     offsets = _read_offsets(c, d["offsets"], f"{k}.offsets", cameras, F) if "offsets" in d else None
-    people = _read_people(c, d.get("people", []), f"{k}.people", F)
+    people = _read_people(c, d.get("people", []), f"{k}.people", F, top)
     real = _read_real(c, d.get("real_static_occluders", []), f"{k}.real_static_occluders", scene)
     return GroundTruth(positions, placement, placements, mh, md, sig, zeta, offsets, people, real)
 
@@ -302,7 +350,17 @@ def _read_offsets(c: _Check, value: Any, key: str, cameras: list[CameraRecording
     return offsets
 
 
-def _read_people(c: _Check, pl: Any, key: str, F: int) -> tuple[Person, ...]:
+def _inside_room(c: _Check, scene: Scene, points: np.ndarray, key: str) -> None:
+    """Every known floor point inside the scene's room (within 1 % of its size): a point outside
+    is a typo or a unit mix-up, and calibration would fit it silently."""
+    known = np.all(np.isfinite(points), axis=1)
+    outside = known & ~scene.room.contains(np.where(known[:, None], points, 0.0).reshape(-1, 2), tolerance=1e-2)
+    if outside.any():
+        i = int(np.argmax(outside))
+        raise c.fail(key, f"[{i}] = {points[i].tolist()} is outside the room of the scene ({scene.units})")
+
+
+def _read_people(c: _Check, pl: Any, key: str, F: int, top: float | None) -> tuple[Person, ...]:
     if not isinstance(pl, list):
         raise c.fail(key, "must be an array of tables ([[ground_truth.people]])")
     people = []
@@ -311,8 +369,8 @@ def _read_people(c: _Check, pl: Any, key: str, F: int) -> tuple[Person, ...]:
         pd = c.table(pd, pk)
         c.keys(pd, pk, ("positions", "diameter", "height"))
         people.append(Person(c.array(c.require(pd, pk, "positions"), f"{pk}.positions", (F, 2), allow_nan=True),
-                             c.number(c.require(pd, pk, "diameter"), f"{pk}.diameter", positive=True),
-                             c.number(c.require(pd, pk, "height"), f"{pk}.height", positive=True)))
+                             c.number(c.require(pd, pk, "diameter"), f"{pk}.diameter", positive=True, maximum=top),
+                             c.number(c.require(pd, pk, "height"), f"{pk}.height", positive=True, maximum=top)))
     return tuple(people)
 
 
