@@ -101,8 +101,8 @@ def _tiff_size(f, order: str) -> tuple[int, int]:
 def budget_reason(width: int, height: int) -> str | None:
     """Why a `width` x `height` image is over the decoding budget, or None when it is within it."""
     if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE or width * height > MAX_IMAGE_PIXELS:
-        return (f"declares {width}x{height} pixels ({width * height / 1e6:.0f} Mpx), over the decoding budget of "
-                f"{MAX_IMAGE_PIXELS / 1e6:.0f} Mpx and {MAX_IMAGE_SIDE} px a side; not decoded")
+        return (f"{width}x{height} pixels ({width * height / 1e6:.0f} Mpx) is over the decoding budget of "
+                f"{MAX_IMAGE_PIXELS / 1e6:.0f} Mpx and {MAX_IMAGE_SIDE} px a side")
     return None
 
 
@@ -123,7 +123,7 @@ def check_image(path: str | os.PathLike, error: type[UserError] = UserError,
     if size is not None:
         reason = budget_reason(*size)
         if reason:
-            raise error(prefix + reason, source=where, field=field)
+            raise error(f"{prefix}declares {reason}; not decoded", source=where, field=field)
     return size
 
 
@@ -132,4 +132,4 @@ def check_video_frame(path: str | os.PathLike, width: int, height: int, error: t
     CAP_PROP_FRAME_WIDTH/HEIGHT) are over the decoding budget, before the first frame is decoded."""
     reason = budget_reason(int(width), int(height))
     if reason:
-        raise error(f"its frames {reason}", source=str(path))
+        raise error(f"its frames are {reason}; not decoded", source=str(path))

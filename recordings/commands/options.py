@@ -3,7 +3,7 @@ refused in one line naming the flag (exit code 2), never a traceback or a silent
 
 `number(...)` is an argparse `type=`; `OneLineParser` turns argparse's own errors (a missing flag,
 a bad choice, a value `number` refused) into a `camnet.errors.UserError`, so `run_cli` prints one
-line, ``error: argument --fps: must be <= 1000, got '5000'``, and exits with 2. The `calibrate`
+line, ``error: --fps: must be <= 1000 (frames/s), got '5000'``, and exits with 2. The `calibrate`
 commands use them too.
 """
 
@@ -20,6 +20,9 @@ class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line (UserError, exit code 2), not usage + message."""
 
     def error(self, message: str) -> NoReturn:
+        if message.startswith("argument ") and ": " in message:
+            flag, reason = message[len("argument "):].split(": ", 1)
+            raise UserError(reason, source=flag.split("/")[0])  # "error: --fps: must be finite, got 'nan'"
         raise UserError(f"{message} (see {self.prog} --help)")
 
 

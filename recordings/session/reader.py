@@ -16,7 +16,7 @@ from camnet.fields import FieldReader, shape_str
 from camnet.scene import Scene, load_scene, scene_from_dict
 from camnet.scene import METRES_PER_UNIT
 from recordings.avi import read_frame_bytes, scan_avi
-from recordings.images import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, budget_reason, check_image
+from recordings.images import MAX_IMAGE_SIDE, budget_reason, check_image
 from recordings.session.model import (FORMAT_VERSION, KINDS, MAX_FPS, MAX_FRAMES, MAX_MARKER_M, MAX_TIME_ORIGIN,
                                       SESSION_FILE, STATUSES, CameraRecording, GroundTruth, Person, Session,
                                       SessionError)
@@ -204,8 +204,9 @@ def _read_camera(c: _Check, folder: Path, d: Mapping[str, Any], key: str, status
     n = c.integer(c.require(d, key, "n_frames"), f"{key}.n_frames", minimum=0, maximum=MAX_FRAMES)
     width = c.integer(c.require(d, key, "width"), f"{key}.width", minimum=1, maximum=MAX_IMAGE_SIDE)
     height = c.integer(c.require(d, key, "height"), f"{key}.height", minimum=1, maximum=MAX_IMAGE_SIDE)
-    if budget_reason(width, height):
-        raise c.fail(f"{key}.height", f"{width}x{height} is over the decoding budget of {MAX_IMAGE_PIXELS} pixels")
+    reason = budget_reason(width, height)
+    if reason:
+        raise c.fail(f"{key}.height", reason)
     ts_path = c.relpath(folder, c.require(d, key, "timestamps"), f"{key}.timestamps")
     timestamps = _read_timestamps(c, ts_path, n, status, f"{key}.timestamps")
     background = None

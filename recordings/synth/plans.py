@@ -34,14 +34,22 @@ def placement_plan(placements: np.ndarray, frames_per_placement: int, background
     return FrameSchedule(kind, placements, fp, gt.positions)
 
 
+MAX_DRAWS_PER_PLACEMENT = 1000
+"""A prior (with its margin) that puts under 1 draw in 1000 on the floor is refused, not drawn forever."""
+
+
 def prior_placements(scene: Scene, n: int, rng: np.random.Generator, margin: float) -> np.ndarray:
     """n draws from the scene's target prior, redrawn when closer than `margin` to a wall."""
     out = []
-    while len(out) < n:
+    for _ in range(MAX_DRAWS_PER_PLACEMENT * n):
         p = rng.multivariate_normal(scene.target.mean, scene.target.cov)
         if inside_with_margin(scene, p, margin):
             out.append(p)
-    return np.array(out)
+            if len(out) == n:
+                return np.array(out)
+    raise UserError(f"the target prior puts {len(out)} of {MAX_DRAWS_PER_PLACEMENT * n} draws in the room at "
+                    f"{margin:g} {scene.units} from the walls; check [target] and the margin", source=scene.source,
+                    field="target")
 
 
 def grid_points(scene: Scene, nx: int, ny: int, margin: float) -> np.ndarray:
@@ -81,9 +89,12 @@ def read_points(path: str, columns: int) -> np.ndarray:
         except ValueError:
             if not rows:
                 continue  # header
-            raise UserError(f"line {i + 1}: not numbers: {line!r}", source=path) from None
-        if len(vals) != columns or not all(math.isfinite(v) for v in vals):
-            raise UserError(f"line {i + 1}: expected {columns} finite numbers, got {line!r}", source=path)
+            raise UserError(f"row {i + 1}: not numbers: {line!r}", source=path) from None
+        if len(vals) != columns:
+            raise UserError(f"row {i + 1}: expected {columns} numbers, got {len(vals)}: {line!r}", source=path)
+        bad = [j for j, v in enumerate(vals) if not math.isfinite(v)]
+        if bad:
+            raise UserError(f"row {i + 1}, column {bad[0] + 1}: must be finite, got {parts[bad[0]]!r}", source=path)
         rows.append(vals)
     if not rows:
         raise UserError("no points", source=path)
