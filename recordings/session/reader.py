@@ -29,6 +29,9 @@ class _Check(FieldReader):
         return SessionError(reason, source=self.source, field=key)
 
     def array(self, value: Any, key: str, shape: tuple[int | None, ...], allow_nan: bool = False) -> np.ndarray:
+        bad = _not_a_number(value)
+        if bad is not None:  # numpy would read true as 1.0 and "2.5" as 2.5: a silent change of value
+            raise self.fail(key, f"must be a numeric array of shape {shape_str(shape)}, holds {bad!r}")
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
@@ -51,6 +54,18 @@ class _Check(FieldReader):
         if must_exist and not full.is_file():
             raise self.fail(key, f"{full} is missing")
         return full
+
+
+def _not_a_number(value: Any) -> Any:
+    """The first element of a (nested) array that is not an int or float, or None."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, list):
+            stack.extend(v)
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            return v
+    return None
 
 
 _TOP_KEYS = ("format_version", "kind", "status", "end_reason", "fps", "scene", "time_origin", "meta", "cameras",
@@ -355,7 +370,8 @@ def _inside_room(c: _Check, scene: Scene, points: np.ndarray, key: str) -> None:
     """Every known floor point inside the scene's room (within 1 % of its size): a point outside
     is a typo or a unit mix-up, and calibration would fit it silently."""
     known = np.all(np.isfinite(points), axis=1)
-    outside = known & ~scene.room.contains(np.where(known[:, None], points, 0.0).reshape(-1, 2), tolerance=1e-2)
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 is simply outside
+        outside = known & ~scene.room.contains(np.where(known[:, None], points, 0.0).reshape(-1, 2), tolerance=1e-2)
     if outside.any():
         i = int(np.argmax(outside))
         raise c.fail(key, f"[{i}] = {points[i].tolist()} is outside the room of the scene ({scene.units})")
