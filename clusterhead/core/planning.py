@@ -193,6 +193,14 @@ def fuse(plan: TickPlan, answers: Mapping[str, P.Measurement | None], localizer:
                     first_pass=first)
 
 
+def same_priors(a: Sequence[GaussianPrior], b: Sequence[GaussianPrior]) -> bool:
+    """Whether two lists of priors are the same values (their arrays compared element by element:
+    `==` on priors holding numpy arrays has no single truth value)."""
+    if len(a) != len(b):
+        return False
+    return all(p is q or (np.array_equal(p.mean, q.mean) and np.array_equal(p.cov, q.cov)) for p, q in zip(a, b))
+
+
 def symmetric_kl(p: GaussianPrior, q: GaussianPrior) -> float:
     """max(KL(p‖q), KL(q‖p)) of two 2-D Gaussians, nats."""
 
@@ -228,7 +236,7 @@ class Head:
         """The last selection still holds: same candidates and occluders, a close prior, not too old."""
         last, cfg = self.last, self.config
         return (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.alive == alive
-                and last.occluders == tuple(self.occluder_priors) and 0 <= time_s - last.time <= cfg.reselect_after
+                and same_priors(last.occluders, self.occluder_priors) and 0 <= time_s - last.time <= cfg.reselect_after
                 and symmetric_kl(prior, last.metric.target) <= cfg.reuse_kl)
 
     def _select(self, time_s: float, alive: Iterable[str]) -> TickPlan | None:
