@@ -22,6 +22,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import re
 import threading
 import time
 from collections import deque
@@ -32,9 +33,13 @@ import numpy as np
 
 from camnet import protocol as P
 from camnet.scene import Scene
+from clusterhead.core.framelock import FrameLock
 from clusterhead.core.fusion import Fix
+from clusterhead.core.health import RateLimiter
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, make_estimate
 from clusterhead.link import LinkStats, NodeEvent, NodeLink, OccluderPriorFeed
+
+__all__ = ["FrameLock", "LiveLoop", "LiveSummary", "main"]
 
 log = logging.getLogger("clusterhead")
 
@@ -42,88 +47,9 @@ DEFAULT_QUERY_TIMEOUT = 0.030  # s: a tick never waits longer for its answers
 DEFAULT_MAX_AGE = 0.5  # s: an answer older than this (stale frame) counts as not seen
 RETRY_AFTER = 0.003  # s: a camera that answered with its previous frame is asked again this much later
 TICK_MODES = ("frame", "timer")
-
-
-class FrameLock:
-    """Schedules ticks just after the asked nodes' frames are captured (and processed).
-
-    From the answers it learns each camera's frame clock: frames at t + n·period. A capture
-    timestamp can only be late (a node busy when its frame came), never early, so the schedule is
-    the earliest that the camera's recent answers (up to `HISTORY`, within `HORIZON` s) agree
-    with; one late frame then does not delay the following ticks. The tick waits for the latest
-    of the asked cameras' next frames plus a margin for the node's scan-line, which adapts: an
-    answer that turns out to be the previous frame (we asked too early) widens it, answers on
-    time narrow it slowly. All times in seconds (`time.time()`).
-    """
-
-    HISTORY = 8
-    HORIZON = 2.0  # s
-
-    def __init__(self, period: float, margin: float = 0.004, max_margin: float = 0.025):
-        self.period = period
-        self.margin = margin
-        self.max_margin = max_margin
-        self.recent: dict[str, deque] = {}  # per camera, its newest capture timestamps (last is newest)
-
-    def stale(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], asked_at: float) -> list[str]:
-        """The asked cameras that answered with an older frame than the one due by `asked_at`
-        (its new one was not ready yet; a camera whose clock is unknown is never stale)."""
-        out = []
-        for cid in asked:
-            m = answers.get(cid)
-            if m is None:
-                continue
-            expected = self.next_frame(cid, asked_at - self.period)  # the latest frame due by asked_at
-            if expected is not None and m.timestamp < expected - self.period / 2:
-                out.append(cid)
-        return out
-
-    def widen(self) -> None:
-        self.margin = min(self.max_margin, self.margin * 1.5 + 0.001)
-
-    def observe(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], late: bool = False) -> None:
-        """Learn the cameras' clocks from the answers; `late`: some answer was an older frame
-        than the one due when asked (see `stale`), so the margin widens."""
-        for cid in asked:
-            m = answers.get(cid)
-            stamps = self.recent.setdefault(cid, deque(maxlen=self.HISTORY))
-            if m is not None and (not stamps or m.timestamp > stamps[-1] + 1e-6):
-                stamps.append(m.timestamp)
-        if late:
-            self.widen()
-        else:
-            self.margin = max(0.002, self.margin * 0.97)
-
-    def next_frame(self, cid: str, now: float) -> float | None:
-        """When camera `cid`'s first frame after `now - margin` is captured; None if unknown."""
-        stamps = self.recent.get(cid)
-        if not stamps:
-            return None
-        best = None
-        for t in stamps:
-            if t < stamps[-1] - self.HORIZON:
-                continue
-            nxt = t + max(1, math.ceil((now - self.margin - t) / self.period)) * self.period
-            best = nxt if best is None else min(best, nxt)
-        return best
-
-    def due(self, cams: Sequence[str], now: float) -> float | None:
-        """When every camera in `cams` will have a frame newer than `now` ready; None if one's
-        clock is unknown (never answered)."""
-        due = []
-        for cid in cams:
-            nxt = self.next_frame(cid, now)
-            if nxt is None:
-                return None
-            due.append(nxt)
-        if not due:
-            return None
-        return min(max(due) + self.margin, now + 1.5 * self.period)
-
-    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None],
-                  late: bool = False) -> float | None:
-        self.observe(asked, answers, late)
-        return self.due(asked, time.time())
+HEALTH_EVERY = 10.0  # s between two health lines (and two lines about one kind of failed tick)
+NO_NODE_AFTER = 5.0  # s without any node before the head says so
+GIVE_UP_AFTER = 10.0  # s of ticks failing without one success: the run ends, non-zero
 
 
 @dataclass
@@ -169,6 +95,12 @@ class LiveSummary:
     node_events: tuple[NodeEvent, ...]
     failed_ticks: int = 0
     selections_reused: int = 0
+    clock_offsets_ms: Mapping[str, float] | None = None  # camera -> node clock minus head clock, ms
+    clock_round_trips_ms: Mapping[str, float] | None = None  # camera -> round trip of the kept exchange, ms
+    unavailable: Mapping[str, str] | None = None  # camera -> why it was not selectable at the end
+    other_heads: tuple[str, ...] = ()  # other heads of this room seen during the run
+    duplicates: Mapping[str, list] | None = None  # camera id -> hostnames of the nodes claiming it
+    failure: str | None = None  # why the run gave up (its ticks kept failing), None when it did not
 
     def as_dict(self) -> dict:
         return {
@@ -179,15 +111,32 @@ class LiveSummary:
             "node_events": [{"time": e.time, "camera": e.camera_id, "event": e.kind} for e in self.node_events],
             "failed_ticks": self.failed_ticks,
             "selections_reused": self.selections_reused,
+            "clock_offsets_ms": dict(self.clock_offsets_ms or {}),
+            "clock_round_trips_ms": dict(self.clock_round_trips_ms or {}),
+            "unavailable": dict(self.unavailable or {}),
+            "other_heads": list(self.other_heads),
+            "duplicate_camera_ids": dict(self.duplicates or {}),
+            "failure": self.failure,
         }
 
 
 def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[NodeEvent],
-              failed_ticks: int = 0, selections_reused: int = 0) -> LiveSummary:
+              failed_ticks: int = 0, selections_reused: int = 0, **extra) -> LiveSummary:
     lat = np.array([r.published_ts - r.capture_ts for r in records if r.capture_ts is not None])
     comp = np.array([r.compute_s for r in records])
     return LiveSummary(len(records), Percentiles.of_seconds(lat), Percentiles.of_seconds(comp), stats,
-                       tuple(events), failed_ticks, selections_reused)
+                       tuple(events), failed_ticks, selections_reused, **extra)
+
+
+def link_summary(loop: LiveLoop) -> LiveSummary:
+    """The summary of a live loop and its link (clock offsets, unavailable cameras, other heads)."""
+    link = loop.link
+    clocks = link.clock_table()
+    return summarize(loop.records, link.stats, list(link.events), loop.failed_ticks, loop.head.reused,
+                     clock_offsets_ms={c: round(s.offset * 1e3, 3) for c, s in sorted(clocks.items())},
+                     clock_round_trips_ms={c: round(s.round_trip * 1e3, 3) for c, s in sorted(clocks.items())},
+                     unavailable=link.unavailable(), other_heads=tuple(sorted(link.other_heads)),
+                     duplicates=link.duplicates(), failure=loop.failure)
 
 
 @dataclass(frozen=True)
@@ -217,7 +166,8 @@ class LiveLoop:
     def __init__(self, head: Head, link: NodeLink, feed: OccluderPriorFeed, *, rate: float = 15.0,
                  query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
                  viz=None, stop: threading.Event | None = None,
-                 on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame"):
+                 on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame",
+                 endpoints: Sequence[str] = ()):
         if tick_mode not in TICK_MODES:
             raise ValueError(f"unknown tick mode {tick_mode!r} (expected one of {', '.join(TICK_MODES)})")
         self.head, self.link, self.feed, self.viz = head, link, feed, viz
@@ -230,6 +180,14 @@ class LiveLoop:
         self.records: list[TickRecord] = []
         self.tick = 0
         self.failed_ticks = 0
+        self.failing_since: float | None = None  # time.monotonic() of the first of the failing ticks in a row
+        self.failure: str | None = None  # set when the ticks kept failing: the run ends with it
+        self.endpoints = tuple(endpoints)  # what this head listens on (named when no node shows up)
+        self._limit = RateLimiter(HEALTH_EVERY)
+        self._health_at = time.monotonic()
+        self._health_ticks = 0
+        self._nobody_since: float | None = time.monotonic()
+        self.deadline: float | None = None  # time.monotonic() when the run ends (waits never pass it)
         self.next_t = time.monotonic()
         self.query_at: float | None = None  # frame mode: when the next frames will be there (time.time())
         self.plan_costs: deque = deque(maxlen=60)  # s, recent selection times: select this far ahead
@@ -242,8 +200,9 @@ class LiveLoop:
     def run(self, duration: float | None = None, max_ticks: int | None = None, started: float | None = None) -> None:
         """Tick until `stop`, `duration` seconds after `started` (time.monotonic(); default now) or `max_ticks`."""
         t_start = time.monotonic() if started is None else started
-        while not self.stop.is_set():
-            if duration is not None and time.monotonic() - t_start >= duration:
+        self.deadline = None if duration is None else t_start + duration
+        while not self.stop.is_set() and self.failure is None:
+            if self.deadline is not None and time.monotonic() >= self.deadline:
                 break
             if max_ticks is not None and self.tick >= max_ticks:
                 break
@@ -256,18 +215,67 @@ class LiveLoop:
         plan, asked = None, None
         try:
             plan, asked = self._tick(now, alive)
-        except Exception:  # noqa: BLE001 - one bad tick must not stop the service
-            self.failed_ticks += 1
+            self.failing_since = None
+        except Exception as exc:  # noqa: BLE001 - one bad tick must not stop the service
             plan = None
-            if self.failed_ticks & (self.failed_ticks - 1) == 0:
-                log.exception("tick %d failed (%d so far); carrying on", self.tick, self.failed_ticks)
-        delay = self._schedule(plan, asked)
+            self._failed(exc)
+        self._health(alive)
+        self._wait(self._schedule(plan, asked))
+
+    def _wait(self, delay: float) -> None:
+        """Sleep `delay` s, never past the run's end."""
+        if self.deadline is not None:
+            delay = min(delay, self.deadline - time.monotonic())
         if delay > 0:
             self.stop.wait(delay)
 
+    def _failed(self, exc: Exception) -> None:
+        """Count a failed tick; log it (rate-limited, with the reason); give up when they keep failing."""
+        self.failed_ticks += 1
+        t = time.monotonic()
+        if self.failing_since is None:
+            self.failing_since = t
+        held = self._limit.allow(("tick failed", type(exc).__name__, str(exc)[:200]), t)
+        if held is not None:
+            log.error("tick %d failed: %s: %s (%d failed so far%s); carrying on", self.tick, type(exc).__name__, exc,
+                      self.failed_ticks, f", {held} like it in the last {HEALTH_EVERY:.0f} s" if held else "",
+                      exc_info=self.failed_ticks == 1)
+        if t - self.failing_since >= GIVE_UP_AFTER:
+            self.failure = (f"every tick failed for {t - self.failing_since:.0f} s ({self.failed_ticks} failed "
+                            f"ticks), the last with {type(exc).__name__}: {exc}")
+            log.error("giving up: %s", self.failure)
+
+    def _health(self, alive: set[str]) -> None:
+        """The periodic health line; a head that sees no node says so, with where it listens."""
+        t = time.monotonic()
+        if alive:
+            self._nobody_since = None
+        elif self._nobody_since is None:
+            self._nobody_since = t
+        elif t - self._nobody_since >= NO_NODE_AFTER and self._limit.allow("no node", t) is not None:
+            where = ", ".join(self.endpoints) or "no endpoint (connect only)"
+            log.warning("no node has been seen for %.0f s in room %r; this head listens on %s: start the nodes "
+                        "with room = %r and connect = that endpoint (with this machine's address)",
+                        t - self._nobody_since, self.room, where, self.room)
+        if t - self._health_at < HEALTH_EVERY:
+            return
+        span, ticks = t - self._health_at, self.tick - self._health_ticks
+        self._health_at, self._health_ticks = t, self.tick
+        down = self.link.unavailable()
+        clocks = self.link.clock_table()
+        log.info("health: %.1f ticks/s; candidates %s; unavailable %s; failed ticks %d; clock offsets %s",
+                 ticks / span, ", ".join(sorted(alive - set(down))) or "none",
+                 ", ".join(f"{c} ({r})" for c, r in sorted(down.items())) or "none", self.failed_ticks,
+                 ", ".join(f"{c} {s.offset * 1e3:+.1f} ms (rtt {s.round_trip * 1e3:.1f})"
+                           for c, s in sorted(clocks.items())) or "not measured")
+        if self.viz is not None:
+            for c, smp in clocks.items():
+                self.viz.log_series(f"clock/offset_ms/{c}", smp.offset * 1e3)
+                self.viz.log_series(f"clock/round_trip_ms/{c}", smp.round_trip * 1e3)
+
     def _refresh(self) -> set[str]:
         """The alive nodes (new ones are asked for their info), and the occluder priors' latest."""
-        alive = self.link.alive()
+        alive = self.link.candidates()
         if alive != self.last_alive:
             log.info("candidates: %s", ", ".join(sorted(alive)) or "none")
             self.last_alive = alive
@@ -373,7 +381,7 @@ class LiveLoop:
         self.query_at = wake
         try:
             t0, c0 = time.perf_counter(), time.thread_time()
-            alive_now = self.link.alive()
+            alive_now = self.link.candidates()
             nxt = self.head.plan(wake, alive_now, self.link.image_sizes())
             self.ahead = _AheadPlan(nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                     self.head.occluder_priors)
@@ -385,20 +393,51 @@ class LiveLoop:
         return wake
 
 
+class SessionError(RuntimeError):
+    """The zenoh session could not be opened (a port in use, an address this machine does not
+    have, unusable TLS files): `reason` is one line for the user."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def session_error(exc: Exception) -> SessionError:
+    """zenoh's error (with its Rust source locations) as one line: which endpoint, and why."""
+    text = str(exc)
+    m = re.search(r"bound to (\S+?):? \[[^\]]*?: ([^\]]*?) \(os error \d+\)", text)
+    if m:
+        return SessionError(f"cannot listen on {m[1]}: {m[2]}")
+    return SessionError("cannot open the zenoh session: " + re.sub(r" at /\S+", "", text).strip()[:300])
+
+
+def open_session(conf):
+    """`zenoh.open(conf)`, its failure a SessionError."""
+    import zenoh
+
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise session_error(exc) from None
+
+
 def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
          query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
          rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
          stop: threading.Event | None = None, on_tick: Callable[[TickRecord], None] | None = None,
-         tick_mode: str = "frame") -> LiveSummary:
-    """Run the head on zenoh configuration `conf` until `stop`, `duration` seconds or `max_ticks`.
+         tick_mode: str = "frame", endpoints: Sequence[str] = (), monitor: bool = True) -> LiveSummary:
+    """Run the head on zenoh configuration `conf` until `stop`, `duration` seconds or `max_ticks`
+    (or until its ticks keep failing: then the summary's `failure` says why).
 
     rate: ticks per second (the nodes' frame rate); query_timeout, max_age: s; rerun: a Rerun
     sink (`clusterhead.viz.parse_sink`) or None. tick_mode "frame": each tick is scheduled just
     after the asked nodes' next frames are due (phase-locked to their capture clocks, learned from
     the answers), so an estimate follows its frames by milliseconds; "timer": a fixed-rate clock.
+    endpoints: what `conf` listens on (named when no node shows up); monitor: measure the nodes'
+    clocks and probe unavailable cameras in the background (`clusterhead.monitor`).
+    Raises SessionError when the session cannot be opened.
     """
-    import zenoh
-
+    from clusterhead.monitor import Monitor
     from clusterhead.viz import RoomViz
 
     head = Head(scene, config)
@@ -408,18 +447,23 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
 
     def on_event(ev: NodeEvent) -> None:
         if viz is not None:
-            viz.log_event(f"node {ev.camera_id} {ev.kind}", level="INFO" if ev.kind == "appeared" else "WARN")
+            viz.log_event(f"node {ev.camera_id} {ev.kind}", level="INFO" if ev.kind in ("appeared", "available")
+                          else "WARN")
 
     t_start = time.monotonic()
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         link = NodeLink(session, scene.room.name, scene.camera_ids, on_event)
         feed = OccluderPriorFeed(session, scene.room.name, link)
         loop = LiveLoop(head, link, feed, rate=rate, query_timeout=query_timeout, max_age=max_age, viz=viz,
-                        stop=stop, on_tick=on_tick, tick_mode=tick_mode)
+                        stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints)
+        watch = Monitor(link, 1.0 / rate, max_age=max_age).start() if monitor else None
         try:
             loop.run(duration, max_ticks, t_start)
         finally:
+            if watch is not None:
+                watch.close()
+            feed.close()
             link.close()
             if viz is not None:
                 viz.close()
-    return summarize(loop.records, link.stats, link.events, loop.failed_ticks, head.reused)
+    return link_summary(loop)

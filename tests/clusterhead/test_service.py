@@ -115,7 +115,7 @@ def test_link_counts_and_drops_bad_answers_without_blocking():
         alive = link.wait_for(replies, timeout=5.0)
         assert alive == set(replies)  # the intruder is not in the scene, cam05 is in another room
         time.sleep(0.2)
-        assert ("elsewhere", "cam05") in link._other_rooms
+        assert link.stats.by_reason["node in another room"] >= 1
         t0 = time.monotonic()
         out = link.query({cid: P.MeasurementRequest() for cid in replies}, timeout=0.1)
         assert time.monotonic() - t0 < 1.5  # bounded by the 0.1 s timeout, not by the 2 s slow node
