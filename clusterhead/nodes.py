@@ -3,15 +3,23 @@ playing its video (`file:` source) and talking zenoh to the head over 127.0.0.1.
 
 The head never imports `labnode`: it writes each node a node.toml (with `camnet.files.toml_value`,
 the one TOML writer) and starts it as a process, as a lab PC would.
+
+The nodes die with the process that started them, whatever kills it: each is started through a
+tiny launcher that asks the kernel for a parent-death signal (`PR_SET_PDEATHSIG`: SIGKILL when
+the starting thread ends; it survives `execve`) before it becomes `labnode`; a `preexec_fn` would
+do the same but is unsafe with threads running. Their files live in one folder per replay under
+`workdir_root()`; a replay killed before it could remove its own is cleaned by the next one.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,11 +47,69 @@ class NodeProcess:
     killed_at: float | None = None  # time.time() of the SIGKILL
 
 
+LAUNCHER = (
+    "import ctypes, os, signal, sys\n"
+    "libc = ctypes.CDLL(None, use_errno=True)\n"
+    "if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:\n"  # 1: PR_SET_PDEATHSIG
+    "    sys.exit('cannot set the parent-death signal: errno %d' % ctypes.get_errno())\n"
+    "if os.getppid() != int(sys.argv[1]):\n"  # the parent died before prctl: nobody would kill us
+    "    sys.exit(1)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+"""`python -S -c LAUNCHER PARENT_PID PROGRAM ARGS...`: die with the parent, then become PROGRAM."""
+
+
+def with_parent(argv: list[str]) -> list[str]:
+    """`argv` run through the launcher: the process gets SIGKILL when this process's starting thread ends."""
+    return [sys.executable, "-S", "-c", LAUNCHER, str(os.getpid()), *argv]
+
+
+def workdir_root() -> Path:
+    """The one folder that holds every replay's node files (per user, under the temp folder)."""
+    return Path(tempfile.gettempdir()) / f"camnet-replay-{os.getuid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_workdirs(root: Path | None = None) -> list[Path]:
+    """Remove the node folders of replays that are gone (killed before they could); returns them."""
+    root = root or workdir_root()
+    removed = []
+    if not root.is_dir():
+        return removed
+    for d in root.iterdir():
+        if d.is_dir() and d.name.isdigit() and int(d.name) != os.getpid() and not _pid_alive(int(d.name)):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def make_workdir(root: Path | None = None) -> Path:
+    """This process's node folder (`root/<pid>`, empty), after removing the folders of dead replays."""
+    root = root or workdir_root()
+    clean_stale_workdirs(root)
+    d = root / str(os.getpid())
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True, mode=0o700)
+    return d
+
+
 def node_toml(room: str, camera_id: str, video: Path, background: Path | None, connect: str, fps: float,
-              ring_size: int) -> str:
-    """The node.toml of one camera playing `video` (looping, paced at `fps` frames/s)."""
-    lines = [f"room = {toml_value(room)}", f"connect = {toml_value([connect])}", f"ring_size = {int(ring_size)}",
-             "", "[[camera]]", f"id = {toml_value(camera_id)}",
+              ring_size: int, keys: Path | None = None) -> str:
+    """The node.toml of one camera playing `video` (looping, paced at `fps` frames/s); with `keys`
+    the node opens its link as that camera's identity in the lab's keys folder."""
+    lines = [f"room = {toml_value(room)}", f"connect = {toml_value([connect])}", f"ring_size = {int(ring_size)}"]
+    if keys is not None:
+        lines.append(f"keys = {toml_value(Path(keys).resolve().as_posix())}")
+    lines += ["", "[[camera]]", f"id = {toml_value(camera_id)}",
              f"source = {toml_value('file:' + video.resolve().as_posix())}",
              f"options = {toml_value({'loop': True, 'pace': True, 'fps': float(fps)})}"]
     if background is not None:
@@ -52,9 +118,11 @@ def node_toml(room: str, camera_id: str, video: Path, background: Path | None, c
 
 
 def start_nodes(session: Session, room: str, connect: str, fps: float, workdir: Path, skip: Iterable[str] = (),
-                nice: int = 0) -> dict[str, NodeProcess]:
-    """One `labnode run` process per camera of the session (`file:` sources), logging to workdir.
-    `nice` > 0 runs them at a lower CPU priority than the head, as if they had their own PCs."""
+                nice: int = 0, keys: Path | None = None) -> dict[str, NodeProcess]:
+    """One `labnode run` process per camera of the session (`file:` sources), logging to workdir,
+    each killed by the kernel if this process dies first (call it from the thread that outlives
+    them: the main thread). `nice` > 0 runs them at a lower CPU priority than the head, as if they
+    had their own PCs; `keys`: the lab's keys folder (mutual TLS, each node its camera's identity)."""
     skip = set(skip)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     out = {}
@@ -63,10 +131,10 @@ def start_nodes(session: Session, room: str, connect: str, fps: float, workdir: 
         if cam.camera_id in skip:
             continue
         cfg = workdir / f"node-{cam.camera_id}.toml"
-        cfg.write_text(node_toml(room, cam.camera_id, cam.video, cam.background, connect, fps, ring))
+        cfg.write_text(node_toml(room, cam.camera_id, cam.video, cam.background, connect, fps, ring, keys))
         log_path = workdir / f"node-{cam.camera_id}.log"
         fh = open(log_path, "wb")
-        argv = [sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
+        argv = with_parent([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)])
         proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         if nice > 0:  # after the start: a preexec_fn is unsafe while other threads run
             os.setpriority(os.PRIO_PROCESS, proc.pid, nice)

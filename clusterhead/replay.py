@@ -30,10 +30,11 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
+import shutil
 import signal
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -43,7 +44,8 @@ import numpy as np
 
 from camnet import protocol as P
 from camnet.errors import UserError
-from camnet.network import zenoh_config
+from camnet.keys import HEAD
+from camnet.network import Security, zenoh_config
 from camnet.scene import Scene
 from clusterhead.core.experiment import (DEFAULT_KS, REPLAY_LOCALIZERS, ExperimentConfig, ExperimentError, Selections,
                                          ShownFix, Virtual, columns_z, draw_virtual, evaluate, results_table,
@@ -53,12 +55,19 @@ from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.selection import METHODS
 from clusterhead.link import NodeLink
-from clusterhead.nodes import NodeProcess, free_port, last_log_line, start_nodes, stop_nodes
+from clusterhead.live import session_error
+from clusterhead.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
 from clusterhead.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming, Reselection,
                                  VirtualOccludersReport, format_table)
 from recordings.session import GroundTruth, Session
 
 log = logging.getLogger("clusterhead.replay")
+
+
+OPTION_RANGES = (("trials", 1, 100_000), ("moving_occluders", 0, 1000), ("static_occluders", 0, 1000),
+                 ("speed", 0.01, 100.0), ("start_timeout", 0.1, 3600.0), ("query_timeout", 0.001, 10.0),
+                 ("bayes_trials", 0, 100_000), ("seed", 0, 2**32 - 1))
+"""Each numeric option's documented range (inclusive; docs/clusterhead.md)."""
 
 
 @dataclass(frozen=True)
@@ -84,16 +93,16 @@ class ReplayOptions:
     query_timeout: float = 0.25  # s
     progress: bool = True
     bayes_trials: int = 0  # also localize the first N trials with the Bayesian estimator (slow)
+    keys: Path | None = None  # the lab's keys folder: the head and its nodes talk mutual TLS (tls/127.0.0.1)
 
     def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise ExperimentError(f"must be >= 1, got {self.trials}", "trials")
-        if self.moving_occluders < 0:
-            raise ExperimentError(f"must be >= 0, got {self.moving_occluders}", "moving_occluders")
-        if self.static_occluders is not None and self.static_occluders < 0:
-            raise ExperimentError(f"must be >= 0, got {self.static_occluders}", "static_occluders")
-        if not self.speed > 0:
-            raise ExperimentError(f"must be > 0, got {self.speed}", "speed")
+        for name, low, high in OPTION_RANGES:
+            value = getattr(self, name)
+            if value is None and name == "static_occluders":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or not low <= value <= high:
+                raise ExperimentError(f"must be a finite number between {low:g} and {high:g}, got {value!r}", name)
 
 
 def placement_frames(gt: GroundTruth) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +258,7 @@ class _Placements:
             raise UserError(f"nodes {', '.join(sorted(missing))} did not come up within "
                             f"{self.options.start_timeout:.0f} s{tail}", field="replay")
         # Learn each node's frame clock from its latest measurement.
-        first = self.link.query({c: P.MeasurementRequest() for c in alive}, timeout=1.0)
+        first = self.link.query({c: P.MeasurementRequest() for c in alive}, timeout=1.0, record=False)
         for m in first.values():
             if m is not None:
                 self.clock.observe(m)
@@ -285,7 +294,7 @@ class _Placements:
         now = time.time()
         reqs = {c: (P.MeasurementRequest(timestamp=clock.request_time(c, frame, now, margin))
                     if clock.known(c) else P.MeasurementRequest()) for c in asked}
-        answers = self.link.query(reqs, timeout) if reqs else {}
+        answers = self.link.query(reqs, timeout, record=False) if reqs else {}
         cameras = self.setup.scene.cameras
         for c, m in answers.items():
             if m is not None and m.frame_index != frame:
@@ -336,29 +345,45 @@ def _collect(setup: _Setup, options: ReplayOptions, selections: Selections) -> _
     """Start the nodes, query them at every placement, stop them."""
     import zenoh
 
-    room = setup.scene.room.name
-    listen = options.listen or f"tcp/127.0.0.1:{free_port()}"
+    scheme = "tls" if options.keys is not None else "tcp"
+    listen = options.listen or f"{scheme}/127.0.0.1:{free_port()}"
+    security = None if options.keys is None else Security(Path(options.keys), HEAD)
     try:
-        zenoh_conf = zenoh_config(listen=[listen])
+        zenoh_conf = zenoh_config(listen=[listen], security=security)
     except P.ProtocolError as exc:
         raise ExperimentError(str(exc), "listen") from None
     t_start = time.time()
-    with tempfile.TemporaryDirectory(prefix="camnet-replay-") as tmp, zenoh.open(zenoh_conf) as zs:
-        link = NodeLink(zs, room, setup.scene.camera_ids)
-        # Select for every trial with all cameras alive first (the bulk of the compute), so that
-        # the nodes' playback does not compete with it for the CPU.
-        selections.union(frozenset(setup.session.camera_ids))
-        fps = setup.session.fps * options.speed
-        nodes = start_nodes(setup.session, room, listen, fps, Path(tmp), skip=options.external)
-        loop = _Placements(setup, options, link, nodes, selections, t_start)
-        try:
-            alive = loop.wait_for_nodes()
-            t_ready = time.time()
-            loop.run(alive)
-        finally:
-            link.close()
-            stop_nodes(nodes)
-        return loop.finish(t_ready)
+    try:
+        zs = zenoh.open(zenoh_conf)
+    except zenoh.ZError as exc:
+        raise ExperimentError(session_error(exc).reason, "listen") from None
+    tmp = make_workdir()
+    try:
+        with zs:
+            return _run_nodes(setup, options, selections, zs, listen, tmp, t_start)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _run_nodes(setup: _Setup, options: ReplayOptions, selections: Selections, zs, listen: str, tmp: Path,
+               t_start: float) -> _Collected:
+    """On the open session: start the nodes (their files in `tmp`), query every placement, stop them."""
+    room = setup.scene.room.name
+    link = NodeLink(zs, room, setup.scene.camera_ids)
+    # Select for every trial with all cameras alive first (the bulk of the compute), so that
+    # the nodes' playback does not compete with it for the CPU.
+    selections.union(frozenset(setup.session.camera_ids))
+    fps = setup.session.fps * options.speed
+    nodes = start_nodes(setup.session, room, listen, fps, tmp, skip=options.external, keys=options.keys)
+    loop = _Placements(setup, options, link, nodes, selections, t_start)
+    try:
+        alive = loop.wait_for_nodes()
+        t_ready = time.time()
+        loop.run(alive)
+    finally:
+        link.close()
+        stop_nodes(nodes)
+    return loop.finish(t_ready)
 
 
 def replay(session_path: str | os.PathLike, options: ReplayOptions) -> ReplayReport:
@@ -411,7 +436,7 @@ def _fetch_frame(link: NodeLink, clock: FrameClock, camera_id: str, frame: int, 
         wait = ts + margin - time.time()
         if wait > 0:
             time.sleep(min(wait, 1.0))
-        m = link.query({camera_id: P.MeasurementRequest(timestamp=ts)}, timeout).get(camera_id)
+        m = link.query({camera_id: P.MeasurementRequest(timestamp=ts)}, timeout, record=False).get(camera_id)
         if m is None or m.frame_index == frame:
             return m
     return None

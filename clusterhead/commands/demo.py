@@ -65,10 +65,11 @@ def run(args: argparse.Namespace) -> int:
         return _selection_only(out)
 
     from camnet.files import atomic_write_bytes
-    from clusterhead.commands.replay import flag_errors, replay_options
+    from clusterhead.commands.replay import flag_errors, replay_options, terminate_as_interrupt
     from clusterhead.replay import replay
     from clusterhead.reports import format_replay_report, rms_plot_png
 
+    terminate_as_interrupt()
     rrd = out / "replay.rrd"
     js = out / "replay.json"
     options = replay_options(trials=args.trials, speed=args.speed, rerun=f"save:{rrd}", json_path=str(js))

@@ -2,13 +2,17 @@
 through real lab-node processes, with virtual occluders.
 
 The flags become `ReplayOptions` for `clusterhead.replay`; a setting the replay cannot meet
-(`ExperimentError`) is refused in one line naming the flag that set it.
+(`ExperimentError`) is refused in one line naming the flag that set it. SIGTERM ends it like Ctrl-C
+(its nodes stopped, its folder removed, "interrupted", exit code 130); a SIGKILL takes its nodes
+with it (a parent-death signal) and the next replay removes the folder it left.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import signal
+from pathlib import Path
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any, Iterator
 
@@ -25,8 +29,18 @@ OPTION_FLAGS = {
     "ks": "--k", "methods": "--methods", "trials": "--trials", "static_occluders": "--static-occluders",
     "moving_occluders": "--moving-occluders", "seed": "--seed", "speed": "--speed", "show_k": "--show-k",
     "rerun": "--rerun", "json_path": "--json", "kill": "--kill-node", "external": "--external",
-    "listen": "--listen", "start_timeout": "--start-timeout", "bayes_trials": "--bayes-trials",
+    "listen": "--listen", "start_timeout": "--start-timeout", "bayes_trials": "--bayes-trials", "keys": "--keys",
 }
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def terminate_as_interrupt() -> None:
+    """SIGTERM (a service manager, `kill`) ends the command as Ctrl-C does: the `finally` blocks
+    stop the nodes and remove their folder, and the command exits 130 with "interrupted"."""
+    signal.signal(signal.SIGTERM, _interrupt)
 
 
 @contextmanager
@@ -75,7 +89,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="do not start a node for this camera (its node runs elsewhere)")
     p.add_argument("--kill-node", action="append", default=[], metavar="CAM@PLACEMENT",
                    help="fault injection: SIGKILL this camera's node when the replay reaches that placement")
-    p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for the nodes (default 60)")
+    p.add_argument("--start-timeout", type=float, default=60.0,
+                   help="seconds to wait for the nodes (default 60; 0.1 to 3600)")
+    p.add_argument("--keys", default=None, metavar="DIR",
+                   help="the lab's keys folder (clusterhead keys init): the head and its nodes talk mutual TLS "
+                        "on tls/127.0.0.1 with the lab's access control")
     p.add_argument("--bayes-trials", type=int, default=0, metavar="N",
                    help="also localize the first N trials with the Bayesian estimator (about 25 s per trial)")
     p.set_defaults(func=run)
@@ -102,7 +120,20 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
                           seed=args.seed, speed=args.speed, show_k=args.show_k, rerun=checked_sink(args),
                           json_path=args.json_path, kill=tuple(parse_kill(k) for k in args.kill_node),
                           external=tuple(args.external), listen=args.listen, start_timeout=args.start_timeout,
-                          bayes_trials=max(0, args.bayes_trials))
+                          bayes_trials=args.bayes_trials, keys=_keys(args.keys))
+
+
+def _keys(folder: str | None) -> Path | None:
+    """The keys folder of --keys, with the head's identity in it (else one line naming the flag)."""
+    if folder is None:
+        return None
+    from camnet.keys import HEAD, KeysError, load_identity
+
+    try:
+        load_identity(folder, HEAD)
+    except KeysError as exc:
+        raise UserError(exc.reason, source=exc.source, field="--keys") from None
+    return Path(folder)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     from clusterhead.reports import format_replay_report
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    terminate_as_interrupt()
     options = options_from_args(args)
     with flag_errors():
         report = replay(args.session, options)

@@ -1,7 +1,9 @@
 """`clusterhead run`: run the cluster head live (discover nodes, select, query, localize, publish).
 
 The flags become plain values for `clusterhead.live.main`; a library's error is reported as the
-flag that caused it, in one line (exit code 2).
+flag that caused it, in one line (exit code 2). Exit codes (docs/clusterhead.md): 0 the run ended
+(--duration, SIGTERM or SIGINT: the tick finishes, the summary is printed); 2 a bad flag, file,
+key or network setting (one line); 3 the ticks kept failing (one line naming the last error).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 import logging
 import math
 import signal
+import sys
 import threading
 
 from camnet.errors import UserError
@@ -21,6 +24,10 @@ from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.planning import HeadConfig, HeadConfigError
 
 HELP = "run the cluster head live: discover nodes, select, query, localize, publish"
+HEAD_FAILED_EXIT_CODE = 3  # the ticks kept failing: a service manager should restart it (and a person look)
+RATE_RANGE = (0.1, 1000.0)  # ticks/s
+TIMEOUT_MS_RANGE = (1.0, 10_000.0)  # ms
+MAX_DURATION = 366 * 86400.0  # s
 CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  # HeadConfig field -> its flag
 
 
@@ -36,13 +43,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="selection method (default: the scene's, else greedy)")
     p.add_argument("--localizer", choices=LOCALIZERS, default="bayes", help="localizer (default bayes)")
     add_network_arguments(p, listen_example="tcp/0.0.0.0:7447")
-    p.add_argument("--rate", type=float, default=15.0, help="ticks per second: the nodes' frame rate (default 15)")
+    p.add_argument("--rate", type=float, default=15.0,
+                   help="ticks per second: the nodes' frame rate (default 15; 0.1 to 1000)")
     p.add_argument("--tick", choices=TICK_MODES, default="frame",
                    help="frame: tick just after the asked nodes' frames are captured (default); timer: fixed rate")
     p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3,
-                   help="query timeout per tick (default 30 ms)")
+                   help="query timeout per tick (default 30 ms; 1 to 10000)")
     add_rerun_arguments(p)
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many seconds (> 0; default: until Ctrl-C or SIGTERM)")
     p.add_argument("--no-track", action="store_true", help="use the scene's target prior every tick (no tracker)")
     p.add_argument("--reuse-kl", type=float, default=0.05, metavar="NATS",
                    help="keep the last selection while the target prior stays within this KL divergence of "
@@ -75,14 +84,41 @@ def _network(args: argparse.Namespace) -> NetworkSettings:
 
 
 def _zenoh_config(net: NetworkSettings):
-    """The zenoh configuration of the network flags; a malformed endpoint names the flags."""
+    """The zenoh configuration of the network flags, as the lab's `head` identity with --keys;
+    a malformed endpoint names the flags; an open link beyond loopback is refused (or, with
+    --insecure, warned about once) before anything is opened."""
     from camnet import protocol as P
-    from camnet.network import zenoh_config
+    from camnet.keys import HEAD
+    from camnet.network import check_exposure, session_config
 
+    warning = check_exposure(net)
+    if warning:
+        logging.getLogger("clusterhead").warning(warning)
     try:
-        return zenoh_config(list(net.connect), list(net.listen), net.multicast_scouting)
+        return session_config(net, HEAD)
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
+
+
+def in_range(value: float | None, flag: str, low: float, high: float) -> float:
+    """A finite number within [low, high] from a flag, or one line naming the flag and the range."""
+    value = positive_float(value, flag)
+    if not low <= value <= high:
+        raise UserError(f"must be between {low:g} and {high:g}, got {value:g}", field=flag)
+    return value
+
+
+def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
+    """--rate (ticks/s), --timeout-ms and --duration (s), each finite and within its range."""
+    rate = in_range(args.rate, "--rate", *RATE_RANGE)
+    timeout_ms = in_range(args.timeout_ms, "--timeout-ms", *TIMEOUT_MS_RANGE)
+    duration = None
+    if args.duration is not None:
+        duration = in_range(args.duration, "--duration", 1e-3, MAX_DURATION)
+    if timeout_ms / 1e3 > 1.0 / rate:
+        raise UserError(f"a query timeout of {timeout_ms:g} ms is longer than a tick at --rate {rate:g} "
+                        f"({1e3 / rate:g} ms)", field="--timeout-ms")
+    return rate, timeout_ms, duration
 
 
 def _check_sink(sink: str | None) -> None:
@@ -106,8 +142,7 @@ def run(args: argparse.Namespace) -> int:
     net = _network(args)
     reuse_kl = nonnegative_float(args.reuse_kl, "--reuse-kl")
     config = head_config(scene, args.k, args.method, args.localizer, track=not args.no_track, reuse_kl=reuse_kl)
-    rate = positive_float(args.rate, "--rate")
-    timeout_ms = positive_float(args.timeout_ms, "--timeout-ms")  # zenoh refuses a negative timeout
+    rate, timeout_ms, duration = _timing(args)
     sink = rerun_sink(args)
     _check_sink(sink)
     conf = _zenoh_config(net)
@@ -116,14 +151,21 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3, rerun=sink,
-                            duration=args.duration, stop=stop, tick_mode=args.tick)
+                            duration=duration, stop=stop, tick_mode=args.tick, endpoints=net.listen)
+    except live.SessionError as exc:
+        raise UserError(exc.reason, field="--listen/--connect") from None
     except KeyboardInterrupt:
         return 130
     if args.summary_json:
         atomic_write_text(args.summary_json, json.dumps(summary.as_dict(), indent=2) + "\n")
     lat = summary.latency_ms
+    link = summary.link
     print(f"{summary.ticks} ticks; capture->estimate latency p50 {_ms(lat.p50)}, p99 {_ms(lat.p99)}; "
-          f"dropped {summary.link.malformed} malformed, {summary.link.timeouts} timeouts")
+          f"dropped {link.malformed} malformed, {link.oversized} oversized, {link.timeouts} timeouts; "
+          f"{summary.failed_ticks} failed ticks")
+    if summary.failure:
+        print(f"error: the head gave up: {summary.failure}", file=sys.stderr)
+        return HEAD_FAILED_EXIT_CODE
     return 0
 
 
