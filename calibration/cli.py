@@ -18,6 +18,7 @@ import argparse
 import sys
 
 from calibration.commands import export, import_calibration, intrinsics, noise, pose
+from calibration.commands.flags import OneLineParser, sigterm_as_interrupt
 from camnet.errors import run_cli
 
 COMMANDS = (intrinsics, pose, noise, import_calibration, export)
@@ -26,7 +27,7 @@ COMMANDS = (intrinsics, pose, noise, import_calibration, export)
 
 def build_parser() -> argparse.ArgumentParser:
     """The `calibrate` parser with every command of `calibration.commands` (each sets `func`)."""
-    p = argparse.ArgumentParser(prog="calibrate", description=__doc__.split("\n\n")[0],
+    p = OneLineParser(prog="calibrate", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Procedure and expected accuracy: docs/calibration.md")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -41,7 +42,9 @@ def _main(argv=None) -> int:
 
 
 def main(argv=None) -> int:
-    """The console script: run one command; a user's error is one line and exit code 2."""
+    """The console script: run one command. Exit codes: 0 done, 2 a user's error (one line), 130
+    interrupted (Ctrl-C or SIGTERM; the scene file is then untouched: it is written atomically)."""
+    sigterm_as_interrupt()
     return run_cli(_main, argv)
 
 

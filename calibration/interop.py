@@ -200,6 +200,8 @@ def _vec3(text: str, parameter: str) -> np.ndarray:
         raise BadInput(f"{text!r} is not three numbers X,Y,Z", parameter=parameter) from None
     if v.shape != (3,):
         raise BadInput(f"{text!r} is not three numbers X,Y,Z", parameter=parameter)
+    if not np.all(np.isfinite(v)):
+        raise BadInput(f"{text!r}: X,Y,Z must be finite", parameter=parameter)
     return v
 
 
@@ -224,9 +226,12 @@ def mean_image_up(cams: list["WorldCamera"]) -> np.ndarray:
 def _spec_height(spec: str, kind: str) -> float:
     """HEIGHT of `fit:HEIGHT` or `level:HEIGHT` (world units)."""
     try:
-        return float(spec[len(kind) + 1:])
+        height = float(spec[len(kind) + 1:])
     except ValueError:
         raise BadInput(f"cannot read {spec!r}; expected {kind}:HEIGHT (world units)", parameter="floor") from None
+    if not math.isfinite(height):
+        raise BadInput(f"{spec!r}: HEIGHT must be finite", parameter="floor")
+    return height
 
 
 def _axis_plane(spec: str, cams: list[WorldCamera]) -> tuple[np.ndarray, np.ndarray]:

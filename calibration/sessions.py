@@ -7,6 +7,7 @@ same detector errors the cluster head will. Only frames with a known target posi
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,9 +29,49 @@ class TimedPlacement:
     t_end: float
 
 
-def read_placements_csv(path: str | Path) -> tuple[TimedPlacement, ...]:
+MAX_SESSION_SECONDS = 1e7
+"""Times in a placements CSV are session seconds in [0, 1e7] (116 days): a larger one is a Unix time
+or a unit mix-up (milliseconds)."""
+CSV_COLUMNS = ("x", "y", "t_start", "t_end")
+
+
+def _csv_row(line: str, n: int, src: str) -> TimedPlacement:
+    """One `x,y,t_start,t_end` row; errors name the row and the column."""
+    parts = [p.strip() for p in line.replace(";", ",").split(",")]
+    if len(parts) != 4:
+        raise UserError(f"expected 4 numbers x,y,t_start,t_end, got {len(parts)}: {line!r}", source=src,
+                        field=f"line {n}")
+    vals = []
+    for col, text in zip(CSV_COLUMNS, parts):
+        try:
+            v = float(text)
+        except ValueError:
+            raise UserError(f"must be a number, got {text!r}", source=src, field=f"line {n}, column {col}") from None
+        if not math.isfinite(v):
+            raise UserError(f"must be finite, got {text!r}", source=src, field=f"line {n}, column {col}")
+        if col.startswith("t_") and not 0 <= v <= MAX_SESSION_SECONDS:
+            raise UserError(f"must be in [0, {MAX_SESSION_SECONDS:g}] session seconds, got {text}", source=src,
+                            field=f"line {n}, column {col}")
+        vals.append(v)
+    if vals[3] <= vals[2]:
+        raise UserError(f"t_end {vals[3]:g} is not after t_start {vals[2]:g}", source=src, field=f"line {n}")
+    return TimedPlacement(np.array(vals[:2]), vals[2], vals[3])
+
+
+def _is_header(line: str) -> bool:
+    """A first line whose first field is not a number ("x,y,t_start,t_end"); "1,2,x,4" is a bad row."""
+    try:
+        float(line.replace(";", ",").split(",")[0])
+    except ValueError:
+        return True
+    return False
+
+
+def read_placements_csv(path: str | Path, scene: Scene | None = None) -> tuple[TimedPlacement, ...]:
     """`x,y,t_start,t_end` per line (a header line and # comments allowed): where the target stood
-    and when, for a session recorded live (its frames need not line up across cameras)."""
+    (scene units; inside the scene's room when `scene` is given) and when (session seconds, in
+    [0, MAX_SESSION_SECONDS]), for a session recorded live (its frames need not line up across
+    cameras). Errors name the file, the line and the column."""
     path = Path(path)
     src = str(path)
     text = read_user_text(path)
@@ -40,22 +81,17 @@ def read_placements_csv(path: str | Path) -> tuple[TimedPlacement, ...]:
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
-        parts = [p.strip() for p in line.replace(";", ",").split(",")]
         was_first, first = first, False
-        try:
-            vals = [float(p) for p in parts]
-        except ValueError:
-            if was_first:
-                continue  # a header line
-            raise UserError(f"expected 4 numbers x,y,t_start,t_end, got {line!r}", source=src,
-                            field=f"line {n}") from None
-        if len(vals) != 4 or not all(np.isfinite(vals)):
-            raise UserError(f"expected 4 finite numbers x,y,t_start,t_end, got {line!r}", source=src, field=f"line {n}")
-        if vals[3] <= vals[2]:
-            raise UserError(f"t_end {vals[3]:g} is not after t_start {vals[2]:g}", source=src, field=f"line {n}")
-        rows.append((n, TimedPlacement(np.array(vals[:2]), vals[2], vals[3])))
+        if was_first and _is_header(line):
+            continue
+        rows.append((n, _csv_row(line, n, src)))
     if not rows:
         raise UserError("no placements (lines x,y,t_start,t_end); calibration needs at least 3", source=src)
+    if scene is not None:
+        for n, tp in rows:
+            if not scene.room.contains(tp.position[None], tolerance=1e-2)[0]:
+                raise UserError(f"({tp.position[0]:g}, {tp.position[1]:g}) is outside the room of {scene.source} "
+                                f"(units {scene.units})", source=src, field=f"line {n}, columns x,y")
     order = sorted(rows, key=lambda r: r[1].t_start)
     for (n0, a), (n1, b) in zip(order, order[1:]):
         if b.t_start < a.t_end:

@@ -147,7 +147,8 @@ def session_inputs(args, command: str) -> SessionInputs:
     scene_path = Path(args.scene)
     scene = load_scene(scene_path)
     session = load_session(args.session)
-    timed = read_placements_csv(args.placements) if args.placements else None
+    marker_height(args.marker_height, session, scene)  # a bad flag is refused before the videos are measured
+    timed = read_placements_csv(args.placements, scene) if args.placements else None
     try:
         ids = check_session_against_scene(session, scene, id_list(args.cameras), str(scene_path), timed)
     except NoGroundTruth as exc:
@@ -156,7 +157,8 @@ def session_inputs(args, command: str) -> SessionInputs:
     intr = {cid: intrinsics_for(scene_camera(scene, cid), image_size(session, cid), str(session.path)) for cid in ids}
     configs = scanline_configs(args.node_config)
     meas = measure_session(session, scene, ids, configs, progress=not args.json, timed=timed)
-    return SessionInputs(scene_path, scene, session, ids, intr, meas, marker_height(args.marker_height, session))
+    return SessionInputs(scene_path, scene, session, ids, intr, meas,
+                         marker_height(args.marker_height, session, scene))
 
 
 def seen_frames(m: CameraMeasurements, session, needs: str) -> CameraMeasurements:

@@ -11,6 +11,17 @@ from contextlib import contextmanager
 from calibration.errors import BadInput
 from camnet.errors import UserError
 from camnet.scene import METRES_PER_UNIT
+from recordings.commands.options import OneLineParser, number, sigterm_as_interrupt
+from recordings.session.model import MAX_MARKER_M
+
+__all__ = ["OneLineParser", "number", "sigterm_as_interrupt"]  # the calibrate commands' parser and number types
+
+MAX_BOOTSTRAP = 100_000
+"""Bootstrap resamples (`calibrate noise --bootstrap`): 300 give 95 % intervals to about a percent."""
+MAX_CLIP = 100.0
+"""`--clip` in sigma_v: beyond 100 sigma nothing is clipped (0 also keeps all)."""
+MAX_EVERY = 1_000_000
+"""`--every`: a video frame stride."""
 
 WORLD_UNITS = tuple(METRES_PER_UNIT)
 """Length units a calibration file's world may be in (the scene's own table)."""
@@ -41,7 +52,7 @@ def add_session_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--placements", metavar="CSV",
                         help="x,y,t_start,t_end per line: where the target stood and when (session seconds), for a "
                              "live recording without [ground_truth]")
-    parser.add_argument("--marker-height", type=float, default=None,
+    parser.add_argument("--marker-height", type=number(above=0, unit="scene units"), default=None,
                         help="the marker's centre above the floor (scene units; default: the session's)")
     parser.add_argument("--node-config", action="append", metavar="node.toml",
                         help="the lab nodes' config files: their scan-line settings per camera (repeatable; "
@@ -60,11 +71,15 @@ def id_list(value: str | None) -> list[str] | None:
     return [v.strip() for v in value.split(",") if v.strip()]
 
 
-def marker_height(value: float | None, session) -> float | None:
-    """--marker-height (scene units, > 0), else the session's ground truth's, else None."""
+def marker_height(value: float | None, session, scene=None) -> float | None:
+    """--marker-height (scene units, > 0 and at most MAX_MARKER_M metres in the scene's units), else
+    the session's ground truth's, else None."""
     if value is not None:
         if not value > 0:
             raise UserError(f"must be > 0, got {value}", source="--marker-height")
+        if scene is not None and value > MAX_MARKER_M / METRES_PER_UNIT[scene.units]:
+            raise UserError(f"must be <= {MAX_MARKER_M / METRES_PER_UNIT[scene.units]:g} ({scene.units}: "
+                            f"{MAX_MARKER_M:g} m), got {value:g}", source="--marker-height")
         return value
     return session.ground_truth.marker_height if session.ground_truth is not None else None
 

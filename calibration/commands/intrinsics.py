@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibration.commands.common import emit_json, print_table, scene_camera, write_scene, written_line
-from calibration.commands.flags import add_scene_arguments, naming_flags
+from calibration.commands.flags import MAX_EVERY, add_scene_arguments, naming_flags, number
 from calibration.intrinsics import BOARD_HELP, IntrinsicsFit, calibrate, calibration_flags, parse_board
 from calibration.pose import horizontal_fov
 from calibration.views import folder_views, video_views
@@ -53,8 +53,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     src.add_argument("--video", help="video of the board being moved")
     s.add_argument("--board", required=True, help=BOARD_HELP.replace(" or ", " | "))
     s.add_argument("--glob", default="*", help="images: only files matching this pattern (default *)")
-    s.add_argument("--every", type=int, default=0, help="video: use every N-th frame (default: about 60 frames)")
-    s.add_argument("--min-motion", type=float, default=0.02,
+    s.add_argument("--every", type=number(0, MAX_EVERY, integer=True), default=0,
+                   help="video: use every N-th frame (default: about 60 frames)")
+    s.add_argument("--min-motion", type=number(0, 1, unit="of the image diagonal"), default=0.02,
                    help="video: a view is a duplicate if the board moved less than this fraction of the image "
                         "diagonal (default 0.02)")
     s.add_argument("--fix-aspect", action="store_true", help="fx = fy (CALIB_FIX_ASPECT_RATIO)")

@@ -14,7 +14,7 @@ import numpy as np
 
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
-from calibration.commands.flags import add_session_arguments
+from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments, number
 from calibration.noise import (DEFAULT_BOOTSTRAP, DEFAULT_CLIP, MIN_NOISE_POINTS, CameraResiduals, NoiseFit,
                                camera_residuals, fit_noise)
 from camnet.errors import UserError
@@ -40,10 +40,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s = subparsers.add_parser("noise", help="sigma_o and zeta of sigma_v^2 = sigma_o^2 + zeta d^2")
     add_session_arguments(s)
     s.add_argument("--pooled", action="store_true", help="write the pooled fit to every camera")
-    s.add_argument("--bootstrap", type=int, default=DEFAULT_BOOTSTRAP,
+    s.add_argument("--bootstrap", type=number(0, MAX_BOOTSTRAP, integer=True), default=DEFAULT_BOOTSTRAP,
                    help=f"bootstrap resamples for the 95%% intervals (default {DEFAULT_BOOTSTRAP})")
-    s.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
-    s.add_argument("--clip", type=float, default=DEFAULT_CLIP,
+    s.add_argument("--seed", type=number(0, 2**63 - 1, integer=True), default=0, help="bootstrap seed (default 0)")
+    s.add_argument("--clip", type=number(0, MAX_CLIP, unit="sigma_v"), default=DEFAULT_CLIP,
                    help=f"drop residuals beyond this many sigma_v (default {DEFAULT_CLIP:g}; 0 = keep all)")
     s.set_defaults(func=run)
     return s
@@ -88,8 +88,6 @@ def _print(fits: list[NoiseFit], pooled: NoiseFit, edge: dict[str, int], units: 
 
 
 def run(args) -> int:
-    if args.bootstrap < 0:
-        raise UserError(f"must be >= 0, got {args.bootstrap}", source="--bootstrap")
     inputs = session_inputs(args, "noise")
     source = str(inputs.session.path)
     residuals, fits = [], []
