@@ -33,6 +33,11 @@ class CameraSpec:
         P.validate_name(self.camera_id, "camera id")
 
 
+RING_SIZE_RANGE = (1, 10_000)  # measurements per camera (10 000 = 5.5 min at 30 fps, ~3 MB)
+BACKOFF_MIN_S = 0.05  # s: the shortest retry delay (a zero back-off would flood the log)
+BACKOFF_MAX_S = 3600.0  # s: the longest
+
+
 @dataclass(frozen=True)
 class NodeConfig:
     """A node's cameras and network; defaults are those of node.toml (docs/labnode.md)."""
@@ -45,6 +50,9 @@ class NodeConfig:
     ring_size: int = 64  # measurements kept per camera for nearest-timestamp queries (~2 s at 30 fps)
     backoff_s: float = 0.5  # s, first retry delay after a source failure, doubling...
     backoff_max_s: float = 10.0  # s, ...up to this
+    keys: Path | None = None  # the lab's keys folder: one TLS identity per camera (camnet.keys)
+    insecure: bool = False  # accept an open link beyond loopback without keys (warned at every start)
+    log_measurements: Path | None = None  # folder of measurement logs, one <camera>.jsonl each (labnode.mlog)
 
     def __post_init__(self):
         P.validate_name(self.room, "room")
@@ -53,16 +61,28 @@ class NodeConfig:
             raise ValueError("a node needs at least one camera")
         if len(set(ids)) != len(ids):
             raise ValueError(f"camera ids must be unique, got {ids}")
-        if self.ring_size < 1:
-            raise ValueError("ring_size must be >= 1")
-        if not isinstance(self.multicast_scouting, bool):  # a truthy "false" must not turn scouting on
-            raise ValueError(f"multicast_scouting must be true or false, got {self.multicast_scouting!r}")
+        lo, hi = RING_SIZE_RANGE
+        if isinstance(self.ring_size, bool) or not isinstance(self.ring_size, int) or not lo <= self.ring_size <= hi:
+            raise ValueError(f"ring_size must be an integer in {lo}..{hi}, got {self.ring_size!r}")
+        for name in ("backoff_s", "backoff_max_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not BACKOFF_MIN_S <= v <= BACKOFF_MAX_S:
+                raise ValueError(f"{name} must be a number of seconds in {BACKOFF_MIN_S:g}..{BACKOFF_MAX_S:g}, "
+                                 f"got {v!r}")
+        if self.backoff_max_s < self.backoff_s:
+            raise ValueError(f"backoff_max_s ({self.backoff_max_s:g} s) must be >= backoff_s ({self.backoff_s:g} s)")
+        for name in ("multicast_scouting", "insecure"):  # a truthy "false" must not turn them on
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        for name in ("keys", "log_measurements"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, Path(getattr(self, name)))
 
 
 # --------------------------------------------------------------------------- node.toml
 
 TOP_KEYS = ("room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
-            "scanline", "camera")
+            "keys", "insecure", "log_measurements", "scanline", "camera")
 CAMERA_KEYS = ("id", "source", "options", "scanline", "background")
 _SCANLINE_DEFAULTS = {f.name: f.default for f in fields(ScanlineConfig)}
 
@@ -74,6 +94,11 @@ class NodeFileReader(FieldReader):
         if not isinstance(value, list) or not all(isinstance(e, str) for e in value):
             raise self.fail(key, "must be a list of endpoint strings")
         return tuple(value)
+
+    def boolean(self, value: Any, key: str) -> bool:
+        if not isinstance(value, bool):
+            raise self.fail(key, f"must be true or false, got {value!r}")
+        return value
 
     def scanline_types(self, table: Mapping[str, Any], key: str) -> None:
         """Each known scan-line value has the type of its default (numbers finite); ranges and
@@ -106,28 +131,36 @@ def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = Non
     if not isinstance(cams_raw, list) or not cams_raw:
         raise reader.fail("camera", "at least one [[camera]] table is required")
     cameras = tuple(_read_camera(reader, c, f"camera[{i}]", base_scan, path.parent) for i, c in enumerate(cams_raw))
-    settings = {**_read_settings(reader, data), **(overrides or {})}
+    settings = {**_read_settings(reader, data, path.parent), **(overrides or {})}
     try:
         return NodeConfig(cameras=cameras, **settings)
     except (TypeError, ValueError) as exc:
         raise UserError(str(exc), source=src) from None
 
 
-def _read_settings(reader: NodeFileReader, data: Mapping[str, Any]) -> dict[str, Any]:
+def _read_settings(reader: NodeFileReader, data: Mapping[str, Any], base_dir: Path) -> dict[str, Any]:
     """The top-level settings the file gives (the rest keep NodeConfig's defaults)."""
     out: dict[str, Any] = {}
     if "room" in data:
         out["room"] = reader.string(data["room"], "room")
-    if "multicast_scouting" in data:
-        out["multicast_scouting"] = data["multicast_scouting"]  # NodeConfig refuses a non-boolean
+    for key in ("multicast_scouting", "insecure"):
+        if key in data:
+            out[key] = reader.boolean(data[key], key)
     if "ring_size" in data:
-        out["ring_size"] = reader.integer(data["ring_size"], "ring_size", minimum=1)
+        out["ring_size"] = reader.integer(data["ring_size"], "ring_size", minimum=RING_SIZE_RANGE[0],
+                                          maximum=RING_SIZE_RANGE[1])
     for key in ("backoff_s", "backoff_max_s"):
         if key in data:
-            out[key] = reader.number(data[key], key, nonneg=True)  # s
+            out[key] = reader.number(data[key], key, minimum=BACKOFF_MIN_S, maximum=BACKOFF_MAX_S)  # s
+    if "backoff_s" in out and "backoff_max_s" in out and out["backoff_max_s"] < out["backoff_s"]:
+        raise reader.fail("backoff_max_s",
+                          f"must be >= backoff_s ({out['backoff_s']:g} s), got {out['backoff_max_s']:g}")
     for key in ("connect", "listen"):
         if key in data:
             out[key] = reader.endpoints(data[key], key)
+    for key in ("keys", "log_measurements"):  # folders, relative to the file
+        if key in data:
+            out[key] = base_dir / reader.string(data[key], key)
     return out
 
 

@@ -2,14 +2,20 @@
 
 One :class:`Node` serves one or more cameras, each in its own thread with its own source,
 background model and ring buffer, so cameras never slow each other down (the paper's PCs
-each served two cameras, processed independently). Per camera it
+each served two cameras, processed independently). Per camera it (`labnode.serving`)
 
-- publishes a :class:`~camnet.protocol.Measurement` on ``measurement_key`` every frame,
+- publishes a :class:`~camnet.protocol.Measurement` on ``measurement_key`` every frame
+  (``blind`` while its frames stay flat or dark, `labnode.blind`),
 - holds a liveliness token on ``liveliness_key`` while the camera delivers frames
   (withdrawn while the source is failing or has ended, restored when it recovers),
-- answers ``info_key`` with :class:`~camnet.protocol.NodeInfo`, and
-- answers ``query_key`` with the latest measurement, or the one nearest the requested
-  timestamp from a ring buffer of the last ``ring_size`` frames.
+- answers ``info_key`` with :class:`~camnet.protocol.NodeInfo`, ``clock_key`` with a
+  :class:`~camnet.protocol.ClockReply` on the node's clock, and ``query_key`` with the latest
+  measurement or the one nearest the requested timestamp from a ring of the last ``ring_size``.
+
+With the lab's keys (`NodeConfig.keys`) each camera opens its own zenoh session with its own
+identity (the certificate's common name is the camera id), so the access control lets it speak
+for itself only. Without keys one session serves every camera. Endpoints beyond loopback need
+keys or `insecure` (`camnet.network.check_exposure`).
 
 Malformed queries get an error reply, are logged (rate-limited) and counted; they never
 reach the camera loop. Use it in-process (``with Node(config) as node: ...``) or through
@@ -18,27 +24,31 @@ reach the camera loop. Use it in-process (``with Node(config) as node: ...``) or
 
 from __future__ import annotations
 
-import bisect
 import logging
 import socket
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-import cv2
-
-from labnode._version import __version__
 from camnet import protocol as P
-from camnet.network import zenoh_config
+from camnet.network import NetworkSettings, check_exposure, endpoint_host, session_config
+from labnode._version import __version__
+from labnode.blind import BlindDetector
 from labnode.config import CameraSpec, NodeConfig, load_node_config
-from labnode.scanline import CameraProcessor, ScanResult
+from labnode.mlog import MeasurementLogWriter
+from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult, sample_rows
+from labnode.serving import CameraEndpoint, MeasurementRing, RateLimitedLog
 from labnode.sources import ResilientSource, SourceStatus, open_source
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CameraSpec", "CameraStats", "CameraWorker", "MeasurementRing", "Node", "NodeConfig", "load_node_config"]
+__all__ = ["CameraSpec", "CameraStats", "CameraWorker", "MeasurementRing", "Node", "NodeConfig", "load_node_config",
+           "CameraSettingsError"]
+
+
+class CameraSettingsError(ValueError):
+    """A camera's settings that can never work (the camera stops; the node exits 2 if all do)."""
 
 
 @dataclass
@@ -46,8 +56,10 @@ class CameraStats:
     frames: int = 0
     published: int = 0
     seen: int = 0
+    blind_frames: int = 0  # frames published with blind = true
     queries: int = 0
     info_queries: int = 0
+    clock_queries: int = 0
     malformed_queries: int = 0
     frame_errors: int = 0  # frames that could not be processed or published (logged, rate-limited)
     process_time_s: float = 0.0  # total scan-line time
@@ -56,55 +68,19 @@ class CameraStats:
         return dict(self.__dict__)
 
 
-class MeasurementRing:
-    """The last N measurements of one camera, for "latest" and "nearest to t" lookups (thread-safe)."""
-
-    def __init__(self, size: int):
-        self._items: deque[P.Measurement] = deque(maxlen=size)
-        self._lock = threading.Lock()
-
-    def append(self, m: P.Measurement) -> None:
-        with self._lock:
-            if self._items and m.timestamp < self._items[-1].timestamp:
-                self._items.clear()  # clock stepped back: the old entries no longer sort
-            self._items.append(m)
-
-    def latest(self) -> P.Measurement | None:
-        with self._lock:
-            return self._items[-1] if self._items else None
-
-    def nearest(self, timestamp: float) -> P.Measurement | None:
-        with self._lock:
-            if not self._items:
-                return None
-            stamps = [m.timestamp for m in self._items]
-            i = bisect.bisect_left(stamps, timestamp)
-            candidates = [j for j in (i - 1, i) if 0 <= j < len(stamps)]
-            best = min(candidates, key=lambda j: abs(stamps[j] - timestamp))
-            return self._items[best]
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)
-
-
-class _RateLimitedLog:
-    """Log the 1st, 10th, 100th, ... occurrence: a flood of bad queries must not flood the log."""
-
-    def __init__(self):
-        self.count = 0
-
-    def __call__(self, msg: str, *args) -> None:
-        self.count += 1
-        n = self.count
-        if n & (n - 1) == 0 or n % 1000 == 0:  # powers of two, then every 1000th
-            log.warning(msg + " (%d so far)", *args, n)
+def check_frame_fits(scan: ScanlineConfig, height: int) -> None:
+    """A region of interest that selects no row of the camera's frames is a configuration error."""
+    if scan.roi_rows is not None and scan.roi_rows[0] >= height:
+        raise CameraSettingsError(f"scanline.roi_rows {list(scan.roi_rows)} lies below the camera's "
+                                  f"{height}-row frames: the camera could never see")
 
 
 class CameraWorker:
     """Source -> scan-line -> publish for one camera, in its own thread."""
 
     def __init__(self, node: "Node", spec: CameraSpec):
+        from labnode.images import ImageError, read_image
+
         self.node = node
         self.spec = spec
         self.room = node.config.room
@@ -112,53 +88,38 @@ class CameraWorker:
         self.ring = MeasurementRing(node.config.ring_size)
         background = None
         if spec.background_image:
-            background = cv2.imread(spec.background_image, cv2.IMREAD_COLOR)
-            if background is None:
-                raise ValueError(f"cannot read background image {spec.background_image}")
+            try:
+                background = read_image(spec.background_image)
+            except ImageError as exc:
+                raise CameraSettingsError(f"camera {spec.camera_id}: background {spec.background_image} {exc}") \
+                    from None
         self.processor = CameraProcessor(spec.scanline, background)
+        self.blind = BlindDetector()
         self.source = ResilientSource(
             lambda: open_source(spec.source, **spec.source_options),
             name=f"camera {spec.camera_id} ({spec.source})",
             backoff_s=node.config.backoff_s, backoff_max_s=node.config.backoff_max_s,
             on_state=self._on_source_state,
         )
-        self._token = None
-        self._token_lock = threading.Lock()
-        self._bad_query_log = _RateLimitedLog()
-        self._frame_error_log = _RateLimitedLog()
+        self.endpoint = CameraEndpoint(self.room, spec.camera_id, self.ring, self.info, self.stats)
+        self.mlog: MeasurementLogWriter | None = None
+        if node.config.log_measurements:
+            self.mlog = MeasurementLogWriter(node.config.log_measurements, spec.camera_id)
+        self._frame_error_log = RateLimitedLog(log)
         self._thread = threading.Thread(target=self._run, name=f"camera-{spec.camera_id}", daemon=True)
-        self._publisher = None
-        self._queryables: list = []
         self.done = threading.Event()
-        self.config_error: str | None = None  # why the source refused its settings, if it did
+        self.config_error: str | None = None  # why the camera stopped on its settings, if it did
 
-    # --- zenoh declarations
     def declare(self, session) -> None:
-        import zenoh
-
-        room, cam = self.room, self.spec.camera_id
-        self._session = session
-        self._publisher = session.declare_publisher(
-            P.measurement_key(room, cam), congestion_control=zenoh.CongestionControl.DROP, express=True
-        )
-        self._queryables = [
-            session.declare_queryable(P.query_key(room, cam), self._on_measurement_query),
-            session.declare_queryable(P.info_key(room, cam), self._on_info_query),
-        ]
-
-    def _set_alive(self, alive: bool) -> None:
-        with self._token_lock:
-            if alive and self._token is None and not self.node.stopping:
-                self._token = self._session.liveliness().declare_token(P.liveliness_key(self.room, self.spec.camera_id))
-            elif not alive and self._token is not None:
-                self._token.undeclare()
-                self._token = None
+        self.endpoint.declare(session)
 
     def _on_source_state(self, state: str, status: SourceStatus) -> None:
         if state == "running":
-            self._set_alive(True)
+            self.endpoint.set_alive(not self.node.stopping)
+            if self.mlog is not None and (info := self.info()) is not None:
+                self.mlog.write(info.to_bytes())
         elif state in ("failed", "ended", "stopped"):
-            self._set_alive(False)
+            self.endpoint.set_alive(False)
         if state == "failed":
             log.warning("camera %s: source failed (%d so far): %s", self.spec.camera_id, status.failures,
                         status.last_error)
@@ -171,78 +132,63 @@ class CameraWorker:
 
     def _run(self) -> None:
         try:
+            checked = False
             while not self.node.stopping:
                 frame = self.source.read()
                 if frame is None:
                     break
-                try:
-                    t0 = time.perf_counter()
-                    result = self.processor.process(frame.image, frame.index, frame.timestamp)
-                    self.stats.process_time_s += time.perf_counter() - t0
-                    self._publish(result)
-                except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the camera
-                    self.stats.frame_errors += 1
-                    self._frame_error_log("camera %s: frame %d dropped: %s: %s", self.spec.camera_id,
-                                          frame.index, type(exc).__name__, exc)
-        except ValueError as exc:  # the source refused its settings (e.g. a pixel format the camera lacks)
+                if not checked:
+                    check_frame_fits(self.spec.scanline, frame.image.shape[0])
+                    checked = True
+                self._frame(frame)
+        except ValueError as exc:  # settings the source or the frames refuse (a pixel format, the ROI)
             self.config_error = str(exc)
             log.error("camera %s: stopped: %s", self.spec.camera_id, exc)
         except Exception:  # a bug must not hang the node silently
             log.exception("camera %s: worker stopped by an unexpected error", self.spec.camera_id)
         finally:
-            self._set_alive(False)
+            self.endpoint.set_alive(False)
             self.done.set()
             if self.source.status.state == "ended":
                 log.info("camera %s: source ended after %d frames", self.spec.camera_id, self.stats.frames)
 
-    def _publish(self, r: ScanResult) -> None:
+    def _frame(self, frame) -> None:
+        try:
+            t0 = time.perf_counter()
+            result = self.processor.process(frame.image, frame.index, frame.timestamp)
+            was_blind = self.blind.blind
+            blind = self.blind.update(sample_rows(frame.image, self.spec.scanline), frame.timestamp)
+            self.stats.process_time_s += time.perf_counter() - t0
+            if blind != was_blind:
+                self._log_blind(blind)
+            self._publish(result, blind)
+        except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the camera
+            self.stats.frame_errors += 1
+            self._frame_error_log("camera %s: frame %d dropped: %s: %s", self.spec.camera_id,
+                                  frame.index, type(exc).__name__, exc)
+
+    def _log_blind(self, blind: bool) -> None:
+        b = self.blind.last
+        if blind:
+            log.warning("camera %s: BLIND: its frames have stayed flat or dark for %.0f s (mean %.1f, spread %.1f "
+                        "grey levels): a lens cap, a covered lens or no light? Its measurements say blind until "
+                        "it sees again", self.spec.camera_id, self.blind.after_s, b.mean, b.std)
+        else:
+            log.info("camera %s: sees again (mean %.1f, spread %.1f grey levels)", self.spec.camera_id, b.mean, b.std)
+
+    def _publish(self, r: ScanResult, blind: bool) -> None:
         m = P.Measurement(
             room=self.room, camera_id=self.spec.camera_id, frame_index=r.frame_index, timestamp=r.timestamp,
             seen=r.seen, center_col=r.center_col, width_px=r.width_px, image_width=r.image_width,
-            occluder_runs=r.occluder_runs, node_version=__version__,
+            occluder_runs=r.occluder_runs, node_version=__version__, blind=blind,
         )
-        self.ring.append(m)
+        payload = m.to_bytes()
         self.stats.frames += 1
         self.stats.seen += int(r.seen)
-        try:
-            self._publisher.put(m.to_bytes())
-            self.stats.published += 1
-        except Exception as exc:  # noqa: BLE001 - session closing under us
-            if not self.node.stopping:
-                log.warning("camera %s: publish failed: %s", self.spec.camera_id, exc)
-
-    # --- queryables (zenoh threads)
-    @staticmethod
-    def _reply(query, key: str, payload: bytes) -> None:
-        try:
-            query.reply(key, payload)
-        except Exception as exc:  # noqa: BLE001 - querier gone
-            log.debug("reply failed: %s", exc)
-
-    def _reply_error(self, query, code: str, message: str) -> None:
-        try:
-            query.reply_err(P.ErrorReply(code=code, message=message).to_bytes())
-        except Exception as exc:  # noqa: BLE001 - querier gone
-            log.debug("reply_err failed: %s", exc)
-
-    def _on_measurement_query(self, query) -> None:
-        self.stats.queries += 1
-        try:
-            req = P.parse_request(query.payload, query.parameters)
-        except P.ProtocolError as exc:
-            self.stats.malformed_queries += 1
-            self._bad_query_log("camera %s: dropped malformed measurement query: %s", self.spec.camera_id, exc)
-            self._reply_error(query, "bad_request", str(exc))
-            return
-        m = self.ring.latest() if req.timestamp is None else self.ring.nearest(req.timestamp)
-        if m is None:
-            self._reply_error(query, "no_frame", f"camera {self.spec.camera_id} has no measurement yet")
-            return
-        if req.timestamp is not None and req.max_dt is not None and abs(m.timestamp - req.timestamp) > req.max_dt:
-            self._reply_error(query, "too_far",
-                              f"nearest frame is {m.timestamp - req.timestamp:+.3f} s from the request")
-            return
-        self._reply(query, P.query_key(self.room, self.spec.camera_id), m.to_bytes())
+        self.stats.blind_frames += int(blind)
+        self.endpoint.publish(m.timestamp, payload)
+        if self.mlog is not None:
+            self.mlog.write(payload)
 
     def info(self) -> P.NodeInfo | None:
         size = self.source.size
@@ -254,21 +200,8 @@ class CameraWorker:
             scanline=_jsonable(self.spec.scanline.to_dict()),
         )
 
-    def _on_info_query(self, query) -> None:
-        self.stats.info_queries += 1
-        payload = query.payload
-        if payload is not None and payload.to_bytes().strip():
-            self.stats.malformed_queries += 1
-            self._bad_query_log("camera %s: dropped info query with an unexpected payload", self.spec.camera_id)
-            self._reply_error(query, "bad_request", "info queries take no payload")
-            return
-        info = self.info()
-        if info is None:
-            self._reply_error(query, "no_frame", f"camera {self.spec.camera_id} has not opened its source yet")
-            return
-        self._reply(query, P.info_key(self.room, self.spec.camera_id), info.to_bytes())
-
     def stop(self) -> None:
+        self.endpoint.stopping = True
         self.source.stop()
 
     def join(self, timeout: float | None = None) -> None:
@@ -276,57 +209,117 @@ class CameraWorker:
         self.source.close()
 
     def undeclare(self) -> None:
-        self._set_alive(False)
-        for q in self._queryables:
-            try:
-                q.undeclare()
-            except Exception:  # noqa: BLE001 - session already closed
-                pass
-        if self._publisher is not None:
-            try:
-                self._publisher.undeclare()
-            except Exception:  # noqa: BLE001
-                pass
+        self.endpoint.undeclare()
+        if self.mlog is not None:
+            self.mlog.close()
 
 
 def _jsonable(d: dict) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
+def shifted_listen(listen: tuple[str, ...], offset: int) -> tuple[str, ...]:
+    """The listen endpoints with their port moved by `offset` (camera i of a node with keys listens
+    on port + i: each camera's session is its own identity, and two sessions cannot share a port)."""
+    if offset == 0:
+        return listen
+    out = []
+    for endpoint in listen:
+        proto, host = endpoint_host(endpoint)
+        rest = endpoint.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0]
+        port = rest.rpartition(":")[2]
+        if not port.isdigit():
+            raise P.ProtocolError(f"endpoint {endpoint!r} has no port")
+        h = f"[{host}]" if ":" in host else host
+        out.append(f"{proto}/{h}:{int(port) + offset}")
+    return tuple(out)
+
+
 class Node:
     """A lab node serving ``config.cameras``; ``start()``/``stop()`` or use as a context manager.
 
     Pass ``session`` to share an existing zenoh session (in-process tests); otherwise the node
-    opens one from ``config`` (peer mode, explicit endpoints) and closes it on ``stop()``.
+    opens its own from ``config`` (peer mode, explicit endpoints; one per camera with keys) and
+    closes them on ``stop()``. ``start()`` raises `camnet.network.NetworkError` for an exposed link
+    without keys, `camnet.keys.KeysError` for a camera without a usable identity.
     """
 
     def __init__(self, config: NodeConfig, session=None):
         self.config = config
         self._session = session
         self._own_session = session is None
+        self._sessions: list = []
         self.stopping = False
         self.workers: dict[str, CameraWorker] = {}
         self._started = False
+        self.insecure_warning: str | None = None
 
     @property
     def session(self):
         return self._session
 
+    @property
+    def network(self) -> NetworkSettings:
+        c = self.config
+        return NetworkSettings(c.connect, c.listen, c.multicast_scouting, c.keys, c.insecure)
+
+    def check_identities(self) -> None:
+        """Every camera has a valid identity in the keys folder, of the room this node serves."""
+        from camnet.keys import KeysError, load_identity, read_lab
+
+        keys = self.config.keys
+        lab = read_lab(keys)
+        if lab.room != self.config.room:
+            raise KeysError(f"are the keys of room {lab.room!r}, but this node serves room {self.config.room!r}",
+                            source=str(keys))
+        for spec in self.config.cameras:
+            ident = load_identity(keys, spec.camera_id)
+            if ident.role != "camera" or spec.camera_id not in lab.cameras:
+                raise KeysError(f"{spec.camera_id!r} is not a camera of this lab (role {ident.role!r}): "
+                                f"add it with `clusterhead keys add --camera {spec.camera_id}`",
+                                source=str(ident.certificate))
+
+    def _open_sessions(self) -> None:
+        import zenoh
+
+        settings = self.network
+        self.insecure_warning = check_exposure(settings)
+        if self.insecure_warning:
+            log.warning("%s", self.insecure_warning)
+        if settings.keys is None:
+            self._session = zenoh.open(session_config(settings, ""))
+            self._sessions = [self._session]
+            for w in self.workers.values():
+                w.declare(self._session)
+            return
+        self.check_identities()
+        for i, w in enumerate(self.workers.values()):
+            own = replace(settings, listen=shifted_listen(settings.listen, i))
+            if own.listen and i:
+                log.info("camera %s listens on %s", w.spec.camera_id, ", ".join(own.listen))
+            session = zenoh.open(session_config(own, w.spec.camera_id))
+            self._sessions.append(session)
+            w.declare(session)
+        self._session = self._sessions[0]
+
     def start(self) -> "Node":
         if self._started:
             return self
-        import zenoh
-
         self.workers = {c.camera_id: CameraWorker(self, c) for c in self.config.cameras}
-        if self._session is None:
-            conf = zenoh_config(list(self.config.connect), list(self.config.listen), self.config.multicast_scouting)
-            self._session = zenoh.open(conf)
-        for w in self.workers.values():
-            w.declare(self._session)
+        try:
+            if self._own_session:
+                self._open_sessions()
+            else:
+                for w in self.workers.values():
+                    w.declare(self._session)
+        except BaseException:
+            self._close_sessions()
+            raise
         for w in self.workers.values():
             w.start()
         self._started = True
-        log.info("node serving %s in room %r", ", ".join(self.workers), self.config.room)
+        log.info("node serving %s in room %r%s", ", ".join(self.workers), self.config.room,
+                 " (one TLS identity per camera)" if self.config.keys and self._own_session else "")
         return self
 
     def wait(self, timeout: float | None = None) -> bool:
@@ -338,6 +331,17 @@ class Node:
                 return False
         return True
 
+    def _close_sessions(self) -> None:
+        if not self._own_session:
+            return
+        for s in self._sessions:
+            try:
+                s.close()
+            except Exception:  # noqa: BLE001 - closing twice
+                pass
+        self._sessions = []
+        self._session = None
+
     def stop(self) -> None:
         if not self._started or self.stopping:
             return
@@ -348,10 +352,12 @@ class Node:
             w.join(timeout=5.0)
         for w in self.workers.values():
             w.undeclare()
-        if self._own_session and self._session is not None:
-            self._session.close()
-            self._session = None
+        self._close_sessions()
         log.info("node stopped")
+
+    def refused(self) -> dict[str, str]:
+        """Cameras that stopped on their settings: camera id -> why."""
+        return {cam: w.config_error for cam, w in self.workers.items() if w.config_error}
 
     def stats(self) -> dict[str, dict[str, Any]]:
         out = {}
@@ -359,7 +365,7 @@ class Node:
             d = w.stats.as_dict()
             st = w.source.status
             d.update(source_state=st.state, source_failures=st.failures, source_reopens=st.reopens,
-                     last_error=st.last_error)
+                     last_error=st.last_error, blind=w.blind.blind)
             out[cam] = d
         return out
 

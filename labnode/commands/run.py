@@ -1,8 +1,11 @@
 """``labnode run``: serve cameras over zenoh until Ctrl-C/SIGTERM, ``--duration`` or every source's end.
 
-Cameras come from ``--camera ID --source URI`` pairs or ``--config node.toml``; ``--room`` and the
-network flags (camnet.flags) override the file. Exit code 0 after a clean shutdown, 2 (one line)
-for bad input or a camera whose settings its device refuses.
+Cameras come from ``--camera ID --source URI`` pairs or ``--config node.toml``; ``--room``, the
+network flags (camnet.flags: endpoints, ``--keys``, ``--insecure``) and ``--log-measurements``
+override the file. Exit codes (docs/labnode.md): 0 after a clean shutdown (SIGINT and SIGTERM are
+the normal way to stop a service), 2 (one line) for bad input, unusable keys, a network that
+cannot be opened, or a camera whose settings can never work (the node exits as soon as every
+camera has stopped on its settings).
 """
 
 from __future__ import annotations
@@ -15,10 +18,11 @@ import signal
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 
 from camnet import protocol as P
 from camnet.errors import UserError
-from camnet.flags import add_network_arguments, network_settings
+from camnet.flags import add_network_arguments, network_settings, nonnegative_float, positive_float
 
 log = logging.getLogger("labnode")
 
@@ -28,10 +32,7 @@ def add_room_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--room", default=None, help="room name, the key-expression prefix camnet/<room>/ (default: lab)")
 
 
-def refuse_keys(args) -> None:
-    """The node does not open secured links yet: refuse --keys rather than ignore it."""
-    if getattr(args, "keys", None):
-        raise UserError("not supported by labnode yet (its zenoh links are not secured)", field="--keys")
+RING_FLAG_RANGE = (1, 10_000)  # the same as node.toml's ring_size
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -51,6 +52,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--stats", action="store_true", help="print per-camera counters as JSON on exit")
     p.add_argument("--report-every", type=float, default=60.0, metavar="S",
                    help="log each camera's frame rate, seen ratio and failures every S seconds (0 = never)")
+    p.add_argument("--log-measurements", metavar="DIR", default=None,
+                   help="append every published payload to DIR/<camera>.jsonl (for labnode replay-measurements)")
     p.set_defaults(func=run)
     return p
 
@@ -67,9 +70,25 @@ def _overrides(args) -> dict:
         out["listen"] = net.listen
     if net.multicast_scouting:
         out["multicast_scouting"] = True
+    if net.keys is not None:
+        out["keys"] = net.keys
+    if net.insecure:
+        out["insecure"] = True
     if args.ring_size is not None:
+        lo, hi = RING_FLAG_RANGE
+        if not lo <= args.ring_size <= hi:
+            raise UserError(f"must be in {lo}..{hi}, got {args.ring_size}", field="--ring-size")
         out["ring_size"] = args.ring_size
+    if args.log_measurements:
+        out["log_measurements"] = Path(args.log_measurements)
     return out
+
+
+def check_numbers(args) -> None:
+    """The numeric flags of `run`: finite and in range, or one line naming the flag."""
+    if args.duration is not None:
+        positive_float(args.duration, "--duration")
+    nonnegative_float(args.report_every, "--report-every")
 
 
 def _file_options(args) -> dict:
@@ -86,7 +105,7 @@ def node_config_from_args(args):
     from labnode.node import CameraSpec, NodeConfig, load_node_config
     from labnode.sources import check_source_uri
 
-    refuse_keys(args)
+    check_numbers(args)
     overrides, file_opts = _overrides(args), _file_options(args)
     if args.config:
         if args.camera or args.source:
@@ -120,6 +139,8 @@ def _start(node) -> None:
     """Start the node, its errors as one line naming the flag."""
     try:
         node.start()
+    except UserError:  # keys, exposure, a measurement log: they name their file or flag
+        raise
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
     except ValueError as exc:  # a camera's own settings, e.g. an unreadable background image
@@ -133,7 +154,10 @@ def _serve(node, stop: threading.Event, duration: float | None, report_every: fl
     report = Reporter(node, report_every)
     while not stop.is_set():
         if node.wait(timeout=0.2):
-            log.info("every source has ended; exiting")
+            if len(node.refused()) == len(node.workers):
+                log.error("every camera has stopped on its settings; exiting")
+            else:
+                log.info("every source has ended; exiting")
             break
         if deadline is not None and time.monotonic() >= deadline:
             break
@@ -190,8 +214,9 @@ class Reporter:
             prev = self.last.get(cam, {})
             frames = st["frames"] - prev.get("frames", 0)
             seen = st["seen"] - prev.get("seen", 0)
-            log.info("camera %s: %.1f fps, target seen in %d%% of frames, %s, %d source failure(s), "
-                     "%d malformed queries in total", cam, frames / dt, 100 * seen // max(1, frames),
+            blind = " BLIND (flat or dark frames)," if st["blind"] else ""
+            log.info("camera %s: %.1f fps,%s target seen in %d%% of frames, %s, %d source failure(s), "
+                     "%d malformed queries in total", cam, frames / dt, blind, 100 * seen // max(1, frames),
                      st["source_state"], st["source_failures"], st["malformed_queries"])
         self.last_t, self.last = now, stats
 

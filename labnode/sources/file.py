@@ -4,6 +4,7 @@ decodes, optionally looping; a file that stops early is a failure, not an end.""
 from __future__ import annotations
 
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -32,6 +33,9 @@ class FileSource(FrameSource):
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
         self._index = 0
         self._t0 = time.monotonic()
+        # Pacing waits on an Event, not time.sleep: under libfaketime with FAKETIME_DONT_FAKE_MONOTONIC=1
+        # (how a node with a skewed clock is tested) time.sleep fails with EINVAL while timed waits work.
+        self._pause = threading.Event()
 
     def _open(self) -> cv2.VideoCapture:
         if not self.path.is_file():
@@ -63,7 +67,7 @@ class FileSource(FrameSource):
             due = self._t0 + self._index / self.fps
             delay = due - time.monotonic()
             if delay > 0:
-                time.sleep(delay)
+                self._pause.wait(delay)
             elif delay < -1.0:  # fell far behind (suspended, overloaded): do not burst to catch up
                 self._t0 = time.monotonic() - self._index / self.fps
         frame = Frame(to_bgr(image), self._index, time.time())

@@ -332,7 +332,7 @@ def test_config_multicast_scouting_must_be_a_boolean(tmp_path):
 
     cfg = tmp_path / "node.toml"
     cfg.write_text('multicast_scouting = "false"\n[[camera]]\nid = "c1"\nsource = "file:a.mp4"\n')
-    with pytest.raises(UserError, match="multicast_scouting must be true or false"):
+    with pytest.raises(UserError, match="multicast_scouting: must be true or false"):
         load_node_config(cfg)
 
 

@@ -1,0 +1,120 @@
+"""Measurement logs: what a node published, one file per camera, one JSON object per line.
+
+Each line is a wire payload byte for byte (`camnet.protocol`): the camera's `NodeInfo` each time
+its source opens, then one `Measurement` per frame, in publishing order. Lines are appended and
+flushed one by one, so a crash loses at most the line being written; a torn (incomplete) line is
+skipped with a warning when the log is read. The node does not know its own clock offset (the
+head measures it, `clock_offsets_ms` in its summary), so no offset is written.
+
+`labnode replay-measurements` serves such logs again (`labnode.replay`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from camnet import protocol as P
+from camnet.errors import UserError
+
+log = logging.getLogger("labnode.mlog")
+
+SUFFIX = ".jsonl"
+
+
+class LogError(UserError):
+    """A measurement log that cannot be written or read (names the file)."""
+
+
+def log_path(folder: str | Path, camera_id: str) -> Path:
+    return Path(folder) / f"{P.validate_name(camera_id, 'camera id')}{SUFFIX}"
+
+
+class MeasurementLogWriter:
+    """Appends one camera's payloads to ``<folder>/<camera>.jsonl`` (thread-safe)."""
+
+    def __init__(self, folder: str | Path, camera_id: str):
+        self.path = log_path(folder, camera_id)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = self.path.open("ab", buffering=0)  # unbuffered: every line reaches the OS at once
+        except OSError as exc:
+            raise LogError(f"cannot open the measurement log ({exc.strerror})", source=str(self.path)) from None
+        self._lock = threading.Lock()
+        self.lines = 0
+        self.failed = False
+
+    def write(self, payload: bytes) -> None:
+        """One line; a full disk is logged once and stops the log, never the camera."""
+        if self.failed:
+            return
+        with self._lock:
+            try:
+                self._f.write(payload + b"\n")
+                self.lines += 1
+            except OSError as exc:
+                self.failed = True
+                log.error("%s: measurement log stopped after %d lines: %s", self.path, self.lines, exc.strerror)
+
+    def close(self) -> None:
+        with self._lock:
+            self._f.close()
+
+
+@dataclass(frozen=True)
+class CameraLog:
+    """One camera's log as read: its last NodeInfo (if any) and its measurements in order, each with
+    the exact payload bytes that were published."""
+
+    path: Path
+    camera_id: str
+    room: str
+    info: P.NodeInfo | None
+    measurements: tuple[P.Measurement, ...]
+    payloads: tuple[bytes, ...]
+    skipped: int  # lines that were torn or not camnet payloads (warned about)
+
+
+def _check_camera(path: Path, what: P._Payload, camera: tuple[str, str] | None) -> tuple[str, str]:
+    here = (what.room, what.camera_id)  # type: ignore[attr-defined]
+    if camera is not None and here != camera:
+        raise LogError(f"holds camera {here[1]!r} of room {here[0]!r} after {camera[1]!r} of {camera[0]!r}: "
+                       "one camera per log", source=str(path))
+    return here
+
+
+def read_log(path: str | Path) -> CameraLog:
+    """Read one camera's log; LogError (one line) if it holds no measurement at all."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise LogError(f"cannot read ({exc.strerror})", source=str(path)) from None
+    lines = raw.split(b"\n")
+    torn_tail = lines[-1] != b""
+    body = lines if torn_tail else lines[:-1]
+    info, measurements, payloads, skipped, camera = None, [], [], 0, None
+    for number, line in enumerate(body, start=1):
+        try:
+            what = P.decode(line)
+        except P.ProtocolError as exc:
+            skipped += 1
+            kind = "torn last line" if number == len(body) and torn_tail else "bad line"
+            log.warning("%s:%d: skipped a %s (%s)", path, number, kind, exc)
+            continue
+        if isinstance(what, P.NodeInfo):
+            camera = _check_camera(path, what, camera)
+            info = what
+        elif isinstance(what, P.Measurement):
+            camera = _check_camera(path, what, camera)
+            measurements.append(what)
+            payloads.append(bytes(line))
+        else:
+            skipped += 1
+            log.warning("%s:%d: skipped a %r payload (a measurement log holds info and measurements)",
+                        path, number, what.TYPE)
+    if not measurements:
+        raise LogError("holds no measurement (is it a camnet measurement log?)", source=str(path))
+    return CameraLog(path, camera[1], camera[0], info, tuple(measurements), tuple(payloads), skipped)
