@@ -4,6 +4,7 @@ anything is opened)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -58,8 +59,38 @@ def parse_bool(value: object, name: str) -> bool:
     raise ValueError(f"option {name}={value!r} is not a boolean")
 
 
+OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
+    # option: (low, high, low exclusive); units as the sources document them (docs/labnode.md)
+    "fps": (0.0, 1000.0, True),  # frames/s
+    "width": (1, 65535, False),  # px
+    "height": (1, 65535, False),  # px
+    "exposure_us": (0.0, 1e8, True),  # us
+    "gain": (0.0, 1e6, False),
+    "n_buffers": (1, 1024, False),
+    "timeout_s": (0.0, 3600.0, True),  # s
+    "max_failures": (1, 1_000_000, False),
+    "settle_frames": (0, 10_000, False),
+}
+"""The documented range of the numeric source options every scheme shares by name: a value outside
+it is a configuration error (negative or NaN frame rates must not become a default silently)."""
+
+
+def check_option_range(name: str, value: object) -> None:
+    """A numeric option must be finite and, when `OPTION_RANGES` names it, in its range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not math.isfinite(value):
+        raise ValueError("must be finite")
+    if name in OPTION_RANGES:
+        low, high, open_low = OPTION_RANGES[name]
+        if value < low or (open_low and value == low) or value > high:
+            lo = f"> {low:g}" if open_low else f">= {low:g}"
+            raise ValueError(f"must be {lo} and <= {high:g}")
+
+
 def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], scheme: str) -> dict:
-    """`opts` converted by the source class's `OPTIONS`; ValueError naming an unknown or bad option."""
+    """`opts` converted by the source class's `OPTIONS`, numbers in their documented range
+    (`OPTION_RANGES`); ValueError naming an unknown or bad option."""
     unknown = set(opts) - set(spec)
     if unknown:
         raise ValueError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
@@ -74,10 +105,10 @@ def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], sche
                 out[name] = None
             else:
                 out[name] = kind(value)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"option {name}={value!r} for {scheme}: {exc}") from exc
+            check_option_range(name, out[name])
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ValueError(f"option {name}={value!r} for {scheme} {exc}") from exc
     return out
-
 
 
 def to_bgr(image: np.ndarray) -> np.ndarray:
