@@ -24,6 +24,13 @@ from camnet.scene import Intrinsics
 MIN_VIEWS = 4
 """Views with the board found that a calibration needs (OpenCV runs with fewer, but the
 principal point and distortion are then not determined)."""
+DUPLICATE_MOTION = 0.005
+"""Fraction of the image diagonal: a view whose corners lie within this of an earlier kept view is
+the same pose (the same image twice, a still board in a video); videos use a larger `min_motion`."""
+MIN_TILT_SPREAD_DEG = 5.0
+"""The board's normal must differ by at least this much between two of the used views: views that
+only slide a board facing the camera the same way leave the focal length undetermined (it trades
+against the distance), and OpenCV still returns one, confidently wrong."""
 MAX_BLUR_FRACTION = 0.18
 MAX_BLUR_PX = 3.0
 """A chessboard view is blurred when its black-to-white edge (cv2.estimateChessboardSharpness)
@@ -253,11 +260,12 @@ def _mean_square_px(corners: np.ndarray, size: tuple[int, int]) -> float:
 
 
 def judge_views(views: list[ViewDetection], board: Board, image_size: tuple[int, int],
-                min_motion: float = 0.0) -> list[ViewDetection]:
+                min_motion: float = DUPLICATE_MOTION) -> list[ViewDetection]:
     """Cross-view checks: ChArUco blur relative to the other views, and near-duplicate views.
 
-    `min_motion` (fraction of the image diagonal): a view whose corners moved less than this
-    from the last kept view is a duplicate (a video holds many copies of one pose).
+    `min_motion` (fraction of the image diagonal): a view whose corners lie within this of any
+    kept view is a duplicate (the same image twice; a video holds many copies of one pose, and a
+    board moved away and back is the same pose again). 0 keeps every view.
     """
     out = list(views)
     if board.kind == "charuco":
@@ -268,22 +276,36 @@ def judge_views(views: list[ViewDetection], board: Board, image_size: tuple[int,
                 if v.found and not v.reason and v.sharpness < MIN_RELATIVE_SHARPNESS * med:
                     out[i] = _reject(v, f"blurred (sharpness {v.sharpness:.0f} < {MIN_RELATIVE_SHARPNESS:.0%} "
                                         f"of the median {med:.0f})")
-    if min_motion > 0:
-        diag = math.hypot(*image_size)
-        last: ViewDetection | None = None
-        for i, v in enumerate(out):
-            if not v.found or v.reason:
-                continue
-            if last is not None:
-                a, b = _corner_map(last), _corner_map(v)
-                common = sorted(set(a) & set(b))
-                if len(common) >= 4:  # the same part of the board: compare where its corners are
-                    motion = float(np.mean([np.linalg.norm(a[k] - b[k]) for k in common]))
-                    if motion < min_motion * diag:
-                        out[i] = _reject(v, f"duplicate of {last.name} (board moved {motion:.1f} px)")
-                        continue
-            last = v
+    return mark_duplicates(out, image_size, min_motion)
+
+
+def mark_duplicates(views: list[ViewDetection], image_size: tuple[int, int],
+                    min_motion: float = DUPLICATE_MOTION) -> list[ViewDetection]:
+    """The views, each kept view whose corners lie within `min_motion` of the image diagonal of an
+    earlier kept one rejected as its duplicate."""
+    out = list(views)
+    if min_motion <= 0:
+        return out
+    diag = math.hypot(*image_size)
+    kept: list[ViewDetection] = []
+    for i, v in enumerate(out):
+        if not v.found or v.reason:
+            continue
+        twin = next(((k, m) for k in kept for m in [_motion(k, v)] if m is not None and m < min_motion * diag), None)
+        if twin is not None:
+            out[i] = _reject(v, f"duplicate of {twin[0].name} (board moved {twin[1]:.1f} px)")
+            continue
+        kept.append(v)
     return out
+
+
+def _motion(a: ViewDetection, b: ViewDetection) -> float | None:
+    """Mean displacement (pixels) of the corners two views share, None when they share under 4."""
+    ma, mb = _corner_map(a), _corner_map(b)
+    common = sorted(set(ma) & set(mb))
+    if len(common) < 4:
+        return None
+    return float(np.mean([np.linalg.norm(ma[k] - mb[k]) for k in common]))
 
 
 def _corner_map(v: ViewDetection) -> dict[tuple, np.ndarray]:
@@ -322,14 +344,16 @@ def calibration_flags(fix_aspect: bool = False, zero_tangent: bool = False, fix_
 
 def calibrate(views: list[ViewDetection], image_size: tuple[int, int], flags: int = 0,
               camera_id: str = "camera", source: str | None = None, drop_outliers: bool = True) -> IntrinsicsFit:
-    """Calibrate from the kept views; `image_size` is (width, height)."""
-    views = list(views)
+    """Calibrate from the kept views; `image_size` is (width, height). At least MIN_VIEWS distinct
+    views (duplicates of a pose are dropped here too) with the board tilted MIN_TILT_SPREAD_DEG apart."""
+    views = mark_duplicates(list(views), image_size)
     used = [i for i, v in enumerate(views) if v.found and not v.reason]
     if len(used) < MIN_VIEWS:
         found = sum(v.found for v in views)
-        raise UserError(f"camera {camera_id!r}: {len(used)} usable views of the board ({found} found in "
-                        f"{len(views)} images); calibration needs at least {MIN_VIEWS}"
+        raise UserError(f"camera {camera_id!r}: {len(used)} usable distinct views of the board ({found} found in "
+                        f"{len(views)} images); calibration needs at least {MIN_VIEWS} distinct views"
                         + _reasons_hint(views), source=source)
+    _check_orientations([views[i] for i in used], camera_id, source)
     result = _run(views, used, image_size, flags)
     errors = result[4]
     if drop_outliers and len(used) > MIN_VIEWS:
@@ -367,6 +391,43 @@ def _run(views, used, image_size, flags):
         raise UserError(f"the calibration from {len(used)} views diverged (fx = {k[0, 0]:.4g}); take views with the "
                         "board tilted at more angles and covering the image corners")
     return rms, k, dist, std_intr, np.asarray(errors).ravel()
+
+
+def orientation_spread_deg(views: list[ViewDetection]) -> float:
+    """How differently the board is oriented across views (degrees, about the largest angle between
+    two views' board planes), from their homographies alone, so a degenerate fit cannot fake it.
+
+    With H = K [r1 r2 t] the board-to-image homography of a view, two views whose boards lie in
+    parallel planes (the same rotation, or one turned about the board's normal, which constrains the
+    focal length no better) give H_a^-1 H_b = [[R2 s, u], [0 0, w]]: a 2-D rotation and scale R2 s
+    and no perspective row. Tilting the plane by phi puts about sin(phi) off that form (the
+    perspective row scaled by the board's extent); the largest departure over the pairs is returned
+    as an angle.
+    """
+    hs, extent = [], 1.0
+    for v in views:
+        obj = v.object_points[:, :2].astype(np.float64)
+        h, _ = cv2.findHomography(obj, v.image_points.reshape(-1, 2).astype(np.float64))
+        if h is not None:
+            hs.append(h)
+        extent = max(extent, float(np.ptp(obj, axis=0).max()))
+    worst = 0.0
+    for i, a in enumerate(hs):
+        inv = np.linalg.inv(a)
+        for b in hs[i + 1:]:
+            m = inv @ b
+            scale = math.sqrt(abs(np.linalg.det(m[:2, :2]))) or 1.0
+            skew = max(abs(m[0, 0] - m[1, 1]), abs(m[0, 1] + m[1, 0])) / (2 * scale)
+            worst = max(worst, skew, float(extent * np.abs(m[2, :2]).max() / scale))
+    return float(np.degrees(np.arcsin(min(worst, 1.0))))
+
+
+def _check_orientations(views: list[ViewDetection], camera_id: str, source: str | None) -> None:
+    spread = orientation_spread_deg(views)
+    if spread < MIN_TILT_SPREAD_DEG:
+        raise UserError(f"camera {camera_id!r}: the board faces the camera the same way in all {len(views)} views "
+                        f"(orientations within {spread:.1f} deg, need {MIN_TILT_SPREAD_DEG:g}): the focal length is "
+                        "not determined; tilt the board 10-45 deg in several directions", source=source)
 
 
 def _reasons_hint(views: list[ViewDetection]) -> str:

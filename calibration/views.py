@@ -2,7 +2,9 @@
 
 Each image (or every N-th video frame) goes through `calibration.intrinsics.BoardDetector`, then
 the cross-view checks (`judge_views`: relative blur, duplicates). Files that cannot be read are
-refused in one line naming the file (a bad `every`, naming that input). Progress goes to stderr.
+refused in one line naming the file (a bad `every`, naming that input), and so is an image or video
+whose declared size is over the decoding budget (`recordings.images.MAX_IMAGE_PIXELS`), before it is
+decoded. Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import cv2
 from calibration.errors import BadInput
 from calibration.intrinsics import Board, BoardDetector, ViewDetection, judge_views
 from camnet.errors import UserError
+from recordings.images import check_image, check_video_frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 DEFAULT_MAX_VIDEO_VIEWS = 60
@@ -41,6 +44,7 @@ def folder_views(folder: str | Path, pattern: str, board: Board) -> tuple[list[V
     views, size = [], None
     for f in tqdm(_image_files(Path(folder), pattern), desc="detect", unit="img", file=sys.stderr, disable=None,
                   leave=False):
+        check_image(f)  # refuse a decompression bomb before OpenCV allocates it
         img = cv2.imread(str(f), cv2.IMREAD_COLOR)
         if img is None:
             raise UserError("not a readable image", source=str(f))
@@ -51,7 +55,7 @@ def folder_views(folder: str | Path, pattern: str, board: Board) -> tuple[list[V
             raise UserError(f"is {s[0]}x{s[1]}, the other images {size[0]}x{size[1]} (one camera, one size)",
                             source=str(f))
         views.append(detector.detect(img, f.name))
-    return judge_views(views, board, size, 0.0), size
+    return judge_views(views, board, size), size
 
 
 def _video_frames(cap, every: int, n: int, detector: BoardDetector) -> tuple[list[ViewDetection], tuple | None]:
@@ -79,6 +83,11 @@ def video_views(video: str | Path, board: Board, every: int = 0,
     if not Path(video).is_file() or not cap.isOpened():
         raise UserError("no such video or OpenCV cannot open it", source=str(video))
     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 0
+    try:
+        check_video_frame(video, cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    except UserError:
+        cap.release()
+        raise
     if every < 0:
         cap.release()
         raise BadInput(f"must be >= 1, got {every}", parameter="every")

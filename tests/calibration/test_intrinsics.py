@@ -143,7 +143,7 @@ def test_board_never_found_is_one_line_and_leaves_the_scene(scene_copy, capsys):
                "--glob", "left0[1-5].jpg", "--board", "chessboard:10x7:25"])
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "0 usable views" in err[0] and "at least 4" in err[0] and "not found" in err[0]
+    assert len(err) == 1 and "0 usable distinct views" in err[0] and "at least 4" in err[0] and "not found" in err[0]
     assert bytes_of(scene_copy) == before
 
 
@@ -157,7 +157,7 @@ def test_too_few_views_and_unknown_camera(scene_copy, tmp_path, capsys):
     assert main(["intrinsics", "--scene", str(scene_copy), "--camera", "cam01", "--images", str(few),
                  "--board", "chessboard:9x6:25"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "2 usable views" in err[0] and "at least 4" in err[0]
+    assert len(err) == 1 and "2 usable distinct views" in err[0] and "at least 4" in err[0]
     assert main(["intrinsics", "--scene", str(scene_copy), "--camera", "nope", "--images", str(few),
                  "--board", "chessboard:9x6:25"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
