@@ -107,12 +107,12 @@ def _check_lengths(args, scene, m: float) -> None:
     check_range(sigma_o, "--noise", maximum=top, unit=f"sigma_o, {scene.units}")
 
 
-def _check_frames(plan, fps: float) -> None:
-    """A session no camera could record is refused before rendering (MAX_FRAMES per camera)."""
-    n = len(plan.frame_placement)
+def _check_frames(n: int, fps: float) -> None:
+    """A session no camera could record is refused before its schedule is built (MAX_FRAMES per camera)."""
     if n > MAX_FRAMES:
-        raise UserError(f"the flags ask for {n} frames per camera ({n / fps / 3600:.1f} h at {fps:g} fps), "
-                        f"more than a session holds ({MAX_FRAMES})", source="--fps")
+        raise UserError(f"the placements, --repeat and --background-frames ask for {n} frames per camera "
+                        f"({n / fps / 3600:.1f} h at {fps:g} fps), more than a session holds ({MAX_FRAMES})",
+                        source="--frames-per-placement")
 
 
 def _render_options(args, m: float) -> RenderOptions:
@@ -166,6 +166,7 @@ def _calibration_points(args, scene, margin: float):
         i = int(np.argmax(~inside))
         raise UserError(f"row {i + 1}: point {pts[i].tolist()} is outside the room ({scene.units})",
                         source=args.points or "--grid")
+    _check_frames(args.background_frames + len(pts) * args.repeat * args.frames_per_placement, args.fps)
     pts = np.vstack([pts if r % 2 == 0 else pts[::-1] for r in range(args.repeat)])
     return placement_plan(pts, args.frames_per_placement, args.background_frames, kind="calibration")
 
@@ -175,6 +176,7 @@ def _schedule(args, scene, m: float):
     margin = args.margin if args.margin is not None else 0.3 * m
     rng = np.random.default_rng((args.seed, 8))
     if args.placements is not None:
+        _check_frames(args.background_frames + args.placements * args.frames_per_placement, args.fps)
         return placement_plan(prior_placements(scene, args.placements, rng, margin), args.frames_per_placement,
                               args.background_frames)
     if args.trajectory:
@@ -198,7 +200,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     _check_lengths(args, scene, m)
     opts = _render_options(args, m)
     plan = _schedule(args, scene, m)
-    _check_frames(plan, args.fps)
     recorded = load_scene(args.record_scene) if args.record_scene else None
     if recorded is not None and set(recorded.camera_ids) != set(scene.camera_ids):
         raise UserError("must have the same camera ids as the rendered scene", source=args.record_scene)

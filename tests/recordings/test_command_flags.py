@@ -1,0 +1,83 @@
+"""The recordings commands' numeric flags and exit codes: one line naming the flag and exit 2 for
+a value no camera or room has; 130 and "interrupted" for Ctrl-C or SIGTERM."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import pytest
+
+from camnet.scene import SelectionConfig, save_scene
+
+from .conftest import REPO, run_py, small_scene
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scene") / "scene.toml"
+    save_scene(replace(small_scene(2), selection=SelectionConfig(k=1)), path)
+    return path
+
+
+@pytest.mark.parametrize("args,flag,reason", [
+    (["--placements", "2", "--fps", "nan"], "--fps", "must be finite"),
+    (["--placements", "2", "--fps", "0"], "--fps", "must be > 0"),
+    (["--placements", "2", "--fps", "5000"], "--fps", "must be <= 1000 (frames/s)"),
+    (["--placements", "2", "--seed", "-1"], "--seed", "must be >= 0"),
+    (["--placements", "2", "--people", "2.5"], "--people", "must be an integer"),
+    (["--placements", "1000000000"], "--placements", "must be <= 100000"),
+    (["--placements", "2", "--margin", "inf"], "--margin", "must be finite"),
+    (["--placements", "2", "--margin", "1e6"], "--margin", "leaves no floor"),
+    (["--placements", "2", "--marker-height", "1e6"], "--marker-height", "must be <= 393.701 (inch)"),
+    (["--placements", "2", "--noise", "1,nan"], "--noise", "finite"),
+    (["--placements", "2", "--noise", "1,3"], "--noise", "zeta must be <= 1"),
+    (["--placements", "2", "--size", "40000x40000"], "--size", "over the decoding budget"),
+    (["--placements", "100000", "--frames-per-placement", "10000"], "--frames-per-placement",
+     "more than a session holds"),
+    (["--grid", "2000x2"], "--grid", "1 to 1000"),
+])
+def test_synth_numeric_flags_are_refused_in_one_line(scene_file, tmp_path, args, flag, reason):
+    r = run_py("-m", "recordings.synth", str(scene_file), *args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith(f"error: {flag}: ") and r.stderr.count("\n") == 1 and reason in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_trajectory_no_session_can_hold_is_refused_before_rendering(scene_file, tmp_path):
+    csv = tmp_path / "t.csv"
+    csv.write_text("t,x,y\n0,100,100\n1e12,120,100\n")
+    r = run_py("-m", "recordings.synth", str(scene_file), "--trajectory", str(csv), "--out", str(tmp_path / "o"),
+               timeout=60)
+    assert r.returncode == 2 and "more than a session holds" in r.stderr and r.stderr.count("\n") == 1
+    csv.write_text("0,100,100\n1,nan,100\n")
+    r = run_py("-m", "recordings.synth", str(scene_file), "--trajectory", str(csv), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "row 2, column 2: must be finite" in r.stderr
+
+
+@pytest.mark.parametrize("module,args", [
+    ("recordings.session", ["--bogus", "x"]),
+    ("recordings.session", ["--dry-run", "x"]),
+    ("recordings.build", ["nope"]),
+])
+def test_argument_errors_are_one_line(module, args):
+    r = run_py("-m", module, *args)
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_ends_synth_like_ctrl_c(scene_file, tmp_path, sig):
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "recordings.synth", str(scene_file), "--placements", "3000",
+                             "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "session.toml").exists():  # rendering has begun
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "interrupted"
