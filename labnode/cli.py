@@ -1,5 +1,5 @@
 """``labnode`` command line: the dispatcher. Each command is a module of labnode/commands/ (`run`,
-`list-cameras`, `query`, `record`) with `add_parser(subparsers)` and `run(args) -> int`."""
+`list-cameras`, `query`, `record`, `replay-measurements`) with `add_parser(subparsers)` and `run(args) -> int`."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import sys
 
 from camnet.errors import run_cli
 from labnode._version import __version__
-from labnode.commands import list_cameras, query, record, run
+from labnode.commands import list_cameras, query, record, replay_measurements, run
 
-COMMANDS = (run, list_cameras, query, record)
+COMMANDS = (run, list_cameras, query, record, replay_measurements)
 
 
 def build_parser() -> argparse.ArgumentParser:

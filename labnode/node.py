@@ -265,19 +265,22 @@ class Node:
 
     def check_identities(self) -> None:
         """Every camera has a valid identity in the keys folder, of the room this node serves."""
+        for spec in self.config.cameras:
+            self.check_identity(self.config.keys, self.config.room, spec.camera_id)
+
+    @staticmethod
+    def check_identity(keys, room: str, camera_id: str) -> None:
+        """`camera_id` has a valid camera identity in `keys`, a lab of `room` (KeysError: one line)."""
         from camnet.keys import KeysError, load_identity, read_lab
 
-        keys = self.config.keys
         lab = read_lab(keys)
-        if lab.room != self.config.room:
-            raise KeysError(f"are the keys of room {lab.room!r}, but this node serves room {self.config.room!r}",
+        if lab.room != room:
+            raise KeysError(f"are the keys of room {lab.room!r}, but this node serves room {room!r}",
                             source=str(keys))
-        for spec in self.config.cameras:
-            ident = load_identity(keys, spec.camera_id)
-            if ident.role != "camera" or spec.camera_id not in lab.cameras:
-                raise KeysError(f"{spec.camera_id!r} is not a camera of this lab (role {ident.role!r}): "
-                                f"add it with `clusterhead keys add --camera {spec.camera_id}`",
-                                source=str(ident.certificate))
+        ident = load_identity(keys, camera_id)
+        if ident.role != "camera" or camera_id not in lab.cameras:
+            raise KeysError(f"{camera_id!r} is not a camera of this lab (role {ident.role!r}): "
+                            f"add it with `clusterhead keys add --camera {camera_id}`", source=str(ident.certificate))
 
     def _open_sessions(self) -> None:
         import zenoh
