@@ -128,17 +128,12 @@ class Metric:
         else:
             vis_factor = np.ones(visible.shape)
 
-        w = rule.weights
-        y = visible * vis_factor  # p_ii at the fine points (eq. 6)
-        proj = offsets @ cams.a[self.active].T  # a_i^T x~, (L, n_active)
-        self._g = np.ascontiguousarray(y * proj.T)  # p_ii a_i^T x~
-        self._wg = self._g * w
-        self.visibility_active = y @ w  # E[p_ii]
-        yw = y * w
-        mean_off = yw @ offsets  # E[p_ii x~]  (n_active, 2)
-        ox, oy = offsets[:, 0], offsets[:, 1]
-        sxx, sxy, syy = (yw @ np.column_stack([ox * ox, ox * oy, oy * oy])).T  # E[p_ii x~ x~^T]
-        a = cams.a[self.active]
+        a = np.ascontiguousarray(cams.a[self.active])
+        # p_ii at the fine points (eq. 6) and the per-camera moments, in one compiled pass:
+        # g = p_ii a_i^T x~, E[p_ii], E[p_ii x~], E[p_ii x~ x~^T].
+        self._g, self._wg, self.visibility_active, moments = _camera_moments(
+            visible, vis_factor, offsets, a, rule.weights)
+        mean_off, sxx, sxy, syy = moments[:, :2], moments[:, 2], moments[:, 3], moments[:, 4]
         self._rho = (mean_off * a).sum(-1)
         self._b = np.column_stack([sxx * a[:, 0] + sxy * a[:, 1], sxy * a[:, 0] + syy * a[:, 1]])
         self._kdiag = np.einsum("ia,ia->i", self._b, a) - self._rho**2 + self.visibility_active * \
@@ -269,6 +264,38 @@ def _exp_near_zero(e):
 
 
 @_jit
+def _camera_moments(visible, factor, offsets, a, weights):
+    """Per camera i (rows of `visible`, `factor`): g = p_ii a_i^T x~ and w g at the fine points,
+    E[p_ii] and the moments (E[p_ii x~] (2), E[p_ii x~ x~^T] as xx, xy, yy), p_ii = visible * factor."""
+    n, n_fine = visible.shape
+    g = np.zeros((n, n_fine))
+    wg = np.zeros((n, n_fine))
+    vis = np.zeros(n)
+    moments = np.zeros((n, 5))
+    for i in range(n):
+        a0, a1 = a[i, 0], a[i, 1]
+        e = m0 = m1 = mxx = mxy = myy = 0.0
+        for p in range(n_fine):
+            if not visible[i, p]:
+                continue
+            ox, oy = offsets[p, 0], offsets[p, 1]
+            y = factor[i, p]
+            gp = y * (ox * a0 + oy * a1)
+            g[i, p] = gp
+            wg[i, p] = gp * weights[p]
+            yw = y * weights[p]
+            e += yw
+            m0 += yw * ox
+            m1 += yw * oy
+            mxx += yw * ox * ox
+            mxy += yw * ox * oy
+            myy += yw * oy * oy
+        vis[i] = e
+        moments[i, 0], moments[i, 1], moments[i, 2], moments[i, 3], moments[i, 4] = m0, m1, mxx, mxy, myy
+    return g, wg, vis, moments
+
+
+@_jit
 def _needed_coarse_nodes(visible, fine_index, fine_weight, pair_fine_index, pair_fine_weight, pair_index, pair_weight,
                          n_coarse):
     """(cameras, coarse nodes): whether a coarse node feeds a fine point the camera sees, directly
@@ -317,7 +344,7 @@ def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):  # no
             acc = 0.0
             for k in range(fine_index.shape[1]):
                 acc += fine_weight[p, k] * log_keep_coarse[i, fine_index[p, k]]
-            factor[i, p] = math.exp(acc)
+            factor[i, p] = math.exp(acc) if acc != 0.0 else 1.0
     n_pair = pair_index.shape[0]
     q_pair = np.empty((n, n_pair, m))
     keep = np.empty((n, n_pair, m))
@@ -355,7 +382,7 @@ def _apply_pair_factors(column, log_factor, wg, g_j, index, weight, j):
             e = 0.0
             for k in range(index.shape[1]):
                 e += weight[p, k] * log_factor[i, index[p, k]]
-            acc += wg[i, p] * _exp_near_zero(e) * g_j[p]
+            acc += wg[i, p] * (_exp_near_zero(e) if e != 0.0 else 1.0) * g_j[p]
         column[i] = acc
 
 

@@ -128,9 +128,10 @@ def _segment_frame(sx, sy, tx, ty):
 
 
 @_jit
-def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_det, min_std, exact):
+def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_det, reach2, exact):
     """P(centre ~ N((mx, my), [[sxx, sxy], [sxy, syy]]) within r of the segment that starts at
-    (sx, sy) and runs `ell` along the unit vector (ex, ey)). inv_det, sqrt_det: of the covariance.
+    (sx, sy) and runs `ell` along the unit vector (ex, ey)). inv_det, sqrt_det: of the covariance;
+    reach2 = _screen_reach2(r, min_std): the screen's squared Mahalanobis distance.
     (Written with few divisions: this is the metric's innermost loop.)"""
     if not r > 0.0:
         return 0.0
@@ -149,8 +150,7 @@ def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_de
     t_star = min(max(m_u - slope * m_w, 0.0), ell)
     du = t_star - m_u
     maha2 = (s_ww * du * du + 2 * s_uw * du * m_w + s_uu * m_w * m_w) * inv_det
-    reach = r / min_std + 5.0
-    if not maha2 < reach * reach:
+    if not maha2 < reach2:
         return 0.0
     inv_w = math.sqrt(inv_ww)
     sd_w = s_ww * inv_w
@@ -201,6 +201,13 @@ def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_de
 
 
 @_jit
+def _screen_reach2(r, min_std):
+    """The stadium screen's squared Mahalanobis reach: (r / sigma_min + 5)^2."""
+    reach = r / min_std + 5.0
+    return reach * reach
+
+
+@_jit
 def _determinants(moments):
     """1/det and sqrt(det) of each occluder covariance, from its (sxx, sxy, syy) rows."""
     det = moments[:, 0] * moments[:, 2] - moments[:, 1] * moments[:, 1]
@@ -216,7 +223,8 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
         ell, ex, ey = _segment_frame(sx, sy, end[p, 0], end[p, 1])
         for s in range(centres.shape[0]):
             out[p, s] = _stadium_one(sx, sy, ell, ex, ey, radius[p], centres[s, 0], centres[s, 1], moments[s, 0],
-                                     moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], min_std[s], exact)
+                                     moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s],
+                                     _screen_reach2(radius[p], min_std[s]), exact)
     return out
 
 
@@ -224,6 +232,9 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
 def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, exact):
     out = np.zeros((cameras.shape[0], points.shape[0], centres.shape[0]))
     inv_det, sqrt_det = _determinants(moments)
+    reach2 = np.empty(centres.shape[0])
+    for s in range(centres.shape[0]):
+        reach2[s] = _screen_reach2(radius, min_std[s])
     for i in range(cameras.shape[0]):
         sx, sy = cameras[i, 0], cameras[i, 1]
         for p in range(points.shape[0]):
@@ -232,7 +243,7 @@ def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, ex
             ell, ex, ey = _segment_frame(sx, sy, points[p, 0], points[p, 1])
             for s in range(centres.shape[0]):
                 out[i, p, s] = _stadium_one(sx, sy, ell, ex, ey, radius, centres[s, 0], centres[s, 1], moments[s, 0],
-                                            moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], min_std[s], exact)
+                                            moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], reach2[s], exact)
     return out
 
 
@@ -470,6 +481,15 @@ def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderTables
 
 
 @_jit
+def _lens_matters(peak, h):
+    """peak * exp(-h) > LENS_RESOLUTION (h >= 0), without the exp where a bound decides it: exp(h) >=
+    1 + h + h²/2 + h³/6, and the margin 1e-12 keeps every decision the exp itself would make."""
+    if peak <= LENS_RESOLUTION * (1.0 + h * (1.0 + h * (0.5 + h / 6.0))) * (1.0 - 1e-12):
+        return False
+    return peak * math.exp(-h) > LENS_RESOLUTION
+
+
+@_jit
 def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres,
                      precision, norm, min_std, exact, out):
     """out[i, pt] = log(p_ij / (p_ii p_jj)) at pair-lattice point pt, for camera j and every i
@@ -505,7 +525,7 @@ def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, be
                             have_lens = True
                         # area x the largest density within reach of x
                         gap = max(mahalanobis[pt, s] - reach / min_std[s], 0.0)
-                        if area * norm[s] * math.exp(-0.5 * gap * gap) > LENS_RESOLUTION:
+                        if _lens_matters(area * norm[s], 0.5 * gap * gap):
                             both += _lens_probability_one(points[pt, 0], points[pt, 1], cos_angle, area, half, reach,
                                                           bx, by, r, centres[s, 0], centres[s, 1], precision[s, 0],
                                                           precision[s, 1], precision[s, 2], norm[s])

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_metric
+from clusterhead.core.occlusion import camera_stadium_probability
 from camnet.presets import paper_fig6_scene, paper_fig9_scene
 
 from .helpers import empirical_mse, ring_scene
@@ -127,3 +128,33 @@ def test_adding_a_camera_never_raises_the_mse(seed, k):
     extra = int(order[k])
     assert metric.mse(subset + [extra]) <= metric.mse(subset) + 1e-9 * metric.prior_trace
     assert 0.0 <= metric.mse(subset) <= metric.prior_trace + 1e-9
+
+
+@pytest.mark.parametrize("preset", [paper_fig6_scene, paper_fig9_scene])
+def test_per_camera_moments_are_the_quadrature_sums(preset):
+    """The compiled pass behind B_i, Sigma_z[i, i] and E[p_ii] gives the plain quadrature sums of
+    p_ii(x) = I_i(x) prod_s (1 - q) over the fine points (numpy, from the same visibilities)."""
+    scene = preset(np.random.default_rng(3))
+    room = RoomModel(scene)
+    mo = scene.moving_occluders
+    metric = prepare_metric(room, scene.target, mo.priors, mo.diameter)
+    act = metric.active
+    w, off = metric.rule.weights, metric.offsets
+    a = room.cameras.a[act]
+    q = camera_stadium_probability(room.cameras.position[act], metric.coarse, metric.occluders)
+    fine = metric.rule.fine_from_coarse
+    keep = np.exp(np.log(np.maximum(1.0 - q, 1e-12)).sum(-1))  # (cameras, coarse nodes)
+    dense = np.zeros((len(w), keep.shape[1]))
+    np.add.at(dense, (np.arange(len(w))[:, None], fine.index), fine.weight)
+    p_ii = room.static_visibility(metric.points, act) * np.exp(np.log(keep) @ dense.T)
+    assert np.allclose(metric._g, p_ii * (off @ a.T).T, rtol=1e-12, atol=1e-12)
+    assert np.allclose(metric._wg, metric._g * w, rtol=1e-14, atol=0)
+    yw = p_ii * w
+    second = np.einsum("il,la,lb->iab", yw, off, off)
+    b = np.einsum("iab,ib->ia", second, a)
+    rho = ((yw @ off) * a).sum(1)
+    kdiag = np.einsum("ia,ia->i", b, a) - rho**2 + yw.sum(1) * metric.noise_variance[act]
+    assert metric.visibility_probability()[act] == pytest.approx(yw.sum(1), rel=1e-9, abs=1e-12)
+    assert metric.cross_covariance(act) == pytest.approx(b, rel=1e-9, abs=1e-9)
+    assert metric.z_variance(act) == pytest.approx(kdiag, rel=1e-9, abs=1e-9)
+    assert metric.z_mean_offset(act) == pytest.approx(rho, rel=1e-9, abs=1e-9)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from clusterhead.core.occlusion import OccluderTables, lens_area, stadium_probability
 from camnet.presets import rotated_cov
@@ -90,3 +92,16 @@ def test_camera_stadium_probability_is_the_segment_form_where_needed():
     grid = camera_stadium_probability(cams, pts, occ, needed=needed)
     np.testing.assert_array_equal(grid[needed], full[needed])
     assert not grid[~needed].any() and full.any()
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(1e-6, 1e3), st.floats(0.0, 60.0))
+def test_lens_gate_decides_as_the_exp_would(peak, h):
+    """The pair factor's lens gate skips the exp where a Taylor bound decides; its decision is
+    always the one peak * exp(-h) > LENS_RESOLUTION makes, also right at the threshold."""
+    from clusterhead.core.occlusion import LENS_RESOLUTION, _lens_matters
+
+    assert _lens_matters(peak, h) == (peak * math.exp(-h) > LENS_RESOLUTION)
+    edge = LENS_RESOLUTION * math.exp(h)  # at the threshold, and one ulp either side
+    for p in (edge, math.nextafter(edge, 0.0), math.nextafter(edge, math.inf)):
+        assert _lens_matters(p, h) == (p * math.exp(-h) > LENS_RESOLUTION)
