@@ -16,7 +16,7 @@ from camnet import protocol as P
 from camnet.errors import UserError, read_user_toml
 from camnet.fields import FieldReader
 from labnode.scanline import ScanlineConfig
-from labnode.sources import check_source_uri
+from labnode.sources import check_source_uri, source_option_kinds
 
 
 @dataclass(frozen=True)
@@ -101,18 +101,42 @@ class NodeFileReader(FieldReader):
         return value
 
     def scanline_types(self, table: Mapping[str, Any], key: str) -> None:
-        """Each known scan-line value has the type of its default (numbers finite); ranges and
-        unknown names are ScanlineConfig's to refuse."""
+        """Each known scan-line value has the type of its default: integers where the default is
+        one (2.5 rows is refused, never truncated), finite numbers, lists of integers of the right
+        length for the row range and colour bounds; ranges and unknown names are ScanlineConfig's."""
         for name, value in table.items():
             default = _SCANLINE_DEFAULTS.get(name, None)
             where = f"{key}.{name}"
             if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise self.fail(where, f"must be true or false, got {value!r}")
-            elif isinstance(default, (int, float)):
+                self.boolean(value, where)
+            elif isinstance(default, int):
+                self.integer(value, where)
+            elif isinstance(default, float):
                 self.number(value, where)
-            elif name in _SCANLINE_DEFAULTS and value is not None:
-                self.array(value, where, (None,))
+            elif name in _SCANLINE_LISTS:
+                self.int_list(value, where, _SCANLINE_LISTS[name])
+
+    def option_types(self, options: Mapping[str, Any], kinds: Mapping[str, Any], key: str) -> None:
+        """In a TOML file a number option is a TOML number and a switch a TOML boolean (a URI's
+        options are text and converted; a file's must not change type silently)."""
+        for name, value in options.items():
+            kind, where = kinds.get(name), f"{key}.{name}"
+            if kind is bool:
+                self.boolean(value, where)
+            elif kind is int:
+                self.integer(value, where)
+            elif kind is float:
+                self.number(value, where)
+
+    def int_list(self, value: Any, key: str, length: int) -> list[int]:
+        if not isinstance(value, list) or len(value) != length:
+            raise self.fail(key, f"must be a list of {length} integers, got {value!r}")
+        for i, v in enumerate(value):
+            self.integer(v, f"{key}[{i}]")
+        return value
+
+
+_SCANLINE_LISTS = {"roi_rows": 2, "target_hsv_low": 3, "target_hsv_high": 3}
 
 
 def load_node_config(path: str | Path, *, overrides: dict[str, Any] | None = None) -> NodeConfig:
@@ -188,6 +212,7 @@ def _read_camera(reader: NodeFileReader, c: Any, where: str, base_scan: Mapping[
             raise reader.fail(f"{where}.background", f"no such file {background}")
     options = dict(reader.table(c.get("options", {}), f"{where}.options"))
     try:
+        reader.option_types(options, source_option_kinds(source), f"{where}.options")
         check_source_uri(source, **options)
         return CameraSpec(camera_id, source, options, scan, background)
     except ValueError as exc:

@@ -47,6 +47,10 @@ class ScanlineConfig:
     min_run_px: int = 2  # shorter runs are noise and dropped
 
     def __post_init__(self):
+        for name, (low, high) in _INT_RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not low <= v <= high:
+                raise ValueError(f"{name} must be an integer in {low}..{high}, got {v!r}")
         if self.row_step < 1:
             raise ValueError("row_step must be >= 1")
         if self.roi_rows is not None:
@@ -90,6 +94,12 @@ class ScanlineConfig:
         kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
         return cls(**kwargs)
 
+
+_INT_RANGES = {  # the documented ranges of the integer parameters (docs/labnode.md)
+    "row_step": (1, 1024), "diff_threshold": (0, 255), "learn_frames": (1, 10_000), "update_every": (1, 100_000),
+    "target_min_rows": (1, 10_000), "target_min_pixels": (1, 10_000_000), "merge_gap_px": (0, 100_000),
+    "min_run_px": (1, 100_000),
+}
 
 Run = tuple[float, float]
 

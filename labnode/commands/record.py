@@ -5,7 +5,9 @@
     labnode record ... --points POINTS.csv [--frames-per-point N] [--background-frames N]
 
 The flags become a `labnode.record.RecordSettings`; the recording itself is `labnode.record.Recorder`.
-Ctrl-C (SIGINT) or SIGTERM stops after the current frame and closes the session (exit code 130).
+Ctrl-C (SIGINT) or SIGTERM stops after the current frame and closes the session: "(interrupted)"
+in the summary line and exit code 130, for either signal. Exit codes: 0 done, 1 a camera was lost or
+the disk filled, 2 bad input, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -128,8 +130,8 @@ def run(args) -> int:
     except SourceProblem as exc:
         raise UserError(exc.reason, source="--source", field=exc.camera_id) from None
 
-    def on_signal(signum, _frame):
-        recorder.interrupt("interrupted" if signum == signal.SIGINT else f"stopped by signal {signum}")
+    def on_signal(_signum, _frame):  # SIGTERM (a service manager, kill) ends exactly like Ctrl-C
+        recorder.interrupt("interrupted")
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

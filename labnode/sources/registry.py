@@ -67,3 +67,9 @@ def open_source(uri: str, **opts) -> FrameSource:
 def check_source_uri(uri: str, **opts) -> None:
     """Validate a URI and its options without opening anything (for config checks)."""
     _resolve(uri, opts)
+
+
+def source_option_kinds(uri: str) -> dict:
+    """The option name -> type/converter table of the source a URI names (ValueError for a bad URI)."""
+    scheme, _, _ = split_uri(uri)
+    return dict(source_class(scheme).OPTIONS)
