@@ -7,17 +7,26 @@ tick's metric tables from the target and occluder priors, then selecting. The ro
 printed with its ratio to a straightforward implementation of the paper's Fig. 5 that
 recomputes p_ij on the full quadrature for every candidate.
 
-Run: `.venv/bin/python -m benchmarks.bench_selection [--ticks N] [--quick]`
+The N = 1000 figures are medians over the same `--ticks` priors; `--baseline REV` measures
+them also on the tree of git revision REV (exported with `git archive` into a temporary folder
+and run in a child process, alternating with the working tree's), so that today's figure and
+the new one come from one run, and checks that both choose the same subsets.
+
+Run: `.venv/bin/python -m benchmarks.bench_selection [--ticks N] [--quick] [--baseline REV]`
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from math import comb
 
 import numpy as np
@@ -132,6 +141,95 @@ def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float
     return tuple(chosen), best_mse
 
 
+# Run in a child process with a tree on its path (the working tree or a baseline's): only names
+# that every tree since the N = 1000 cases were added has, so one driver measures both.
+_N1000_DRIVER = """
+import json, statistics, sys, time
+import numpy as np
+from clusterhead.blas import limit_blas_threads
+limit_blas_threads()
+from benchmarks.bench_selection import hall_room, pin_one_core, ring_room, tick_priors
+from camnet.presets import paper_fig6_scene
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import prepare_metric
+from clusterhead.core.selection import greedy, optimal
+pin_one_core()
+ticks = int(sys.argv[1])
+scene = paper_fig6_scene(np.random.default_rng(1))
+rng = np.random.default_rng(2)
+priors = [tick_priors(scene, rng) for _ in range(ticks)]
+d = scene.moving_occluders.diameter
+shift = np.array([500.0, 500.0])
+out = {}
+for name, room, offset in (("circle", RoomModel(ring_room(1000)), None), ("hall", RoomModel(hall_room(1000)), shift)):
+    cases = []
+    for target, occ in priors:
+        if offset is not None:
+            target = type(target)(target.mean + offset, target.cov)
+            occ = [type(o)(o.mean + offset, o.cov) for o in occ]
+        cases.append((target, occ))
+    greedy(prepare_metric(room, cases[0][0], cases[0][1], d), 9)  # warm the caches
+    times, chosen, active = [], [], []
+    for target, occ in cases:
+        t0 = time.perf_counter()
+        m = prepare_metric(room, target, occ, d)
+        sel = greedy(m, 9)
+        times.append(time.perf_counter() - t0)
+        chosen.append([int(c) for c in sel.cameras])
+        active.append(len(m.active))
+    out[name] = {"median_ms": statistics.median(times) * 1e3, "chosen": chosen, "active": statistics.median(active)}
+room = RoomModel(scene)
+for name, method, cases in (("fig6 greedy", greedy, priors), ("fig6 optimal", optimal, priors[:8])):
+    method(prepare_metric(room, cases[0][0], cases[0][1], d), 9)
+    times, chosen = [], []
+    for target, occ in cases:
+        t0 = time.perf_counter()
+        sel = method(prepare_metric(room, target, occ, d), 9)
+        times.append(time.perf_counter() - t0)
+        chosen.append([int(c) for c in sel.cameras])
+    out[name] = {"median_ms": statistics.median(times) * 1e3, "chosen": chosen}
+print(json.dumps(out))
+"""
+
+
+def n1000_figures(tree: Path, ticks: int) -> dict:
+    """Greedy k = 9 over 1000 cameras (circle and hall), and greedy and optimal k = 9 over the 30
+    cameras of the paper's room, timed in a child process on `tree`: medians (ms) and subsets."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    run = subprocess.run([sys.executable, "-c", _N1000_DRIVER, str(ticks)], cwd=tree, env=env, check=True,
+                         capture_output=True, text=True)
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def export_tree(rev: str, into: Path) -> Path:
+    """The files of git revision `rev` of this repository, under `into` (git archive: no checkout)."""
+    root = Path(__file__).resolve().parent.parent
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into
+
+
+def compare_n1000(rev: str, ticks: int, rounds: int) -> None:
+    """Today's (rev) and the working tree's figures of n1000_figures, alternating, in one run."""
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
+        base = export_tree(rev, Path(tmp))
+        n1000_figures(base, 1)  # compiles the baseline's kernels into its own cache
+        new, old = [], []
+        for _ in range(rounds):
+            old.append(n1000_figures(base, ticks))
+            new.append(n1000_figures(here, ticks))
+    for name in ("circle", "hall", "fig6 greedy", "fig6 optimal"):
+        same = all(o[name]["chosen"] == n[name]["chosen"] for o, n in zip(old, new))
+        o_ms = ", ".join(f"{o[name]['median_ms']:.1f}" for o in old)
+        n_ms = ", ".join(f"{n[name]['median_ms']:.1f}" for n in new)
+        what = {"circle": "greedy k=9, N=1000 circle", "hall": "greedy k=9, N=1000 hall",
+                "fig6 greedy": "greedy k=9, N=30", "fig6 optimal": "optimal k=9, N=30"}[name]
+        count = len(old[0][name]["chosen"])
+        print(f"  {what:26s} median over {count} priors: {rev} {o_ms} ms; working tree {n_ms} ms; "
+              f"same subsets: {'yes' if same else 'NO'}")
+
+
 def timed(fn, repeats: int) -> list[float]:
     out = []
     for _ in range(repeats):
@@ -148,6 +246,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ticks", type=int, default=30, help="priors timed per figure")
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--baseline", metavar="REV", help="also time the N = 1000 cases on git revision REV, same run")
+    ap.add_argument("--rounds", type=int, default=2, help="alternating rounds of --baseline (default 2)")
     args = ap.parse_args(argv)
     ticks = 8 if args.quick else args.ticks
     print(f"selection benchmark ({pin_one_core()}; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')})")
@@ -178,7 +278,7 @@ def main(argv=None) -> int:
     big = ring_room(1000)
     big_room = RoomModel(big)
     g1000 = []
-    for p in priors[: max(3, ticks // 3)]:
+    for p in priors:
         t0 = time.perf_counter()
         m = prepare_metric(big_room, p[0], p[1], d, config)
         greedy(m, 9)
@@ -188,7 +288,7 @@ def main(argv=None) -> int:
     hall_model = RoomModel(hall)
     shift = np.array([500.0, 500.0])  # the priors, moved to the middle of the hall
     g_hall, active = [], []
-    for p in priors[: max(3, ticks // 3)]:
+    for p in priors:
         target = type(p[0])(p[0].mean + shift, p[0].cov)
         occ = [type(o)(o.mean + shift, o.cov) for o in p[1]]
         t0 = time.perf_counter()
@@ -211,6 +311,8 @@ def main(argv=None) -> int:
     print(f"  greedy  k=9 N=1000  median {statistics.median(g_hall) * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras "
           f"scattered over a 1000 x 1000 hall; {statistics.median(active):.0f} can see the prior, the rest pruned")
     print(f"  naive Fig. 5 greedy k=9 (N=30)  median {naive_med * 1e3:8.1f} ms over {len(naive)} priors")
+    if args.baseline:
+        compare_n1000(args.baseline, ticks, args.rounds)
     return 0
 
 
