@@ -1,7 +1,9 @@
-"""Lab-node benchmark: scan-line cost vs MOG2, node CPU with 2 cameras x 30 fps, zenoh latency.
+"""Lab-node benchmark: scan-line cost vs MOG2, node CPU with 2 cameras x 30 fps, zenoh latency, and
+the CPU of measurement-log replay (128 cameras x 30 fps in 4 processes).
 
 Run: ``.venv/bin/python -m benchmarks.bench_labnode`` (or ``python benchmarks/bench_labnode.py``).
-Add ``--quick`` for a shorter run. Figures go to docs/performance.md.
+Add ``--quick`` for a shorter run, ``--replay-only`` for the replay figure alone (``--cameras``,
+``--processes``, ``--fps``). Figures go to docs/performance.md.
 """
 
 from __future__ import annotations
@@ -210,10 +212,89 @@ def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
             "latency_max_ms": float(arr.max()), "latency_samples": float(arr.size), "latency_lost": float(n - arr.size)}
 
 
+def _write_logs(folder: Path, cameras: int, fps: float, seconds: float) -> list[Path]:
+    """One synthetic measurement log per camera: a target seen, two occluder runs, `fps` frames/s."""
+    from camnet import protocol as P
+
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = 1_700_000_000.0
+    rng = np.random.default_rng(0)
+    paths = []
+    for c in range(cameras):
+        cam = f"cam{c:03d}"
+        phase = rng.uniform(0, 1 / fps)  # cameras are not in step, as in a real lab
+        lines = []
+        for i in range(int(seconds * fps)):
+            m = P.Measurement(room="bench", camera_id=cam, frame_index=i, timestamp=t0 + phase + i / fps, seen=True,
+                              center_col=float(100 + i % 300) + 0.25, width_px=12.0, image_width=640,
+                              occluder_runs=((10.0, 40.0), (400.0, 460.0)), node_version="bench")
+            lines.append(m.to_bytes())
+        path = folder / f"{cam}.jsonl"
+        path.write_bytes(b"\n".join(lines) + b"\n")
+        paths.append(path)
+    return paths
+
+
+def bench_replay_cpu(cameras: int = 128, processes: int = 4, fps: float = 30.0, seconds: float = 10.0) -> dict:
+    """`processes` replay-measurements processes serving `cameras` logs at `fps`: the CPU % of one
+    core they use together (after start-up), and the measurements/s a subscriber here received."""
+    import zenoh
+
+    from camnet import protocol as P
+    from camnet.network import zenoh_config
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = _write_logs(Path(tmp) / "logs", cameras, fps, seconds + 6.0)
+        port = _free_port()
+        got = [0]
+        lock = threading.Lock()
+
+        def on_sample(_sample):
+            with lock:
+                got[0] += 1
+
+        with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as session:
+            sub = session.declare_subscriber(P.measurement_wildcard("bench"), on_sample)
+            procs = [subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning",
+                                       "replay-measurements", *map(str, paths[k::processes]),
+                                       "--connect", f"tcp/127.0.0.1:{port}"], cwd=REPO)
+                     for k in range(processes)]
+            try:
+                time.sleep(4.0)  # start-up: imports, reading the logs, the first frames
+                cpu0 = sum(_cpu_seconds(p.pid) for p in procs)
+                n0, t0 = got[0], time.monotonic()
+                time.sleep(seconds)
+                cpu1 = sum(_cpu_seconds(p.pid) for p in procs)
+                n1, t1 = got[0], time.monotonic()
+            finally:
+                for p in procs:
+                    p.terminate()
+                for p in procs:
+                    p.wait(20)
+            sub.undeclare()
+    dt = t1 - t0
+    return {"replay_cpu_percent_of_one_core": 100 * (cpu1 - cpu0) / dt, "replay_received_per_s": (n1 - n0) / dt,
+            "replay_expected_per_s": cameras * fps, "window_s": dt, "cameras": cameras, "processes": processes}
+
+
+def _print_replay(r: dict) -> None:
+    print(f"replay-measurements, {r['cameras']} cameras x {r['replay_expected_per_s'] / r['cameras']:.0f} fps in "
+          f"{r['processes']} processes: {r['replay_cpu_percent_of_one_core']:.1f} % of one core together over "
+          f"{r['window_s']:.1f} s; received {r['replay_received_per_s']:.0f} of {r['replay_expected_per_s']:.0f} "
+          "measurements/s")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter run")
+    ap.add_argument("--replay-only", action="store_true", help="only the measurement-log replay figure")
+    ap.add_argument("--cameras", type=int, default=128, help="replay: cameras (default 128)")
+    ap.add_argument("--processes", type=int, default=4, help="replay: processes (default 4)")
+    ap.add_argument("--fps", type=float, default=30.0, help="replay: frames/s per camera (default 30)")
     args = ap.parse_args(argv)
+    if args.replay_only:
+        _print_replay(bench_replay_cpu(args.cameras, args.processes, args.fps, 4.0 if args.quick else 10.0))
+        return 0
     print(f"labnode benchmark; load average before: {_loadavg()} on {os.cpu_count()} CPUs "
           "(wall-clock figures suffer when the machine is shared; CPU-time figures much less)")
     s = bench_scanline(150 if args.quick else 600)
@@ -233,6 +314,7 @@ def main(argv=None) -> int:
     print(f"publish->receive on loopback (JSON Measurement, other process): p50 {lat['latency_p50_ms']:.3f} ms, "
           f"p99 {lat['latency_p99_ms']:.3f} ms, max {lat['latency_max_ms']:.3f} ms, "
           f"{int(lat['latency_samples'])} samples, {int(lat['latency_lost'])} lost  target p99 <= 2 ms")
+    _print_replay(bench_replay_cpu(args.cameras, args.processes, args.fps, 4.0 if args.quick else 10.0))
     print(f"load average after: {_loadavg()}")
     return 0
 
