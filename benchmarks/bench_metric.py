@@ -15,7 +15,7 @@ import numpy as np
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, prepare_metric
 from camnet.presets import paper_fig6_scene, paper_fig9_scene
-from clusterhead.simulate import empirical_mse
+from clusterhead.core.simulation import empirical_mse
 
 PRESETS = {"paper-fig6": paper_fig6_scene, "paper-fig9": paper_fig9_scene}
 
