@@ -33,7 +33,7 @@ class CameraSpec:
         P.validate_name(self.camera_id, "camera id")
 
 
-RING_SIZE_RANGE = (1, 10_000)  # measurements per camera (10 000 = 5.5 min at 30 fps, ~3 MB)
+RING_SIZE_RANGE = (1, 100_000)  # per camera (55 min at 30 fps, ~30 MB: a replay keeps a whole session)
 BACKOFF_MIN_S = 0.05  # s: the shortest retry delay (a zero back-off would flood the log)
 BACKOFF_MAX_S = 3600.0  # s: the longest
 

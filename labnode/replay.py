@@ -51,8 +51,8 @@ class ReplaySettings:
             raise ReplayError(f"speed must be in (0, 1000], got {self.speed}")
         if self.shift is not None and self.keep_timestamps:
             raise ReplayError("give a shift or keep the timestamps, not both")
-        if not 1 <= self.ring_size <= 10_000:
-            raise ReplayError(f"ring_size must be in 1..10000, got {self.ring_size}")
+        if not 1 <= self.ring_size <= 100_000:
+            raise ReplayError(f"ring_size must be in 1..100000, got {self.ring_size}")
         if self.room is not None:
             P.validate_name(self.room, "room")
 

@@ -32,7 +32,7 @@ def add_room_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--room", default=None, help="room name, the key-expression prefix camnet/<room>/ (default: lab)")
 
 
-RING_FLAG_RANGE = (1, 10_000)  # the same as node.toml's ring_size
+RING_FLAG_RANGE = (1, 100_000)  # the same as node.toml's ring_size
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -29,7 +29,7 @@ OPTIONS = ["fps", "loop", "pace"]
 
 scalars = st.one_of(
     st.integers(min_value=-(2 ** 63), max_value=2 ** 63 - 1),
-    st.sampled_from([0, 1, -1, 2, 3, 255, 256, 10_000, 10_001, 2 ** 40]),
+    st.sampled_from([0, 1, -1, 2, 3, 255, 256, 10_000, 10_001, 100_000, 100_001, 2 ** 40]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0.0, -0.0, 1e-9, 0.04, 0.5, 1.0, 1.5, 30.0, 1e300, math.nan, math.inf, -math.inf]),
     st.booleans(),
