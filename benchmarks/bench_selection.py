@@ -7,7 +7,8 @@ tick's metric tables from the target and occluder priors, then selecting. The ro
 printed with its ratio to a straightforward implementation of the paper's Fig. 5 that
 recomputes p_ij on the full quadrature for every candidate.
 
-The N = 1000 figures are medians over the same `--ticks` priors; `--baseline REV` measures
+The N = 1000 figures are medians over the same `--ticks` priors (the circle also with the next
+lattices down, 9 x 9 and 5 x 5, and the default metric's MSE of the subsets they choose); `--baseline REV` measures
 them also on the tree of git revision REV (exported with `git archive` into a temporary folder
 and run in a child process, alternating with the working tree's), so that today's figure and
 the new one come from one run, and checks that both choose the same subsets.
@@ -277,12 +278,18 @@ def main(argv=None) -> int:
 
     big = ring_room(1000)
     big_room = RoomModel(big)
-    g1000 = []
+    g1000, coarse_ms, coarse_excess = [], [], []
+    coarse = MetricConfig(coarse_nodes=9, pair_nodes=5)  # the next lattices down (docs/math.md section 3)
+    greedy(prepare_metric(big_room, priors[0][0], priors[0][1], d, coarse), 9)
     for p in priors:
         t0 = time.perf_counter()
         m = prepare_metric(big_room, p[0], p[1], d, config)
-        greedy(m, 9)
+        best = greedy(m, 9)
         g1000.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        other = greedy(prepare_metric(big_room, p[0], p[1], d, coarse), 9)
+        coarse_ms.append(time.perf_counter() - t0)
+        coarse_excess.append(m.mse(other.cameras) / best.mse - 1)  # its subset, judged by the default metric
 
     hall = hall_room(1000)
     hall_model = RoomModel(hall)
@@ -308,6 +315,9 @@ def main(argv=None) -> int:
           f"nodes {nodes:,.0f} of {comb(30, 9):,} subsets")
     print(f"  greedy  k=9 N=1000  median {bm * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras on the circle, "
           f"all facing the prior")
+    print(f"  greedy  k=9 N=1000  median {statistics.median(coarse_ms) * 1e3:8.2f} ms   the same circle, 9 x 9 and "
+          f"5 x 5 lattices: its subsets' MSE (default metric) {100 * statistics.mean(coarse_excess):+.3f}% on average, "
+          f"{100 * max(coarse_excess):+.3f}% at most")
     print(f"  greedy  k=9 N=1000  median {statistics.median(g_hall) * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras "
           f"scattered over a 1000 x 1000 hall; {statistics.median(active):.0f} can see the prior, the rest pruned")
     print(f"  naive Fig. 5 greedy k=9 (N=30)  median {naive_med * 1e3:8.1f} ms over {len(naive)} priors")
