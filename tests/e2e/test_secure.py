@@ -1,0 +1,105 @@
+"""The head on the lab network (issue 12): the replay over mutual TLS gives the same table, and a
+peer holding camera A's real certificate cannot make camera B a candidate or forge B's centre."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from camnet import protocol as P
+from camnet.keys import Lab, init_lab
+from camnet.network import Security, zenoh_config
+
+from .conftest import REPO, free_port, run_cli
+
+NODE_HAS_KEYS = "session_config" in "".join(p.read_text() for p in (REPO / "labnode").rglob("*.py"))
+pytestmark = pytest.mark.skipif(not NODE_HAS_KEYS, reason="labnode does not open secured links yet")
+
+
+@pytest.fixture(scope="module")
+def lab_keys(session_path, tmp_path_factory) -> Path:
+    from recordings.session import load_session
+
+    session = load_session(session_path, check_videos=False)
+    folder = tmp_path_factory.mktemp("keys") / "lab-keys"
+    init_lab(folder, Lab(session.scene.room.name, tuple(session.camera_ids), ("viewer",)))
+    return folder
+
+
+def test_the_replay_over_mutual_tls_gives_the_same_table(session_path, lab_keys, tmp_path):
+    """The same settings as test_replay's module fixture, with and without keys, small and fast."""
+    tables = {}
+    for name, extra in (("plain", ()), ("tls", ("--keys", lab_keys))):
+        js = tmp_path / f"{name}.json"
+        proc = run_cli("replay", session_path, "--trials", 4, "--k", "2-4", "--methods", "greedy,closest",
+                       "--speed", 3, "--seed", 5, "--json", js, *extra)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        tables[name] = json.loads(js.read_text())
+    assert tables["tls"]["methods"] == tables["plain"]["methods"]
+    assert tables["tls"]["answered_fraction"] == tables["plain"]["answered_fraction"] == 1.0
+
+
+def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
+    import zenoh
+
+    from clusterhead.nodes import node_toml, with_parent
+    from recordings.session import load_session
+
+    session = load_session(session_path, check_videos=False)
+    room = session.scene.room.name
+    a, b = "cam01", "cam05"
+    ep = f"tls/127.0.0.1:{free_port()}"
+    head_log = tmp_path / "head.log"
+    with open(head_log, "wb") as fh:
+        head = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", session.scene.source,
+                                 "--k", "2", "--listen", ep, "--keys", str(lab_keys), "--duration", "12"],
+                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    cam = session.camera(a)
+    cfg = tmp_path / "node-a.toml"
+    cfg.write_text(node_toml(room, a, cam.video, cam.background, ep, session.fps, 64, keys=lab_keys))
+    with open(tmp_path / "node-a.log", "wb") as fh:
+        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
+                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO)
+    estimates: list[P.Estimate] = []
+    forged = P.Measurement(room=room, camera_id=b, frame_index=1, timestamp=time.time(), seen=True, center_col=12.0,
+                           width_px=5.0, image_width=320)
+    try:
+        observer = zenoh.open(zenoh_config(connect=[ep], security=Security(lab_keys, "viewer")))
+        forger = zenoh.open(zenoh_config(connect=[ep], security=Security(lab_keys, a)))
+        sub = observer.declare_subscriber(P.estimate_key(room), lambda s: estimates.append(
+            P.Estimate.from_bytes(s.payload)))
+
+        def answer(q):
+            q.reply(P.query_key(room, b), forged.to_bytes())
+
+        handles = [forger.liveliness().declare_token(P.liveliness_key(room, b)),
+                   forger.declare_queryable(P.query_key(room, b), answer),
+                   forger.declare_publisher(P.measurement_key(room, b))]
+        deadline = time.monotonic() + 40
+        while len(estimates) < 40 and time.monotonic() < deadline:
+            handles[2].put(forged.to_bytes())
+            time.sleep(0.05)
+        assert len(estimates) >= 40, head_log.read_text()[-3000:]
+        head.wait(30)
+        sub.undeclare()
+        for h in handles:
+            h.undeclare()
+        forger.close()
+        observer.close()
+    finally:
+        for p in (head, node):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(15)
+    assert head.returncode == 0, head_log.read_text()[-3000:]
+    text = head_log.read_text()
+    assert f"node {a} appeared" in text and f"node {b} appeared" not in text
+    assert all(b not in e.cameras_asked for e in estimates)
+    assert any(a in e.cameras_asked for e in estimates)  # the real camera A still serves

@@ -1,0 +1,188 @@
+"""The fault-injection lab: a real `clusterhead run` process and real `labnode run` processes (file
+sources from recordings/demo) on 127.0.0.1, an estimate subscriber on its own zenoh session, and
+the checks every case ends with (estimates at the expected rate, the log line, nothing left)."""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from camnet import protocol as P
+from camnet.network import zenoh_config
+from clusterhead.nodes import free_port, node_toml, with_parent
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO = REPO / "recordings" / "demo"
+RATE = 15.0  # the demo's frame rate, ticks/s
+CAMERAS = ("cam01", "cam05", "cam09")
+
+
+def labnode_pids() -> list[int]:
+    """Every running `labnode` process of this user (none may be left after a case)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"labnode" in cmd and b"run" in cmd and d.stat().st_uid == os.getuid():
+                out.append(int(d.name))
+    return out
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+class Lab:
+    """One head, its nodes, and what they did."""
+
+    def __init__(self, tmp: Path, scene: Path = DEMO / "scene.toml", room: str | None = None):
+        from camnet.scene import load_scene
+
+        self.tmp = tmp
+        self.scene = scene
+        self.room = room or load_scene(scene).room.name
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.procs: list[subprocess.Popen] = []
+        self.nodes: dict[str, subprocess.Popen] = {}
+        self.heads: list[subprocess.Popen] = []
+        self.estimates: list[tuple[float, P.Estimate]] = []
+        import zenoh
+
+        self._client = zenoh.open(zenoh_config(connect=[self.endpoint]))
+        self._sub = self._client.declare_subscriber(P.estimate_key(self.room), self._on_estimate)
+
+    def _on_estimate(self, sample) -> None:
+        self.estimates.append((time.monotonic(), P.Estimate.from_bytes(sample.payload)))
+
+    @property
+    def client(self):
+        return self._client
+
+    def head(self, *args, name: str = "head", listen: bool = True, env: dict | None = None) -> subprocess.Popen:
+        net = ["--listen", self.endpoint] if listen else ["--connect", self.endpoint]
+        log = open(self.tmp / f"{name}.log", "wb")
+        p = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(self.scene), "--k", "2",
+                              "--summary-json", str(self.tmp / f"{name}.json"), *net, *map(str, args)],
+                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1",
+                                                                       **(env or {})}, cwd=REPO)
+        log.close()
+        self.heads.append(p)
+        self.procs.append(p)
+        return p
+
+    def node(self, camera_id: str, *, name: str | None = None, prefix: tuple[str, ...] = (),
+             env: dict | None = None) -> subprocess.Popen:
+        name = name or camera_id
+        cfg = self.tmp / f"node-{name}.toml"
+        cfg.write_text(node_toml(self.room, camera_id, DEMO / f"{camera_id}.avi", DEMO / f"{camera_id}.background.jpg",
+                                 self.endpoint, RATE, 64))
+        log = open(self.tmp / f"node-{name}.log", "wb")
+        argv = [*prefix, sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
+        p = subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT,
+                             env={**os.environ, **(env or {})}, cwd=REPO)
+        log.close()
+        self.nodes[name] = p
+        self.procs.append(p)
+        return p
+
+    def log(self, name: str = "head") -> str:
+        return (self.tmp / f"{name}.log").read_text(errors="replace")
+
+    def wait_log(self, pattern: str, name: str = "head", timeout: float = 30.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = re.search(pattern, self.log(name))
+            if m:
+                return m[0]
+            time.sleep(0.1)
+        raise AssertionError(f"no {pattern!r} in {name}'s log within {timeout} s:\n{self.log(name)[-3000:]}")
+
+    def wait_estimates(self, n: int, timeout: float = 60.0, seen: bool = True) -> None:
+        deadline = time.monotonic() + timeout
+        start = len(self.estimates)
+        while time.monotonic() < deadline:
+            got = [e for _, e in self.estimates[start:] if e.cameras_seen or not seen]
+            if len(got) >= n:
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"fewer than {n} estimates in {timeout} s:\n{self.log()[-3000:]}")
+
+    def rate(self, seconds: float = 2.0) -> float:
+        """Estimates per second a real subscriber receives over the next `seconds`."""
+        start = len(self.estimates)
+        time.sleep(seconds)
+        return (len(self.estimates) - start) / seconds
+
+    def since(self, t: float) -> list[P.Estimate]:
+        return [e for at, e in self.estimates if at >= t]
+
+    def stop_head(self, p: subprocess.Popen | None = None, timeout: float = 30.0) -> int:
+        p = p or self.heads[0]
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+        return p.wait(timeout)
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                try:
+                    os.kill(p.pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
+                p.send_signal(signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        self._sub.undeclare()
+        self._client.close()
+
+
+@pytest.fixture
+def lab(tmp_path):
+    if not (DEMO / "session.toml").is_file():
+        pytest.skip("recordings/demo is not in this checkout")
+    before = set(labnode_pids())
+    lab = Lab(tmp_path)
+    try:
+        yield lab
+    finally:
+        lab.close()
+    deadline = time.monotonic() + 10
+    while set(labnode_pids()) - before and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not set(labnode_pids()) - before, "labnode processes left running"
+
+
+@pytest.fixture
+def rng(request):
+    """Random moments, reproducible per test (the seed is in the test's name)."""
+    return random.Random(request.node.name)
+
+
+def node_has(feature: str) -> bool:
+    """Whether the camera PC's side has landed a contract item (grep of labnode's sources)."""
+    text = "".join(p.read_text(errors="replace") for p in (REPO / "labnode").rglob("*.py"))
+    return feature in text
