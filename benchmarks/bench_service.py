@@ -1,10 +1,13 @@
 """Cluster head service benchmark: a live replay of 16 lab-node processes at 15 fps.
 
     python benchmarks/bench_service.py [--seconds 20] [--localizer bayes] [--session tracking|demo] [--reuse-kl 0]
+                                       [--keys]
 
 Prints, from a frame's capture timestamp to the published estimate, the p50 and p99 latency
 (target p99 <= 20 ms on loopback), and the head's selection + localization time per tick
-(target <= 5 ms median), each for the steady state after a warm-up.
+(target <= 5 ms median), each for the steady state after a warm-up, and the head's clock-exchange
+cost per node. --keys: the same over mutual TLS with the lab's access control (keys made for the
+run in a temporary folder; every endpoint tls/127.0.0.1).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from clusterhead.replay import free_port, start_nodes, stop_nodes  # noqa: E402
+from clusterhead.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
 from camnet.network import zenoh_config  # noqa: E402
 from clusterhead import live  # noqa: E402
 from clusterhead.core.planning import HeadConfig  # noqa: E402
@@ -52,25 +55,30 @@ def tracking_session(path: Path = TRACKING) -> Path:
 
 
 def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: int, tick: str,
-          reuse_kl: float, node_nice: int = 0) -> dict:
+          reuse_kl: float, node_nice: int = 0, keys: bool = False) -> dict:
+    from camnet.keys import HEAD, Lab, init_lab
+    from camnet.network import Security
+
     session = load_session(session_path)
     scene = session.scene
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"{'tls' if keys else 'tcp'}/127.0.0.1:{free_port()}"
     records = []
     t_start = time.time()
     with tempfile.TemporaryDirectory(prefix="camnet-bench-") as tmp:
-        nodes = {}
+        folder = None
+        if keys:
+            folder = Path(tmp) / "lab-keys"
+            init_lab(folder, Lab(scene.room.name, tuple(session.camera_ids)))
         stop = threading.Event()
-
-        def launch():
-            time.sleep(0.5)  # let the head listen first
-            nodes.update(start_nodes(session, scene.room.name, ep, session.fps, Path(tmp), nice=node_nice))
-
-        threading.Thread(target=launch, daemon=True).start()
+        # From this (the main) thread: the nodes get SIGKILL when the thread that started them ends;
+        # they keep retrying until the head listens.
+        nodes = start_nodes(session, scene.room.name, ep, session.fps, Path(tmp), nice=node_nice, keys=folder)
         try:
             config = HeadConfig(k=k, method="greedy", localizer=localizer, reuse_kl=reuse_kl)
-            summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=session.fps, duration=seconds + warmup,
-                                stop=stop, tick_mode=tick, on_tick=lambda r: records.append(r))
+            security = Security(folder, HEAD) if folder else None
+            summary = live.main(zenoh_config(listen=[ep], security=security), scene, config, rate=session.fps,
+                                duration=seconds + warmup, stop=stop, tick_mode=tick,
+                                on_tick=lambda r: records.append(r))
         finally:
             stop_nodes(nodes)
     steady = [r for r in records if r.published_ts - t_start > warmup and r.capture_ts is not None]
@@ -85,6 +93,8 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
             "compute_p50": pct(comp, 50), "compute_p99": pct(comp, 99), "cpu_p50": pct(cpu, 50),
             "timeouts": summary.link.timeouts, "rate_hz": len(steady) / seconds,
             "reused": summary.selections_reused, "all_ticks": summary.ticks,
+            "clock_exchanges": summary.clock_exchanges, "clock_cpu_ms": summary.clock_exchange_cpu_ms,
+            "clock_rtt_ms": (summary.clock_round_trips_ms or {}), "nodes": len(session.camera_ids),
             "breakdown": {name: (pct(a, 50), pct(a, 99)) for name, a in
                           (("capture->query", wait), ("query->answers", rtt), ("answers->published", after))}}
 
@@ -104,6 +114,7 @@ def main(argv=None) -> int:
                    help="run the node processes at this nice value (> 0: below the head, as on their own PCs)")
     p.add_argument("--session", choices=("tracking", "demo"), default="tracking",
                    help="tracking: the target walks an ellipse (default); demo: recordings/demo's placements")
+    p.add_argument("--keys", action="store_true", help="mutual TLS and access control (keys made for the run)")
     args = p.parse_args(argv)
     if args.session == "demo":
         if not (SESSION / "session.toml").is_file():
@@ -112,8 +123,10 @@ def main(argv=None) -> int:
         path = SESSION
     else:
         path = tracking_session()
-    r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl, args.node_nice)
-    print(f"bench_service: 16 lab-node processes at 15 fps ({args.session} session), k = {args.k} greedy, "
+    r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl, args.node_nice,
+              args.keys)
+    print(f"bench_service: 16 lab-node processes at 15 fps ({args.session} session, "
+          f"{'mutual TLS' if args.keys else 'plain TCP'}), k = {args.k} greedy, "
           f"{args.localizer} localizer, {args.tick} ticks, nodes at nice {args.node_nice}, {r['ticks']} ticks in "
           f"{args.seconds:.0f} s "
           f"({r['rate_hz']:.1f} Hz)")
@@ -126,6 +139,12 @@ def main(argv=None) -> int:
     print(f"  latency breakdown p50/p99: {breakdown}")
     print(f"  queries that timed out: {r['timeouts']}; selections reused (priors unchanged, --reuse-kl "
           f"{args.reuse_kl}): {r['reused']} of {r['all_ticks']} ticks")
+    n_ex = max(r["clock_exchanges"], 1)
+    rtts = sorted(r["clock_rtt_ms"].values())
+    print(f"  clock exchanges: {r['clock_exchanges']} answered, {r['clock_cpu_ms'] / n_ex:.3f} ms of the monitor "
+          f"thread's CPU each (off the tick's path); per node {r['clock_exchanges'] / r['nodes']:.1f} exchanges in "
+          f"{args.seconds + args.warmup:.0f} s; kept round trips median "
+          f"{rtts[len(rtts) // 2] if rtts else float('nan'):.2f} ms")
     return 0
 
 

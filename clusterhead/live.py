@@ -101,6 +101,8 @@ class LiveSummary:
     other_heads: tuple[str, ...] = ()  # other heads of this room seen during the run
     duplicates: Mapping[str, list] | None = None  # camera id -> hostnames of the nodes claiming it
     failure: str | None = None  # why the run gave up (its ticks kept failing), None when it did not
+    clock_exchanges: int = 0  # clock exchanges answered (all nodes)
+    clock_exchange_cpu_ms: float = 0.0  # the monitor thread's CPU time in them, ms
 
     def as_dict(self) -> dict:
         return {
@@ -117,6 +119,8 @@ class LiveSummary:
             "other_heads": list(self.other_heads),
             "duplicate_camera_ids": dict(self.duplicates or {}),
             "failure": self.failure,
+            "clock_exchanges": self.clock_exchanges,
+            "clock_exchange_cpu_ms": round(self.clock_exchange_cpu_ms, 3),
         }
 
 
@@ -128,15 +132,18 @@ def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[
                        tuple(events), failed_ticks, selections_reused, **extra)
 
 
-def link_summary(loop: LiveLoop) -> LiveSummary:
-    """The summary of a live loop and its link (clock offsets, unavailable cameras, other heads)."""
+def link_summary(loop: LiveLoop, monitor=None) -> LiveSummary:
+    """The summary of a live loop, its link (clock offsets, unavailable cameras, other heads) and
+    its monitor (`clusterhead.monitor.Monitor`: the clock exchanges' count and cost)."""
     link = loop.link
     clocks = link.clock_table()
     return summarize(loop.records, link.stats, list(link.events), loop.failed_ticks, loop.head.reused,
                      clock_offsets_ms={c: round(s.offset * 1e3, 3) for c, s in sorted(clocks.items())},
                      clock_round_trips_ms={c: round(s.round_trip * 1e3, 3) for c, s in sorted(clocks.items())},
                      unavailable=link.unavailable(), other_heads=tuple(sorted(link.other_heads)),
-                     duplicates=link.duplicates(), failure=loop.failure)
+                     duplicates=link.duplicates(), failure=loop.failure,
+                     clock_exchanges=monitor.exchanges if monitor else 0,
+                     clock_exchange_cpu_ms=monitor.exchange_cpu_s * 1e3 if monitor else 0.0)
 
 
 @dataclass(frozen=True)
@@ -466,4 +473,4 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
             link.close()
             if viz is not None:
                 viz.close()
-    return link_summary(loop)
+    return link_summary(loop, watch)
