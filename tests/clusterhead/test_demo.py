@@ -48,3 +48,9 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     (tmp_path / "a-file").write_text("")
     proc = run_demo("--out", tmp_path / "a-file", "--selection-only")
     assert proc.returncode == 2 and proc.stderr.strip().startswith("error: --out:"), proc.stderr
+
+
+def test_numeric_demo_flags_out_of_range_are_one_line_exit_2(tmp_path):
+    for args, flag in ((["--speed", "inf"], "--speed"), (["--trials", "-5"], "--trials")):
+        proc = run_demo("--out", tmp_path, *args)
+        assert proc.returncode == 2 and proc.stderr.strip().startswith(f"error: {flag}:"), proc.stderr

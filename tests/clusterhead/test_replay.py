@@ -121,3 +121,21 @@ def test_bad_replays_are_one_line_errors(tmp_path):
                               text=True, timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.startswith("error:") and text in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--speed", "inf"], "--speed"), (["--speed", "nan"], "--speed"), (["--speed", "0"], "--speed"),
+    (["--trials", "10000000"], "--trials"), (["--moving-occluders", "-1"], "--moving-occluders"),
+    (["--start-timeout", "inf"], "--start-timeout"), (["--bayes-trials", "-3"], "--bayes-trials"),
+    (["--seed", "-1"], "--seed"), (["--keys", "/nonexistent/keys"], "--keys"),
+])
+def test_numeric_replay_flags_out_of_range_are_one_line_exit_2(capsys, args, flag):
+    from pathlib import Path
+
+    from clusterhead.cli import main
+
+    demo = Path(__file__).resolve().parents[2] / "recordings" / "demo"
+    code = main(["replay", str(demo), *args])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and f"{flag}: " in err, err
+    assert "Traceback" not in err
