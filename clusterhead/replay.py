@@ -229,6 +229,7 @@ class _Collected:
     events: list[NodeEventRecord] = field(default_factory=list)
     lost: list[NodeLoss] = field(default_factory=list)
     dropped: dict[str, Any] = field(default_factory=dict)
+    clock_offsets_ms: dict[str, float] = field(default_factory=dict)
 
 
 class _Placements:
@@ -257,7 +258,11 @@ class _Placements:
             tail = f" (node {dead[0].camera_id} exited: {last_log_line(dead[0])})" if dead else ""
             raise UserError(f"nodes {', '.join(sorted(missing))} did not come up within "
                             f"{self.options.start_timeout:.0f} s{tail}", field="replay")
-        # Learn each node's frame clock from its latest measurement.
+        # Each node's clock offset first (requests and answers are then on this head's clock),
+        # then its frame clock from its latest measurement.
+        from clusterhead.monitor import Monitor
+
+        Monitor(self.link, 1.0 / self.fps).exchange(sorted(alive), 6)
         first = self.link.query({c: P.MeasurementRequest() for c in alive}, timeout=1.0, record=False)
         for m in first.values():
             if m is not None:
@@ -338,6 +343,7 @@ class _Placements:
                 out.lost.append(NodeLoss(e.camera_id, round(e.time - self.t_start, 3), placement,
                                          bool(node and node.killed_at)))
         out.dropped = self.link.stats.as_dict()
+        out.clock_offsets_ms = {c: round(smp.offset * 1e3, 3) for c, smp in sorted(self.link.clock_table().items())}
         return out
 
 
@@ -415,7 +421,8 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> ReplayRep
         nodes=NodesReport(got.started, list(options.external), got.events, got.lost),
         reselections=got.reselections, asked=got.asked, dropped=got.dropped, frame_requeries=got.frame_requeries,
         timing_s=ReplayTiming(round(time.monotonic() - t_wall, 2), round(selections.elapsed_s, 2),
-                              selections.count, round(eval_s, 2)))
+                              selections.count, round(eval_s, 2)),
+        clock_offsets_ms=got.clock_offsets_ms)
     if options.rerun:
         report = replace(report, rrd=write_recording(options.rerun, scene, virtual, setup.truth, details, report,
                                                      setup.show_k))

@@ -90,6 +90,7 @@ class ReplayReport:
     frame_requeries: int
     timing_s: ReplayTiming
     rrd: str | None = field(default=None)  # the Rerun recording written, when one was saved
+    clock_offsets_ms: dict[str, float] = field(default_factory=dict)  # camera -> node clock minus head clock
 
     def as_json(self) -> dict[str, Any]:
         """The report as plain JSON types (`rrd` only when a recording was saved)."""

@@ -33,17 +33,56 @@ def lab_keys(session_path, tmp_path_factory) -> Path:
     return folder
 
 
-def test_the_replay_over_mutual_tls_gives_the_same_table(session_path, lab_keys, tmp_path):
-    """The same settings as test_replay's module fixture, with and without keys, small and fast."""
-    tables = {}
-    for name, extra in (("plain", ()), ("tls", ("--keys", lab_keys))):
-        js = tmp_path / f"{name}.json"
-        proc = run_cli("replay", session_path, "--trials", 4, "--k", "2-4", "--methods", "greedy,closest",
-                       "--speed", 3, "--seed", 5, "--json", js, *extra)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        tables[name] = json.loads(js.read_text())
-    assert tables["tls"]["methods"] == tables["plain"]["methods"]
-    assert tables["tls"]["answered_fraction"] == tables["plain"]["answered_fraction"] == 1.0
+REPLAY = ("--trials", 4, "--k", "2-4", "--methods", "greedy,closest", "--speed", 3, "--seed", 5)
+FAKETIME_LIB = Path("/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1")
+
+
+@pytest.fixture(scope="module")
+def plain_table(session_path, tmp_path_factory) -> dict:
+    js = tmp_path_factory.mktemp("plain") / "plain.json"
+    proc = run_cli("replay", session_path, *REPLAY, "--json", js)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(js.read_text())
+
+
+def test_the_replay_over_mutual_tls_gives_the_same_table(session_path, lab_keys, plain_table, tmp_path):
+    js = tmp_path / "tls.json"
+    proc = run_cli("replay", session_path, *REPLAY, "--json", js, "--keys", lab_keys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    tls = json.loads(js.read_text())
+    assert tls["methods"] == plain_table["methods"]
+    assert tls["answered_fraction"] == plain_table["answered_fraction"] == 1.0
+
+
+@pytest.mark.skipif(not FAKETIME_LIB.is_file(), reason="libfaketime (Debian package faketime) is not installed")
+def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_table, tmp_path):
+    """One node's wall clock 0.5 s ahead (libfaketime): the replay measures it within 5 ms, warns,
+    and its nearest-frame answers are the frames due: the same table as with no offset."""
+    from clusterhead.nodes import node_toml, with_parent
+    from recordings.session import load_session
+
+    session = load_session(session_path, check_videos=False)
+    cam = session.camera("cam05")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    cfg = tmp_path / "node-cam05.toml"
+    ring = max(256, 2 * max(c.n_frames for c in session.cameras) + 64)
+    cfg.write_text(node_toml(session.scene.room.name, "cam05", cam.video, cam.background, ep, session.fps * 3, ring))
+    env = {**os.environ, "LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME": "+0.5s", "DONT_FAKE_MONOTONIC": "1"}
+    with open(tmp_path / "node.log", "wb") as fh:
+        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
+                                stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    js = tmp_path / "skewed.json"
+    try:
+        proc = run_cli("replay", session_path, *REPLAY, "--json", js, "--listen", ep, "--external", "cam05")
+    finally:
+        node.send_signal(signal.SIGTERM)
+        node.wait(15)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(js.read_text())
+    assert abs(report["clock_offsets_ms"]["cam05"] - 500.0) <= 5.0
+    assert "node cam05's clock is +" in proc.stderr and "chrony" in proc.stderr
+    assert report["methods"] == plain_table["methods"]
+    assert report["answered_fraction"] == 1.0
 
 
 def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
