@@ -49,6 +49,7 @@ RETRY_AFTER = 0.003  # s: a camera that answered with its previous frame is aske
 TICK_MODES = ("frame", "timer")
 HEALTH_EVERY = 10.0  # s between two health lines (and two lines about one kind of failed tick)
 NO_NODE_AFTER = 5.0  # s without any node before the head says so
+MAX_RECORDS = 100_000  # ticks kept for the summary's percentiles (about 2 h at 15 Hz)
 GIVE_UP_AFTER = 10.0  # s of ticks failing without one success: the run ends, non-zero
 
 
@@ -125,11 +126,13 @@ class LiveSummary:
 
 
 def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[NodeEvent],
-              failed_ticks: int = 0, selections_reused: int = 0, **extra) -> LiveSummary:
+              failed_ticks: int = 0, selections_reused: int = 0, ticks: int | None = None, **extra) -> LiveSummary:
+    """The summary; `ticks` (default: the records') counts every published tick, the percentiles
+    are over the records kept (the last MAX_RECORDS)."""
     lat = np.array([r.published_ts - r.capture_ts for r in records if r.capture_ts is not None])
     comp = np.array([r.compute_s for r in records])
-    return LiveSummary(len(records), Percentiles.of_seconds(lat), Percentiles.of_seconds(comp), stats,
-                       tuple(events), failed_ticks, selections_reused, **extra)
+    return LiveSummary(len(records) if ticks is None else ticks, Percentiles.of_seconds(lat),
+                       Percentiles.of_seconds(comp), stats, tuple(events), failed_ticks, selections_reused, **extra)
 
 
 def link_summary(loop: LiveLoop, monitor=None) -> LiveSummary:
@@ -137,7 +140,8 @@ def link_summary(loop: LiveLoop, monitor=None) -> LiveSummary:
     its monitor (`clusterhead.monitor.Monitor`: the clock exchanges' count and cost)."""
     link = loop.link
     clocks = link.clock_table()
-    return summarize(loop.records, link.stats, list(link.events), loop.failed_ticks, loop.head.reused,
+    return summarize(list(loop.records), link.stats, list(link.events), loop.failed_ticks, loop.head.reused,
+                     ticks=loop.tick,
                      clock_offsets_ms={c: round(s.offset * 1e3, 3) for c, s in sorted(clocks.items())},
                      clock_round_trips_ms={c: round(s.round_trip * 1e3, 3) for c, s in sorted(clocks.items())},
                      unavailable=link.unavailable(), other_heads=tuple(sorted(link.other_heads)),
@@ -184,7 +188,7 @@ class LiveLoop:
         self.on_tick, self.tick_mode = on_tick, tick_mode
         self.period = 1.0 / rate  # s
         self.locker = FrameLock(self.period)
-        self.records: list[TickRecord] = []
+        self.records: deque[TickRecord] = deque(maxlen=MAX_RECORDS)  # the latest ticks (bounded memory)
         self.tick = 0
         self.failed_ticks = 0
         self.failing_since: float | None = None  # time.monotonic() of the first of the failing ticks in a row
