@@ -64,11 +64,11 @@ def static_clip(session, camera_ids, placement: int, out_dir: Path, repeat: int 
 
 def start_node(camera_id: str, video: Path, background, room: str, connect: str, workdir: Path,
                fps: float = 15.0) -> subprocess.Popen:
-    from clusterhead.nodes import node_toml
+    from clusterhead.nodes import node_toml, with_parent
 
     cfg = workdir / f"node-{camera_id}.toml"
     cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))
     env = {**os.environ}
     with open(workdir / f"node-{camera_id}.log", "wb") as log:  # the child keeps its own copy of the handle
-        return subprocess.Popen([sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)],
-                                stdout=log, stderr=subprocess.STDOUT, env=env)
+        argv = [sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
+        return subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT, env=env)  # dies with pytest
