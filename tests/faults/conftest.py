@@ -91,11 +91,13 @@ class Lab:
         return p
 
     def node(self, camera_id: str, *, name: str | None = None, prefix: tuple[str, ...] = (),
-             env: dict | None = None) -> subprocess.Popen:
+             env: dict | None = None, config: Path | None = None) -> subprocess.Popen:
+        """A `labnode run` of `camera_id` playing its demo video (or as `config` says)."""
         name = name or camera_id
-        cfg = self.tmp / f"node-{name}.toml"
-        cfg.write_text(node_toml(self.room, camera_id, DEMO / f"{camera_id}.avi", DEMO / f"{camera_id}.background.jpg",
-                                 self.endpoint, RATE, 64))
+        cfg = config or self.tmp / f"node-{name}.toml"
+        if config is None:
+            cfg.write_text(node_toml(self.room, camera_id, DEMO / f"{camera_id}.avi",
+                                     DEMO / f"{camera_id}.background.jpg", self.endpoint, RATE, 64))
         log = open(self.tmp / f"node-{name}.log", "wb")
         argv = [*prefix, sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
         p = subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT,

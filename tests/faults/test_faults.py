@@ -196,3 +196,33 @@ def test_a_head_that_sees_no_node_says_so_with_its_endpoint(lab):
     line = lab.wait_log(r"no node has been seen for \d+ s in room .*", timeout=20)
     assert lab.endpoint in line
     assert lab.stop_head() == 0
+
+
+@pytest.mark.skipif(not node_has("blind"), reason="labnode does not report blind cameras yet")
+def test_a_camera_its_node_reports_blind_is_not_kept(lab):
+    """A lens cap: the node's video is black, the node says so (Measurement.blind), the head drops it."""
+    import cv2
+    import numpy as np
+
+    from clusterhead.nodes import node_toml
+
+    black = lab.tmp / "black.avi"
+    w = cv2.VideoWriter(str(black), cv2.VideoWriter_fourcc(*"MJPG"), RATE, (320, 240))
+    for _ in range(30):
+        w.write(np.zeros((240, 320, 3), np.uint8))
+    w.release()
+    lab.head("--rate", RATE)
+    lab.node(CAMERAS[0])
+    capped = CAMERAS[1]
+    lab.node(capped)
+    lab.wait_estimates(5, seen=False)
+    cfg = lab.tmp / f"node-{capped}.toml"  # restart it with the lens cap on
+    lab.nodes[capped].terminate()
+    lab.nodes[capped].wait(10)
+    cfg.write_text(node_toml(lab.room, capped, black, None, lab.endpoint, RATE, 64))
+    lab.node(capped, name=f"{capped}-capped", config=cfg)
+    lab.wait_log(rf"camera {capped} is unavailable for selection: its node reports the camera cannot see", timeout=20)
+    t = time.monotonic()
+    assert lab.rate(1.5) >= MIN_RATE
+    assert all(capped not in e.cameras_asked for e in lab.since(t + 0.3))
+    assert lab.stop_head() == 0
