@@ -21,6 +21,8 @@ from camnet.errors import UserError
 from camnet.protocol import ProtocolError
 
 LOOPBACK_HOSTS = ("localhost",)
+MODES = ("peer", "client", "router")
+ROUTER = "router"  # a router's identity in a keys folder when none is named
 MAKE_KEYS = "make the lab's keys with `clusterhead keys init --scene SCENE --out DIR` and pass --keys DIR"
 
 
@@ -45,6 +47,7 @@ class NetworkSettings:
     multicast_scouting: bool = False
     keys: Path | None = None  # the lab's keys folder (mutual TLS and access control)
     insecure: bool = False  # the user accepts an open, unencrypted link beyond loopback
+    mode: str = "peer"  # "client": everything goes through the routers it connects to (a lab of several rooms)
 
     @property
     def has_endpoint(self) -> bool:
@@ -103,23 +106,31 @@ def check_exposure(settings: NetworkSettings) -> str | None:
 
 
 def _tls_section(security: Security) -> tuple[dict, dict]:
-    """zenoh's transport.link.tls and access_control sections for this identity."""
-    from camnet.access import access_control
-    from camnet.keys import load_identity, read_lab
+    """zenoh's transport.link.tls and access_control sections for this identity.
+
+    A one-room lab.json without routers gives `access_control(lab)`'s rules, as before; a lab of
+    several rooms, or one with routers, gives `lab_access_control`'s (docs/deployment.md)."""
+    from camnet.access import access_control, lab_access_control, read_lab_rooms
+    from camnet.keys import Lab, load_identity
 
     ident = load_identity(security.keys, security.identity)
-    lab = read_lab(security.keys)
+    lab = read_lab_rooms(security.keys)
     tls = {"root_ca_certificate": str(ident.ca), "enable_mtls": True,
            "listen_certificate": str(ident.certificate), "listen_private_key": str(ident.private_key),
            "connect_certificate": str(ident.certificate), "connect_private_key": str(ident.private_key),
            "verify_name_on_connect": False,  # peers are authenticated by the lab's CA and their common name
            "close_link_on_expiration": True}
-    return tls, access_control(lab)
+    if len(lab.rooms) == 1 and not lab.routers and not lab.rooms[0].shared:
+        room = lab.rooms[0]
+        return tls, access_control(Lab(room.room, room.cameras, lab.observers))
+    return tls, lab_access_control(lab)
 
 
 def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | tuple[str, ...] = (),
-                 multicast_scouting: bool = False, *, security: Security | None = None):
-    """A peer-mode ``zenoh.Config`` with exactly these endpoints (e.g. ``"tcp/127.0.0.1:7447"``).
+                 multicast_scouting: bool = False, *, security: Security | None = None, mode: str = "peer"):
+    """A peer-mode ``zenoh.Config`` with exactly these endpoints (e.g. ``"tcp/127.0.0.1:7447"``);
+    ``mode="client"`` reaches the others only through the routers in `connect` (zenoh's brokered
+    topology: what a lab of several rooms uses), ``mode="router"`` makes a router (`router_config`).
 
     Multicast scouting is off unless asked for, so nothing leaves the configured links; gossip
     stays on so peers that share a router/peer learn about each other. Connecting peers keep
@@ -130,8 +141,10 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
     """
     import zenoh
 
+    if mode not in MODES:
+        raise ValueError(f"zenoh mode must be one of {MODES}, got {mode!r}")
     conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("mode", json.dumps(mode))
     for what, eps in (("connect", connect), ("listen", listen)):
         eps = [str(e) for e in eps]
         try:
@@ -155,6 +168,17 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
 
 
 def session_config(settings: NetworkSettings, identity: str):
-    """The zenoh config for `settings` as `identity` (a camera id, "head" or an observer)."""
+    """The zenoh config for `settings` as `identity` (a camera id, "head" or an observer); in
+    client mode the session reaches the others only through the routers it connects to."""
     return zenoh_config(settings.connect, settings.listen, settings.multicast_scouting,
-                        security=settings.security(identity))
+                        security=settings.security(identity), mode=settings.mode)
+
+
+def router_config(settings: NetworkSettings, identity: str = ROUTER):
+    """A zenoh *router* (zenoh's own router mode): it routes between the peers and routers that
+    connect to it, so nodes and heads in different subnets reach each other through it; with keys
+    it authenticates every link with the lab's CA and enforces the lab's access control on what
+    passes through (`camnet.access.lab_access_control`). It holds no camnet role of its own."""
+    conf = zenoh_config(settings.connect, settings.listen, settings.multicast_scouting,
+                        security=settings.security(identity), mode="router")
+    return conf
