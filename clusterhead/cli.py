@@ -11,9 +11,9 @@ import sys
 from types import ModuleType
 
 from camnet.errors import run_cli
-from clusterhead.commands import demo, evaluate, keys, replay, run, select, simulate
+from clusterhead.commands import demo, evaluate, keys, replay, router, run, select, simulate
 
-COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys)
+COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys, router)
 
 
 def build_parser() -> argparse.ArgumentParser:
