@@ -260,12 +260,13 @@ def init_lab_rooms(folder: str | Path, lab: LabRooms, *, hosts: tuple[str, ...] 
     observers and the routers, and the rooms' lab.json (what `clusterhead keys init` with several
     scenes would do; built on `camnet.keys`)."""
     first = lab.rooms[0]
+    plain_head = any(m.head == HEAD for m in lab.rooms)  # init_lab always issues `head`
     made = init_lab(folder, Lab(first.room, first.cameras, lab.observers), hosts=hosts, days=days)
-    made = [i for i in made if i.name != HEAD or first.head == HEAD]
+    made = [i for i in made if i.name != HEAD or plain_head]
     wanted = [(m.head, "head") for m in lab.rooms if m.head != HEAD]
     wanted += [(c, "camera") for m in lab.rooms[1:] for c in m.cameras] + [(r, "head") for r in lab.routers]
     made += [add_identity(folder, name, role, hosts=hosts, days=days, update_lab=False) for name, role in wanted]
-    if first.head != HEAD:
+    if not plain_head:
         for suffix in (".pem", ".key"):
             (Path(folder) / f"{HEAD}{suffix}").unlink(missing_ok=True)
     write_lab_rooms(folder, lab)

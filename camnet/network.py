@@ -23,6 +23,7 @@ from camnet.protocol import ProtocolError
 LOOPBACK_HOSTS = ("localhost",)
 MODES = ("peer", "client", "router")
 ROUTER = "router"  # a router's identity in a keys folder when none is named
+HEAD = "head"  # the head's identity (camnet.keys.HEAD)
 MAKE_KEYS = "make the lab's keys with `clusterhead keys init --scene SCENE --out DIR` and pass --keys DIR"
 
 
@@ -167,11 +168,21 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
     return conf
 
 
-def session_config(settings: NetworkSettings, identity: str):
+def session_config(settings: NetworkSettings, identity: str, *, room: str | None = None):
     """The zenoh config for `settings` as `identity` (a camera id, "head" or an observer); in
-    client mode the session reaches the others only through the routers it connects to."""
+    client mode the session reaches the others only through the routers it connects to. With
+    `room`, identity "head" is that room's head in a lab of several rooms (`head-<room>`)."""
+    security = settings.security(identity)
+    if security is not None and identity == HEAD and room is not None:
+        from camnet.access import LabError, read_lab_rooms
+        from camnet.keys import LAB_FILE, KeysError
+
+        try:
+            security = Security(security.keys, read_lab_rooms(security.keys).room(room).head)
+        except LabError as exc:
+            raise KeysError(str(exc), source=str(security.keys / LAB_FILE)) from None
     return zenoh_config(settings.connect, settings.listen, settings.multicast_scouting,
-                        security=settings.security(identity), mode=settings.mode)
+                        security=security, mode=settings.mode)
 
 
 def router_config(settings: NetworkSettings, identity: str = ROUTER):
