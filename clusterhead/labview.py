@@ -1,0 +1,145 @@
+"""The lab-level Rerun view: every room's estimates on one floor plan, when several heads log to
+one viewer (or to files merged later).
+
+Each head streams to the same recording (the recording id is derived from the lab's name, so
+heads on different PCs agree without talking to each other) under its own room:
+
+    lab                          the floor plan's Y flip (Rerun draws +Y downward; the scene's +Y is up)
+    lab/<room>                   the room's place on the floor: a translation (scene units)
+    lab/<room>/walls, cameras, fov     the room's static map
+    lab/<room>/selected          the cameras asked at this tick
+    lab/<room>/estimate[/cov]    the room's estimate and its 2σ ellipse
+    lab/<room>/target_prior      the tick's target prior
+    lab_log/<room>               the room's events (nodes lost / appeared)
+
+A room's scene keeps its own coordinates; `offset` places it on the floor (e.g. room B's origin
+is 300 inches east of room A's). The blueprint shows the floor plan over all the rooms it is told
+of, and the events below it. `clusterhead.viz.RoomViz` stays the per-room view of one head.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from camnet.scene import GaussianPrior, Scene
+from clusterhead.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, SELECTED, TARGET_PRIOR, WALL, SinkSpec,
+                             analytics_off, ellipse, fov_cone, parse_sink)
+
+ROOT = "lab"
+LOG_ROOT = "lab_log"
+
+
+def lab_recording_id(lab: str) -> str:
+    """The recording id every head of lab `lab` streams to (the same on every PC, so they merge)."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"camnet:lab:{lab}"))
+
+
+@dataclass(frozen=True)
+class RoomPlacement:
+    """Where a room's scene coordinates sit on the lab's floor plan (scene units)."""
+
+    scene: Scene
+    offset: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def name(self) -> str:
+        return self.scene.room.name
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        b = np.asarray(self.scene.room.boundary, float) + np.asarray(self.offset, float)
+        return b.min(axis=0), b.max(axis=0)
+
+
+def lab_blueprint(rooms: Sequence[RoomPlacement]) -> rrb.Blueprint:
+    """The floor plan over every room given (all of them, if every head is told of the others;
+    else the viewer's own bounds), the events below it."""
+    view: dict = {"origin": f"/{ROOT}", "name": "Lab (floor plan)"}
+    if rooms:
+        lo = np.min([r.bounds()[0] for r in rooms], axis=0)
+        hi = np.max([r.bounds()[1] for r in rooms], axis=0)
+        pad = 0.05 * float(np.max(hi - lo))
+        view["visual_bounds"] = rrb.VisualBounds2D(x_range=[lo[0] - pad, hi[0] + pad],
+                                                   y_range=[-hi[1] - pad, -lo[1] + pad])
+    return rrb.Blueprint(rrb.Vertical(rrb.Spatial2DView(**view), rrb.TextLogView(origin=f"/{LOG_ROOT}", name="Events"),
+                                      row_shares=[4, 1]),
+                         rrb.TimePanel(state="collapsed"), collapse_panels=False)
+
+
+class LabView:
+    """One head's part of the lab-level recording: its room under `lab/<room>`."""
+
+    def __init__(self, placement: RoomPlacement, sink: SinkSpec | str, *, lab: str = "lab",
+                 rooms: Sequence[RoomPlacement] = ()):
+        analytics_off()
+        self.placement = placement
+        self.room = placement.name
+        self.path = f"{ROOT}/{self.room}"
+        self.sink = parse_sink(sink) if isinstance(sink, str) else sink
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=lab_recording_id(lab))
+        self._partial: Path | None = None
+        bp = lab_blueprint(rooms or [placement])
+        if self.sink.kind == "save":
+            target = Path(self.sink.target)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = target.with_name(f".{target.name}.partial")
+            self.rec.save(str(self._partial), default_blueprint=bp)
+        elif self.sink.kind == "serve":
+            self.rec.serve_grpc(grpc_port=int(self.sink.target) if self.sink.target else None, default_blueprint=bp)
+        else:
+            self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
+        self._log_room()
+
+    def _log_room(self) -> None:
+        scene, rec = self.placement.scene, self.rec
+        rec.log(ROOT, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        rec.log(self.path, rr.Transform3D(translation=[*map(float, self.placement.offset), 0.0]), static=True)
+        walls = np.vstack([scene.room.boundary, scene.room.boundary[:1]])
+        rec.log(f"{self.path}/walls", rr.LineStrips2D([walls], colors=[WALL], radii=[0.8], labels=[self.room],
+                                                      show_labels=True), static=True)
+        pos = np.array([c.position for c in scene.cameras])
+        rec.log(f"{self.path}/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[3.0]),
+                static=True)
+        reach = 0.45 * float(np.hypot(*np.ptp(scene.room.boundary, axis=0)))
+        rec.log(f"{self.path}/fov", rr.LineStrips2D([fov_cone(c, reach) for c in scene.cameras], colors=[FOV],
+                                                    radii=[0.3]), static=True)
+
+    def set_time(self, tick: int, timestamp: float | None = None) -> None:
+        """`tick`: this head's tick counter; `timestamp` (s, time.time()) lines the rooms up."""
+        self.rec.set_time(f"tick_{self.room}", sequence=int(tick))
+        if timestamp is not None:
+            self.rec.set_time("time", timestamp=float(timestamp))
+
+    def log_selection(self, camera_ids: Sequence[str]) -> None:
+        idx = {c.id: c for c in self.placement.scene.cameras}
+        reach = 0.45 * float(np.hypot(*np.ptp(self.placement.scene.room.boundary, axis=0)))
+        self.rec.log(f"{self.path}/selected", rr.LineStrips2D([fov_cone(idx[c], reach) for c in camera_ids if c in idx],
+                                                              colors=[SELECTED], radii=[0.9]))
+
+    def log_prior(self, prior: GaussianPrior) -> None:
+        self.rec.log(f"{self.path}/target_prior", rr.LineStrips2D([ellipse(prior)], colors=[TARGET_PRIOR], radii=[0.6]))
+
+    def log_estimate(self, mean: np.ndarray, cov: np.ndarray) -> None:
+        """The room's estimate (scene units, the room's own coordinates)."""
+        self.rec.log(f"{self.path}/estimate", rr.Points2D([mean], colors=[ESTIMATE], radii=[2.5], labels=[self.room]))
+        self.rec.log(f"{self.path}/estimate/cov", rr.LineStrips2D(
+            [ellipse(GaussianPrior(np.asarray(mean, float), np.asarray(cov, float)))], colors=[ESTIMATE], radii=[0.5]))
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        self.rec.log(f"{LOG_ROOT}/{self.room}", rr.TextLog(f"{self.room}: {text}", level=level))
+
+    def close(self) -> None:
+        """Flush and close; a saved recording appears at its path only now, complete."""
+        import os
+
+        self.rec.flush(timeout_sec=10.0)
+        self.rec.disconnect()
+        if self._partial is not None:
+            os.replace(self._partial, self.sink.target)
+            self._partial = None

@@ -1,0 +1,53 @@
+"""The lab-level Rerun view (`clusterhead.labview`): two rooms' heads write their parts of one
+recording (the same recording id, entity paths under `lab/<room>`); each file and their merge
+pass `rerun rrd verify`, and the merge holds both rooms' estimates on one floor plan."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from dataclasses import replace
+
+import numpy as np
+
+from camnet.scene import load_scene
+from clusterhead.labview import LabView, RoomPlacement, lab_recording_id
+from clusterhead.viz import rerun_cli, verify_rrd
+from tests.e2e.conftest import DEMO
+
+
+def room(name: str, ids: tuple[str, ...]):
+    scene = load_scene(DEMO / "scene.toml")
+    return replace(scene, room=replace(scene.room, name=name), cameras=tuple(c for c in scene.cameras if c.id in ids))
+
+
+def test_two_rooms_write_one_lab_recording_that_merges_and_verifies(tmp_path):
+    rooms = [RoomPlacement(room("A", ("cam01", "cam02")), (0.0, 0.0)),
+             RoomPlacement(room("B", ("cam09", "cam10")), (300.0, 0.0))]
+    files = []
+    for i, placement in enumerate(rooms):
+        path = tmp_path / f"{placement.name}.rrd"
+        view = LabView(placement, f"save:{path}", lab="floor1", rooms=rooms)
+        for tick in range(5):
+            view.set_time(tick, 1.7e9 + tick / 15)
+            view.log_selection(placement.scene.camera_ids[:1])
+            view.log_estimate(np.array([100.0 + tick, 80.0 + 10 * i]), np.eye(2) * 4.0)
+        view.log_event("node cam01 lost", level="WARN")
+        view.close()
+        assert path.is_file() and not list(tmp_path.glob(".*.partial"))
+        files.append(path)
+    merged = tmp_path / "lab.rrd"
+    proc = subprocess.run([rerun_cli(), "rrd", "merge", *map(str, files), "-o", str(merged)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    for path in (*files, merged):
+        ok, out = verify_rrd(path)
+        assert ok, out
+    printed = subprocess.run([rerun_cli(), "rrd", "print", "--verbose", str(merged)], capture_output=True, text=True,
+                             timeout=120)
+    text = printed.stdout + printed.stderr
+    assert "/lab/A/estimate" in text and "/lab/B/estimate" in text
+    assert lab_recording_id("floor1") != lab_recording_id("floor2")
+    stats = subprocess.run([rerun_cli(), "rrd", "stats", str(merged)], capture_output=True, text=True, timeout=120)
+    recordings = set(re.findall(r"StoreId\(Recording, \"camnet\", \"([^\"]+)\"\)", stats.stdout + stats.stderr))
+    assert recordings == {lab_recording_id("floor1")}  # the two heads' parts are one recording
