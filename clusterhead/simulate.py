@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from typing import Callable, Iterator
 
 from clusterhead.core.simulation import SceneResult, SceneTask, SimulationConfig, run_task, scene_tasks
-from clusterhead.core.simulation import empirical_mse  # noqa: F401  (tests/clusterhead/helpers.py, bench_metric)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, StaticOccluder
-from clusterhead.simulate import empirical_mse  # noqa: F401  (the Monte-Carlo reference)
+from clusterhead.core.simulation import empirical_mse  # noqa: F401  (the Monte-Carlo reference)
 
 
 def ring_scene(n: int = 8, radius: float = 100.0, fov_deg: float = 179.0, sigma_o: float = 2.0, zeta: float = 0.001,
