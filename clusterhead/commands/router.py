@@ -7,16 +7,16 @@ zenoh's own router mode: the nodes and heads of every room connect to it (`--con
 tls/ROUTER:7447`) and it routes between them, so they need not reach each other directly; a
 second router joins with `--connect` to the first. With keys it authenticates every link with
 the lab's CA and enforces the lab's generated access control on everything it forwards. It
-holds no camnet role. Exit codes: 0 after SIGTERM/SIGINT, 2 for a configuration error (one
-line), 1 when zenoh cannot open (e.g. the port is taken: worth a restart).
+holds no camnet role. Exit codes: 0 after SIGTERM/SIGINT (or --duration), 2 for a configuration
+error, a port in use or an address this machine does not have (one line, nothing opened).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import re
 import signal
-import sys
 import threading
 import time
 
@@ -75,10 +75,9 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         session = zenoh.open(conf)
-    except zenoh.ZError as exc:
-        print(f"clusterhead router: cannot open the router on {', '.join(net.listen or net.connect)}: {exc}",
-              file=sys.stderr)
-        return 1
+    except zenoh.ZError as exc:  # a port in use, an address this machine does not have, unusable TLS files
+        reason = re.sub(r" at /\S+", "", str(exc)).strip()[:300]
+        raise UserError(f"cannot open the router: {reason}", field="--listen/--connect") from None
     secured = f"mutual TLS, access control of {net.keys}" if net.keys else "no keys"
     log.info("router %s listening on %s, connecting to %s (%s)", session.info.zid(), ", ".join(net.listen) or "-",
              ", ".join(net.connect) or "-", secured)
