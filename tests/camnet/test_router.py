@@ -234,3 +234,16 @@ def test_the_router_routes_until_sigterm_and_logs_its_links(keys):
     assert proc.returncode == 0, err
     assert "mutual TLS" in err and "links: 0 peers" not in err.split("router stopped")[0].splitlines()[0]
     assert "router stopped" in err
+
+
+def test_a_room_s_head_is_named_from_the_lab_and_an_unknown_room_is_refused(keys):
+    from camnet.network import session_config
+
+    net = NetworkSettings(connect=("tls/127.0.0.1:7447",), keys=keys, mode="client")
+    conf = json.loads(str(session_config(net, "head", room="B")))
+    assert conf["mode"] == "client"
+    assert conf["transport"]["link"]["tls"]["connect_certificate"] == str(keys / "head-B.pem")
+    with pytest.raises(KeysError, match="no room 'C'"):
+        session_config(net, "head", room="C")
+    with pytest.raises(KeysError, match="head.pem"):  # a lab of several rooms has no room-less head
+        session_config(net, "head")
