@@ -144,6 +144,11 @@ def test_the_clock_queryable_answers_with_the_nodes_faked_clock(video, start_nod
             assert P.ErrorReply.from_bytes(err).code == "bad_request"
     finally:
         proc.terminate()
-        assert proc.wait(20) == 0
+        try:
+            code = proc.wait(20)
+        except subprocess.TimeoutExpired:  # never leave a node behind, whatever the clock did
+            proc.kill()
+            code = proc.wait()
         log.close()
+    assert code == 0, "a node under libfaketime stops cleanly on SIGTERM"
     assert np.isfinite(offset)
