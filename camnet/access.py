@@ -264,7 +264,7 @@ def init_lab_rooms(folder: str | Path, lab: LabRooms, *, hosts: tuple[str, ...] 
     made = init_lab(folder, Lab(first.room, first.cameras, lab.observers), hosts=hosts, days=days)
     made = [i for i in made if i.name != HEAD or plain_head]
     wanted = [(m.head, "head") for m in lab.rooms if m.head != HEAD]
-    wanted += [(c, "camera") for m in lab.rooms[1:] for c in m.cameras] + [(r, "head") for r in lab.routers]
+    wanted += [(c, "camera") for m in lab.rooms[1:] for c in m.cameras] + [(r, "router") for r in lab.routers]
     made += [add_identity(folder, name, role, hosts=hosts, days=days, update_lab=False) for name, role in wanted]
     if not plain_head:
         for suffix in (".pem", ".key"):

@@ -28,6 +28,9 @@ def add_network_arguments(parser: argparse.ArgumentParser, *, listen_example: st
     group.add_argument("--keys", default=None, metavar="DIR",
                        help="the lab's keys folder (clusterhead keys init): mutual TLS and access control; "
                             "required for any endpoint beyond loopback")
+    group.add_argument("--client", action="store_true",
+                       help="reach the others only through the zenoh routers given with --connect "
+                            "(a lab of several rooms: clusterhead router)")
     group.add_argument("--insecure", action="store_true",
                        help="allow an unauthenticated, unencrypted link beyond loopback (warns at every start)")
 
@@ -36,7 +39,8 @@ def network_settings(args: argparse.Namespace) -> NetworkSettings:
     """The network flags as settings (scouting stays off unless the flag was given)."""
     keys = getattr(args, "keys", None)
     return NetworkSettings(tuple(args.connect or ()), tuple(args.listen or ()), bool(args.multicast_scouting),
-                           Path(keys) if keys else None, bool(getattr(args, "insecure", False)))
+                           Path(keys) if keys else None, bool(getattr(args, "insecure", False)),
+                           mode="client" if getattr(args, "client", False) else "peer")
 
 
 def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:

@@ -30,7 +30,7 @@ from camnet.files import atomic_write_bytes, atomic_write_text
 from camnet.protocol import ProtocolError, validate_name
 
 HEAD = "head"
-ROLES = ("camera", "head", "observer")
+ROLES = ("camera", "head", "observer", "router")
 CA_NAME = "camnet lab CA"
 DEFAULT_DAYS = 825  # certificate lifetime (the CA's is ten times this)
 PRIVATE = 0o600

@@ -1,7 +1,8 @@
 """`clusterhead keys`: the lab's certificate authority and identities (docs/deployment.md).
 
     clusterhead keys init --scene lab.toml --out lab-keys/ [--observer NAME] [--host HOST]
-    clusterhead keys add --keys lab-keys/ --camera cam17      (or --observer NAME)
+    clusterhead keys init --scene a.toml --scene b.toml --router r1 --out lab-keys/   (several rooms)
+    clusterhead keys add --keys lab-keys/ --camera cam17 [--room ROOM]     (or --observer NAME, --router NAME)
     clusterhead keys show --keys lab-keys/ [--json]
 """
 
@@ -9,10 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from camnet.errors import UserError
-from camnet.keys import (DEFAULT_DAYS, KeysError, Lab, add_identity, init_lab, list_identities, read_lab)
+from camnet.access import LabError, init_lab_rooms, lab_rooms, read_lab_rooms, write_lab_rooms
+from camnet.keys import DEFAULT_DAYS, KeysError, Lab, add_identity, init_lab, list_identities, read_lab
 from camnet.scene import load_scene
 
 
@@ -21,7 +24,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="keys_command", metavar="ACTION", required=True)
     init = sub.add_parser("init", help="a new CA, and a key + certificate for the head and every camera of the scene")
-    init.add_argument("--scene", required=True, help="scene file (TOML): its room and camera ids")
+    init.add_argument("--scene", required=True, action="append",
+                      help="scene file (TOML): its room and camera ids (repeat for a lab of several rooms)")
+    init.add_argument("--router", action="append", default=[], metavar="NAME",
+                      help="also an identity for a zenoh router joining the rooms (repeatable)")
     init.add_argument("--out", required=True, help="the keys folder to create")
     init.add_argument("--observer", action="append", default=[], metavar="NAME",
                       help="also an identity for a read-only viewer (repeatable)")
@@ -31,7 +37,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     who = add.add_mutually_exclusive_group(required=True)
     who.add_argument("--camera", metavar="ID", help="a camera id")
     who.add_argument("--observer", metavar="NAME", help="an observer's name")
+    who.add_argument("--router", metavar="NAME", help="a router's name")
     who.add_argument("--head", action="store_true", help="the head's identity")
+    add.add_argument("--room", default=None, help="the new camera's room, in a lab of several rooms")
     _common(add)
     show = sub.add_parser("show", help="list the identities with their expiry")
     show.add_argument("--keys", required=True, metavar="DIR", help="the lab's keys folder")
@@ -57,33 +65,91 @@ def run(args: argparse.Namespace) -> int:
         return _show(args)
     except KeysError:
         raise
+    except LabError as exc:
+        raise UserError(str(exc), source=str(getattr(args, "keys", None) or args.out)) from None
     except OSError as exc:
         raise UserError(f"cannot write the keys ({exc.strerror})", source=str(exc.filename or "")) from None
 
 
 def _init(args: argparse.Namespace) -> int:
-    scene = load_scene(args.scene)
-    lab = Lab(scene.room.name, scene.camera_ids, tuple(args.observer))
-    made = init_lab(args.out, lab, hosts=tuple(args.host), days=args.days)
-    print(f"lab CA and {len(made)} identities for room {lab.room!r} in {args.out}")
+    scenes = [load_scene(path) for path in args.scene]
+    labs = [Lab(scene.room.name, scene.camera_ids, tuple(args.observer)) for scene in scenes]
+    if len(labs) == 1 and not args.router:
+        made = init_lab(args.out, labs[0], hosts=tuple(args.host), days=args.days)
+    else:
+        try:
+            rooms = lab_rooms(labs, routers=tuple(args.router))
+        except LabError as exc:
+            raise UserError(str(exc), source=", ".join(args.scene)) from None
+        made = init_lab_rooms(args.out, rooms, hosts=tuple(args.host), days=args.days)
+    names = ", ".join(repr(lab.room) for lab in labs)
+    print(f"lab CA and {len(made)} identities for room{'s' if len(labs) > 1 else ''} {names} in {args.out}")
     _print_table([(i.name, i.role, i.not_after, "ok") for i in made])
     print(f"keep {Path(args.out) / 'ca.key'} on this PC; copy ca.pem, lab.json, <id>.pem and <id>.key to each "
           "camera PC (docs/deployment.md)")
     return 0
 
 
+def _who(args: argparse.Namespace) -> tuple[str, str]:
+    for role in ("camera", "observer", "router"):
+        if getattr(args, role):
+            return getattr(args, role), role
+    return "head", "head"
+
+
 def _add(args: argparse.Namespace) -> int:
-    name, role = ((args.camera, "camera") if args.camera else (args.observer, "observer") if args.observer
-                  else ("head", "head"))
-    if role == "camera" and name not in read_lab(args.keys).cameras:
-        print(f"note: {name} is new to lab.json: copy the new lab.json to every PC and restart them")
-    ident = add_identity(args.keys, name, role, hosts=tuple(args.host), days=args.days)
+    name, role = _who(args)
+    rooms = _rooms_or_none(args.keys)
+    if rooms is None:
+        if role == "router":
+            raise UserError("a one-room lab has no routers: make a lab of several rooms with keys init",
+                            field="--router")
+        if role == "camera" and name not in read_lab(args.keys).cameras:
+            print(f"note: {name} is new to lab.json: copy the new lab.json to every PC and restart them")
+        ident = add_identity(args.keys, name, role, hosts=tuple(args.host), days=args.days)
+    else:
+        _add_to_rooms(args.keys, rooms, name, role, args.room)
+        ident = add_identity(args.keys, name, role, hosts=tuple(args.host), days=args.days, update_lab=False)
     print(f"issued {ident.certificate} and {ident.private_key} ({role}, valid until {ident.not_after:%Y-%m-%d})")
     return 0
 
 
+def _rooms_or_none(folder: str):
+    """The lab's rooms when lab.json describes several (or routers), else None (a one-room lab)."""
+    body = json.loads((Path(folder) / "lab.json").read_text()) if (Path(folder) / "lab.json").exists() else {}
+    return read_lab_rooms(folder) if "rooms" in body else None
+
+
+def _add_to_rooms(folder: str, rooms, name: str, role: str, room: str | None) -> None:
+    """Record a new camera, observer or router in a lab of several rooms (lab.json)."""
+    if role == "camera":
+        if room is None:
+            raise UserError(f"the lab has several rooms ({', '.join(m.room for m in rooms.rooms)}): "
+                            "say which with --room", field="--room")
+        target = rooms.room(room)
+        members = [replace(m, cameras=(*m.cameras, name)) if m is target and name not in m.cameras else m
+                   for m in rooms.rooms]
+        rooms = replace(rooms, rooms=tuple(members))
+    elif role == "observer" and name not in rooms.observers:
+        rooms = replace(rooms, observers=(*rooms.observers, name))
+    elif role == "router" and name not in rooms.routers:
+        rooms = replace(rooms, routers=(*rooms.routers, name))
+    write_lab_rooms(folder, rooms)
+
+
 def _show(args: argparse.Namespace) -> int:
     rows = list_identities(args.keys)
+    rooms = _rooms_or_none(args.keys)
+    if rooms is not None:
+        cameras = sum(len(m.cameras) for m in rooms.rooms)
+        if args.json:
+            print(json.dumps({"rooms": [m.room for m in rooms.rooms], "identities": [
+                {"name": n, "role": r, "expires": e.isoformat(), "status": s} for n, r, e, s in rows]}))
+            return 0
+        print(f"rooms {', '.join(m.room for m in rooms.rooms)}: {cameras} cameras, {len(rooms.observers)} observers, "
+              f"{len(rooms.routers)} routers")
+        _print_table(rows)
+        return 0
     lab = read_lab(args.keys)
     if args.json:
         print(json.dumps({"room": lab.room, "identities": [

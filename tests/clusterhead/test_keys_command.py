@@ -40,3 +40,20 @@ def test_bad_input_is_one_line(tmp_path):
     assert r.returncode == 2 and "clusterhead keys init" in r.stderr and "Traceback" not in r.stderr
     r = keys("add", "--keys", str(tmp_path), "--camera", "bad/name")
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_a_lab_of_two_rooms_with_a_router(tmp_path):
+    room_b = tmp_path / "b.toml"
+    text = SCENE.read_text().replace('name = "paper-fig9"', 'name = "roomB"')
+    room_b.write_text(text.replace('id = "cam', 'id = "b'))
+    out = tmp_path / "lab-keys"
+    r = keys("init", "--scene", str(SCENE), "--scene", str(room_b), "--router", "r1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    lab = json.loads((out / "lab.json").read_text())
+    assert [room["room"] for room in lab["rooms"]] == ["paper-fig9", "roomB"] and lab["routers"] == ["r1"]
+    shown = {i["name"]: i["role"] for i in json.loads(keys("show", "--keys", str(out), "--json").stdout)["identities"]}
+    assert shown["r1"] == "router" and shown["head-roomB"] == "head" and shown["b01"] == "camera"
+    r = keys("add", "--keys", str(out), "--camera", "b17")
+    assert r.returncode == 2 and "--room" in r.stderr
+    assert keys("add", "--keys", str(out), "--camera", "b17", "--room", "roomB").returncode == 0
+    assert "b17" in json.loads((out / "lab.json").read_text())["rooms"][1]["cameras"]
