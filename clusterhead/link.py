@@ -38,7 +38,7 @@ MAX_EVENTS = 512  # node events kept for the summary (flapping tokens cannot gro
 WARN_EVERY = 10.0  # s between two warnings of one kind about one camera or peer
 
 
-def head_id() -> str:
+def default_head_id() -> str:
     """This head's id on `head_key`: host and process, as a key chunk."""
     raw = f"{socket.gethostname()}-{os.getpid()}"
     return (re.sub(r"[^A-Za-z0-9_.\-]", "_", raw).lstrip("_.-") or "head")[:64]
@@ -79,7 +79,9 @@ class NodeLink:
 
     def __init__(self, session, room: str, scene_ids: Iterable[str] = (),
                  on_event: Callable[[NodeEvent], None] | None = None, *, health: HealthConfig | None = None,
-                 announce: bool = True):
+                 announce: bool = True, head_id: str | None = None):
+        """`announce`: this is a head serving the room (its token, other heads watched), not a tool
+        looking at it; `head_id`: its id on `head_key` (default: host and process)."""
         self.session = session
         self.room = room
         self.scene_ids = set(scene_ids)
@@ -88,7 +90,7 @@ class NodeLink:
         self.health = CameraHealth(health or HealthConfig())
         self.clocks: dict[str, ClockFilter] = {}
         self.infos: dict[str, P.NodeInfo] = {}
-        self.head_id = head_id()
+        self.head_id = head_id or default_head_id()
         self.other_heads: set[str] = set()
         self._answerers: dict[str, dict[str, str]] = {}  # camera -> {zenoh id of an answerer: hostname}
         self._alive: set[str] = set()

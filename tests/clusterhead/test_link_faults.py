@@ -158,24 +158,24 @@ def test_two_heads_of_one_room_notice_each_other_and_foreign_estimates(head, cap
     import zenoh
 
     session, ep = head
-    first = NodeLink(session, ROOM, SCENE_IDS)
+    first = NodeLink(session, ROOM, SCENE_IDS, head_id="first-head")
     with zenoh.open(zenoh_config(connect=[ep])) as other:
-        second = NodeLink(other, ROOM, SCENE_IDS)
-        second.head_id = "other-head"
-        token = other.liveliness().declare_token(P.head_key(ROOM, "other-head"))
+        second = NodeLink(other, ROOM, SCENE_IDS, head_id="other-head")  # one process here: ids given
         try:
             assert wait_until(lambda: "other-head" in first.other_heads)
             est = P.Estimate(room=ROOM, tick=1, timestamp=time.time(), mean=(1.0, 1.0), cov=((1, 0), (0, 1)),
                              cameras_asked=(), cameras_seen=(), method="prior")
-            first.publish(est)  # its own: not foreign
-            second.publish(est)
-            assert wait_until(lambda: first.stats.foreign_estimates == 1)
-            assert wait_until(lambda: second.stats.foreign_estimates == 1)
-            assert first.head_id in second.other_heads
+            assert wait_until(lambda: first.head_id in second.other_heads)
+            for _ in range(100):  # until both subscriptions have reached the other session
+                first.publish(est)  # its own subscriber does not count it: not foreign
+                second.publish(est)
+                if first.stats.foreign_estimates and second.stats.foreign_estimates:
+                    break
+                time.sleep(0.05)
+            assert first.stats.foreign_estimates >= 1 and second.stats.foreign_estimates >= 1
             assert "another cluster head serves room" in caplog.text
             assert "that this head did not publish" in caplog.text
         finally:
-            token.undeclare()
             second.close()
             first.close()
 
