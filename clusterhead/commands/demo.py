@@ -69,13 +69,12 @@ def run(args: argparse.Namespace) -> int:
     from clusterhead.replay import replay
     from clusterhead.reports import format_replay_report, rms_plot_png
 
-    terminate_as_interrupt()
     rrd = out / "replay.rrd"
     js = out / "replay.json"
     options = replay_options(trials=args.trials, speed=args.speed, rerun=f"save:{rrd}", json_path=str(js))
     print(f"replaying {session} through one lab-node process per camera ({args.trials} trials of virtual "
           "occluders); this takes about a minute...", flush=True)
-    with flag_errors():
+    with flag_errors(), terminate_as_interrupt():
         report = replay(session, options)
     print()
     print(format_replay_report(report))

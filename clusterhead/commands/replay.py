@@ -37,10 +37,16 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
-def terminate_as_interrupt() -> None:
-    """SIGTERM (a service manager, `kill`) ends the command as Ctrl-C does: the `finally` blocks
-    stop the nodes and remove their folder, and the command exits 130 with "interrupted"."""
-    signal.signal(signal.SIGTERM, _interrupt)
+@contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM (a service manager, `kill`) ends the command as Ctrl-C does: the
+    `finally` blocks stop the nodes and remove their folder, and the command exits 130 with
+    "interrupted". The previous handler is restored on the way out."""
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @contextmanager
@@ -141,9 +147,8 @@ def run(args: argparse.Namespace) -> int:
     from clusterhead.reports import format_replay_report
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    terminate_as_interrupt()
     options = options_from_args(args)
-    with flag_errors():
+    with flag_errors(), terminate_as_interrupt():
         report = replay(args.session, options)
     print(format_replay_report(report))
     return 0
