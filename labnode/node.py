@@ -29,6 +29,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from camnet import protocol as P
@@ -270,17 +271,25 @@ class Node:
 
     @staticmethod
     def check_identity(keys, room: str, camera_id: str) -> None:
-        """`camera_id` has a valid camera identity in `keys`, a lab of `room` (KeysError: one line)."""
-        from camnet.keys import KeysError, load_identity, read_lab
+        """`camera_id` has a valid camera identity in `keys`, a camera of `room` in the lab's
+        lab.json (one room or several: `camnet.access.read_lab_rooms`); KeysError in one line."""
+        from camnet.access import read_lab_rooms
+        from camnet.keys import LAB_FILE, KeysError, load_identity
 
-        lab = read_lab(keys)
-        if lab.room != room:
-            raise KeysError(f"are the keys of room {lab.room!r}, but this node serves room {room!r}",
-                            source=str(keys))
+        lab = read_lab_rooms(keys)
+        rooms = [m.room for m in lab.rooms]
+        if room not in rooms:
+            raise KeysError(f"are the keys of room(s) {', '.join(repr(r) for r in rooms)}, but this node serves room "
+                            f"{room!r}", source=str(keys))
         ident = load_identity(keys, camera_id)
-        if ident.role != "camera" or camera_id not in lab.cameras:
+        home = lab.home_of(camera_id)
+        if ident.role != "camera" or home is None:
             raise KeysError(f"{camera_id!r} is not a camera of this lab (role {ident.role!r}): "
                             f"add it with `clusterhead keys add --camera {camera_id}`", source=str(ident.certificate))
+        if home != room:
+            raise KeysError(f"camera {camera_id!r} lives in room {home!r}, but this node serves it in room {room!r} "
+                            "(a shared camera is served under its home room's keys)",
+                            source=str(Path(keys) / LAB_FILE))
 
     def _open_sessions(self) -> None:
         import zenoh

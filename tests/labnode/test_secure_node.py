@@ -81,7 +81,7 @@ def test_a_certificate_that_is_not_the_cameras_refuses_to_start(keys, video, tmp
     assert "cam01.pem" in line and "names 'cam02', not 'cam01'" in line
 
 
-@pytest.mark.parametrize("camera,room,needle", [("cam09", ROOM, "no certificate"), ("cam01", "hall", "room 'lab'")])
+@pytest.mark.parametrize("camera,room,needle", [("cam09", ROOM, "no certificate"), ("cam01", "hall", "'lab', but this node serves room 'hall'")])
 def test_a_camera_or_room_the_keys_do_not_hold_refuses_to_start(keys, video, camera, room, needle):
     run = _run("run", "--camera", camera, "--source", f"file:{video}", "--room", room,
                "--connect", f"tls/127.0.0.1:{free_port()}", "--keys", str(keys), "--duration", "5")
