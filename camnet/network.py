@@ -22,6 +22,7 @@ from camnet.protocol import ProtocolError
 
 LOOPBACK_HOSTS = ("localhost",)
 MODES = ("peer", "client", "router")
+CLIENT_CONNECT_TIMEOUT_MS = 15_000  # how long a client's start waits for one of its routers
 ROUTER = "router"  # a router's identity in a keys folder when none is named
 HEAD = "head"  # the head's identity (camnet.keys.HEAD)
 MAKE_KEYS = "make the lab's keys with `clusterhead keys init --scene SCENE --out DIR` and pass --keys DIR"
@@ -155,8 +156,12 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
             raise ProtocolError(
                 f"bad --{what} endpoint {bad!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
             ) from exc
-    conf.insert_json5("connect/exit_on_failure", "false")
-    conf.insert_json5("connect/timeout_ms", "-1")
+    if mode == "client":  # a client's open waits for a router: bounded, so a missing router is an error, not a hang
+        conf.insert_json5("connect/exit_on_failure", "true")
+        conf.insert_json5("connect/timeout_ms", json.dumps(CLIENT_CONNECT_TIMEOUT_MS))
+    else:
+        conf.insert_json5("connect/exit_on_failure", "false")
+        conf.insert_json5("connect/timeout_ms", "-1")
     conf.insert_json5(
         "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 4000, "period_increase_factor": 2})
     )
