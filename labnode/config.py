@@ -52,6 +52,7 @@ class NodeConfig:
     backoff_max_s: float = 10.0  # s, ...up to this
     keys: Path | None = None  # the lab's keys folder: one TLS identity per camera (camnet.keys)
     insecure: bool = False  # accept an open link beyond loopback without keys (warned at every start)
+    client: bool = False  # zenoh client mode: reach the head only through the routers in `connect`
     log_measurements: Path | None = None  # folder of measurement logs, one <camera>.jsonl each (labnode.mlog)
 
     def __post_init__(self):
@@ -71,7 +72,7 @@ class NodeConfig:
                                  f"got {v!r}")
         if self.backoff_max_s < self.backoff_s:
             raise ValueError(f"backoff_max_s ({self.backoff_max_s:g} s) must be >= backoff_s ({self.backoff_s:g} s)")
-        for name in ("multicast_scouting", "insecure"):  # a truthy "false" must not turn them on
+        for name in ("multicast_scouting", "insecure", "client"):  # a truthy "false" must not turn them on
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("keys", "log_measurements"):
@@ -82,7 +83,7 @@ class NodeConfig:
 # --------------------------------------------------------------------------- node.toml
 
 TOP_KEYS = ("room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
-            "keys", "insecure", "log_measurements", "scanline", "camera")
+            "keys", "insecure", "client", "log_measurements", "scanline", "camera")
 CAMERA_KEYS = ("id", "source", "options", "scanline", "background")
 _SCANLINE_DEFAULTS = {f.name: f.default for f in fields(ScanlineConfig)}
 
@@ -167,7 +168,7 @@ def _read_settings(reader: NodeFileReader, data: Mapping[str, Any], base_dir: Pa
     out: dict[str, Any] = {}
     if "room" in data:
         out["room"] = reader.string(data["room"], "room")
-    for key in ("multicast_scouting", "insecure"):
+    for key in ("multicast_scouting", "insecure", "client"):
         if key in data:
             out[key] = reader.boolean(data[key], key)
     if "ring_size" in data:

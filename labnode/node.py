@@ -262,7 +262,8 @@ class Node:
     @property
     def network(self) -> NetworkSettings:
         c = self.config
-        return NetworkSettings(c.connect, c.listen, c.multicast_scouting, c.keys, c.insecure)
+        return NetworkSettings(c.connect, c.listen, c.multicast_scouting, c.keys, c.insecure,
+                               mode="client" if c.client else "peer")
 
     def check_identities(self) -> None:
         """Every camera has a valid identity in the keys folder, of the room this node serves."""

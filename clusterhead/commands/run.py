@@ -83,7 +83,7 @@ def _network(args: argparse.Namespace) -> NetworkSettings:
     return net
 
 
-def _zenoh_config(net: NetworkSettings):
+def _zenoh_config(net: NetworkSettings, room: str | None = None):
     """The zenoh configuration of the network flags, as the lab's `head` identity with --keys;
     a malformed endpoint names the flags; an open link beyond loopback is refused (or, with
     --insecure, warned about once) before anything is opened."""
@@ -95,7 +95,7 @@ def _zenoh_config(net: NetworkSettings):
     if warning:
         logging.getLogger("clusterhead").warning(warning)
     try:
-        return session_config(net, HEAD)
+        return session_config(net, HEAD, room=room)  # a lab of several rooms names each room's head
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
 
@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     rate, timeout_ms, duration = _timing(args)
     sink = rerun_sink(args)
     _check_sink(sink)
-    conf = _zenoh_config(net)
+    conf = _zenoh_config(net, scene.room.name)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):  # finish the tick, close zenoh and Rerun, print the summary
         signal.signal(sig, lambda *_: stop.set())

@@ -74,6 +74,8 @@ def _overrides(args) -> dict:
         out["keys"] = net.keys
     if net.insecure:
         out["insecure"] = True
+    if net.mode == "client":
+        out["client"] = True
     if args.ring_size is not None:
         lo, hi = RING_FLAG_RANGE
         if not lo <= args.ring_size <= hi:

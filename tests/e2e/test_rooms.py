@@ -3,9 +3,8 @@ real `labnode run` nodes on 127.0.0.1: each head serves only its room, a camera 
 room's queries through the router, both rooms recover when the router is SIGKILLed and restarted,
 and with the lab's keys a camera of room A cannot speak for room B.
 
-Heads and nodes run in zenoh client mode behind the router (docs/deployment.md, "Several rooms"):
-until the commands have a flag for it, they are started through `CLIENT_MODE`, which runs the real
-command with `camnet.network.zenoh_config` opening client sessions instead of peer sessions.
+Heads and nodes run in zenoh client mode behind the router (`--client`; docs/deployment.md,
+"Several rooms").
 """
 
 from __future__ import annotations
@@ -31,24 +30,12 @@ from .conftest import REPO, free_port
 
 ROOMS = {"A": ("cam01", "cam02"), "B": ("cam09", "cam10")}
 SHARED = "cam02"  # room A's camera that room B also queries
-CLIENT_MODE = """
-import runpy, sys
-import camnet.network as network
-_open = network.zenoh_config
-def client_config(*args, **kw):
-    if kw.get("mode", "peer") == "peer":
-        kw["mode"] = "client"
-    return _open(*args, **kw)
-network.zenoh_config = client_config
-sys.argv = sys.argv[1:]
-runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
-"""
 
 
 def spawn(module: str, *args, log: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with open(log, "wb") as out:  # the child keeps its own copy of the handle
-        return subprocess.Popen([sys.executable, "-c", CLIENT_MODE, module, *map(str, args)], cwd=REPO, env=env,
+        return subprocess.Popen([sys.executable, "-m", module, *map(str, args), "--client"], cwd=REPO, env=env,
                                 stdout=out, stderr=subprocess.STDOUT)
 
 
