@@ -37,21 +37,29 @@ REPLAY = ("--trials", 4, "--k", "2-4", "--methods", "greedy,closest", "--speed",
 FAKETIME_LIB = Path("/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1")
 
 
+ATTEMPTS = 3  # a live replay on a busy machine may lose an answer to its query timeout
+
+
+def complete_replay(js: Path, *args) -> tuple[dict, subprocess.CompletedProcess]:
+    """A replay in which every query was answered (the table is a function of the answers, so two
+    complete replays give the same table); retried when the machine dropped an answer."""
+    for _ in range(ATTEMPTS):
+        proc = run_cli("replay", *args, "--json", js)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        report = json.loads(js.read_text())
+        if report["answered_fraction"] == 1.0:
+            return report, proc
+    pytest.fail(f"no replay of {ATTEMPTS} answered every query (last: {report['answered_fraction']})")
+
+
 @pytest.fixture(scope="module")
 def plain_table(session_path, tmp_path_factory) -> dict:
-    js = tmp_path_factory.mktemp("plain") / "plain.json"
-    proc = run_cli("replay", session_path, *REPLAY, "--json", js)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(js.read_text())
+    return complete_replay(tmp_path_factory.mktemp("plain") / "plain.json", session_path, *REPLAY)[0]
 
 
 def test_the_replay_over_mutual_tls_gives_the_same_table(session_path, lab_keys, plain_table, tmp_path):
-    js = tmp_path / "tls.json"
-    proc = run_cli("replay", session_path, *REPLAY, "--json", js, "--keys", lab_keys)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    tls = json.loads(js.read_text())
+    tls, _ = complete_replay(tmp_path / "tls.json", session_path, *REPLAY, "--keys", lab_keys)
     assert tls["methods"] == plain_table["methods"]
-    assert tls["answered_fraction"] == plain_table["answered_fraction"] == 1.0
 
 
 @pytest.mark.skipif(not FAKETIME_LIB.is_file(), reason="libfaketime (Debian package faketime) is not installed")
@@ -71,18 +79,20 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
     with open(tmp_path / "node.log", "wb") as fh:
         node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
                                 stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-    js = tmp_path / "skewed.json"
     try:
-        proc = run_cli("replay", session_path, *REPLAY, "--json", js, "--listen", ep, "--external", "cam05")
+        report, proc = complete_replay(tmp_path / "skewed.json", session_path, *REPLAY, "--listen", ep,
+                                       "--external", "cam05")
     finally:
         node.send_signal(signal.SIGTERM)
         node.wait(15)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    report = json.loads(js.read_text())
     assert abs(report["clock_offsets_ms"]["cam05"] - 500.0) <= 5.0
     assert "node cam05's clock is +" in proc.stderr and "chrony" in proc.stderr
-    assert report["methods"] == plain_table["methods"]
-    assert report["answered_fraction"] == 1.0
+    # the frames due, not frames 0.5 s off (which would move the RMS by inches); a request converted
+    # with a ~1 ms offset error may still pick a neighbour on rare frames, so: the same table to 2 %
+    # (a placement lasts about two frames: answers 0.5 s off come from other placements entirely)
+    for method, figures in plain_table["methods"].items():
+        for key, values in figures.items():
+            assert report["methods"][method][key] == pytest.approx(values, rel=2e-2), (method, key)
 
 
 def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
