@@ -62,6 +62,20 @@ def test_the_replay_over_mutual_tls_gives_the_same_table(session_path, lab_keys,
     assert tls["methods"] == plain_table["methods"]
 
 
+def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera: str, warm_s: float) -> None:
+    """Until the external node holds its token, then `warm_s` more so that its ring holds the
+    session's frames (a node started from a fresh clone, with no bytecode cache, starts slowly)."""
+    import zenoh
+
+    deadline = time.monotonic() + 90
+    with zenoh.open(zenoh_config(listen=[endpoint])) as probe:  # the node connects here until the replay listens
+        while not list(probe.liveliness().get(P.liveliness_key(room, camera), timeout=1.0)):
+            assert node.poll() is None, "the skewed node exited"
+            assert time.monotonic() < deadline, "the skewed node never served its camera"
+            time.sleep(0.2)
+    time.sleep(warm_s)
+
+
 @pytest.mark.skipif(not FAKETIME_LIB.is_file(), reason="libfaketime (Debian package faketime) is not installed")
 def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_table, tmp_path):
     """One node's wall clock 0.5 s ahead (libfaketime): the replay measures it within 5 ms, warns,
@@ -80,6 +94,8 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
         node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
                                 stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
     try:
+        warm_s = max(c.n_frames for c in session.cameras) / session.fps / 3 + 1.0
+        _wait_until_serving(node, ep, session.scene.room.name, "cam05", warm_s)
         report, proc = complete_replay(tmp_path / "skewed.json", session_path, *REPLAY, "--listen", ep,
                                        "--external", "cam05")
     finally:
