@@ -436,7 +436,8 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
          query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
          rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
          stop: threading.Event | None = None, on_tick: Callable[[TickRecord], None] | None = None,
-         tick_mode: str = "frame", endpoints: Sequence[str] = (), monitor: bool = True) -> LiveSummary:
+         tick_mode: str = "frame", endpoints: Sequence[str] = (), monitor: bool = True,
+         viz=None) -> LiveSummary:
     """Run the head on zenoh configuration `conf` until `stop`, `duration` seconds or `max_ticks`
     (or until its ticks keep failing: then the summary's `failure` says why).
 
@@ -445,15 +446,17 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     after the asked nodes' next frames are due (phase-locked to their capture clocks, learned from
     the answers), so an estimate follows its frames by milliseconds; "timer": a fixed-rate clock.
     endpoints: what `conf` listens on (named when no node shows up); monitor: measure the nodes'
-    clocks and probe unavailable cameras in the background (`clusterhead.monitor`).
+    clocks and probe unavailable cameras in the background (`clusterhead.monitor`); viz: a
+    view made by the caller (`clusterhead.viz.RoomViz`'s methods; instead of `rerun`), closed here.
     Raises SessionError when the session cannot be opened.
     """
     from clusterhead.monitor import Monitor
     from clusterhead.viz import RoomViz
 
     head = Head(scene, config)
-    viz = RoomViz(scene, rerun) if rerun else None
-    if viz is not None and viz.url:
+    if viz is None and rerun:
+        viz = RoomViz(scene, rerun)
+    if viz is not None and getattr(viz, "url", None):
         log.info("Rerun: serving at %s (view with: rerun --connect %s)", viz.url, viz.url)
 
     def on_event(ev: NodeEvent) -> None:
