@@ -79,6 +79,7 @@ class Camera:
     height: float | None = None  # optical centre above the floor (length units), if known
     tilt: float = 0.0  # downward pitch, radians
     intrinsics: Intrinsics | None = None
+    home_room: str | None = None  # the room whose node serves it (a shared camera); None: the scene's room
 
     @property
     def axis(self) -> np.ndarray:
@@ -149,6 +150,12 @@ class Scene:
     @property
     def camera_ids(self) -> tuple[str, ...]:
         return tuple(c.id for c in self.cameras)
+
+    @property
+    def shared_cameras(self) -> dict[str, str]:
+        """Camera id -> home room, for the cameras another room's node serves (asked under that
+        room's keys); the scene's own cameras are not in it."""
+        return {c.id: c.home_room for c in self.cameras if c.home_room not in (None, self.room.name)}
 
     def camera_index(self, ids: Iterable[str]) -> list[int]:
         lookup = {c.id: i for i, c in enumerate(self.cameras)}
@@ -243,7 +250,8 @@ class _Reader(FieldReader):
 
 
 _TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection")
-_CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "intrinsics")
+_CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "intrinsics",
+                "room")
 _INTRINSICS_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion")
 
 
@@ -360,8 +368,9 @@ def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
         if not -math.pi / 2 < tilt < math.pi / 2:
             raise r.fail(f"{key}.tilt_deg", "must be in (-90, 90) degrees")
         intr = _read_intrinsics(r, c["intrinsics"], f"{key}.intrinsics") if "intrinsics" in c else None
+        home = _key_name(r, c["room"], f"{key}.room", "room name") if "room" in c else None
         cams.append(Camera(cid, pos, math.radians(theta_deg), math.radians(fov_deg), sigma_o, zeta,
-                           height, tilt, intr))
+                           height, tilt, intr, home))
     return tuple(cams)
 
 
@@ -468,6 +477,8 @@ def camera_to_table(cam: Camera) -> dict[str, Any]:
         t["height"] = float(cam.height)
     if cam.tilt:
         t["tilt_deg"] = round(math.degrees(cam.tilt), 10)
+    if cam.home_room is not None:
+        t["room"] = cam.home_room
     if cam.intrinsics is not None:
         t["intrinsics"] = intrinsics_to_table(cam.intrinsics)
     return t

@@ -153,8 +153,29 @@ def test_example_scene_is_valid():
     ('id = "cam02"', 'id = "cam/02"', "cameras[1].id"),
     ('id = "cam02"', 'id = "cam*"', "cameras[1].id"),
     ("[room]", '[room]\nname = "my lab"', "room.name"),
+    ('id = "cam02"', 'id = "cam02"\nroom = "A/B"', "cameras[1].room"),
+    ('id = "cam02"', 'id = "cam02"\nroom = ""', "cameras[1].room"),
+    ('id = "cam02"', 'id = "cam02"\nroom = 3', "cameras[1].room"),
+    ('id = "cam02"', 'id = "cam02"\nroom = ["A"]', "cameras[1].room"),
 ])
 def test_names_that_cannot_be_zenoh_keys_are_refused(old, new, key):
     with pytest.raises(SceneError) as info:
         parse_scene(GOOD.replace(old, new, 1), "room.toml")
     assert str(info.value).startswith(f"room.toml: {key}: ")
+
+
+def test_a_shared_camera_keeps_its_home_room_through_save_load_and_update(tmp_path):
+    """`room = "A"` on a camera: another room's node serves it (docs/scene-file.md); the file keeps it."""
+    text = GOOD.replace("[room]", '[room]\nname = "B"').replace('id = "cam02"', 'id = "cam02"\nroom = "A"')
+    scene = parse_scene(text, "b.toml")
+    assert [c.home_room for c in scene.cameras] == [None, "A"]
+    assert scene.shared_cameras == {"cam02": "A"}
+    path = tmp_path / "b.toml"
+    save_scene(scene, path)
+    assert load_scene(path).shared_cameras == {"cam02": "A"}
+    update_cameras(path, {"cam02": {"theta_deg": 91.0}})
+    back = load_scene(path)
+    assert back.cameras[1].home_room == "A" and back.cameras[1].theta == pytest.approx(np.radians(91.0))
+    update_cameras(path, {"cam02": {"room": "B"}})  # its own room: not shared, and the key is kept as written
+    assert load_scene(path).shared_cameras == {} and 'room = "B"' in path.read_text()
+    assert parse_scene(GOOD, "r.toml").shared_cameras == {}

@@ -16,6 +16,7 @@ from camnet.scene import SceneError, scene_from_dict, scene_to_toml, parse_scene
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
 BASE = tomllib.loads(EXAMPLE.read_text())
+BASE["cameras"][1]["room"] = "hall"  # a shared camera (its home room's node serves it): the sweep mutates it too
 
 
 def _paths(node, prefix=()):
@@ -76,6 +77,7 @@ def test_a_mutated_scene_is_accepted_or_refused_in_one_line(path, value):
     for a, b in zip(again.cameras, scene.cameras):
         assert np.allclose(a.position, b.position) and math.isclose(a.theta, b.theta, abs_tol=1e-9)
         assert math.isclose(a.sigma_o, b.sigma_o, rel_tol=1e-9, abs_tol=1e-12)
+        assert a.home_room == b.home_room
     assert np.allclose(again.target.cov, scene.target.cov)
 
 
