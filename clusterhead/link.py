@@ -4,8 +4,11 @@ tracker may publish.
 
 Every payload is `camnet.protocol`'s (docs/protocol.md); a node that does not answer in time, or
 answers with something malformed or too large, counts as not seeing, and is counted in `LinkStats`.
-Each asked camera's outcome feeds `CameraHealth` (`clusterhead.core.health`): the cameras the
-head may select are the alive ones that answer usefully (`NodeLink.candidates`). The head works on
+A shared camera (`camnet.scene.Camera.home_room`) is another room's node: the link waits for its
+token, queries it, asks its info and (`clusterhead.monitor`) its clock under its home room's keys,
+and accepts measurements naming that room. Each asked camera's outcome feeds `CameraHealth`
+(`clusterhead.core.health`): the cameras the head may select are the alive ones that answer
+usefully (`NodeLink.candidates`). The head works on
 its own clock: a node's measured clock offset (`clusterhead.monitor`) converts the head's
 nearest-frame requests into the node's clock and the answers' capture times back. Every warning
 about the network is rate-limited (`RateLimiter`), and what it remembers is bounded. Times are
@@ -79,12 +82,14 @@ class NodeLink:
 
     def __init__(self, session, room: str, scene_ids: Iterable[str] = (),
                  on_event: Callable[[NodeEvent], None] | None = None, *, health: HealthConfig | None = None,
-                 announce: bool = True, head_id: str | None = None):
+                 announce: bool = True, head_id: str | None = None, homes: Mapping[str, str] | None = None):
         """`announce`: this is a head serving the room (its token, other heads watched), not a tool
-        looking at it; `head_id`: its id on `head_key` (default: host and process)."""
+        looking at it; `head_id`: its id on `head_key` (default: host and process); `homes`: the
+        scene's shared cameras, camera id -> the room whose node serves it (`Scene.shared_cameras`)."""
         self.session = session
         self.room = room
         self.scene_ids = set(scene_ids)
+        self.homes = {c: r for c, r in (homes or {}).items() if r != room}  # one dict lookup per query
         self.stats = LinkStats()
         self.events: deque[NodeEvent] = deque(maxlen=MAX_EVENTS)
         self.health = CameraHealth(health or HealthConfig())
@@ -122,6 +127,10 @@ class NodeLink:
         suffix = f" ({held} more like this in the last {WARN_EVERY:.0f} s)" if held else ""
         log.warning(message + suffix, *args)
 
+    def room_of(self, cid: str) -> str:
+        """The room whose keys camera `cid` answers under: its home room when shared, else this one."""
+        return self.homes.get(cid, self.room)
+
     # --- discovery
     def _on_liveliness(self, sample) -> None:
         import zenoh
@@ -131,11 +140,9 @@ class NodeLink:
         except P.ProtocolError as exc:
             self._drop("bad liveliness key", exc)
             return
-        if room != self.room:
-            with self._lock:
-                self.stats.by_reason["node in another room"] += 1
-            self.warn(("room", room, cam), "node %s is alive in room %r, but this head serves room %r (the scene's "
-                      "[room] name): ignored; start the node with --room %s", cam, room, self.room, self.room)
+        home = self.homes.get(cam, self.room)
+        if room != home:
+            self._elsewhere(room, cam, home)
             return
         if self.scene_ids and cam not in self.scene_ids:
             with self._lock:
@@ -162,6 +169,19 @@ class NodeLink:
             else:
                 self.warn(("lost", cam), "node %s lost (its liveliness token is gone)", cam)
             self._event(cam, kind)
+
+    def _elsewhere(self, room: str, cam: str, home: str) -> None:
+        """A token under a room the scene does not serve this camera in: named, ignored."""
+        with self._lock:
+            self.stats.by_reason["node in another room"] += 1
+        if home != self.room:
+            self.warn(("room", room, cam), "node %s is alive in room %r, but the scene shares it from room %r (its "
+                      "cameras entry's room): ignored; start the node with --room %s, or fix the scene", cam, room,
+                      home, home)
+        elif cam in self.scene_ids or not self.scene_ids:
+            self.warn(("room", room, cam), "node %s is alive in room %r, but this head serves room %r (the scene's "
+                      "[room] name): ignored; start the node with --room %s, or give its cameras entry room = %r "
+                      "(a shared camera)", cam, room, self.room, self.room, room)
 
     def _event(self, cam: str, kind: str) -> None:
         ev = NodeEvent(time.time(), cam, kind)
@@ -233,7 +253,7 @@ class NodeLink:
         for cid in ids:
             if cid in self.infos and not refresh:
                 continue
-            self.session.get(P.info_key(self.room, cid), lambda reply, cid=cid: self._on_info(cid, reply),
+            self.session.get(P.info_key(self.room_of(cid), cid), lambda reply, cid=cid: self._on_info(cid, reply),
                              target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
                              timeout=timeout)
 
@@ -304,7 +324,8 @@ class NodeLink:
             off = self.offset(cid)
             if off and req.timestamp is not None:
                 req = P.MeasurementRequest(timestamp=max(req.timestamp + off, 0.0), max_dt=req.max_dt)
-            handles[cid] = self.session.get(P.query_key(self.room, cid), payload=req.to_bytes(), timeout=timeout)
+            key = P.query_key(self.homes.get(cid, self.room), cid)  # a shared camera: its home room's key
+            handles[cid] = self.session.get(key, payload=req.to_bytes(), timeout=timeout)
         out: dict[str, P.Measurement | None] = {}
         outcomes: dict[str, str] = {}
         for cid, replies in handles.items():
@@ -400,7 +421,7 @@ class NodeLink:
         except P.ProtocolError as exc:
             self._drop(f"malformed measurement from {cid}", exc)
             return None
-        if m.camera_id != cid or m.room != self.room:
+        if m.camera_id != cid or m.room != self.homes.get(cid, self.room):
             self._drop(f"unexpected measurement from {cid}", f"it is for {m.room}/{m.camera_id}")
             return None
         return m

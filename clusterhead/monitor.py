@@ -1,9 +1,10 @@
 """The head's background watch over its nodes, off the tick's path (its own thread):
 
-- each node's clock offset, by the NTP-style exchange on `clock_key(room, cam)` (a burst when the
-  node appears, then a few samples every `clock_every` s; arithmetic and filter in
-  `clusterhead.core.clock`), kept in the link, which converts requests and answers with it; an
-  offset beyond half a frame period is a warning naming the node;
+- each node's clock offset, by the NTP-style exchange on `clock_key(room, cam)` (a shared camera's
+  under its home room, `NodeLink.room_of`; a burst when the node appears, then a few samples every
+  `clock_every` s; arithmetic and filter in `clusterhead.core.clock`), kept in the link, which
+  converts requests and answers with it; an offset beyond half a frame period is a warning naming
+  the node;
 - the cameras the link holds unavailable (a frozen node, unusable answers, a blind camera) are
   asked for their latest measurement every `probe_every` s, so they come back when they answer;
 - the alive nodes' info is asked again every `info_every` s from every answerer (two nodes
@@ -95,7 +96,7 @@ class Monitor:
             if cid not in answered and cid not in self._silent:
                 self._silent.add(cid)
                 log.warning("node %s does not answer the clock exchange (%s): its capture times are taken as "
-                            "on this head's clock", cid, P.clock_key(self.link.room, cid))
+                            "on this head's clock", cid, P.clock_key(self.link.room_of(cid), cid))
             elif cid in answered:
                 self._silent.discard(cid)
                 self._check(cid)
@@ -131,7 +132,7 @@ class Monitor:
         for cid in cams:
             t0 = time.time()
             handler = zenoh.handlers.Callback(lambda reply, cid=cid, t0=t0: on_reply(reply, cid, t0), on_done)
-            self.link.session.get(P.clock_key(self.link.room, cid), handler, timeout=self.timeout)
+            self.link.session.get(P.clock_key(self.link.room_of(cid), cid), handler, timeout=self.timeout)
         done.wait(self.timeout + 0.5)
         return answered
 
