@@ -1,7 +1,8 @@
 """`clusterhead keys`: the lab's certificate authority and identities (docs/deployment.md).
 
     clusterhead keys init --scene lab.toml --out lab-keys/ [--observer NAME] [--host HOST]
-    clusterhead keys init --scene a.toml --scene b.toml --router r1 --out lab-keys/   (several rooms)
+    clusterhead keys init --scene a.toml --scene b.toml --router r1 --out lab-keys/   (several rooms;
+        a scene's cameras of another room, `room = "A"`, become that room's `shared` in lab.json)
     clusterhead keys add --keys lab-keys/ --camera cam17 [--room ROOM]     (or --observer NAME, --router NAME)
     clusterhead keys show --keys lab-keys/ [--json]
 """
@@ -73,12 +74,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _init(args: argparse.Namespace) -> int:
     scenes = [load_scene(path) for path in args.scene]
-    labs = [Lab(scene.room.name, scene.camera_ids, tuple(args.observer)) for scene in scenes]
-    if len(labs) == 1 and not args.router:
+    labs = [Lab(scene.room.name, tuple(c for c in scene.camera_ids if c not in scene.shared_cameras),
+                tuple(args.observer)) for scene in scenes]
+    shared = {scene.room.name: tuple(scene.shared_cameras) for scene in scenes if scene.shared_cameras}
+    if len(labs) == 1 and not args.router and not shared:
         made = init_lab(args.out, labs[0], hosts=tuple(args.host), days=args.days)
     else:
+        _check_homes(scenes, labs)
         try:
-            rooms = lab_rooms(labs, routers=tuple(args.router))
+            rooms = lab_rooms(labs, shared=shared, routers=tuple(args.router))
         except LabError as exc:
             raise UserError(str(exc), source=", ".join(args.scene)) from None
         made = init_lab_rooms(args.out, rooms, hosts=tuple(args.host), days=args.days)
@@ -88,6 +92,24 @@ def _init(args: argparse.Namespace) -> int:
     print(f"keep {Path(args.out) / 'ca.key'} on this PC; copy ca.pem, lab.json, <id>.pem and <id>.key to each "
           "camera PC (docs/deployment.md)")
     return 0
+
+
+def _check_homes(scenes, labs: list[Lab]) -> None:
+    """Each shared camera's home room is one of the scenes, and lists it as its own camera."""
+    rooms = {lab.room: lab for lab in labs}
+    for scene in scenes:
+        for i, cam in enumerate(scene.cameras):
+            home = scene.shared_cameras.get(cam.id)
+            if home is None:
+                continue
+            where = f"cameras[{i}].room"
+            if home not in rooms:
+                raise UserError(f"camera {cam.id!r} lives in room {home!r}, which none of the --scene files is "
+                                f"(rooms {', '.join(map(repr, rooms))}): give room {home}'s scene too",
+                                source=scene.source, field=where)
+            if cam.id not in rooms[home].cameras:
+                raise UserError(f"camera {cam.id!r} lives in room {home!r}, but that room's scene has no camera "
+                                f"{cam.id!r} of its own", source=scene.source, field=where)
 
 
 def _who(args: argparse.Namespace) -> tuple[str, str]:
