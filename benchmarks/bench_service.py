@@ -2,12 +2,20 @@
 
     python benchmarks/bench_service.py [--seconds 20] [--localizer bayes] [--session tracking|demo] [--reuse-kl 0]
                                        [--keys]
+    python benchmarks/bench_service.py --cameras 16,32,64,128 --fps 30 [--k 9] [--processes P]
 
 Prints, from a frame's capture timestamp to the published estimate, the p50 and p99 latency
 (target p99 <= 20 ms on loopback), and the head's selection + localization time per tick
 (target <= 5 ms median), each for the steady state after a warm-up, and the head's clock-exchange
 cost per node. --keys: the same over mutual TLS with the lab's access control (keys made for the
 run in a temporary folder; every endpoint tls/127.0.0.1).
+
+--cameras N,...: the head at scale, over measurement logs (`benchmarks.scale`: N cameras along the
+demo room's walls, the target walking an ellipse) served by `labnode replay-measurements` in 2-4
+processes at --fps; per N the same latency figures, the loop thread's CPU per tick split into
+selection + localization and the rest (liveliness, candidates, queries, publication: the
+bookkeeping that must not grow with the cameras not asked), and the whole head process's CPU per
+tick (its zenoh, monitor and clock threads included).
 """
 
 from __future__ import annotations
@@ -107,7 +115,7 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--warmup", type=float, default=6.0, help="seconds ignored at the start (node start-up)")
     p.add_argument("--localizer", default="bayes", choices=("linear", "visibility", "bayes"))
-    p.add_argument("--k", type=int, default=3)
+    p.add_argument("--k", type=int, default=None, help="cameras asked per tick (default 3; 9 with --cameras)")
     p.add_argument("--tick", default="frame", choices=("frame", "timer"))
     p.add_argument("--reuse-kl", type=float, default=0.05, help="0: select at every tick")
     p.add_argument("--node-nice", type=int, default=0,
@@ -115,7 +123,13 @@ def main(argv=None) -> int:
     p.add_argument("--session", choices=("tracking", "demo"), default="tracking",
                    help="tracking: the target walks an ellipse (default); demo: recordings/demo's placements")
     p.add_argument("--keys", action="store_true", help="mutual TLS and access control (keys made for the run)")
+    p.add_argument("--cameras", default=None, metavar="N,...",
+                   help="the head at scale: N measurement-log cameras each (e.g. 16,32,64,128; k defaults to 9)")
+    p.add_argument("--fps", type=float, default=30.0, help="with --cameras: the cameras' frame rate")
+    p.add_argument("--processes", type=int, default=None, help="with --cameras: replay processes (default 2-4)")
     args = p.parse_args(argv)
+    if args.cameras:
+        return scale_main(args)
     if args.session == "demo":
         if not (SESSION / "session.toml").is_file():
             print(f"bench_service: no session at {SESSION}; skipped")
@@ -123,6 +137,7 @@ def main(argv=None) -> int:
         path = SESSION
     else:
         path = tracking_session()
+    args.k = args.k or 3
     r = bench(path, args.seconds, args.warmup, args.localizer, args.k, args.tick, args.reuse_kl, args.node_nice,
               args.keys)
     print(f"bench_service: 16 lab-node processes at 15 fps ({args.session} session, "
@@ -145,6 +160,20 @@ def main(argv=None) -> int:
           f"thread's CPU each (off the tick's path); per node {r['clock_exchanges'] / r['nodes']:.1f} exchanges in "
           f"{args.seconds + args.warmup:.0f} s; kept round trips median "
           f"{rtts[len(rtts) // 2] if rtts else float('nan'):.2f} ms")
+    return 0
+
+
+def scale_main(args) -> int:
+    from benchmarks.scale import bench_scale, print_scale
+
+    ns = [int(n) for n in args.cameras.split(",")]
+    k = args.k or 9
+    rows = []
+    for n in ns:
+        print(f"bench_service: N = {n} ...", file=sys.stderr)
+        rows.append(bench_scale(n, fps=args.fps, seconds=args.seconds, warmup=args.warmup, k=k,
+                                processes=args.processes, localizer=args.localizer, reuse_kl=args.reuse_kl))
+    print_scale(rows, args.fps, k, args.localizer)
     return 0
 
 

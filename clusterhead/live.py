@@ -33,7 +33,7 @@ import numpy as np
 
 from camnet import protocol as P
 from camnet.scene import Scene
-from clusterhead.core.framelock import FrameLock
+from clusterhead.core.framelock import FrameLock, used_frames
 from clusterhead.core.fusion import Fix
 from clusterhead.core.health import RateLimiter
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, make_estimate
@@ -66,6 +66,9 @@ class TickRecord:
     query_ts: float = 0.0  # time.time() when the queries went out
     answers_ts: float = 0.0  # ... when the last answer was in
     compute_cpu_s: float = 0.0  # the head thread's CPU time in compute_s (less: preempted by other processes)
+    tick_cpu_s: float = 0.0  # the loop thread's CPU time for the whole tick (bookkeeping, plan, queries, fix)
+    frames: tuple[tuple[str, int], ...] = ()  # (camera, frame index) of each answer used
+    mean: tuple[float, float] | None = None  # the published fix (scene units)
 
 
 @dataclass(frozen=True)
@@ -207,6 +210,9 @@ class LiveLoop:
         # holds this tick's fix, and the head's caches are still warm), then sleeps until the
         # frames are due.
         self.ahead: _AheadPlan | None = None
+        self._tick_cpu0 = 0.0  # the loop thread's CPU clock when the tick began
+        self._ahead_cpu = 0.0  # CPU of this tick's plan when it was made ahead (in the step before)
+        self._used: dict[str, float] = {}  # camera -> capture time of the frame it gave the last tick
 
     def run(self, duration: float | None = None, max_ticks: int | None = None, started: float | None = None) -> None:
         """Tick until `stop`, `duration` seconds after `started` (time.monotonic(); default now) or `max_ticks`."""
@@ -222,6 +228,7 @@ class LiveLoop:
     def step(self) -> None:
         """One tick and the wait until the next."""
         now = time.time()
+        self._tick_cpu0 = time.thread_time()
         alive = self._refresh()
         plan, asked = None, None
         try:
@@ -298,7 +305,9 @@ class LiveLoop:
     def _plan(self, now: float, alive: set[str]) -> tuple[TickPlan | None, float, float]:
         """This tick's plan (the one made ahead when it still holds), its wall and CPU time, s."""
         ahead, self.ahead = self.ahead, None
+        self._ahead_cpu = 0.0
         if ahead is not None and ahead.alive == alive and ahead.occluders is self.head.occluder_priors:
+            self._ahead_cpu = ahead.cpu_s  # spent in the previous step, after its publication
             return ahead.plan, ahead.wall_s, ahead.cpu_s
         t0, c0 = time.perf_counter(), time.thread_time()
         plan = self.head.plan(self.query_at if self.query_at is not None else now, alive, self.link.image_sizes())
@@ -309,7 +318,7 @@ class LiveLoop:
         self.plan_costs.append(t_plan)
         if self.query_at is not None and plan is not None:
             # The cameras just chosen may differ from the last tick's: wait for theirs.
-            self.query_at = self.locker.due(plan.camera_ids, time.time() - self.locker.period / 2) or self.query_at
+            self.query_at = self.locker.due(plan.camera_ids, time.time(), self._used) or self.query_at
         if self.query_at is not None and self.query_at > time.time():
             self.stop.wait(self.query_at - time.time())  # selected ahead of the frames: now ask
         if plan is None:
@@ -340,8 +349,11 @@ class LiveLoop:
         capture = max(stamps) if stamps else None
         est = make_estimate(self.room, self.tick, plan, fix, capture or now)
         self.link.publish(est)
+        tick_cpu = time.thread_time() - self._tick_cpu0 + self._ahead_cpu
+        frames = tuple((cid, m.frame_index) for cid, m in asked.answers.items() if m is not None)
         rec = TickRecord(self.tick, capture, time.time(), compute, plan.camera_ids, est.cameras_seen,
-                         asked.query_ts, asked.answers_ts, compute_cpu)
+                         asked.query_ts, asked.answers_ts, compute_cpu, tick_cpu, frames,
+                         (float(fix.mean[0]), float(fix.mean[1])))
         self.records.append(rec)
         if self.on_tick:
             self.on_tick(rec)
@@ -369,6 +381,7 @@ class LiveLoop:
         wake = None
         if self.tick_mode == "frame" and plan is not None:
             wake = self.locker.next_tick(plan.camera_ids, asked.answers, late=bool(asked.stale))
+            self._used = used_frames(asked.answers)
         if wake is None:
             self.query_at = None
             self.next_t += self.period
@@ -397,7 +410,7 @@ class LiveLoop:
             self.ahead = _AheadPlan(nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                     self.head.occluder_priors)
             if nxt is not None:
-                wake = self.locker.due(nxt.camera_ids, time.time()) or wake
+                wake = self.locker.due(nxt.camera_ids, time.time(), self._used) or wake
                 self.query_at = wake
         except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged
             self.ahead = None

@@ -23,7 +23,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 from camnet.files import toml_value
 from recordings.session import Session
@@ -161,3 +161,24 @@ def last_log_line(node: NodeProcess) -> str:
     """The node's last log line (why it exited), or 'no output'."""
     last = node.log_path.read_text(errors="replace").strip().splitlines()[-1:]
     return last[0] if last else "no output"
+
+
+def start_log_nodes(logs: Sequence[Path], connect: str, workdir: Path, *, processes: int = 1,
+                    shift: int | None = None, extra: Sequence[str] = ()) -> dict[str, NodeProcess]:
+    """`labnode replay-measurements` serving measurement logs (`labnode.mlog`), the cameras dealt
+    round-robin over `processes` processes, each killed with this process as `start_nodes`'s are.
+    `shift`: the whole seconds every process adds to the logged timestamps (one value keeps them in
+    step; None: each chooses its own). Keyed by the first camera's log stem of each process."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    groups = [list(logs[i::processes]) for i in range(max(1, min(processes, len(logs))))]
+    out = {}
+    for i, group in enumerate(groups):
+        log_path = workdir / f"log-node-{i}.log"
+        argv = [sys.executable, "-m", "labnode", "--log-level", "warning", "replay-measurements",
+                *map(str, group), "--connect", connect, *(("--shift", str(shift)) if shift is not None else ()),
+                *extra]
+        with open(log_path, "wb") as fh:
+            proc = subprocess.Popen(with_parent(argv), stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                    start_new_session=True)
+        out[Path(group[0]).stem] = NodeProcess(Path(group[0]).stem, proc, log_path, Path(group[0]))
+    return out

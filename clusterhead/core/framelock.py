@@ -88,12 +88,22 @@ class FrameLock:
             best = nxt if best is None else min(best, nxt)
         return best
 
-    def due(self, cams: Sequence[str], now: float) -> float | None:
+    def due(self, cams: Sequence[str], now: float, after: Mapping[str, float] | None = None) -> float | None:
         """When every camera in `cams` will have a frame newer than `now` ready; None if one's
-        clock is unknown (never answered)."""
+        clock is unknown (never answered).
+
+        `after` (camera -> capture time of the frame it gave the last tick): those cameras need
+        only a frame newer than that one, and the others none (their latest is new to this
+        selection). Consecutive ticks then follow the frames one for one, rather than skipping the
+        frames captured while the head published and selected ("newer than now" would)."""
         due = []
         for cid in cams:
-            nxt = self.next_frame(cid, now)
+            if after is None:
+                nxt = self.next_frame(cid, now)
+            elif cid in after:  # its first frame past the one used (half a period of slack for jitter)
+                nxt = self.next_frame(cid, after[cid] + self.period / 2 + self.margin)
+            else:
+                nxt = now if self.next_frame(cid, now) is not None else None
             if nxt is None:
                 return None
             due.append(nxt)
@@ -103,5 +113,11 @@ class FrameLock:
 
     def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None],
                   late: bool = False) -> float | None:
+        """Learn from this tick's answers; when the asked cameras' next frames are there."""
         self.observe(asked, answers, late)
-        return self.due(asked, time.time())
+        return self.due(asked, time.time(), used_frames(answers))
+
+
+def used_frames(answers: Mapping[str, P.Measurement | None]) -> dict[str, float]:
+    """Camera -> capture time of the frame it answered with (the `after` of `FrameLock.due`)."""
+    return {cid: m.timestamp for cid, m in answers.items() if m is not None}

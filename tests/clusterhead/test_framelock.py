@@ -45,3 +45,26 @@ def test_a_past_timestamp_ages_out_within_the_horizon(behind):
     run(hit, 5, 5 + later)
     now = T0 + (4 + later) * PERIOD + 0.01
     assert hit.due(["c"], now) == pytest.approx(good.due(["c"], now), abs=1e-9)
+
+
+@given(phases=st.lists(st.floats(0.0, 0.999), min_size=2, max_size=9), busy=st.floats(0.0, 0.9))
+@settings(max_examples=60, deadline=None)
+def test_ticks_follow_the_frames_one_for_one_however_long_the_head_was_busy(phases, busy):
+    """A head that spends part of a period publishing and selecting still asks for the very next
+    frames: each camera's first frame after the one it gave (at 30 fps, 30 ticks a second)."""
+    period = 1 / 30
+    lock = FrameLock(period)
+    cams = [f"c{i}" for i in range(len(phases))]
+    for n in range(4):  # the lock learns every camera's clock
+        for cam, ph in zip(cams, phases):
+            ts = T0 + (n + ph) * period
+            lock.observe([cam], {cam: m(ts)}, now=ts + 0.004)
+    used = {cam: T0 + (3 + ph) * period for cam, ph in zip(cams, phases)}  # the frames the last tick got
+    now = max(used.values()) + 0.002 + busy * period  # answers, fusion, publication, the next selection
+    due = lock.due(cams, now, after=used)
+    latest_next = max(used.values()) + period
+    assert due == pytest.approx(min(latest_next + lock.margin, now + 1.5 * period), abs=1e-9)
+    # A camera new to the selection imposes nothing: its latest frame is new to this tick.
+    assert lock.due([*cams, "fresh"], now, after=used) is None  # ... once its clock is known
+    lock.observe(["fresh"], {"fresh": m(now - 0.01)}, now=now)
+    assert lock.due([*cams, "fresh"], now, after=used) == pytest.approx(lock.due(cams, now, after=used), abs=1e-9)

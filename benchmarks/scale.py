@@ -1,0 +1,254 @@
+"""A lab of N cameras for the scale benchmark: the scene, and the measurement logs its nodes would
+have written while the target walked an ellipse (`labnode run --log-measurements` format,
+`labnode.mlog`), so `labnode replay-measurements` can stand in for N cameras on a small machine.
+
+    python -m benchmarks.scale --cameras 128 --fps 30 --seconds 20 --out out/bench-scale
+
+The room is the demo's (`recordings/demo`, 264 x 228 inches, the paper's Fig. 9 set-up) with its
+cameras' lenses and noise model; the N cameras stand evenly along the walls, each aimed at a point
+near the room's centre. A camera sees the target when the target's centre projects into its image
+and lies within its field of view; its column is the camera model's projection
+(`camnet.camera.PinholeCamera.project_floor`) plus noise of the scene's model,
+sigma_v^2 = sigma_o^2 + zeta d^2 (scene units at distance d, turned into pixels). Every camera runs
+at `fps` with its own phase, as free-running cameras do. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from camnet import protocol as P  # noqa: E402
+from camnet.camera import PinholeCamera  # noqa: E402
+from camnet.scene import Scene, SelectionConfig, load_scene, save_scene  # noqa: E402
+
+DEMO_SCENE = ROOT / "recordings" / "demo" / "scene.toml"
+T0 = 1_700_000_000.0  # s: the logs' first capture time (replay-measurements shifts it to "now")
+TARGET_WIDTH = 12.0  # scene units: the target's width, for the scan-line run's width in pixels
+
+
+def perimeter_points(boundary: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n points evenly spaced along a closed polygon (a random start), (n, 2)."""
+    b = np.asarray(boundary, float)
+    edges = np.roll(b, -1, axis=0) - b
+    lengths = np.linalg.norm(edges, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    s = (rng.uniform(0, cum[-1] / n) + np.arange(n) * cum[-1] / n) % cum[-1]
+    i = np.searchsorted(cum, s, side="right") - 1
+    return b[i] + edges[i] * ((s - cum[i]) / lengths[i])[:, None]
+
+
+def scale_scene(cameras: int, seed: int = 0, k: int = 9) -> Scene:
+    """The demo room with `cameras` cameras along its walls, each aimed near the room's centre."""
+    base = load_scene(DEMO_SCENE)
+    rng = np.random.default_rng(seed)
+    centre = base.room.center
+    inset = 0.5  # scene units: a camera on the wall stands just inside it
+    pos = perimeter_points(base.room.boundary, cameras, rng)
+    pos = pos + (centre - pos) / np.linalg.norm(centre - pos, axis=1, keepdims=True) * inset
+    aims = centre + rng.normal(0.0, 25.0, (cameras, 2))
+    width = len(str(cameras - 1))
+    cams = []
+    for i in range(cameras):
+        template = base.cameras[i % len(base.cameras)]
+        d = aims[i] - pos[i]
+        cams.append(replace(template, id=f"cam{i:0{max(width, 2)}d}", position=pos[i],
+                            theta=math.atan2(d[1], d[0])))
+    room = replace(base.room, name=f"scale{cameras}")
+    return replace(base, room=room, cameras=tuple(cams), selection=replace(base.selection or SelectionConfig(), k=k))
+
+
+def ellipse_path(scene: Scene, t: np.ndarray, period: float = 8.0) -> np.ndarray:
+    """The target's floor position (len(t), 2) at times t (s): an ellipse about the prior's mean."""
+    c = np.asarray(scene.target.mean, float)
+    return np.column_stack([c[0] + 18 * np.cos(2 * np.pi * t / period), c[1] + 24 * np.sin(2 * np.pi * t / period)])
+
+
+@dataclass(frozen=True)
+class CameraTrack:
+    """One camera's view of the walk: per frame, its capture time, whether it sees, its column."""
+
+    timestamps: np.ndarray  # (F,) s
+    seen: np.ndarray  # (F,) bool
+    columns: np.ndarray  # (F,) px (NaN when not seen)
+    widths: np.ndarray  # (F,) px
+
+
+def camera_track(camera, fps: float, frames: int, scene: Scene, rng: np.random.Generator) -> CameraTrack:
+    intr = camera.intrinsics
+    pin = PinholeCamera.from_floor(camera.position, camera.height, camera.theta, camera.tilt, intr)
+    stamps = T0 + rng.uniform(0, 1 / fps) + np.arange(frames) / fps
+    xy = ellipse_path(scene, stamps - T0)
+    cols, depth = pin.project_floor(xy)
+    rel = xy - camera.position
+    dist = np.linalg.norm(rel, axis=1)
+    angle = np.arctan2(rel[:, 1], rel[:, 0]) - camera.theta
+    angle = (angle + np.pi) % (2 * np.pi) - np.pi
+    sigma_px = np.sqrt(camera.sigma_o ** 2 + camera.zeta * dist ** 2) / np.maximum(depth, 1e-9) * intr.fx
+    cols = cols + rng.normal(0.0, 1.0, frames) * sigma_px
+    seen = (depth > 1e-6) & (np.abs(angle) <= camera.fov / 2) & (cols >= -0.5) & (cols <= intr.width - 0.5)
+    widths = np.where(seen, TARGET_WIDTH / np.maximum(depth, 1e-9) * intr.fx, 0.0)
+    return CameraTrack(stamps, seen, np.where(seen, cols, np.nan), widths)
+
+
+def write_logs(scene: Scene, folder: Path, fps: float, seconds: float, seed: int = 0) -> list[Path]:
+    """One `<camera>.jsonl` per camera in `folder` (its NodeInfo, then a Measurement per frame)."""
+    from labnode.mlog import MeasurementLogWriter, log_path
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    frames = int(round(seconds * fps))
+    paths = []
+    for cam in scene.cameras:
+        path = log_path(folder, cam.id)
+        path.unlink(missing_ok=True)
+        track = camera_track(cam, fps, frames, scene, rng)
+        writer = MeasurementLogWriter(folder, cam.id)
+        intr = cam.intrinsics
+        writer.write(P.NodeInfo(room=scene.room.name, camera_id=cam.id, resolution=(intr.width, intr.height),
+                                source="synthetic:benchmarks.scale", fps=fps, version="scale-bench",
+                                hostname="scale-bench").to_bytes())
+        for i in range(frames):
+            seen = bool(track.seen[i])
+            writer.write(P.Measurement(room=scene.room.name, camera_id=cam.id, frame_index=i,
+                                       timestamp=float(track.timestamps[i]), seen=seen,
+                                       center_col=float(track.columns[i]) if seen else None,
+                                       width_px=float(track.widths[i]), image_width=intr.width,
+                                       node_version="scale-bench").to_bytes())
+        writer.close()
+        paths.append(path)
+    return paths
+
+
+def make_lab(folder: Path, cameras: int, fps: float, seconds: float, seed: int = 0) -> tuple[Path, Path]:
+    """The scene file and the logs folder of an N-camera lab under `folder` (reused when present)."""
+    scene_path, logs = folder / "scene.toml", folder / "logs"
+    stamp = folder / f"made-{cameras}-{fps:g}-{seconds:g}-{seed}"
+    if stamp.is_file() and scene_path.is_file():
+        return scene_path, logs
+    scene = scale_scene(cameras, seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_scene(scene, scene_path)
+    write_logs(scene, logs, fps, seconds, seed)
+    stamp.write_text("")
+    return scene_path, logs
+
+
+@dataclass(frozen=True)
+class ScaleFigures:
+    """One N's head figures (ms; CPU in ms per published tick)."""
+
+    cameras: int
+    processes: int
+    ticks: int
+    rate_hz: float
+    latency_p50: float
+    latency_p99: float
+    tick_cpu_p50: float  # the loop thread, whole tick
+    tick_cpu_p99: float
+    compute_cpu_p50: float  # of which selection + localization
+    bookkeeping_cpu_p50: float  # the rest: refresh, candidates, queries, publication
+    bookkeeping_cpu_p99: float
+    process_cpu_per_tick: float  # every thread of the head process
+    timeouts: int
+    reused: int
+    all_ticks: int
+    rms_error: float  # scene units, the published fixes against the walk
+
+
+def _pct(a, q: float) -> float:
+    return float(np.percentile(a, q)) if len(a) else float("nan")
+
+
+def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmup: float = 6.0, k: int = 9,
+                processes: int | None = None, localizer: str = "bayes", reuse_kl: float = 0.05,
+                out: Path = ROOT / "out" / "bench-scale") -> ScaleFigures:
+    """The head (in this process) over `cameras` measurement-log nodes at `fps`, k-greedy."""
+    import tempfile
+    import threading
+    import time
+
+    from camnet.network import zenoh_config
+    from clusterhead import live
+    from clusterhead.core.planning import HeadConfig
+    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
+
+    processes = processes or (2 if cameras <= 32 else 4)
+    span = seconds + warmup + 8.0
+    scene_path, logs = make_lab(out / str(cameras), cameras, fps, span)
+    scene = load_scene(scene_path)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    shift = int(math.ceil(time.time() + 3.0 - T0))  # the logs' first frame plays about 3 s from now
+    records, cpu_marks = [], []
+    t_start = time.time()
+
+    def on_tick(rec) -> None:
+        records.append(rec)
+        if not cpu_marks and rec.published_ts - t_start > warmup:
+            cpu_marks.append((time.process_time(), len(records)))
+
+    with tempfile.TemporaryDirectory(prefix="camnet-scale-") as tmp:
+        nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, Path(tmp), processes=processes, shift=shift)
+        try:
+            config = HeadConfig(k=min(k, cameras), method="greedy", localizer=localizer, reuse_kl=reuse_kl)
+            summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=fps, duration=seconds + warmup,
+                                stop=threading.Event(), tick_mode="frame", on_tick=on_tick)
+            cpu_end = time.process_time()
+        finally:
+            stop_nodes(nodes)
+    first = cpu_marks[0][1] - 1 if cpu_marks else len(records)
+    steady = [r for r in records[first:] if r.capture_ts is not None]
+    lat = np.array([r.published_ts - r.capture_ts for r in steady]) * 1e3
+    tick_cpu = np.array([r.tick_cpu_s for r in steady]) * 1e3
+    comp = np.array([r.compute_cpu_s for r in steady]) * 1e3
+    truth = ellipse_path(scene, np.array([r.capture_ts - shift - T0 for r in steady]))
+    errors = [np.linalg.norm(np.asarray(r.mean) - t) for r, t in zip(steady, truth) if r.mean is not None]
+    proc_cpu = (cpu_end - cpu_marks[0][0]) / max(len(records) - first, 1) * 1e3 if cpu_marks else float("nan")
+    return ScaleFigures(cameras, processes, len(steady), len(steady) / seconds, _pct(lat, 50), _pct(lat, 99),
+                        _pct(tick_cpu, 50), _pct(tick_cpu, 99), _pct(comp, 50), _pct(tick_cpu - comp, 50),
+                        _pct(tick_cpu - comp, 99), proc_cpu, summary.link.timeouts, summary.selections_reused,
+                        summary.ticks, float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"))
+
+
+def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str) -> None:
+    print(f"bench_service --cameras: measurement-log nodes at {fps:g} fps, k = {k} greedy, {localizer} localizer, "
+          "frame ticks (ms; CPU per published tick)")
+    print(f"{'N':>4} {'procs':>5} {'ticks/s':>7} {'lat p50':>8} {'lat p99':>8} {'tick CPU p50/p99':>17} "
+          f"{'sel+loc p50':>11} {'rest p50/p99':>13} {'process/tick':>12} {'timeouts':>8} {'reused':>11} "
+          f"{'rms err':>7}")
+    for r in rows:
+        print(f"{r.cameras:>4} {r.processes:>5} {r.rate_hz:>7.1f} {r.latency_p50:>8.1f} {r.latency_p99:>8.1f} "
+              f"{r.tick_cpu_p50:>8.2f}/{r.tick_cpu_p99:<8.2f} {r.compute_cpu_p50:>11.2f} "
+              f"{r.bookkeeping_cpu_p50:>6.2f}/{r.bookkeeping_cpu_p99:<6.2f} {r.process_cpu_per_tick:>12.2f} "
+              f"{r.timeouts:>8} {r.reused:>5}/{r.all_ticks:<5} {r.rms_error:>7.2f}")
+    if rows:
+        last = rows[-1]
+        print(f"  goal: p99 <= 20 ms at N = {last.cameras}: ratio {last.latency_p99 / 20.0:.2f}; bookkeeping per "
+              f"tick at N = {last.cameras} vs N = {rows[0].cameras}: ratio "
+              f"{last.bookkeeping_cpu_p50 / max(rows[0].bookkeeping_cpu_p50, 1e-9):.2f} (flat: about 1)")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--cameras", type=int, default=128)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=ROOT / "out" / "bench-scale")
+    args = p.parse_args(argv)
+    scene_path, logs = make_lab(args.out / str(args.cameras), args.cameras, args.fps, args.seconds, args.seed)
+    print(f"scene {scene_path}, logs {logs} ({args.cameras} cameras, {args.fps:g} fps, {args.seconds:g} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
