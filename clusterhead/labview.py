@@ -7,14 +7,18 @@ heads on different PCs agree without talking to each other) under its own room:
     lab                          the floor plan's Y flip (Rerun draws +Y downward; the scene's +Y is up)
     lab/<room>                   the room's place on the floor: a translation (scene units)
     lab/<room>/walls, cameras, fov     the room's static map
-    lab/<room>/selected          the cameras asked at this tick
+    lab/<room>/selected[/seen]   the cameras asked at this tick (and those that saw the target)
     lab/<room>/estimate[/cov]    the room's estimate and its 2σ ellipse
     lab/<room>/target_prior      the tick's target prior
+    lab/<room>/occluder_priors   the tick's moving-occluder priors
     lab_log/<room>               the room's events (nodes lost / appeared)
 
 A room's scene keeps its own coordinates; `offset` places it on the floor (e.g. room B's origin
 is 300 inches east of room A's). The blueprint shows the floor plan over all the rooms it is told
-of, and the events below it. `clusterhead.viz.RoomViz` stays the per-room view of one head.
+of (without any, the viewer fits whatever the heads logged), and the events below it.
+`clusterhead.viz.RoomViz` stays the per-room view of one head. `LabView` takes the live loop's
+calls (`clusterhead.live`: the view a `clusterhead run --lab-view SINK` head passes as `viz=`);
+the error and clock series belong to the per-room view and are not drawn on the floor plan.
 """
 
 from __future__ import annotations
@@ -22,15 +26,15 @@ from __future__ import annotations
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
-from clusterhead.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, SELECTED, TARGET_PRIOR, WALL, SinkSpec,
-                             analytics_off, ellipse, fov_cone, parse_sink)
+from clusterhead.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
+                             WALL, SinkSpec, analytics_off, ellipse, fov_cone, parse_sink)
 
 ROOT = "lab"
 LOG_ROOT = "lab_log"
@@ -83,15 +87,20 @@ class LabView:
         self.path = f"{ROOT}/{self.room}"
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=lab_recording_id(lab))
+        self.url: str | None = None  # serve: where viewers connect
         self._partial: Path | None = None
-        bp = lab_blueprint(rooms or [placement])
+        self._closed = False
+        self._cameras = {c.id: c for c in placement.scene.cameras}
+        self._reach = 0.45 * float(np.hypot(*np.ptp(placement.scene.room.boundary, axis=0)))
+        bp = lab_blueprint(rooms)
         if self.sink.kind == "save":
             target = Path(self.sink.target)
             target.parent.mkdir(parents=True, exist_ok=True)
             self._partial = target.with_name(f".{target.name}.partial")
             self.rec.save(str(self._partial), default_blueprint=bp)
         elif self.sink.kind == "serve":
-            self.rec.serve_grpc(grpc_port=int(self.sink.target) if self.sink.target else None, default_blueprint=bp)
+            self.url = self.rec.serve_grpc(grpc_port=int(self.sink.target) if self.sink.target else None,
+                                           default_blueprint=bp)
         else:
             self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
         self._log_room()
@@ -106,8 +115,7 @@ class LabView:
         pos = np.array([c.position for c in scene.cameras])
         rec.log(f"{self.path}/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[3.0]),
                 static=True)
-        reach = 0.45 * float(np.hypot(*np.ptp(scene.room.boundary, axis=0)))
-        rec.log(f"{self.path}/fov", rr.LineStrips2D([fov_cone(c, reach) for c in scene.cameras], colors=[FOV],
+        rec.log(f"{self.path}/fov", rr.LineStrips2D([fov_cone(c, self._reach) for c in scene.cameras], colors=[FOV],
                                                     radii=[0.3]), static=True)
 
     def set_time(self, tick: int, timestamp: float | None = None) -> None:
@@ -116,17 +124,34 @@ class LabView:
         if timestamp is not None:
             self.rec.set_time("time", timestamp=float(timestamp))
 
-    def log_selection(self, camera_ids: Sequence[str]) -> None:
-        idx = {c.id: c for c in self.placement.scene.cameras}
-        reach = 0.45 * float(np.hypot(*np.ptp(self.placement.scene.room.boundary, axis=0)))
-        self.rec.log(f"{self.path}/selected", rr.LineStrips2D([fov_cone(idx[c], reach) for c in camera_ids if c in idx],
-                                                              colors=[SELECTED], radii=[0.9]))
+    def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
+                      label: str = "", seen: Sequence[str] | None = None) -> None:
+        """The asked cameras' cones (and, given `seen`, rings on those that saw the target);
+        `visibility` and `label` are the per-room view's (accepted, not drawn here)."""
+        idx = self._cameras
+        self.rec.log(f"{self.path}/selected", rr.LineStrips2D(
+            [fov_cone(idx[c], self._reach) for c in camera_ids if c in idx], colors=[SELECTED], radii=[0.9]))
+        if seen is not None:
+            self.rec.log(f"{self.path}/selected/seen", rr.Points2D(
+                [idx[c].position for c in seen if c in idx] or np.zeros((0, 2)), colors=[SEEN], radii=[4.5]))
 
     def log_prior(self, prior: GaussianPrior) -> None:
         self.rec.log(f"{self.path}/target_prior", rr.LineStrips2D([ellipse(prior)], colors=[TARGET_PRIOR], radii=[0.6]))
 
-    def log_estimate(self, mean: np.ndarray, cov: np.ndarray) -> None:
-        """The room's estimate (scene units, the room's own coordinates)."""
+    def log_priors(self, target: GaussianPrior, occluders: Sequence[GaussianPrior]) -> None:
+        """The tick's target prior and moving-occluder priors (2σ ellipses)."""
+        self.log_prior(target)
+        self.rec.log(f"{self.path}/occluder_priors", rr.LineStrips2D([ellipse(p) for p in occluders],
+                                                                     colors=[OCCLUDER_PRIOR], radii=[0.4]))
+
+    def log_errors(self, predicted_mse: float | None, actual_error: float | None) -> None:
+        """Not on the floor plan: the per-room view (`--rerun`) plots the errors."""
+
+    def log_series(self, path: str, value: float) -> None:
+        """Not on the floor plan: the per-room view (`--rerun`) plots the series."""
+
+    def log_estimate(self, mean: np.ndarray, cov: np.ndarray, method: str = "") -> None:
+        """The room's estimate (scene units, the room's own coordinates); `method` is not drawn."""
         self.rec.log(f"{self.path}/estimate", rr.Points2D([mean], colors=[ESTIMATE], radii=[2.5], labels=[self.room]))
         self.rec.log(f"{self.path}/estimate/cov", rr.LineStrips2D(
             [ellipse(GaussianPrior(np.asarray(mean, float), np.asarray(cov, float)))], colors=[ESTIMATE], radii=[0.5]))
@@ -138,6 +163,9 @@ class LabView:
         """Flush and close; a saved recording appears at its path only now, complete."""
         import os
 
+        if self._closed:
+            return
+        self._closed = True
         self.rec.flush(timeout_sec=10.0)
         self.rec.disconnect()
         if self._partial is not None:

@@ -255,6 +255,56 @@ class RoomViz:
             self._partial = None
 
 
+class FanOut:
+    """Several views fed the same calls of the live loop (`clusterhead run --rerun SINK --lab-view
+    SINK`: the room's own view and the lab-level one, `clusterhead.labview.LabView`)."""
+
+    url = None  # each view's own URL is named by whoever made it
+
+    def __init__(self, *views):
+        self.views = views
+
+    def set_time(self, tick: int, timestamp: float | None = None) -> None:
+        for v in self.views:
+            v.set_time(tick, timestamp)
+
+    def log_priors(self, target: GaussianPrior, occluders: Sequence[GaussianPrior]) -> None:
+        for v in self.views:
+            v.log_priors(target, occluders)
+
+    def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
+                      label: str = "", seen: Sequence[str] | None = None) -> None:
+        for v in self.views:
+            v.log_selection(camera_ids, visibility, label=label, seen=seen)
+
+    def log_estimate(self, mean: np.ndarray, cov: np.ndarray, method: str = "") -> None:
+        for v in self.views:
+            v.log_estimate(mean, cov, method)
+
+    def log_errors(self, predicted_mse: float | None, actual_error: float | None) -> None:
+        for v in self.views:
+            v.log_errors(predicted_mse, actual_error)
+
+    def log_series(self, path: str, value: float) -> None:
+        for v in self.views:
+            v.log_series(path, value)
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        for v in self.views:
+            v.log_event(text, level=level)
+
+    def close(self) -> None:
+        """Close every view (each saved file completed), even when one of them fails."""
+        errors = []
+        for v in self.views:
+            try:
+                v.close()
+            except Exception as exc:  # noqa: BLE001 - the others must still be closed
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+
 def rerun_cli() -> str:
     """The `rerun` command of this environment (the rerun-sdk package installs it)."""
     import shutil

@@ -6,7 +6,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from dataclasses import dataclass
 
 from camnet.errors import UserError
 from camnet.scene import SELECTION_METHODS
@@ -74,6 +76,56 @@ def rerun_sink(args: argparse.Namespace) -> str | None:
         raise UserError("give --rerun save:FILE.rrd only (--rrd is its deprecated spelling)", field="--rrd")
     print(f"warning: --rrd is deprecated; use --rerun save:{rrd}", file=sys.stderr)
     return f"save:{rrd}"
+
+
+@dataclass(frozen=True)
+class LabViewSettings:
+    """`--lab-view SINK --lab NAME --floor-offset X,Y`: the lab-level view a head logs its room to."""
+
+    sink: str  # a Rerun sink (RERUN_SINK_HELP), checked
+    lab: str  # the lab's name: heads of one lab merge into one recording
+    offset: tuple[float, float]  # where the room's scene origin sits on the floor plan (scene units)
+
+
+def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
+    """--lab-view SINK, --lab NAME, --floor-offset X,Y (`clusterhead.labview`)."""
+    parser.add_argument("--lab-view", default=None, metavar="SINK",
+                        help="also log this room into the lab-level view (every room's estimates on one floor plan, "
+                             "merged with the other heads' by --lab): " + RERUN_SINK_HELP.split(": ", 1)[1])
+    parser.add_argument("--lab", default="lab", metavar="NAME",
+                        help="the lab's name: every head of one lab gives the same (default lab)")
+    parser.add_argument("--floor-offset", default="0,0", metavar="X,Y",
+                        help="where this room's scene origin sits on the lab's floor plan, scene units (default 0,0)")
+
+
+def lab_view_settings(args: argparse.Namespace) -> LabViewSettings | None:
+    """The lab view the flags ask for (None without --lab-view); a bad value names its flag."""
+    from clusterhead.viz import SinkError, parse_sink
+
+    if args.lab_view is None:
+        if args.lab != "lab" or args.floor_offset != "0,0":
+            raise UserError("only means something with --lab-view SINK", field="--lab" if args.lab != "lab"
+                            else "--floor-offset")
+        return None
+    try:
+        parse_sink(args.lab_view)
+    except SinkError as exc:
+        raise UserError(exc.reason, field="--lab-view") from None
+    if not args.lab.strip():
+        raise UserError("give the lab's name (the same for every head of the lab)", field="--lab")
+    return LabViewSettings(args.lab_view, args.lab, parse_offset(args.floor_offset))
+
+
+def parse_offset(text: str, flag: str = "--floor-offset") -> tuple[float, float]:
+    """'X,Y' -> two finite numbers (scene units)."""
+    parts = str(text).split(",")
+    try:
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise UserError(f"expected X,Y (two numbers in scene units, e.g. 300,0), got {text!r}", field=flag) from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise UserError(f"must be finite, got {text!r}", field=flag)
+    return x, y
 
 
 def add_metric_arguments(parser: argparse.ArgumentParser) -> None:

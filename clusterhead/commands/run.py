@@ -19,7 +19,8 @@ import threading
 from camnet.errors import UserError
 from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float, positive_float
 from camnet.scene import SELECTION_METHODS, Scene
-from clusterhead.commands.flags import add_rerun_arguments, rerun_sink
+from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments,
+                                       lab_view_settings, rerun_sink)
 from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.planning import HeadConfig, HeadConfigError
 
@@ -50,6 +51,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3,
                    help="query timeout per tick (default 30 ms; 1 to 10000)")
     add_rerun_arguments(p)
+    add_lab_view_arguments(p)
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many seconds (> 0; default: until Ctrl-C or SIGTERM)")
     p.add_argument("--no-track", action="store_true", help="use the scene's target prior every tick (no tracker)")
@@ -131,6 +133,29 @@ def _check_sink(sink: str | None) -> None:
             raise UserError(exc.reason, field="--rerun") from None
 
 
+def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
+    """The views `live.main` logs to when the lab view is asked for (the room's own view too, given
+    --rerun), or None (then `live.main` opens --rerun's sink itself). Opened before the session."""
+    from clusterhead.labview import LabView, RoomPlacement
+    from clusterhead.viz import FanOut, RoomViz, parse_sink
+
+    if lab is None:
+        return None
+    own, shared = parse_sink(sink) if sink else None, parse_sink(lab.sink)
+    if own is not None and own.kind == shared.kind == "serve" and own.target == shared.target:
+        raise UserError(f"serves on the same port as --rerun ({own.target or 'the default'}): give it another, "
+                        "e.g. serve:9877", field="--lab-view")
+    if own is not None and own.kind == shared.kind == "save" and own.target == shared.target:
+        raise UserError("writes the same file as --rerun: give it another", field="--lab-view")
+    views = [("room view", RoomViz(scene, own))] if own is not None else []
+    views.append(("lab view", LabView(RoomPlacement(scene, lab.offset), shared, lab=lab.lab)))
+    for what, view in views:
+        if view.url:
+            logging.getLogger("clusterhead").info("Rerun: serving the %s at %s (view with: rerun --connect %s)",
+                                                  what, view.url, view.url)
+    return FanOut(*(view for _, view in views))
+
+
 def run(args: argparse.Namespace) -> int:
     """`clusterhead run`: the live head until Ctrl-C/SIGTERM or --duration; prints a one-line summary."""
     from camnet.files import atomic_write_text
@@ -145,14 +170,19 @@ def run(args: argparse.Namespace) -> int:
     rate, timeout_ms, duration = _timing(args)
     sink = rerun_sink(args)
     _check_sink(sink)
+    lab = lab_view_settings(args)
     conf = _zenoh_config(net, scene.room.name)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):  # finish the tick, close zenoh and Rerun, print the summary
         signal.signal(sig, lambda *_: stop.set())
+    viz = _views(scene, sink, lab)
     try:
-        summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3, rerun=sink,
-                            duration=duration, stop=stop, tick_mode=args.tick, endpoints=net.listen)
+        summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3,
+                            rerun=None if viz else sink, viz=viz, duration=duration, stop=stop, tick_mode=args.tick,
+                            endpoints=net.listen)
     except live.SessionError as exc:
+        if viz is not None:
+            viz.close()  # main closes its views once the session is open; this one never opened
         raise UserError(exc.reason, field="--listen/--connect") from None
     except KeyboardInterrupt:
         return 130

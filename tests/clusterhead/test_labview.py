@@ -51,3 +51,44 @@ def test_two_rooms_write_one_lab_recording_that_merges_and_verifies(tmp_path):
     stats = subprocess.run([rerun_cli(), "rrd", "stats", str(merged)], capture_output=True, text=True, timeout=120)
     recordings = set(re.findall(r"StoreId\(Recording, \"camnet\", \"([^\"]+)\"\)", stats.stdout + stats.stderr))
     assert recordings == {lab_recording_id("floor1")}  # the two heads' parts are one recording
+
+
+def test_the_live_loop_s_calls_fan_out_to_the_room_view_and_the_lab_view(tmp_path):
+    """What `clusterhead run --rerun SINK --lab-view SINK` hands `clusterhead.live.main` as `viz`:
+    every call of the live loop reaches both views, and closing completes both files even when
+    one view fails to close."""
+    from clusterhead.viz import FanOut, RoomViz
+
+    scene = room("B", ("cam09", "cam10"))
+    lab_file, room_file = tmp_path / "lab-B.rrd", tmp_path / "room-B.rrd"
+    lab = LabView(RoomPlacement(scene, (300.0, 0.0)), f"save:{lab_file}", lab="floor1")
+    views = FanOut(RoomViz(scene, f"save:{room_file}"), lab)
+    for tick in range(3):  # the calls of clusterhead.live.LiveLoop._log_viz and _health, in order
+        views.set_time(tick, 1.7e9 + tick / 15)
+        views.log_priors(scene.target, scene.moving_occluders.priors)
+        views.log_selection(["cam09", "cam10"], {"cam09": 0.9, "cam10": 0.4}, seen=["cam09"])
+        views.log_estimate(np.array([100.0, 80.0]), np.eye(2) * 4.0, "bayes")
+        views.log_errors(16.0, None)
+        views.log_series("clock/offset_ms/cam09", 0.4)
+    views.log_event("node cam10 lost", level="WARN")
+
+    class Broken:
+        def close(self):
+            raise OSError("disk full")
+
+    try:
+        FanOut(Broken(), views).close()
+    except OSError:
+        pass
+    else:
+        raise AssertionError("the failing view's error was swallowed")
+    for path in (lab_file, room_file):
+        ok, out = verify_rrd(path)
+        assert ok, out
+    printed = subprocess.run([rerun_cli(), "rrd", "print", "--verbose", str(lab_file), str(room_file)],
+                             capture_output=True, text=True, timeout=120)
+    text = printed.stdout + printed.stderr
+    for entity in ("/lab/B/estimate", "/lab/B/selected/seen", "/lab/B/occluder_priors", "/map/room/estimate",
+                   "/error/predicted_rmse"):
+        assert entity in text, entity
+    assert "/lab/B/clock" not in text and "/lab/B/error" not in text  # the series stay in the room's own view
