@@ -29,6 +29,7 @@ HEAD_FAILED_EXIT_CODE = 3  # the ticks kept failing: a service manager should re
 RATE_RANGE = (0.1, 1000.0)  # ticks/s
 TIMEOUT_MS_RANGE = (1.0, 10_000.0)  # ms
 MAX_DURATION = 366 * 86400.0  # s
+RERUN_PORT = "9876"  # Rerun's gRPC port when serve: names none
 CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  # HeadConfig field -> its flag
 
 
@@ -142,11 +143,12 @@ def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
     if lab is None:
         return None
     own, shared = parse_sink(sink) if sink else None, parse_sink(lab.sink)
-    if own is not None and own.kind == shared.kind == "serve" and own.target == shared.target:
-        raise UserError(f"serves on the same port as --rerun ({own.target or 'the default'}): give it another, "
-                        "e.g. serve:9877", field="--lab-view")
-    if own is not None and own.kind == shared.kind == "save" and own.target == shared.target:
-        raise UserError("writes the same file as --rerun: give it another", field="--lab-view")
+    if own is not None and own.kind == shared.kind:
+        if own.kind == "serve" and (own.target or RERUN_PORT) == (shared.target or RERUN_PORT):
+            raise UserError(f"serves on the same port as --rerun ({own.target or RERUN_PORT}): give it another, "
+                            "e.g. serve:9877", field="--lab-view")
+        if own.kind == "save" and own.target == shared.target:
+            raise UserError("writes the same file as --rerun: give it another", field="--lab-view")
     views = [("room view", RoomViz(scene, own))] if own is not None else []
     views.append(("lab view", LabView(RoomPlacement(scene, lab.offset), shared, lab=lab.lab)))
     for what, view in views:

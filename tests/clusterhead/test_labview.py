@@ -92,3 +92,31 @@ def test_the_live_loop_s_calls_fan_out_to_the_room_view_and_the_lab_view(tmp_pat
                    "/error/predicted_rmse"):
         assert entity in text, entity
     assert "/lab/B/clock" not in text and "/lab/B/error" not in text  # the series stay in the room's own view
+
+
+def test_the_lab_view_flags_of_clusterhead_run_are_refused_in_one_line_naming_the_flag():
+    """--lab-view SINK, --lab NAME, --floor-offset X,Y as `clusterhead run` parses them (nothing opened)."""
+    import pytest
+
+    from camnet.errors import UserError
+    from clusterhead.cli import build_parser
+    from clusterhead.commands.flags import lab_view_settings
+    from clusterhead.commands.run import _views
+
+    def settings(*flags):
+        args = build_parser().parse_args(["run", "--scene", "s.toml", *flags])
+        return lab_view_settings(args)
+
+    assert settings() is None
+    got = settings("--lab-view", "save:a.rrd", "--lab", "floor1", "--floor-offset=-300,12.5")
+    assert (got.sink, got.lab, got.offset) == ("save:a.rrd", "floor1", (-300.0, 12.5))
+    scene = room("B", ("cam09",))
+    for flags, sink, says in [(("--lab-view", "bogus"), None, "--lab-view: unknown sink 'bogus'"),
+                              (("--lab", "floor1"), None, "--lab: only means something with --lab-view"),
+                              (("--lab-view", "serve", "--floor-offset", "1,2,3"), None, "--floor-offset: expected X,Y"),
+                              (("--lab-view", "serve", "--floor-offset", "inf,0"), None, "--floor-offset: must be finite"),
+                              (("--lab-view", "serve"), "serve:9876", "--lab-view: serves on the same port as --rerun"),
+                              (("--lab-view", "save:x.rrd"), "save:x.rrd", "--lab-view: writes the same file")]:
+        with pytest.raises(UserError) as info:
+            _views(scene, sink, settings(*flags))
+        assert str(info.value).startswith(says) and "\n" not in str(info.value), str(info.value)
