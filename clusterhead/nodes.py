@@ -103,12 +103,15 @@ def make_workdir(root: Path | None = None) -> Path:
 
 
 def node_toml(room: str, camera_id: str, video: Path, background: Path | None, connect: str, fps: float,
-              ring_size: int, keys: Path | None = None) -> str:
+              ring_size: int, keys: Path | None = None, log_measurements: Path | None = None) -> str:
     """The node.toml of one camera playing `video` (looping, paced at `fps` frames/s); with `keys`
-    the node opens its link as that camera's identity in the lab's keys folder."""
+    the node opens its link as that camera's identity in the lab's keys folder; with
+    `log_measurements` it logs what it publishes there (`labnode run --log-measurements`)."""
     lines = [f"room = {toml_value(room)}", f"connect = {toml_value([connect])}", f"ring_size = {int(ring_size)}"]
     if keys is not None:
         lines.append(f"keys = {toml_value(Path(keys).resolve().as_posix())}")
+    if log_measurements is not None:
+        lines.append(f"log_measurements = {toml_value(Path(log_measurements).resolve().as_posix())}")
     lines += ["", "[[camera]]", f"id = {toml_value(camera_id)}",
              f"source = {toml_value('file:' + video.resolve().as_posix())}",
              f"options = {toml_value({'loop': True, 'pace': True, 'fps': float(fps)})}"]
