@@ -51,6 +51,7 @@ HEALTH_EVERY = 10.0  # s between two health lines (and two lines about one kind 
 NO_NODE_AFTER = 5.0  # s without any node before the head says so
 MAX_RECORDS = 100_000  # ticks kept for the summary's percentiles (about 2 h at 15 Hz)
 GIVE_UP_AFTER = 10.0  # s of ticks failing without one success: the run ends, non-zero
+MIN_TICK_SPACING = 0.75  # frame periods between two ticks' queries at least (frame mode: at most ~the frame rate)
 
 
 @dataclass
@@ -212,7 +213,7 @@ class LiveLoop:
         self.ahead: _AheadPlan | None = None
         self._tick_cpu0 = 0.0  # the loop thread's CPU clock when the tick began
         self._ahead_cpu = 0.0  # CPU of this tick's plan when it was made ahead (in the step before)
-        self._used: dict[str, float] = {}  # camera -> capture time of the frame it gave the last tick
+        self._used: dict[str, float] = {}  # camera -> capture time of the last frame it gave (never used twice)
 
     def run(self, duration: float | None = None, max_ticks: int | None = None, started: float | None = None) -> None:
         """Tick until `stop`, `duration` seconds after `started` (time.monotonic(); default now) or `max_ticks`."""
@@ -381,7 +382,8 @@ class LiveLoop:
         wake = None
         if self.tick_mode == "frame" and plan is not None:
             wake = self.locker.next_tick(plan.camera_ids, asked.answers, late=bool(asked.stale))
-            self._used = used_frames(asked.answers)
+            self._used.update(used_frames(asked.answers))
+            wake = None if wake is None else max(wake, asked.query_ts + MIN_TICK_SPACING * self.period)
         if wake is None:
             self.query_at = None
             self.next_t += self.period
@@ -391,7 +393,7 @@ class LiveLoop:
                 delay = 0.0
             return delay
         # Select now, for the frames due at `wake`, so the query goes out the moment they are there.
-        wake = self._plan_ahead(wake)
+        wake = self._plan_ahead(wake, asked.query_ts + MIN_TICK_SPACING * self.period)
         if self.ahead is not None:
             lead = 0.0
         else:
@@ -400,8 +402,9 @@ class LiveLoop:
         self.next_t = time.monotonic() + max(delay, 0.0)
         return delay
 
-    def _plan_ahead(self, wake: float) -> float:
-        """Plan the next tick now; returns when to wake (for the cameras just chosen, not this tick's)."""
+    def _plan_ahead(self, wake: float, not_before: float) -> float:
+        """Plan the next tick now; returns when to wake (for the cameras just chosen, not this tick's;
+        never before `not_before`)."""
         self.query_at = wake
         try:
             t0, c0 = time.perf_counter(), time.thread_time()
@@ -410,7 +413,7 @@ class LiveLoop:
             self.ahead = _AheadPlan(nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                     self.head.occluder_priors)
             if nxt is not None:
-                wake = self.locker.due(nxt.camera_ids, time.time(), self._used) or wake
+                wake = max(self.locker.due(nxt.camera_ids, time.time(), self._used) or wake, not_before)
                 self.query_at = wake
         except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged
             self.ahead = None

@@ -10,13 +10,15 @@
 - the alive nodes' info is asked again every `info_every` s from every answerer (two nodes
   claiming one camera id are then named, whenever the second one starts).
 
-A node that does not answer the clock exchange (an older labnode) keeps offset 0 and is named once.
-Times are `time.time()` seconds.
+Both periodic jobs go in turns, a share of the nodes at each look (every LOOK_EVERY s), so a lab
+of a hundred nodes costs the same per second but never a burst that holds up a tick. A node that
+does not answer the clock exchange (an older labnode) keeps offset 0 and is named once. Times are `time.time()` seconds.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 
@@ -26,6 +28,7 @@ from clusterhead.link import NodeLink
 
 log = logging.getLogger("clusterhead")
 
+LOOK_EVERY = 0.2  # s between two looks at what is due
 CHRONY = "synchronise the PCs' clocks with chrony, the head as the server (docs/deployment.md)"
 
 
@@ -43,6 +46,7 @@ class Monitor:
         self.exchanges = 0  # clock exchanges answered
         self.exchange_cpu_s = 0.0  # this thread's CPU time spent in clock exchanges
         self._measured: dict[str, float] = {}  # camera -> time.monotonic() of its last round
+        self._info_at: dict[str, float] = {}  # camera -> time.monotonic() its info was last asked
         self._silent: set[str] = set()  # cameras whose node never answered a clock exchange
         self._warned_offset: dict[str, float] = {}
         self._stop = threading.Event()
@@ -58,28 +62,44 @@ class Monitor:
             self._thread.join(2 * self.timeout + 1.0)
 
     def _run(self) -> None:
-        last_probe = last_info = 0.0
+        last_probe = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
             try:
                 alive = self.link.alive()
-                due = [c for c in alive if now - self._measured.get(c, -1e9) >= self.clock_every]
-                fresh = [c for c in due if c not in self._measured]
+                fresh = [c for c in alive if c not in self._measured]
+                if fresh:  # a node that just appeared is measured at once
+                    self.exchange(fresh, self.burst)
+                # The others in turns, the longest unmeasured first, a share each look: with a hundred
+                # nodes the exchanges (and their replies' callbacks) spread over the period instead of
+                # arriving together and competing with a tick for the interpreter.
+                due = self._oldest(self._measured, alive, self.clock_every, now)
                 if due:
-                    self.exchange(due, self.burst if fresh else self.samples)
+                    self.exchange(due, self.samples)
                 if now - last_probe >= self.probe_every:
                     last_probe = now
                     self.probe()
-                if now - last_info >= self.info_every:
-                    last_info = now
-                    self.link.fetch_info(alive, refresh=True)
-                for gone in [c for c in self._measured if c not in alive]:
-                    del self._measured[gone]
+                stale_info = self._oldest(self._info_at, alive, self.info_every, now, fresh_too=True)
+                if stale_info:
+                    self.link.fetch_info(stale_info, refresh=True)
+                    self._info_at.update((c, now) for c in stale_info)
+                for book in (self._measured, self._info_at):
+                    for gone in [c for c in book if c not in alive]:
+                        del book[gone]
             except Exception as exc:  # noqa: BLE001 - the watch must outlive a closing session
                 if self._stop.is_set():
                     return
                 log.warning("node monitor: %s", exc)
-            self._stop.wait(0.2)
+            self._stop.wait(LOOK_EVERY)
+
+    @staticmethod
+    def _oldest(book: dict[str, float], alive: set[str], every: float, now: float,
+                fresh_too: bool = False) -> list[str]:
+        """The cameras due (last done `every` s ago or more), oldest first, at most the share of one
+        look (all of them once per `every` s)."""
+        due = [c for c in alive if (c in book or fresh_too) and now - book.get(c, -1e9) >= every]
+        due.sort(key=lambda c: book.get(c, -1e9))
+        return due[:max(1, math.ceil(len(alive) * LOOK_EVERY / every))]
 
     def exchange(self, cams: list[str], rounds: int) -> None:
         """`rounds` clock exchanges with each camera's node, all cameras at once per round."""
