@@ -73,12 +73,12 @@ def test_a_shared_camera_s_answer_naming_another_room_is_dropped(head):  # noqa:
     wrong = P.Measurement(room="B", camera_id="cam02", frame_index=1, timestamp=time.time(), seen=True,
                           center_col=320.0, width_px=8.0, image_width=640)
     with zenoh.open(zenoh_config(connect=[ep])) as node:
-        token = node.liveliness().declare_token(P.liveliness_key("A", "cam02"))
         answers = node.declare_queryable(P.query_key("A", "cam02"), lambda q: q.reply(q.key_expr, wrong.to_bytes()))
+        token = node.liveliness().declare_token(P.liveliness_key("A", "cam02"))  # after it: the head can ask at once
         try:
             assert wait_until(lambda: "cam02" in link.alive())
             assert link.query({"cam02": P.MeasurementRequest()}, 0.5) == {"cam02": None}  # on A's key, says B
-            assert link.stats.by_reason["unexpected measurement"] == 1
+            assert link.stats.by_reason["unexpected measurement"] == 1 and link.stats.timeouts == 0
         finally:
             answers.undeclare()
             token.undeclare()
