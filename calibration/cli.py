@@ -18,7 +18,7 @@ import argparse
 import sys
 
 from calibration.commands import export, import_calibration, intrinsics, noise, pose
-from calibration.commands.flags import OneLineParser, sigterm_as_interrupt
+from camnet.cli import OneLineParser, interrupt_on_signals
 from camnet.errors import run_cli
 
 COMMANDS = (intrinsics, pose, noise, import_calibration, export)
@@ -44,7 +44,7 @@ def _main(argv=None) -> int:
 def main(argv=None) -> int:
     """The console script: run one command. Exit codes: 0 done, 2 a user's error (one line), 130
     interrupted (Ctrl-C or SIGTERM; the scene file is then untouched: it is written atomically)."""
-    sigterm_as_interrupt()
+    interrupt_on_signals()
     return run_cli(_main, argv)
 
 

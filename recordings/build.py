@@ -28,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from camnet.errors import UserError, run_cli
+from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
 from camnet.scene import Intrinsics, MovingOccluders, Scene
 
@@ -139,8 +139,6 @@ def folder_bytes(path: Path) -> int:
 
 
 if __name__ == "__main__":  # python -m recordings.build (the command is recordings.commands.build)
-    from recordings.commands.build import main
-    from recordings.commands.options import sigterm_as_interrupt
+    from camnet.cli import run_command
 
-    sigterm_as_interrupt()
-    sys.exit(run_cli(main))
+    sys.exit(run_command("recordings.commands.build"))

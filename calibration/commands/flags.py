@@ -9,12 +9,10 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 
 from calibration.errors import BadInput
+from camnet.cli import number
 from camnet.errors import UserError
 from camnet.scene import METRES_PER_UNIT
-from recordings.commands.options import OneLineParser, number, sigterm_as_interrupt
 from recordings.session.model import MAX_MARKER_M
-
-__all__ = ["OneLineParser", "number", "sigterm_as_interrupt"]  # the calibrate commands' parser and number types
 
 MAX_BOOTSTRAP = 100_000
 """Bootstrap resamples (`calibrate noise --bootstrap`): 300 give 95 % intervals to about a percent."""

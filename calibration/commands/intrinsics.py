@@ -11,10 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibration.commands.common import emit_json, print_table, scene_camera, write_scene, written_line
-from calibration.commands.flags import MAX_EVERY, add_scene_arguments, naming_flags, number
+from calibration.commands.flags import MAX_EVERY, add_scene_arguments, naming_flags
 from calibration.intrinsics import BOARD_HELP, IntrinsicsFit, calibrate, calibration_flags, parse_board
 from calibration.pose import horizontal_fov
 from calibration.views import folder_views, video_views
+from camnet.cli import number
 from camnet.scene import intrinsics_to_table, load_scene
 
 

@@ -14,9 +14,10 @@ import numpy as np
 
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
-from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments, number
+from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments
 from calibration.noise import (DEFAULT_BOOTSTRAP, DEFAULT_CLIP, MIN_NOISE_POINTS, CameraResiduals, NoiseFit,
                                camera_residuals, fit_noise)
+from camnet.cli import number
 from camnet.errors import UserError
 
 

@@ -10,7 +10,7 @@ from typing import Sequence
 
 from camnet.errors import UserError
 from recordings.build import NAMES, RECORDINGS, build, compare_folders, folder_bytes, recipe, render
-from recordings.commands.options import OneLineParser
+from camnet.cli import OneLineParser
 
 DESCRIPTION = "Recipes of the bundled sessions; regenerates them bit-for-bit."
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from camnet.errors import UserError
 
-from recordings.commands.options import OneLineParser
+from camnet.cli import OneLineParser
 from recordings.session import Session, load_session, repair_session
 
 

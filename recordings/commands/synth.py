@@ -12,9 +12,9 @@ from typing import Sequence
 
 import numpy as np
 
+from camnet.cli import OneLineParser, check_range, number
 from camnet.errors import UserError
 from camnet.scene import load_scene
-from recordings.commands.options import OneLineParser, check_range, number
 from recordings.images import budget_reason
 from recordings.session.model import MAX_FPS, MAX_FRAMES, MAX_MARKER_M
 from recordings.synth import (METRES, RenderOptions, grid_points, placement_plan, prior_placements, read_points,
@@ -54,7 +54,7 @@ def _pair(text: str, flag: str) -> tuple[float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The flags; every number is checked for type, finiteness and range (recordings.commands.options)."""
+    """The flags; every number is checked for type, finiteness and range (camnet.cli)."""
     p = OneLineParser(prog="python -m recordings.synth", description=DESCRIPTION)
     p.add_argument("scene", help="scene file the session is rendered from")
     what = p.add_mutually_exclusive_group(required=True)

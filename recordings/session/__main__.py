@@ -2,9 +2,6 @@
 
 import sys
 
-from camnet.errors import run_cli
-from recordings.commands.session import main
-from recordings.commands.options import sigterm_as_interrupt
+from camnet.cli import run_command
 
-sigterm_as_interrupt()
-sys.exit(run_cli(main))
+sys.exit(run_command("recordings.commands.session"))

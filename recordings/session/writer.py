@@ -13,6 +13,7 @@ from typing import Any, Mapping
 import cv2
 import numpy as np
 
+from camnet.cli import interrupts_deferred
 from camnet.errors import UserError
 from camnet.files import atomic_write_bytes, atomic_write_text, toml_float, toml_value
 from camnet.protocol import ProtocolError, validate_name
@@ -73,12 +74,20 @@ class SessionWriter:
     `status = "recording"` and the committed counts; `close()` finishes the videos and writes
     `status = "complete"`. A killed writer therefore leaves the last checkpoint; a closed one all.
     Use as a context manager: an exception closes the session with `end_reason` saying why.
+
+    `cameras` (id -> (width, height) in pixels) are listed from the first session.toml on, so an
+    interruption before the first frame still leaves a session that reads back. A frame is written
+    and closing runs under `camnet.cli.interrupts_deferred` (a command's Ctrl-C waits for them);
+    closing keeps, per camera, the frames that have their timestamp and, with ground truth, the
+    frames every camera has (frame indices line up with the per-frame ground truth). A bad camera
+    id is a SessionError naming the folder and, as its field, the camera id.
     """
 
     def __init__(self, path: str | os.PathLike, *, fps: float, kind: str = "tracking",
                  scene: Scene | str | os.PathLike | None = None, quality: int = 90,
                  sync_every_frames: int | None = 30, sync_every_seconds: float | None = 1.0,
-                 time_origin: float | None = None, meta: Mapping[str, Any] | None = None):
+                 time_origin: float | None = None, meta: Mapping[str, Any] | None = None,
+                 cameras: Mapping[str, tuple[int, int]] | None = None):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}")
         if not fps > 0:
@@ -87,6 +96,8 @@ class SessionWriter:
         if (self.folder / SESSION_FILE).exists():
             raise SessionError("already holds a session; choose another folder or delete it",
                                source=str(self.folder))
+        for camera_id in cameras or {}:
+            self._check_camera_id(camera_id, ())
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -110,19 +121,27 @@ class SessionWriter:
             else:
                 load_scene(scene)  # refuse a bad scene before recording anything
                 atomic_write_bytes(self.folder / self.scene_file, Path(scene).read_bytes())
+        for camera_id, (width, height) in (cameras or {}).items():
+            self._sinks[camera_id] = self._sink(camera_id, width, height)
         self._write_toml("recording")
 
     # -- cameras and frames
-    def add_camera(self, camera_id: str, width: int, height: int) -> None:
+    def _check_camera_id(self, camera_id: str, known) -> None:
         try:
             validate_name(camera_id, "camera id")  # it names the camera's zenoh keys on replay
         except ProtocolError as exc:
-            raise SessionError(str(exc), source="--camera") from None
+            raise SessionError(str(exc), source=str(self.folder), field=str(camera_id)) from None
+        if camera_id in known:
+            raise SessionError(f"camera {camera_id!r} given twice", source=str(self.folder), field=camera_id)
+
+    def _sink(self, camera_id: str, width: int, height: int) -> _CameraSink:
+        return _CameraSink(self.folder, camera_id, int(width), int(height), self.fps, self.quality)
+
+    def add_camera(self, camera_id: str, width: int, height: int) -> None:
+        """Another camera (width x height pixels), listed in session.toml from now on."""
         with self._lock:
-            if camera_id in self._sinks:
-                raise SessionError(f"camera {camera_id!r} given twice", source="--camera")
-            self._sinks[camera_id] = _CameraSink(self.folder, camera_id, int(width), int(height), self.fps,
-                                                 self.quality)
+            self._check_camera_id(camera_id, self._sinks)
+            self._sinks[camera_id] = self._sink(camera_id, width, height)
             self._write_toml("recording")
 
     def n_frames(self, camera_id: str) -> int:
@@ -135,7 +154,7 @@ class SessionWriter:
         if not math.isfinite(t) or t <= sink.last_t:
             raise ValueError(f"{camera_id}: timestamp {t!r} is not after the previous one ({sink.last_t!r})")
         jpeg = sink.video.encode(image)  # encode outside the lock: cameras encode in parallel
-        with self._lock:
+        with self._lock, interrupts_deferred():  # a frame is its chunk and its timestamp line, or neither
             if sink.closed:
                 raise ValueError(f"{camera_id} is closed")
             sink.video.write_jpeg(jpeg)
@@ -166,16 +185,20 @@ class SessionWriter:
         """Drop each camera's last frames so that all have as many as the one with fewest (before
         close, so frame indices line up with per-frame ground truth); returns that count."""
         with self._lock:
-            n = min((s.video.n_frames for s in self._sinks.values()), default=0)
-            for sink in self._sinks.values():
-                while sink.video.n_frames > n:
-                    sink.video.drop_last()
-                keep = _ts_bytes(self.folder / sink.ts_name, n)
-                sink.ts.truncate(keep)
-                sink.ts.seek(keep)
-                sink.committed = min(sink.committed, n)
+            n = self._trim_to_common()
             self._write_toml("recording")
             return n
+
+    def _trim_to_common(self) -> int:
+        n = min((s.video.n_frames for s in self._sinks.values()), default=0)
+        for sink in self._sinks.values():
+            while sink.video.n_frames > n:
+                sink.video.drop_last()
+            keep = _ts_bytes(self.folder / sink.ts_name, n)
+            sink.ts.truncate(keep)
+            sink.ts.seek(keep)
+            sink.committed = min(sink.committed, n)
+        return n
 
     def set_background(self, camera_id: str, image: np.ndarray, jpeg_quality: int | None = None) -> None:
         """An image of the empty scene: PNG (lossless), or JPEG when `jpeg_quality` is given."""
@@ -217,12 +240,17 @@ class SessionWriter:
                 self.sync()
 
     def close(self, end_reason: str | None = None) -> None:
-        with self._lock:
+        """Finish the videos and write `status = "complete"` (a Ctrl-C meanwhile waits for it)."""
+        with self._lock, interrupts_deferred():
             if self._closed:
                 return
             self._closed = True
             if end_reason is not None:
                 self.end_reason = end_reason
+            for s in self._sinks.values():
+                _drop_untimed(s, self.folder / s.ts_name)
+            if self.ground_truth is not None:
+                self._trim_to_common()
             for s in self._sinks.values():
                 s.committed = s.video.close()
                 s.ts.truncate(_ts_bytes(self.folder / s.ts_name, s.committed))
@@ -265,6 +293,13 @@ class SessionWriter:
             n = min(min(s.committed for s in sinks), self.ground_truth.n_frames)
             out += ground_truth_to_toml(self.ground_truth, [s.camera_id for s in sinks], n)
         atomic_write_text(self.folder / SESSION_FILE, "\n".join(out) + "\n")
+
+
+def _drop_untimed(sink: _CameraSink, ts_path: Path) -> None:
+    """Drop the last video frames that have no timestamp line (a write cut between the two)."""
+    lines = ts_path.read_bytes().count(b"\n")
+    while sink.video.n_frames > lines:
+        sink.video.drop_last()
 
 
 def _ts_bytes(path: Path, n: int) -> int:

@@ -1,10 +1,8 @@
-"""``python -m recordings.synth`` (recordings.commands.synth); exit codes 0, 2 (bad input), 130 (interrupted)."""
+"""``python -m recordings.synth`` (recordings.commands.synth); exit codes 0, 2 (bad input), 130 (interrupted:
+Ctrl-C or SIGTERM, from the command's first import on)."""
 
 import sys
 
-from camnet.errors import run_cli
-from recordings.commands.synth import main
-from recordings.commands.options import sigterm_as_interrupt
+from camnet.cli import run_command
 
-sigterm_as_interrupt()
-sys.exit(run_cli(main))
+sys.exit(run_command("recordings.commands.synth"))

@@ -217,8 +217,10 @@ def render_session(out: str | Path, scene: Scene, plan: FrameSchedule, *, seed: 
     meta.setdefault("generator", "recordings.synth")
     meta.setdefault("seed", seed)
     ts = np.arange(F) / opts.fps
+    sizes = {scene.cameras[j].id: (scene.cameras[j].intrinsics.width, scene.cameras[j].intrinsics.height)
+             for j in chosen}  # listed from the first session.toml on: an interrupted render still reads back
     with SessionWriter(out, fps=opts.fps, kind=plan.kind, scene=written_scene, quality=opts.quality,
-                       sync_every_frames=None, sync_every_seconds=None, meta=meta) as w:
+                       sync_every_frames=None, sync_every_seconds=None, meta=meta, cameras=sizes) as w:
         if recorded_scene is not None:
             save_scene(scene, out / TRUTH_FILE, header="the true scene this session was rendered from")
         w.set_ground_truth(gt)
@@ -226,9 +228,7 @@ def render_session(out: str | Path, scene: Scene, plan: FrameSchedule, *, seed: 
         for j, (cam, pc) in enumerate(zip(scene.cameras, cams)):
             if j not in chosen:
                 continue
-            size = (cam.intrinsics.width, cam.intrinsics.height)
-            rend = CameraRenderer(room, pc, size, opts.supersample)
-            w.add_camera(cam.id, *size)
+            rend = CameraRenderer(room, pc, sizes[cam.id], opts.supersample)
             noise_rng = np.random.default_rng((seed, 1, j))
             clean = np.clip(np.rint(rend.background * rend.vignette[..., None]), 0, 255).astype(np.uint8)
             w.set_background(cam.id, clean, jpeg_quality=95)  # a clean plate, as averaging many frames gives

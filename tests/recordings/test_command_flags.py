@@ -12,6 +12,7 @@ from dataclasses import replace
 import pytest
 
 from camnet.scene import SelectionConfig, save_scene
+from recordings.session import load_session
 
 from .conftest import REPO, run_py, small_scene
 
@@ -68,17 +69,34 @@ def test_argument_errors_are_one_line(module, args):
     assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.xfail(
-    reason="seen once in a fresh clone: synth did not end within 60 s of SIGINT (under investigation)", strict=False))])
-def test_sigterm_ends_synth_like_ctrl_c(scene_file, tmp_path, sig):
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig,started", [
+    (signal.SIGTERM, None),
+    (signal.SIGINT, None),
+    # A background job of a non-interactive shell (`make test &`, a CI runner) starts with SIGINT
+    # ignored, and Python keeps it so: synth then rendered on for minutes after Ctrl-C / kill -INT.
+    (signal.SIGINT, _ignore_sigint),
+], ids=["SIGTERM", "SIGINT", "SIGINT-inherited-ignored"])
+def test_sigterm_ends_synth_like_ctrl_c(scene_file, tmp_path, sig, started):
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "recordings.synth", str(scene_file), "--placements", "3000",
-                             "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "session.toml").exists():  # rendering has begun
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "interrupted"
+                             "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=started)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "session.toml").exists():  # the session has begun: the earliest a user sees it
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "interrupted", err
+    session = load_session(out)  # closed, never half-written: it reads back, its cameras line up
+    assert session.status == "complete" and session.end_reason == "interrupted"
+    assert [c.camera_id for c in session.cameras] == ["cam01", "cam06"]

@@ -171,6 +171,56 @@ def test_the_writer_refuses_bad_input(tmp_path):
     assert load_session(tmp_path / "t").n_frames == 1
 
 
+
+def test_a_bad_camera_id_names_the_folder_and_the_camera_not_a_flag(tmp_path):
+    with pytest.raises(SessionError) as err:
+        SessionWriter(tmp_path / "s", fps=15.0, cameras={"cam 1": (64, 48)})
+    assert (err.value.source, err.value.field) == (str(tmp_path / "s"), "cam 1") and "--" not in str(err.value)
+    assert not (tmp_path / "s").exists()  # refused before anything is written
+    with SessionWriter(tmp_path / "t", fps=15.0, cameras={"a": (64, 48)}) as w:
+        with pytest.raises(SessionError, match="given twice") as err:
+            w.add_camera("a", 64, 48)
+    assert err.value.field == "a"
+
+
+def test_a_ctrl_c_between_a_frames_chunk_and_its_timestamp_waits_for_the_frame(tmp_path, monkeypatch):
+    """A SIGINT (camnet.cli's handler, as the commands install it) lands between a frame's AVI chunk
+    and its timestamp line: the frame is finished first, then the interrupt closes the session."""
+    import signal
+
+    from camnet.cli import signals_interrupt
+    from recordings.session import writer
+
+    calls = []
+
+    def write_all(f, data):  # the timestamp line's write: the moment a signal would split the frame
+        calls.append(data)
+        if len(calls) == 3:  # a's second frame
+            signal.raise_signal(signal.SIGINT)
+        return real(f, data)
+
+    real = writer.write_all
+    monkeypatch.setattr(writer, "write_all", write_all)
+    with signals_interrupt(), pytest.raises(KeyboardInterrupt):
+        with SessionWriter(tmp_path / "s", fps=15.0, cameras={"a": (64, 48), "b": (64, 48)}) as w:
+            for i in range(20):
+                for cid in ("a", "b"):
+                    w.write(cid, frame(i), 1.0 + i / 15)
+    s = load_session(tmp_path / "s")
+    assert (s.status, s.end_reason) == ("complete", "interrupted")
+    assert [c.n_frames for c in s.cameras] == [2, 1]  # a's second frame whole, b's never begun
+    assert [bar_column(img) for _, _, img in iter_frames(s, "a")] == [1, 3]
+
+
+def test_an_interrupt_before_the_first_frame_leaves_a_session_that_reads_back(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        with SessionWriter(tmp_path / "s", fps=15.0, cameras={"a": (64, 48)}) as w:
+            w.set_ground_truth(GroundTruth.from_placements([[100.0, 90.0]], np.zeros(5, int)))
+            raise KeyboardInterrupt
+    s = load_session(tmp_path / "s")
+    assert (s.end_reason, s.camera_ids, s.n_frames) == ("interrupted", ("a",), 0)
+
+
 # ---------------------------------------------------------------------------- bad sessions
 
 

@@ -1,0 +1,198 @@
+"""What every camnet command does the same way at the command line (standard library only, so the
+commands of every package use it; the network flags are `camnet.flags`):
+
+- `OneLineParser` turns argparse's own errors (a missing flag, a bad choice, a value `number`
+  refused) into a `camnet.errors.UserError`, so `run_cli` prints one line,
+  ``error: --fps: must be <= 1000 (frames/s), got '5000'``, and exits with 2;
+- `number(...)` is an argparse `type=`; `check_range`, `positive_float` and `nonnegative_float`
+  check a value known only later (a bound from a file, a flag parsed as a plain float);
+- signals: `interrupt_on_signals` makes SIGINT and SIGTERM end a command as Ctrl-C does ("interrupted",
+  exit code 130, after its clean-up ran), `interrupts_deferred` keeps such an interrupt out of a block
+  that must not be cut (a frame's video chunk and its timestamp line, closing a session), and
+  `on_stop_signals` lets a service (a node, a router) stop at its own pace instead;
+- `run_command(module)`: a ``python -m`` entry point, interruptible from its first import on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Callable, Iterator, NoReturn, Sequence
+
+from camnet.errors import UserError, run_cli
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C; a service manager's or `kill`'s stop
+
+
+# ------------------------------------------------------------------ the one-line parser and numbers
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (UserError, exit code 2), not usage + message."""
+
+    def error(self, message: str) -> NoReturn:
+        if message.startswith("argument ") and ": " in message:
+            flag, reason = message[len("argument "):].split(": ", 1)
+            raise UserError(reason, source=flag.split("/")[0])  # "error: --fps: must be finite, got 'nan'"
+        raise UserError(f"{message} (see {self.prog} --help)")
+
+
+def number(minimum: float | None = None, maximum: float | None = None, *, integer: bool = False,
+           above: float | None = None, unit: str = "") -> Callable[[str], float | int]:
+    """An argparse type: a finite number (an integer when `integer`) in [minimum, maximum], or
+    strictly above `above`; the error says which bound failed."""
+
+    def parse(text: str) -> float | int:
+        kind = "an integer" if integer else "a number"
+        try:
+            value: float | int = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {kind}{_unit(unit)}, got {text!r}") from None
+        reason = _out_of_range(value, minimum, maximum, above, unit)
+        if reason:
+            raise argparse.ArgumentTypeError(f"{reason}, got {text!r}")
+        return value
+
+    parse.__name__ = "integer" if integer else "number"  # argparse names the type in its messages
+    return parse
+
+
+def _unit(unit: str) -> str:
+    return f" ({unit})" if unit else ""
+
+
+def _out_of_range(value: float, minimum: float | None, maximum: float | None, above: float | None,
+                  unit: str) -> str | None:
+    """Why `value` is refused ("must be finite", "must be > 0 (s)"), or None."""
+    if not math.isfinite(value):
+        return "must be finite"
+    if above is not None and not value > above:
+        return f"must be > {above:g}{_unit(unit)}"
+    if minimum is not None and value < minimum:
+        return f"must be >= {minimum:g}{_unit(unit)}"
+    if maximum is not None and value > maximum:
+        return f"must be <= {maximum:g}{_unit(unit)}"
+    return None
+
+
+def check_range(value: float, flag: str, minimum: float | None = None, maximum: float | None = None,
+                unit: str = "") -> float:
+    """A bound known only after a file is read (e.g. the room's size): one line naming the flag."""
+    reason = _out_of_range(value, minimum, maximum, None, unit)
+    if reason:
+        raise UserError(f"{reason}, got {value:g}", source=flag)
+    return value
+
+
+def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:
+    """A finite number > 0 from a flag, or one line naming the flag."""
+    if value is None and allow_none:
+        return None
+    if value is None or not math.isfinite(value) or value <= 0:
+        raise UserError(f"must be a finite number > 0, got {value}", field=flag)
+    return float(value)
+
+
+def nonnegative_float(value: float, flag: str) -> float:
+    """A finite number >= 0 from a flag, or one line naming the flag."""
+    if not math.isfinite(value) or value < 0:
+        raise UserError(f"must be a finite number >= 0, got {value}", field=flag)
+    return float(value)
+
+
+# ------------------------------------------------------------------------------------ signals
+
+
+class _Deferral:
+    """The main thread's `interrupts_deferred` depth and the signal that arrived meanwhile."""
+
+    depth = 0
+    pending: int | None = None
+
+
+_DEFERRAL = _Deferral()
+
+
+def _interrupt(signum: int, frame) -> None:
+    if _DEFERRAL.depth:  # inside interrupts_deferred(): raised when the block ends
+        _DEFERRAL.pending = signum
+        return
+    raise KeyboardInterrupt
+
+
+def interrupt_on_signals() -> None:
+    """SIGINT (Ctrl-C) and SIGTERM (a service manager, `kill`) end the command as Ctrl-C does:
+    KeyboardInterrupt, so its clean-up runs and `run_cli` prints "interrupted" and exits with 130.
+
+    SIGINT is installed even when the process started with it ignored: a background job of a
+    non-interactive shell (``cmd &`` in a script, a CI runner, a test started that way) inherits
+    SIGINT ignored, and Python then leaves Ctrl-C and ``kill -INT`` without any effect."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _interrupt)
+
+
+@contextmanager
+def signals_interrupt() -> Iterator[None]:
+    """`interrupt_on_signals` while inside; the previous handlers are restored on the way out."""
+    previous = {sig: signal.signal(sig, _interrupt) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Inside, a SIGINT or SIGTERM handled by `interrupt_on_signals` waits for the block to end,
+    then raises KeyboardInterrupt: for writes that must not stop half-way (the block should be
+    short). Nested blocks raise at the outermost end; off the main thread (where signals are never
+    handled) and under other handlers it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _DEFERRAL.depth += 1
+    try:
+        yield
+    except BaseException:
+        _DEFERRAL.depth -= 1
+        if not _DEFERRAL.depth and _DEFERRAL.pending is not None:
+            _DEFERRAL.pending = None
+            raise KeyboardInterrupt  # the user's interrupt wins; the error stays as its context
+        raise
+    _DEFERRAL.depth -= 1
+    if not _DEFERRAL.depth and _DEFERRAL.pending is not None:
+        _DEFERRAL.pending = None
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def on_stop_signals(handler: Callable[[int], None]) -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM call `handler(signum)` (a service stops at its own pace:
+    sets an event, finishes its tick); the previous handlers are restored on the way out."""
+    previous = {sig: signal.signal(sig, lambda signum, _frame: handler(signum)) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def run_command(module: str, argv: Sequence[str] | None = None) -> int:
+    """A ``python -m`` entry point: `interrupt_on_signals` first, then `module.main(argv)` through
+    `run_cli`. The command is imported inside, with interrupts deferred to the end of the import: a
+    Ctrl-C during it (a second or more in a fresh clone, with no bytecode cache) is "interrupted" and
+    130 too, never a traceback, and never lost in a library's bare ``except:`` (OpenCV's loader has
+    two) with the command then running on as if nothing had been pressed."""
+    interrupt_on_signals()
+
+    def main(args: Sequence[str] | None) -> int:
+        with interrupts_deferred():
+            command = importlib.import_module(module)
+        return command.main(args)
+
+    return run_cli(main, argv)
