@@ -1,18 +1,26 @@
-"""Command-line flags every camnet command spells the same way (like zenoh-python's
-`examples/common/common.py`): the zenoh endpoints and scouting, and the numeric options' checks.
+"""The network flags every camnet command spells the same way (like zenoh-python's
+`examples/common/common.py`): the zenoh endpoints, scouting, keys and client mode.
 
-Commands parse flags here and hand plain values to library code, which raises domain errors; a
-bad value is refused in one line naming the flag (exit code 2).
+Commands parse flags here and hand plain values to library code, which raises domain errors: the
+settings remember the flags they came from (`NETWORK_FLAGS`), so `camnet.network.check_exposure`
+refuses ``--listen``, not the `listen` setting, in one line (exit code 2). The helpers without a
+network (the one-line parser, number checks, signals) are `camnet.cli`.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
-from camnet.errors import UserError
+from camnet.cli import nonnegative_float, positive_float
 from camnet.network import NetworkSettings
+
+__all__ = ["NETWORK_FLAGS", "NetworkSettings", "add_network_arguments", "network_settings", "nonnegative_float",
+           "positive_float"]  # the number checks stay importable from here (camnet.cli owns them)
+
+NETWORK_FLAGS = {"connect": "--connect", "listen": "--listen", "multicast_scouting": "--multicast-scouting",
+                 "keys": "--keys DIR", "insecure": "--insecure", "client": "--client"}
+"""NetworkSettings field -> the flag that sets it, as the network's refusals and warning say it."""
 
 
 def add_network_arguments(parser: argparse.ArgumentParser, *, listen_example: str = "tcp/127.0.0.1:7447",
@@ -36,24 +44,8 @@ def add_network_arguments(parser: argparse.ArgumentParser, *, listen_example: st
 
 
 def network_settings(args: argparse.Namespace) -> NetworkSettings:
-    """The network flags as settings (scouting stays off unless the flag was given)."""
+    """The network flags as settings (scouting stays off unless the flag was given), named as flags."""
     keys = getattr(args, "keys", None)
     return NetworkSettings(tuple(args.connect or ()), tuple(args.listen or ()), bool(args.multicast_scouting),
                            Path(keys) if keys else None, bool(getattr(args, "insecure", False)),
-                           mode="client" if getattr(args, "client", False) else "peer")
-
-
-def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:
-    """A finite number > 0 from a flag, or one line naming the flag."""
-    if value is None and allow_none:
-        return None
-    if value is None or not math.isfinite(value) or value <= 0:
-        raise UserError(f"must be a finite number > 0, got {value}", field=flag)
-    return float(value)
-
-
-def nonnegative_float(value: float, flag: str) -> float:
-    """A finite number >= 0 from a flag, or one line naming the flag."""
-    if not math.isfinite(value) or value < 0:
-        raise UserError(f"must be a finite number >= 0, got {value}", field=flag)
-    return float(value)
+                           mode="client" if getattr(args, "client", False) else "peer", words=NETWORK_FLAGS)

@@ -5,17 +5,23 @@ The one place a zenoh configuration is built (zenoh is imported lazily, inside t
 commands' flags for it are in `camnet.flags`.
 
 Secure by default: an endpoint on anything but a loopback address, or multicast scouting, needs
-the lab's keys (`--keys DIR`: then every endpoint must be `tls/`), unless the user says
-`--insecure` (then one warning line per start). Loopback stays open without keys, so a demo and
-the tests run as they always did.
+the lab's keys (the `keys` setting: then every endpoint must be `tls/`), unless the user accepts an
+open link (`insecure`: then one warning line per start). Loopback stays open without keys, so a demo
+and the tests run as they always did.
+
+This module names settings (`listen`, `connect`, `multicast_scouting`, `keys`, `insecure`), never
+a flag: a refusal (`NetworkError`) and the warning say each setting in the words the user gave it
+(`NetworkSettings.words`: `camnet.flags` fills in the flags; node.toml's keys are the settings' own
+names), and `NetworkError.in_words` says a refusal again in another command's words.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 from camnet.errors import UserError
 from camnet.protocol import ProtocolError
@@ -25,11 +31,25 @@ MODES = ("peer", "client", "router")
 CLIENT_CONNECT_TIMEOUT_MS = 15_000  # how long a client's start waits for one of its routers
 ROUTER = "router"  # a router's identity in a keys folder when none is named
 HEAD = "head"  # the head's identity (camnet.keys.HEAD)
-MAKE_KEYS = "make the lab's keys with `clusterhead keys init --scene SCENE --out DIR` and pass --keys DIR"
+SETTINGS = ("connect", "listen", "multicast_scouting", "keys", "insecure", "client")  # NetworkSettings' fields
 
 
 class NetworkError(UserError):
-    """A network setting that cannot be used as given (one line, exit code 2)."""
+    """A network setting that cannot be used as given (one line, exit code 2).
+
+    `setting` is the NetworkSettings field at fault (its `field`); the reason is a template naming
+    settings as ``{keys}``, ``{insecure}``, ... and said in `words` (setting -> the user's word for
+    it; a setting not in `words` is named as itself)."""
+
+    def __init__(self, setting: str, template: str, words: Mapping[str, str] | None = None,
+                 source: str | None = None, **values: str):
+        self.setting, self.template, self.values = setting, template, values
+        said = {s: (words or {}).get(s, s) for s in SETTINGS}
+        super().__init__(template.format(**said, **values), source=source, field=said[setting])
+
+    def in_words(self, words: Mapping[str, str], source: str | None = None) -> "NetworkError":
+        """The same refusal in a command's words (its flags, a file's keys), from `source` (the file)."""
+        return NetworkError(self.setting, self.template, words, source, **self.values)
 
 
 @dataclass(frozen=True)
@@ -50,6 +70,8 @@ class NetworkSettings:
     keys: Path | None = None  # the lab's keys folder (mutual TLS and access control)
     insecure: bool = False  # the user accepts an open, unencrypted link beyond loopback
     mode: str = "peer"  # "client": everything goes through the routers it connects to (a lab of several rooms)
+    # how the user gave each setting (a flag: camnet.flags.network_settings), for check_exposure's words
+    words: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def has_endpoint(self) -> bool:
@@ -83,28 +105,33 @@ def is_loopback(host: str) -> bool:
 
 def check_exposure(settings: NetworkSettings) -> str | None:
     """Refuse (NetworkError) an open link beyond loopback; return the one warning to log when the
-    user said --insecure, else None. With keys, every endpoint must be TLS."""
-    endpoints = [(kind, e) for kind, eps in (("listen", settings.listen), ("connect", settings.connect)) for e in eps]
-    exposed = []
-    for kind, endpoint in endpoints:
-        try:
-            proto, host = endpoint_host(endpoint)
-        except ProtocolError as exc:
-            raise NetworkError(str(exc), field=f"--{kind}") from None
-        if settings.keys is not None and proto != "tls":
-            raise NetworkError(f"{endpoint} is not encrypted: with --keys every endpoint is tls/HOST:PORT",
-                               field=f"--{kind}")
-        if not is_loopback(host):
-            exposed.append(f"--{kind} {endpoint}")
+    user accepted an open link (`insecure`), else None. With keys, every endpoint must be TLS. Both
+    name the settings in `settings.words`."""
+    words = settings.words
+    exposed: list[tuple[str, str]] = []  # (setting, what reaches beyond this machine)
+    for kind, endpoints in (("listen", settings.listen), ("connect", settings.connect)):
+        for endpoint in endpoints:
+            try:
+                proto, host = endpoint_host(endpoint)
+            except ProtocolError as exc:
+                raise NetworkError(kind, "{reason}", words, reason=str(exc)) from None
+            if settings.keys is not None and proto != "tls":
+                raise NetworkError(kind, "{endpoint} is not encrypted: with {keys} every endpoint is tls/HOST:PORT",
+                                   words, endpoint=endpoint)
+            if not is_loopback(host):
+                exposed.append((kind, endpoint))
     if settings.multicast_scouting:
-        exposed.append("--multicast-scouting")
+        exposed.append(("multicast_scouting", "multicast scouting"))
     if not exposed or settings.keys is not None:
         return None
     if not settings.insecure:
-        raise NetworkError(f"{exposed[0]} reaches beyond this machine without authentication or encryption: "
-                           f"{MAKE_KEYS}, or give --insecure to accept an open link", field=exposed[0].split()[0])
-    return (f"INSECURE: {', '.join(exposed)} without keys: anyone who reaches it can read and forge "
-            "camnet messages (--insecure)")
+        setting, what = exposed[0]
+        raise NetworkError(setting, "{what} reaches beyond this machine without authentication or encryption: make "
+                           "the lab's keys (`clusterhead keys init --scene SCENE --out DIR`) and use them ({keys}), "
+                           "or accept an open link ({insecure})", words, what=what)
+    said = ", ".join(words.get(s, s) + ("" if s == "multicast_scouting" else f" {what}") for s, what in exposed)
+    return (f"INSECURE: {said} without keys: anyone who reaches it can read and forge camnet messages "
+            f"({words.get('insecure', 'insecure')})")
 
 
 def _tls_section(security: Security) -> tuple[dict, dict]:
@@ -154,7 +181,7 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
         except zenoh.ZError as exc:
             bad = next((e for e in eps if "/" not in e), eps)
             raise ProtocolError(
-                f"bad --{what} endpoint {bad!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+                f"bad {what} endpoint {bad!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
             ) from exc
     if mode == "client":  # a client's open waits for a router: bounded, so a missing router is an error, not a hang
         conf.insert_json5("connect/exit_on_failure", "true")

@@ -82,6 +82,10 @@ class NodeConfig:
 
 # --------------------------------------------------------------------------- node.toml
 
+NETWORK_WORDS = {"keys": 'keys = "DIR"', "insecure": "insecure = true"}
+"""node.toml's keys are the network settings' own names (camnet.network.SETTINGS); the two a refusal
+suggests setting are said with a value, as a user writes them in the file."""
+
 TOP_KEYS = ("room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
             "keys", "insecure", "client", "log_measurements", "scanline", "camera")
 CAMERA_KEYS = ("id", "source", "options", "scanline", "background")

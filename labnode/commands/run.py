@@ -21,8 +21,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from camnet import protocol as P
+from camnet.cli import nonnegative_float, on_stop_signals, positive_float
 from camnet.errors import UserError
-from camnet.flags import add_network_arguments, network_settings, nonnegative_float, positive_float
+from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
+from camnet.network import SETTINGS, NetworkError
 
 log = logging.getLogger("labnode")
 
@@ -137,11 +139,25 @@ def node_config_from_args(args):
         raise UserError(str(exc)) from None
 
 
-def _start(node) -> None:
-    """Start the node, its errors as one line naming the flag."""
+def network_words(args) -> dict[str, str]:
+    """How this run's user gave each network setting: its flag, or with --config the node.toml key
+    (labnode.config.NETWORK_WORDS) unless a flag overrode it."""
+    if not args.config:
+        return dict(NETWORK_FLAGS)
+    from labnode.config import NETWORK_WORDS
+
+    flags = _overrides(args)
+    return {s: NETWORK_FLAGS[s] if s in flags else NETWORK_WORDS.get(s, s) for s in SETTINGS}
+
+
+def _start(node, args) -> None:
+    """Start the node, its errors as one line naming the flag (or node.toml's file and key)."""
     try:
         node.start()
-    except UserError:  # keys, exposure, a measurement log: they name their file or flag
+    except NetworkError as exc:  # an exposed link, said as the user gave the setting
+        from_file = args.config and exc.setting not in _overrides(args)
+        raise exc.in_words(network_words(args), source=args.config if from_file else None) from None
+    except UserError:  # keys, a measurement log: they name their file or flag
         raise
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
@@ -178,19 +194,17 @@ def run(args) -> int:
     cv2.setNumThreads(1)  # one camera per thread; OpenCV's own pool only adds contention here
     stop = threading.Event()
 
-    def on_signal(signum, _frame):
+    def on_signal(signum: int) -> None:
         log.info("received %s, shutting down", signal.Signals(signum).name)
         stop.set()
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = Node(cfg)
-    try:
-        _start(node)
-        _serve(node, stop, args.duration, args.report_every)
-    finally:
-        node.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
+    with on_stop_signals(on_signal):
+        try:
+            _start(node, args)
+            _serve(node, stop, args.duration, args.report_every)
+        finally:
+            node.stop()
     if args.stats:
         print(json.dumps(node.stats(), indent=1))
     refused = [f"camera {cam}: {w.config_error}" for cam, w in node.workers.items() if w.config_error]

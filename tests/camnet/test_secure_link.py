@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+from dataclasses import replace
 import shutil
 import socket
 import time
@@ -13,6 +14,7 @@ import pytest
 import zenoh
 
 from camnet import protocol as P
+from camnet.flags import NETWORK_FLAGS
 from camnet.keys import Lab, add_identity, init_lab
 from camnet.network import NetworkError, NetworkSettings, Security, check_exposure, zenoh_config
 
@@ -156,23 +158,43 @@ def test_a_peer_with_an_expired_certificate_cannot_connect(keys, head, tmp_path)
         _try_to_deliver(head, intruder)
 
 
-@pytest.mark.parametrize(("settings", "message"), [
-    (NetworkSettings(listen=("tcp/0.0.0.0:7447",)), "--listen tcp/0.0.0.0:7447 reaches beyond this machine"),
-    (NetworkSettings(connect=("tcp/192.0.2.10:7447",)), "--connect tcp/192.0.2.10:7447 reaches beyond"),
-    (NetworkSettings(listen=("tcp/127.0.0.1:7447",), multicast_scouting=True), "--multicast-scouting reaches"),
-    (NetworkSettings(listen=("tcp/127.0.0.1:7447",), keys="k"), "is not encrypted: with --keys every endpoint is tls"),
-    (NetworkSettings(listen=("nonsense",)), "expected <protocol>/<address>"),
+@pytest.mark.parametrize(("settings", "setting", "message"), [
+    (NetworkSettings(listen=("tcp/0.0.0.0:7447",)), "listen", "tcp/0.0.0.0:7447 reaches beyond this machine"),
+    (NetworkSettings(connect=("tcp/192.0.2.10:7447",)), "connect", "tcp/192.0.2.10:7447 reaches beyond"),
+    (NetworkSettings(listen=("tcp/127.0.0.1:7447",), multicast_scouting=True), "multicast_scouting",
+     "multicast scouting reaches beyond"),
+    (NetworkSettings(listen=("tcp/127.0.0.1:7447",), keys="k"), "listen",
+     "tcp/127.0.0.1:7447 is not encrypted: with {keys} every endpoint is tls"),
+    (NetworkSettings(listen=("nonsense",)), "listen", "bad endpoint 'nonsense': expected <protocol>/<address>"),
 ])
-def test_an_open_link_beyond_loopback_is_refused_in_one_line(settings, message):
-    with pytest.raises(NetworkError, match=message) as err:
-        check_exposure(settings)
-    assert "\n" not in str(err.value) and "clusterhead keys init" in str(err.value) or "tls" in str(err.value) \
-        or "protocol" in str(err.value)
+def test_an_open_link_beyond_loopback_is_refused_in_one_line_in_the_users_words(settings, setting, message):
+    """The library names settings; a command's flags (camnet.flags) or node.toml's keys say them."""
+    node_toml = {"keys": 'keys = "DIR"', "insecure": "insecure = true"}  # labnode.config.NETWORK_WORDS
+    for words, field, keys, insecure in ((None, setting, "keys", "insecure"),
+                                         (NETWORK_FLAGS, NETWORK_FLAGS[setting], "--keys DIR", "--insecure"),
+                                         (node_toml, setting, 'keys = "DIR"', "insecure = true")):
+        with pytest.raises(NetworkError) as err:
+            check_exposure(replace(settings, words=words or {}))
+        said = str(err.value)
+        assert said.startswith(f"{field}: {message.format(keys=keys)}") and "\n" not in said, said
+        assert err.value.setting == setting and err.value.field == field
+        if "reaches beyond" in message:
+            assert "clusterhead keys init" in said and said.endswith(f"use them ({keys}), or accept an open link "
+                                                                     f"({insecure})"), said
+        if words is not NETWORK_FLAGS:  # no flag where the user gave none (the keys command's own aside)
+            assert "--" not in said.replace("clusterhead keys init --scene SCENE --out DIR", ""), said
+    again = err.value.in_words(NETWORK_FLAGS, source="node.toml")  # a command re-says a library's refusal
+    assert str(again).startswith(f"node.toml: {NETWORK_FLAGS[setting]}: ")
 
 
 def test_loopback_stays_open_and_insecure_warns():
     assert check_exposure(NetworkSettings(listen=("tcp/127.0.0.1:7447",), connect=("tcp/[::1]:7448",))) is None
     assert check_exposure(NetworkSettings(listen=("tcp/localhost:7447",))) is None
     warning = check_exposure(NetworkSettings(listen=("tcp/0.0.0.0:7447",), insecure=True))
-    assert warning is not None and warning.startswith("INSECURE") and "0.0.0.0" in warning
+    assert warning == ("INSECURE: listen tcp/0.0.0.0:7447 without keys: anyone who reaches it can read and forge "
+                       "camnet messages (insecure)")
+    flags = check_exposure(NetworkSettings(listen=("tcp/0.0.0.0:7447",), multicast_scouting=True, insecure=True,
+                                           words=NETWORK_FLAGS))
+    assert flags.startswith("INSECURE: --listen tcp/0.0.0.0:7447, --multicast-scouting without keys") \
+        and flags.endswith("(--insecure)")
     assert check_exposure(NetworkSettings(listen=("tls/0.0.0.0:7447",), keys="k")) is None

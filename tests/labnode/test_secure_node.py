@@ -93,7 +93,8 @@ def test_an_exposed_listen_without_keys_exits_2_and_with_insecure_runs_and_warns
     run = _run("run", "--camera", "c1", "--source", f"file:{video}", "--listen", "tcp/0.0.0.0:0")
     assert run.returncode == 2
     line = _one_line(run)
-    assert "--listen tcp/0.0.0.0:0" in line and "clusterhead keys init" in line and "--insecure" in line
+    assert line.startswith("error: --listen: tcp/0.0.0.0:0 reaches beyond this machine") \
+        and "clusterhead keys init" in line and line.endswith("(--keys DIR), or accept an open link (--insecure)")
     port = free_port()  # 0.0.0.0 is every address of this machine; the test talks to it on 127.0.0.1 only
     node = start_node("run", "--camera", "c1", "--source", f"file:{video}", "--loop", "--room", "open",
                       "--listen", f"tcp/0.0.0.0:{port}", "--insecure", "--report-every", "1")
@@ -102,6 +103,18 @@ def test_an_exposed_listen_without_keys_exits_2_and_with_insecure_runs_and_warns
     time.sleep(1.5)  # a health line or two later, the warning has still been given once
     assert node.alive()
     assert node.log().count("INSECURE") == 1, node.log()
+
+
+def test_an_exposed_listen_in_node_toml_is_refused_in_the_files_words(video, tmp_path):
+    """A node.toml user sees the file and its key; a flag that overrides the key is said as the flag."""
+    toml = tmp_path / "node.toml"
+    toml.write_text(f'listen = ["tcp/0.0.0.0:0"]\n[[camera]]\nid = "c1"\nsource = "file:{video}"\n')
+    line = _one_line(_run("run", "--config", str(toml)))
+    assert line.startswith(f"error: {toml}: listen: tcp/0.0.0.0:0 reaches beyond this machine") \
+        and line.endswith('(keys = "DIR"), or accept an open link (insecure = true)') and "--" not in \
+        line.replace("clusterhead keys init --scene SCENE --out DIR", ""), line
+    line = _one_line(_run("run", "--config", str(toml), "--listen", "tcp/0.0.0.0:1"))
+    assert line.startswith("error: --listen: tcp/0.0.0.0:1 reaches beyond") and "(insecure = true)" in line, line
 
 
 def test_keys_with_a_plain_tcp_endpoint_are_refused(keys, video):
