@@ -127,6 +127,8 @@ def main(argv=None) -> int:
                    help="the head at scale: N measurement-log cameras each (e.g. 16,32,64,128; k defaults to 9)")
     p.add_argument("--fps", type=float, default=30.0, help="with --cameras: the cameras' frame rate")
     p.add_argument("--processes", type=int, default=None, help="with --cameras: replay processes (default 2-4)")
+    p.add_argument("--selection-thread", choices=("off", "on", "both"), default="both",
+                   help="with --cameras: select in the loop (off), in a thread of its own (on), or each in turn")
     args = p.parse_args(argv)
     if args.cameras:
         return scale_main(args)
@@ -168,12 +170,15 @@ def scale_main(args) -> int:
 
     ns = [int(n) for n in args.cameras.split(",")]
     k = args.k or 9
-    rows = []
-    for n in ns:
-        print(f"bench_service: N = {n} ...", file=sys.stderr)
-        rows.append(bench_scale(n, fps=args.fps, seconds=args.seconds, warmup=args.warmup, k=k,
-                                processes=args.processes, localizer=args.localizer, reuse_kl=args.reuse_kl))
-    print_scale(rows, args.fps, k, args.localizer)
+    modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.selection_thread]
+    for thread in modes:
+        rows = []
+        for n in ns:
+            print(f"bench_service: N = {n}, selection thread {'on' if thread else 'off'} ...", file=sys.stderr)
+            rows.append(bench_scale(n, fps=args.fps, seconds=args.seconds, warmup=args.warmup, k=k,
+                                    processes=args.processes, localizer=args.localizer, reuse_kl=args.reuse_kl,
+                                    selection_thread=thread, node_nice=args.node_nice))
+        print_scale(rows, args.fps, k, args.localizer, thread)
     return 0
 
 

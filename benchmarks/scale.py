@@ -171,6 +171,7 @@ def _pct(a, q: float) -> float:
 
 def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmup: float = 6.0, k: int = 9,
                 processes: int | None = None, localizer: str = "bayes", reuse_kl: float = 0.05,
+                selection_thread: bool = False, node_nice: int = 0,
                 out: Path = ROOT / "out" / "bench-scale") -> ScaleFigures:
     """The head (in this process) over `cameras` measurement-log nodes at `fps`, k-greedy."""
     import tempfile
@@ -197,11 +198,13 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
             cpu_marks.append((time.process_time(), len(records)))
 
     with tempfile.TemporaryDirectory(prefix="camnet-scale-") as tmp:
-        nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, Path(tmp), processes=processes, shift=shift)
+        nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, Path(tmp), processes=processes, shift=shift,
+                                nice=node_nice)
         try:
             config = HeadConfig(k=min(k, cameras), method="greedy", localizer=localizer, reuse_kl=reuse_kl)
             summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=fps, duration=seconds + warmup,
-                                stop=threading.Event(), tick_mode="frame", on_tick=on_tick)
+                                stop=threading.Event(), tick_mode="frame", on_tick=on_tick,
+                                selection_thread=selection_thread)
             cpu_end = time.process_time()
         finally:
             stop_nodes(nodes)
@@ -219,9 +222,10 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
                         summary.ticks, float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"))
 
 
-def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str) -> None:
+def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, thread: bool = False) -> None:
     print(f"bench_service --cameras: measurement-log nodes at {fps:g} fps, k = {k} greedy, {localizer} localizer, "
-          "frame ticks (ms; CPU per published tick)")
+          f"frame ticks, selection {'in a thread of its own' if thread else 'in the loop'} "
+          "(ms; CPU per published tick)")
     print(f"{'N':>4} {'procs':>5} {'ticks/s':>7} {'lat p50':>8} {'lat p99':>8} {'tick CPU p50/p99':>17} "
           f"{'sel+loc p50':>11} {'rest p50/p99':>13} {'process/tick':>12} {'timeouts':>8} {'reused':>11} "
           f"{'rms err':>7}")

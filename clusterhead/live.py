@@ -19,6 +19,7 @@ publishing. Times are seconds: `time.time()` for timestamps, `time.monotonic()` 
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import math
@@ -36,8 +37,9 @@ from camnet.scene import Scene
 from clusterhead.core.framelock import FrameLock, used_frames
 from clusterhead.core.fusion import Fix
 from clusterhead.core.health import RateLimiter
-from clusterhead.core.planning import Head, HeadConfig, TickPlan, make_estimate
+from clusterhead.core.planning import Head, HeadConfig, TickPlan, adopt_plan, make_estimate
 from clusterhead.link import LinkStats, NodeEvent, NodeLink, OccluderPriorFeed
+from clusterhead.selector import BackgroundSelector
 
 __all__ = ["FrameLock", "LiveLoop", "LiveSummary", "main"]
 
@@ -182,10 +184,13 @@ class LiveLoop:
                  query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
                  viz=None, stop: threading.Event | None = None,
                  on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame",
-                 endpoints: Sequence[str] = ()):
+                 endpoints: Sequence[str] = (), selector: BackgroundSelector | None = None):
+        """`selector`: select in that thread, off the tick's path (`clusterhead.selector`)."""
         if tick_mode not in TICK_MODES:
             raise ValueError(f"unknown tick mode {tick_mode!r} (expected one of {', '.join(TICK_MODES)})")
         self.head, self.link, self.feed, self.viz = head, link, feed, viz
+        self.selector = selector
+        self._tracker_lock = selector.tracker_lock if selector is not None else contextlib.nullcontext()
         self.room = head.scene.room.name
         self.query_timeout, self.max_age = query_timeout, max_age
         self.stop = stop or threading.Event()
@@ -305,6 +310,8 @@ class LiveLoop:
 
     def _plan(self, now: float, alive: set[str]) -> tuple[TickPlan | None, float, float]:
         """This tick's plan (the one made ahead when it still holds), its wall and CPU time, s."""
+        if self.selector is not None:
+            return self._plan_beside(now, alive)
         ahead, self.ahead = self.ahead, None
         self._ahead_cpu = 0.0
         if ahead is not None and ahead.alive == alive and ahead.occluders is self.head.occluder_priors:
@@ -312,6 +319,23 @@ class LiveLoop:
             return ahead.plan, ahead.wall_s, ahead.cpu_s
         t0, c0 = time.perf_counter(), time.thread_time()
         plan = self.head.plan(self.query_at if self.query_at is not None else now, alive, self.link.image_sizes())
+        return plan, time.perf_counter() - t0, time.thread_time() - c0
+
+    def _plan_beside(self, now: float, alive: set[str]) -> tuple[TickPlan | None, float, float]:
+        """The newest selection of the selector's thread, for this tick's prior (the tick selects
+        itself when there is none for its candidates); and the next one asked for."""
+        self._ahead_cpu = 0.0
+        t = self.query_at if self.query_at is not None else now
+        candidates = frozenset(alive) & frozenset(self.head.scene.camera_ids)
+        occluders = self.head.occluder_priors
+        t0, c0 = time.perf_counter(), time.thread_time()
+        made = self.selector.latest(t, candidates, occluders)
+        if made is None:
+            plan = self.head.plan(t, alive, self.link.image_sizes())
+        else:
+            plan = adopt_plan(made.plan, t, self.selector.prior(t), self.head.config.localizer,
+                              self.link.image_sizes())
+        self.selector.ask(t + self.period, candidates, occluders)  # made while this tick is asked and fused
         return plan, time.perf_counter() - t0, time.thread_time() - c0
 
     def _tick(self, now: float, alive: set[str]) -> tuple[TickPlan | None, _Asked | None]:
@@ -326,7 +350,8 @@ class LiveLoop:
             return None, None
         asked = self._ask(plan)
         t1, c1 = time.perf_counter(), time.thread_time()
-        fix = self.head.finish(plan, asked.answers, self.link.image_sizes())
+        with self._tracker_lock:
+            fix = self.head.finish(plan, asked.answers, self.link.image_sizes())
         self._publish(now, plan, fix, asked, t_plan + time.perf_counter() - t1, c_plan + time.thread_time() - c1)
         return plan, asked
 
@@ -392,8 +417,11 @@ class LiveLoop:
                 self.next_t = time.monotonic()
                 delay = 0.0
             return delay
-        # Select now, for the frames due at `wake`, so the query goes out the moment they are there.
-        wake = self._plan_ahead(wake, asked.query_ts + MIN_TICK_SPACING * self.period)
+        # Select now, for the frames due at `wake`, so the query goes out the moment they are there
+        # (with a selector thread, it is selecting already).
+        not_before = asked.query_ts + MIN_TICK_SPACING * self.period
+        wake = self._plan_ahead(wake, not_before) if self.selector is None else max(wake, not_before)
+        self.query_at = wake
         if self.ahead is not None:
             lead = 0.0
         else:
@@ -453,7 +481,7 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
          rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
          stop: threading.Event | None = None, on_tick: Callable[[TickRecord], None] | None = None,
          tick_mode: str = "frame", endpoints: Sequence[str] = (), monitor: bool = True,
-         viz=None) -> LiveSummary:
+         viz=None, selection_thread: bool = False) -> LiveSummary:
     """Run the head on zenoh configuration `conf` until `stop`, `duration` seconds or `max_ticks`
     (or until its ticks keep failing: then the summary's `failure` says why).
 
@@ -463,7 +491,8 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     the answers), so an estimate follows its frames by milliseconds; "timer": a fixed-rate clock.
     endpoints: what `conf` listens on (named when no node shows up); monitor: measure the nodes'
     clocks and probe unavailable cameras in the background (`clusterhead.monitor`); viz: a
-    view made by the caller (`clusterhead.viz.RoomViz`'s methods; instead of `rerun`), closed here.
+    view made by the caller (`clusterhead.viz.RoomViz`'s methods; instead of `rerun`), closed here;
+    selection_thread: select in a thread of its own, off the tick's path (`clusterhead.selector`).
     Raises SessionError when the session cannot be opened.
     """
     from clusterhead.monitor import Monitor
@@ -484,12 +513,15 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     with open_session(conf) as session:
         link = NodeLink(session, scene.room.name, scene.camera_ids, on_event, homes=scene.shared_cameras)
         feed = OccluderPriorFeed(session, scene.room.name, link)
+        selector = BackgroundSelector(head, 1.0 / rate) if selection_thread else None
         loop = LiveLoop(head, link, feed, rate=rate, query_timeout=query_timeout, max_age=max_age, viz=viz,
-                        stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints)
+                        stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints, selector=selector)
         watch = Monitor(link, 1.0 / rate, max_age=max_age).start() if monitor else None
         try:
             loop.run(duration, max_ticks, t_start)
         finally:
+            if selector is not None:
+                selector.close()
             if watch is not None:
                 watch.close()
             feed.close()

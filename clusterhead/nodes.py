@@ -167,11 +167,12 @@ def last_log_line(node: NodeProcess) -> str:
 
 
 def start_log_nodes(logs: Sequence[Path], connect: str, workdir: Path, *, processes: int = 1,
-                    shift: int | None = None, extra: Sequence[str] = ()) -> dict[str, NodeProcess]:
+                    shift: int | None = None, extra: Sequence[str] = (), nice: int = 0) -> dict[str, NodeProcess]:
     """`labnode replay-measurements` serving measurement logs (`labnode.mlog`), the cameras dealt
     round-robin over `processes` processes, each killed with this process as `start_nodes`'s are.
     `shift`: the whole seconds every process adds to the logged timestamps (one value keeps them in
-    step; None: each chooses its own). Keyed by the first camera's log stem of each process."""
+    step; None: each chooses its own); `nice` as `start_nodes`'s. Keyed by the first camera's log
+    stem of each process."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     groups = [list(logs[i::processes]) for i in range(max(1, min(processes, len(logs))))]
     out = {}
@@ -183,5 +184,7 @@ def start_log_nodes(logs: Sequence[Path], connect: str, workdir: Path, *, proces
         with open(log_path, "wb") as fh:
             proc = subprocess.Popen(with_parent(argv), stdout=fh, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)
+        if nice > 0:
+            os.setpriority(os.PRIO_PROCESS, proc.pid, os.getpriority(os.PRIO_PROCESS, 0) + nice)
         out[Path(group[0]).stem] = NodeProcess(Path(group[0]).stem, proc, log_path, Path(group[0]))
     return out

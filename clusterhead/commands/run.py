@@ -59,6 +59,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--reuse-kl", type=float, default=0.05, metavar="NATS",
                    help="keep the last selection while the target prior stays within this KL divergence of "
                         "the one it was made for, up to 1 s (default 0.05; 0 selects every tick)")
+    p.add_argument("--selection-thread", action="store_true",
+                   help="select in a thread of its own, off the tick's path: each tick takes the newest selection, "
+                        "made for the prior of a tick or two before (for a hundred cameras and more, with a core "
+                        "to spare; docs/clusterhead.md)")
     p.add_argument("--summary-json", default=None, help="write a run summary (latency, counters, node events) here")
     p.set_defaults(func=run)
     return p
@@ -181,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3,
                             rerun=None if viz else sink, viz=viz, duration=duration, stop=stop, tick_mode=args.tick,
-                            endpoints=net.listen)
+                            endpoints=net.listen, selection_thread=args.selection_thread)
     except live.SessionError as exc:
         if viz is not None:
             viz.close()  # main closes its views once the session is open; this one never opened

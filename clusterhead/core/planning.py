@@ -268,3 +268,10 @@ def make_estimate(room: str, tick: int, plan: TickPlan, fix: Fix, timestamp: flo
                       cov=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
                       cameras_asked=plan.camera_ids, cameras_seen=seen_ids,
                       method=fix.localizer if fix.informative else "prior")
+
+
+def adopt_plan(plan: TickPlan, time_s: float, prior: GaussianPrior, localizer: str,
+               image_sizes: Mapping[str, tuple[int, int]] | None = None) -> TickPlan:
+    """A selection made for an earlier prior (`clusterhead.selector`, a thread of its own), used for
+    the tick at `time_s` with this tick's prior, as a reused selection is (`Head._can_reuse`)."""
+    return prepare_fusion(replace(plan, time=time_s, tick_prior=prior, reused=True), localizer, image_sizes)
