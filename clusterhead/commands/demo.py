@@ -18,6 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
+from camnet.cli import OneLineParser
 from camnet.errors import UserError, run_cli
 
 DEMO_SESSION = Path(__file__).resolve().parents[2] / "recordings" / "demo"
@@ -65,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         return _selection_only(out)
 
     from camnet.files import atomic_write_bytes
-    from clusterhead.commands.replay import flag_errors, replay_options, terminate_as_interrupt
+    from camnet.cli import signals_interrupt
+    from clusterhead.commands.replay import flag_errors, replay_options
     from clusterhead.replay import replay
     from clusterhead.reports import format_replay_report, rms_plot_png
 
@@ -74,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     options = replay_options(trials=args.trials, speed=args.speed, rerun=f"save:{rrd}", json_path=str(js))
     print(f"replaying {session} through one lab-node process per camera ({args.trials} trials of virtual "
           "occluders); this takes about a minute...", flush=True)
-    with flag_errors(), terminate_as_interrupt():
+    with flag_errors(), signals_interrupt():
         report = replay(session, options)
     print()
     print(format_replay_report(report))
@@ -84,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m clusterhead.demo", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m clusterhead.demo", description=__doc__.split("\n\n")[0])
     _add_arguments(p)
     return run(p.parse_args(argv))
 

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 from pathlib import Path
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any, Iterator
 
+from camnet.cli import signals_interrupt
 from camnet.errors import UserError
 from camnet.scene import SELECTION_METHODS
-from clusterhead.commands.flags import add_rerun_arguments, parse_ks, parse_methods, rerun_sink
+from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, parse_ks, parse_methods, rerun_sink
 from clusterhead.core.experiment import ExperimentError
 
 if TYPE_CHECKING:
@@ -31,22 +31,6 @@ OPTION_FLAGS = {
     "rerun": "--rerun", "json_path": "--json", "kill": "--kill-node", "external": "--external",
     "listen": "--listen", "start_timeout": "--start-timeout", "bayes_trials": "--bayes-trials", "keys": "--keys",
 }
-
-
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
-
-
-@contextmanager
-def terminate_as_interrupt() -> Iterator[None]:
-    """While inside, SIGTERM (a service manager, `kill`) ends the command as Ctrl-C does: the
-    `finally` blocks stop the nodes and remove their folder, and the command exits 130 with
-    "interrupted". The previous handler is restored on the way out."""
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 @contextmanager
@@ -110,12 +94,7 @@ def checked_sink(args: argparse.Namespace) -> str | None:
     """The Rerun sink of --rerun (or the deprecated --rrd), checked before the replay starts."""
     sink = rerun_sink(args)
     if sink is not None:
-        from clusterhead.viz import SinkError, parse_sink
-
-        try:
-            parse_sink(sink)
-        except SinkError as exc:
-            raise UserError(exc.reason, field="--rrd" if args.rrd is not None else "--rerun") from None
+        checked_exposure(sink, "--rrd" if args.rrd is not None else "--rerun", getattr(args, "insecure", False))
     return sink
 
 
@@ -148,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     options = options_from_args(args)
-    with flag_errors(), terminate_as_interrupt():
+    with flag_errors(), signals_interrupt():  # SIGTERM and SIGINT: the nodes stopped, the folder removed
         report = replay(args.session, options)
     print(format_replay_report(report))
     return 0

@@ -16,10 +16,10 @@ from __future__ import annotations
 import argparse
 import logging
 import re
-import signal
 import threading
 import time
 
+from camnet.cli import on_stop_signals
 from camnet.errors import UserError
 from camnet.flags import add_network_arguments, network_settings
 
@@ -62,6 +62,21 @@ def _links(session) -> tuple[int, int]:
     return len(list(session.info.peers_zid())), len(list(session.info.routers_zid()))
 
 
+def _route(session, net, stop: threading.Event, duration: float | None) -> None:
+    """Log the links until `stop` or `duration` (s)."""
+    secured = f"mutual TLS, access control of {net.keys}" if net.keys else "no keys"
+    log.info("router %s listening on %s, connecting to %s (%s)", session.info.zid(), ", ".join(net.listen) or "-",
+             ", ".join(net.connect) or "-", secured)
+    deadline = None if duration is None else time.monotonic() + duration
+    last = (0, 0)
+    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+        now = _links(session)
+        if now != last:
+            log.info("links: %d peers, %d routers", *now)
+            last = now
+        stop.wait(POLL_S)
+
+
 def run(args: argparse.Namespace) -> int:
     """Route until SIGTERM/SIGINT (or --duration); log every change in the links."""
     import zenoh
@@ -71,26 +86,15 @@ def run(args: argparse.Namespace) -> int:
     if warning:
         log.warning(warning)
     stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
-    try:
-        session = zenoh.open(conf)
-    except zenoh.ZError as exc:  # a port in use, an address this machine does not have, unusable TLS files
-        reason = re.sub(r" at /\S+", "", str(exc)).strip()[:300]
-        raise UserError(f"cannot open the router: {reason}", field="--listen/--connect") from None
-    secured = f"mutual TLS, access control of {net.keys}" if net.keys else "no keys"
-    log.info("router %s listening on %s, connecting to %s (%s)", session.info.zid(), ", ".join(net.listen) or "-",
-             ", ".join(net.connect) or "-", secured)
-    deadline = None if args.duration is None else time.monotonic() + args.duration
-    last = (0, 0)
-    try:
-        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-            now = _links(session)
-            if now != last:
-                log.info("links: %d peers, %d routers", *now)
-                last = now
-            stop.wait(POLL_S)
-    finally:
-        session.close()
+    with on_stop_signals(lambda _signum: stop.set()):
+        try:
+            session = zenoh.open(conf)
+        except zenoh.ZError as exc:  # a port in use, an address this machine does not have, unusable TLS files
+            reason = re.sub(r" at /\S+", "", str(exc)).strip()[:300]
+            raise UserError(f"cannot open the router: {reason}", field="--listen/--connect") from None
+        try:
+            _route(session, net, stop, args.duration)
+        finally:
+            session.close()
     log.info("router stopped")
     return 0

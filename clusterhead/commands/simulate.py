@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
 
+from camnet.cli import OneLineParser
 from camnet.errors import UserError
 from camnet.presets import PRESETS, preset_scene
 from camnet.scene import SELECTION_METHODS
@@ -95,12 +97,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _one_line_errors(parser: argparse.ArgumentParser) -> None:
-    """Flag errors (bad type, missing --preset/--scene) as one `error:` line with exit code 2."""
-
-    def error(message: str):
-        raise UserError(message, source="clusterhead simulate")
-
-    parser.error = error  # type: ignore[method-assign]
+    """Flag errors (bad type, missing --preset/--scene) as one `error: --flag: reason` line with exit
+    code 2, as every command's (camnet.cli.OneLineParser; the dispatcher made this sub-parser)."""
+    parser.error = types.MethodType(OneLineParser.error, parser)  # type: ignore[method-assign]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:

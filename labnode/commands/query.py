@@ -10,7 +10,8 @@ import sys
 
 from camnet import protocol as P
 from camnet.errors import UserError
-from camnet.flags import add_network_arguments, network_settings, positive_float
+from camnet.cli import positive_float
+from camnet.flags import add_network_arguments, network_settings
 from labnode.commands.run import add_room_argument
 
 

@@ -13,11 +13,12 @@ the disk filled, 2 bad input, 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
 
+from camnet.cli import on_stop_signals
 from camnet.errors import UserError
+from camnet.protocol import ProtocolError, validate_name
 
 EPILOG = "Interrupting (Ctrl-C) keeps what was captured."
 
@@ -60,6 +61,10 @@ def _camera_pairs(args) -> tuple[tuple[str, str], ...]:
                         source="--source")
     seen = set()
     for cid in args.camera:
+        try:
+            validate_name(cid, "camera id")  # before anything is written (the session's own check, said as the flag)
+        except ProtocolError as exc:
+            raise UserError(str(exc), source="--camera") from None
         if cid in seen:
             raise UserError(f"camera {cid!r} given twice", source="--camera")
         seen.add(cid)
@@ -123,6 +128,7 @@ def _say(text: str) -> None:
 def run(args) -> int:
     """Record; exit code 0, 1 when a camera was lost or the disk filled, 130 when interrupted."""
     from labnode.record import Recorder, SourceProblem
+    from recordings.session import SessionError
 
     recorder = Recorder(settings_from_args(args), prompt=_prompt, say=_say)
     try:
@@ -130,15 +136,14 @@ def run(args) -> int:
     except SourceProblem as exc:
         raise UserError(exc.reason, source="--source", field=exc.camera_id) from None
 
-    def on_signal(_signum, _frame):  # SIGTERM (a service manager, kill) ends exactly like Ctrl-C
-        recorder.interrupt("interrupted")
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        result = recorder.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    # SIGTERM (a service manager, kill) ends exactly like Ctrl-C: after the current frame
+    with on_stop_signals(lambda _signum: recorder.interrupt("interrupted")):
+        try:
+            result = recorder.run()
+        except SessionError as exc:  # the writer names a camera by its id: the user gave it as --camera
+            if exc.field not in args.camera:
+                raise
+            raise UserError(exc.reason, source="--camera", field=exc.field) from None
     print(result.summary(), file=sys.stderr)
     if result.interrupted:
         return 130

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import threading
 from pathlib import Path
 
+from camnet.cli import on_stop_signals, positive_float
 from camnet.errors import UserError
-from camnet.flags import add_network_arguments, network_settings, positive_float
+from camnet.flags import add_network_arguments, network_settings
 from labnode.commands.run import _zenoh_reason, add_room_argument
 
 log = logging.getLogger("labnode")
@@ -94,18 +94,16 @@ def run(args) -> int:
         log.warning("%s", warning)
     sessions = _Sessions(net, logs, args.room)
     stop = threading.Event()
-    previous = {s: signal.signal(s, lambda signum, _f: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with on_stop_signals(lambda _signum: stop.set()):
         try:
-            replay = Replay(logs, settings, sessions.for_camera if net.keys else sessions.shared()).start()
-        except ReplayError as exc:
-            raise UserError(str(exc), field="--shift") from None
-        _serve(replay, stop, args.duration)
-        replay.stop()
-    finally:
-        sessions.close()
-        for s, h in previous.items():
-            signal.signal(s, h)
+            try:
+                replay = Replay(logs, settings, sessions.for_camera if net.keys else sessions.shared()).start()
+            except ReplayError as exc:
+                raise UserError(str(exc), field="--shift") from None
+            _serve(replay, stop, args.duration)
+            replay.stop()
+        finally:
+            sessions.close()
     if args.stats:
         print(json.dumps(replay.stats(), indent=1))
     return 0

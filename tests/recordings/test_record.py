@@ -160,6 +160,7 @@ def test_a_full_disk_stops_the_recording_and_keeps_what_fits(source_video, tmp_p
     (["--camera", "a", "--source", "webcam:0"], "error: --source: a: source 'webcam:0'"),
     (["--camera", "a", "--source", "file:/nonexistent.avi"], "error: --source: a: /nonexistent.avi: no such"),
     (["--camera", "a", "--source", "file:x.avi", "--frames", "0"], "error: --frames: must be >= 1"),
+    (["--camera", "a b", "--source", "file:x.avi"], "error: --camera: camera id 'a b' must be 1-64 characters"),
 ])
 def test_bad_record_arguments_give_one_line_and_no_folder(tmp_path, args, prefix):
     out = tmp_path / "rec"
