@@ -34,7 +34,7 @@ import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
-                             WALL, SinkSpec, analytics_off, ellipse, fov_cone, parse_sink)
+                             WALL, SinkSpec, analytics_off, ellipse, fov_cone, parse_sink, serve_loopback)
 
 ROOT = "lab"
 LOG_ROOT = "lab_log"
@@ -99,8 +99,7 @@ class LabView:
             self._partial = target.with_name(f".{target.name}.partial")
             self.rec.save(str(self._partial), default_blueprint=bp)
         elif self.sink.kind == "serve":
-            self.url = self.rec.serve_grpc(grpc_port=int(self.sink.target) if self.sink.target else None,
-                                           default_blueprint=bp)
+            self.url = serve_loopback(self.rec, self.sink.target, bp)
         else:
             self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
         self._log_room()

@@ -67,6 +67,37 @@ class SinkSpec:
     target: str | None = None  # file, port or URL
 
 
+SERVE_PORT = 9876  # Rerun's gRPC port when serve: names none
+SERVE_HOST = "127.0.0.1"  # serve: listens on loopback only (Rerun's gRPC has no authentication, no encryption)
+
+
+def serve_loopback(rec: rr.RecordingStream, port: int | None, blueprint) -> str:
+    """Serve `rec` over Rerun's gRPC on 127.0.0.1 (`RecordingStream.serve_grpc` binds every
+    interface, with no authentication); returns the URL a viewer connects to."""
+    sink = rr.GrpcServerSink(bind_ip=SERVE_HOST, port=int(port) if port else SERVE_PORT)
+    rec.set_sinks(sink, default_blueprint=blueprint)
+    return sink.uri
+
+
+def sink_exposure(spec: SinkSpec, insecure: bool = False) -> str | None:
+    """A `connect:URL` to another machine sends the recording unencrypted and unauthenticated:
+    SinkError unless `insecure` (then the warning to log). None when the sink stays on this machine."""
+    from urllib.parse import urlsplit
+
+    from camnet.network import is_loopback
+
+    if spec.kind != "connect" or not spec.target:
+        return None
+    host = urlsplit(spec.target).hostname or ""
+    if is_loopback(host):
+        return None
+    what = f"connect:{spec.target} sends the recording to {host} unencrypted and unauthenticated"
+    if not insecure:
+        raise SinkError(f"{what}: view it through an SSH tunnel (ssh -L {SERVE_PORT}:127.0.0.1:{SERVE_PORT} {host}, "
+                        f"then connect:rerun+http://127.0.0.1:{SERVE_PORT}/proxy), or give --insecure to accept that")
+    return f"{what} (--insecure)"
+
+
 def parse_sink(text: str) -> SinkSpec:
     """`save:FILE.rrd`, `serve[:PORT]` or `connect[:URL]`; anything else is a SinkError."""
     kind, _, rest = text.partition(":")
@@ -151,8 +182,7 @@ class RoomViz:
             self._partial = target.with_name(f".{target.name}.partial")
             self.rec.save(str(self._partial), default_blueprint=bp)
         elif self.sink.kind == "serve":
-            port = int(self.sink.target) if self.sink.target else None
-            self.url = self.rec.serve_grpc(grpc_port=port, default_blueprint=bp)
+            self.url = serve_loopback(self.rec, self.sink.target, bp)
         else:
             self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
         self.rec.send_blueprint(bp)

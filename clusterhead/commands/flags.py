@@ -98,19 +98,27 @@ def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where this room's scene origin sits on the lab's floor plan, scene units (default 0,0)")
 
 
+def checked_exposure(sink: str, flag: str, insecure: bool = False) -> None:
+    """A Rerun sink checked before anything opens: well formed, and not sent beyond this machine
+    in the clear unless `insecure` (then one warning); a refusal names `flag`."""
+    from clusterhead.viz import SinkError, parse_sink, sink_exposure
+
+    try:
+        warning = sink_exposure(parse_sink(sink), insecure)
+    except SinkError as exc:
+        raise UserError(exc.reason, field=flag) from None
+    if warning:
+        print(f"warning: {flag}: {warning}", file=sys.stderr)
+
+
 def lab_view_settings(args: argparse.Namespace) -> LabViewSettings | None:
     """The lab view the flags ask for (None without --lab-view); a bad value names its flag."""
-    from clusterhead.viz import SinkError, parse_sink
-
     if args.lab_view is None:
         if args.lab != "lab" or args.floor_offset != "0,0":
             raise UserError("only means something with --lab-view SINK", field="--lab" if args.lab != "lab"
                             else "--floor-offset")
         return None
-    try:
-        parse_sink(args.lab_view)
-    except SinkError as exc:
-        raise UserError(exc.reason, field="--lab-view") from None
+    checked_exposure(args.lab_view, "--lab-view", getattr(args, "insecure", False))
     if not args.lab.strip():
         raise UserError("give the lab's name (the same for every head of the lab)", field="--lab")
     return LabViewSettings(args.lab_view, args.lab, parse_offset(args.floor_offset))

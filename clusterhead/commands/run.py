@@ -128,14 +128,11 @@ def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
     return rate, timeout_ms, duration
 
 
-def _check_sink(sink: str | None) -> None:
-    from clusterhead.viz import SinkError, parse_sink
+def _check_sink(sink: str | None, insecure: bool = False) -> None:
+    from clusterhead.commands.flags import checked_exposure
 
     if sink:
-        try:
-            parse_sink(sink)
-        except SinkError as exc:
-            raise UserError(exc.reason, field="--rerun") from None
+        checked_exposure(sink, "--rerun", insecure)
 
 
 def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
@@ -175,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     config = head_config(scene, args.k, args.method, args.localizer, track=not args.no_track, reuse_kl=reuse_kl)
     rate, timeout_ms, duration = _timing(args)
     sink = rerun_sink(args)
-    _check_sink(sink)
+    _check_sink(sink, args.insecure)
     lab = lab_view_settings(args)
     conf = _zenoh_config(net, scene.room.name)
     stop = threading.Event()

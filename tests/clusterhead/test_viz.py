@@ -81,3 +81,58 @@ def test_serve_sink_serves_on_the_given_port():
             pass  # a viewer could connect
     finally:
         viz.close()
+
+
+def listening_addresses(port: int) -> set[str]:
+    """The local addresses a TCP socket of this machine listens on at `port` (from /proc/net/tcp*)."""
+    import ipaddress
+
+    found = set()
+    for name, size in (("tcp", 4), ("tcp6", 16)):
+        path = Path("/proc/net") / name
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines()[1:]:
+            fields = line.split()
+            local, state = fields[1], fields[3]
+            addr, _, p = local.partition(":")
+            if state != "0A" or int(p, 16) != port:  # 0A: LISTEN
+                continue
+            raw = bytes.fromhex(addr)
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))  # each 32-bit word is little-endian
+            found.add(str(ipaddress.ip_address(raw if size == 16 else raw[:4])))
+    return found
+
+
+def test_serve_listens_on_loopback_only():
+    """Rerun's gRPC server has no authentication and no encryption: it must not listen beyond this
+    machine (RecordingStream.serve_grpc binds every interface)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    viz = RoomViz(paper_fig9_scene(), f"serve:{port}")
+    try:
+        assert listening_addresses(port) == {"127.0.0.1"}
+    finally:
+        viz.close()
+
+
+def test_a_viewer_on_another_machine_is_refused_without_insecure():
+    from clusterhead.viz import sink_exposure
+
+    remote = parse_sink("connect:rerun+http://192.0.2.7:9876/proxy")
+    with pytest.raises(UserError, match="unencrypted and unauthenticated.*SSH tunnel.*--insecure"):
+        sink_exposure(remote)
+    assert "192.0.2.7" in sink_exposure(remote, insecure=True)
+    for local in ("connect", "connect:rerun+http://127.0.0.1:9876/proxy", "connect:rerun+http://localhost:9877/proxy",
+                  "serve:9876", "save:x.rrd"):
+        assert sink_exposure(parse_sink(local)) is None
+    # The command refuses it in one line before anything is opened (exit 2, nothing sent).
+    r = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene",
+                        str(Path(__file__).resolve().parents[2] / "recordings" / "demo" / "scene.toml"),
+                        "--listen", "tcp/127.0.0.1:7", "--rerun", "connect:rerun+http://192.0.2.7:9876/proxy"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--rerun" in r.stderr and "SSH tunnel" in r.stderr
