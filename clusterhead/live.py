@@ -110,6 +110,7 @@ class LiveSummary:
     failure: str | None = None  # why the run gave up (its ticks kept failing), None when it did not
     clock_exchanges: int = 0  # clock exchanges answered (all nodes)
     clock_exchange_cpu_ms: float = 0.0  # the monitor thread's CPU time in them, ms
+    selections_from_thread: int = 0  # ticks that took the selector thread's selection (--selection-thread)
 
     def as_dict(self) -> dict:
         return {
@@ -128,6 +129,7 @@ class LiveSummary:
             "failure": self.failure,
             "clock_exchanges": self.clock_exchanges,
             "clock_exchange_cpu_ms": round(self.clock_exchange_cpu_ms, 3),
+            "selections_from_thread": self.selections_from_thread,
         }
 
 
@@ -153,7 +155,8 @@ def link_summary(loop: LiveLoop, monitor=None) -> LiveSummary:
                      unavailable=link.unavailable(), other_heads=tuple(sorted(link.other_heads)),
                      duplicates=link.duplicates(), failure=loop.failure,
                      clock_exchanges=monitor.exchanges if monitor else 0,
-                     clock_exchange_cpu_ms=monitor.exchange_cpu_s * 1e3 if monitor else 0.0)
+                     clock_exchange_cpu_ms=monitor.exchange_cpu_s * 1e3 if monitor else 0.0,
+                     selections_from_thread=loop.selector.used if loop.selector is not None else 0)
 
 
 @dataclass(frozen=True)

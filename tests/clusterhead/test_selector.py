@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -71,3 +70,4 @@ def test_a_live_head_selecting_in_its_thread_tracks_the_walk(tmp_path):
     errors = np.linalg.norm(np.array([r.mean for r in steady]) - truth, axis=1)
     assert np.sqrt(np.mean(errors ** 2)) < 6.0, errors  # inches; about 2 with selection in the loop
     assert summary.failed_ticks == 0
+    assert summary.selections_from_thread >= 0.8 * summary.ticks  # the thread selected nearly every tick
