@@ -3,7 +3,7 @@
 Each image (or every N-th video frame) goes through `calibration.intrinsics.BoardDetector`, then
 the cross-view checks (`judge_views`: relative blur, duplicates). Files that cannot be read are
 refused in one line naming the file (a bad `every`, naming that input), and so is an image or video
-whose declared size is over the decoding budget (`recordings.images.MAX_IMAGE_PIXELS`), before it is
+whose declared size is over the decoding budget (`camnet.images.MAX_IMAGE_PIXELS`), before it is
 decoded. Progress goes to stderr.
 """
 
@@ -18,7 +18,7 @@ import cv2
 from calibration.errors import BadInput
 from calibration.intrinsics import Board, BoardDetector, ViewDetection, judge_views
 from camnet.errors import UserError
-from recordings.images import check_image, check_video_frame
+from camnet.images import check_image, check_video_frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 DEFAULT_MAX_VIDEO_VIEWS = 60

@@ -14,8 +14,8 @@ import numpy as np
 
 from camnet.cli import OneLineParser, check_range, number
 from camnet.errors import UserError
+from camnet.images import budget_reason
 from camnet.scene import load_scene
-from recordings.images import budget_reason
 from recordings.session.model import MAX_FPS, MAX_FRAMES, MAX_MARKER_M
 from recordings.synth import (METRES, RenderOptions, grid_points, placement_plan, prior_placements, read_points,
                               render_session, trajectory_plan)

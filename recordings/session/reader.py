@@ -16,7 +16,7 @@ from camnet.fields import FieldReader, shape_str
 from camnet.scene import Scene, load_scene, scene_from_dict
 from camnet.scene import METRES_PER_UNIT
 from recordings.avi import read_frame_bytes, scan_avi
-from recordings.images import MAX_IMAGE_SIDE, budget_reason, check_image
+from camnet.images import MAX_IMAGE_SIDE, budget_reason, check_image
 from recordings.session.model import (FORMAT_VERSION, KINDS, MAX_FPS, MAX_FRAMES, MAX_MARKER_M, MAX_TIME_ORIGIN,
                                       SESSION_FILE, STATUSES, CameraRecording, GroundTruth, Person, Session,
                                       SessionError)

@@ -22,7 +22,7 @@ from calibration.sessions import read_placements_csv
 from camnet.errors import UserError
 from camnet.scene import load_scene
 from recordings.avi import MjpegAviWriter
-from recordings.images import MAX_IMAGE_PIXELS, check_image, header_size
+from camnet.images import MAX_IMAGE_PIXELS, check_image, header_size
 
 from .conftest import REPO, bytes_of, data_dir
 

@@ -64,19 +64,20 @@ def _png_header(width: int, height: int) -> bytes:
 
 
 def test_an_image_over_the_budget_is_refused_before_decoding(tmp_path):
+    """The node's background image within camnet.images' one budget (tests/camnet/test_images.py)."""
     bomb = tmp_path / "bomb.png"
     bomb.write_bytes(_png_header(30_000, 30_000) + b"\0" * 100)  # 2.7 GB decoded, 130 bytes on disk
-    with pytest.raises(ImageError, match="30000x30000 px, over the node's budget"):
+    with pytest.raises(ImageError, match="declares 30000x30000 pixels .* over the decoding budget of 67 Mpx"):
         read_image(bomb)
-    for ext in ("png", "jpg", "bmp"):
+    for ext in ("png", "jpg", "bmp", "tiff"):
         path = tmp_path / f"ok.{ext}"
         cv2.imwrite(str(path), np.zeros((48, 64, 3), np.uint8))
         assert image_size(path) == (64, 48)
         assert read_image(path).shape == (48, 64, 3)
-    tiff = tmp_path / "x.tiff"
-    cv2.imwrite(str(tiff), np.zeros((4, 4, 3), np.uint8))
-    with pytest.raises(ImageError, match="not a PNG, JPEG or BMP"):
-        read_image(tiff)
+    gif = tmp_path / "x.gif"  # a format whose size camnet.images does not read: never decoded
+    gif.write_bytes(b"GIF89a" + struct.pack("<HH", 30_000, 30_000) + b"\0" * 20)
+    with pytest.raises(ImageError, match="not a PNG, JPEG, BMP, TIFF or PNM image"):
+        read_image(gif)
 
 
 def test_a_background_over_the_budget_is_one_line_exit_2(tmp_path):
@@ -93,7 +94,7 @@ def test_a_background_over_the_budget_is_one_line_exit_2(tmp_path):
                          text=True, cwd=REPO, timeout=60)
     assert run.returncode == 2 and "Traceback" not in run.stderr
     lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "bomb.png is 30000x30000 px, over the node's budget" in lines[0]
+    assert len(lines) == 1 and "bomb.png declares 30000x30000 pixels (900 Mpx) is over the decoding budget" in lines[0]
 
 
 def test_aravis_frames_carry_the_buffer_capture_time(aravis):

@@ -1,10 +1,13 @@
-"""Image sizes from file headers, so an image too large to decode is refused before it is decoded.
+"""The one decoding budget for images and video frames, and the file-header check that applies it
+before anything is decoded (standard library only: the callers decode, with OpenCV).
 
 A 10 kB PNG or JPEG may declare 60 000 x 60 000 pixels (10 GB once decoded): OpenCV would try to
 allocate it, or refuse with a message naming no file. `header_size` reads the width and height a
-file declares (JPEG SOF, PNG IHDR, BMP, TIFF, PPM/PGM) without decoding it, and `check_image`
-compares them with `MAX_IMAGE_PIXELS` and says, in one line naming the file, why an image is
-refused. Videos are checked the same way from their container's properties (`check_video_frame`).
+file declares (JPEG SOF, PNG IHDR, BMP, TIFF, PPM/PGM) without decoding it, `budget_reason` says why
+a size is over `MAX_IMAGE_PIXELS` / `MAX_IMAGE_SIDE`, and `check_image` refuses such a file in one
+line naming it. Videos are checked the same way from their container's properties
+(`check_video_frame`). Used by the session reader and synth (recordings), calibration's views and
+the node's background image (labnode.images).
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ from camnet.errors import UserError
 
 MAX_IMAGE_PIXELS = 1 << 26
 """The decoding budget: 67 108 864 pixels per image or video frame (8192 x 8192; 192 MiB as 8-bit
-BGR). The largest machine-vision sensors are about 50 Mpx; a lab camera is rarely over 12 Mpx."""
+BGR). The largest machine-vision sensors are about 50 Mpx (a lab camera is rarely over 12 Mpx), and
+a node's background image has its camera's size, so the one budget must hold a 50 Mpx frame: the
+node's former 40 Mpx would have refused the background of a camera whose recordings pass here."""
 MAX_IMAGE_SIDE = 1 << 15
 """Pixels along one side (32 768): JPEG's own limit is 65 535, OpenCV's array limit 2^31 bytes."""
 
