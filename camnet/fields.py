@@ -70,6 +70,12 @@ class FieldReader:
             raise self.fail(key, f"must be <= {maximum}, got {value}")
         return int(value)
 
+    def boolean(self, value: Any, key: str) -> bool:
+        """A TOML boolean: the string "false" or the number 1 is refused, never read as a switch."""
+        if not isinstance(value, bool):
+            raise self.fail(key, f"must be true or false, got {value!r}")
+        return value
+
     def string(self, value: Any, key: str, choices: Iterable[str] | None = None) -> str:
         if not isinstance(value, str) or not value:
             raise self.fail(key, f"must be a non-empty string, got {value!r}")

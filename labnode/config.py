@@ -93,17 +93,13 @@ _SCANLINE_DEFAULTS = {f.name: f.default for f in fields(ScanlineConfig)}
 
 
 class NodeFileReader(FieldReader):
-    """node.toml's checks: endpoint lists, paths relative to the file, scan-line value types."""
+    """node.toml's checks: endpoint lists, paths relative to the file, scan-line value types (a
+    boolean is FieldReader's: a truthy "false" or 1 never turns a switch on)."""
 
     def endpoints(self, value: Any, key: str) -> tuple[str, ...]:
         if not isinstance(value, list) or not all(isinstance(e, str) for e in value):
             raise self.fail(key, "must be a list of endpoint strings")
         return tuple(value)
-
-    def boolean(self, value: Any, key: str) -> bool:
-        if not isinstance(value, bool):
-            raise self.fail(key, f"must be true or false, got {value!r}")
-        return value
 
     def scanline_types(self, table: Mapping[str, Any], key: str) -> None:
         """Each known scan-line value has the type of its default: integers where the default is
