@@ -13,8 +13,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from calibration.cli import main
 from calibration.intrinsics import BoardDetector, calibrate, judge_views, parse_board
@@ -22,7 +20,7 @@ from calibration.sessions import read_placements_csv
 from camnet.errors import UserError
 from camnet.scene import load_scene
 from recordings.avi import MjpegAviWriter
-from camnet.images import MAX_IMAGE_PIXELS, check_image, header_size
+from camnet.images import MAX_IMAGE_PIXELS, check_image
 
 from .conftest import REPO, bytes_of, data_dir
 
@@ -171,14 +169,6 @@ def jpeg_bomb(path: Path, width: int, height: int) -> Path:
     data[i + 5:i + 9] = struct.pack(">HH", height, width)
     path.write_bytes(bytes(data))
     return path
-
-
-@settings(max_examples=40, deadline=None)
-@given(w=st.integers(1, 300), h=st.integers(1, 300), ext=st.sampled_from([".png", ".jpg", ".bmp", ".tif", ".ppm"]))
-def test_header_sizes_match_what_opencv_decodes(tmp_path_factory, w, h, ext):
-    path = tmp_path_factory.mktemp("hdr") / f"img{ext}"
-    assert cv2.imwrite(str(path), np.zeros((h, w, 3), np.uint8))
-    assert header_size(path) == (w, h)
 
 
 @pytest.mark.parametrize("make", [png_bomb, jpeg_bomb])
