@@ -54,6 +54,9 @@ class NodeConfig:
     insecure: bool = False  # accept an open link beyond loopback without keys (warned at every start)
     client: bool = False  # zenoh client mode: reach the head only through the routers in `connect`
     log_measurements: Path | None = None  # folder of measurement logs, one <camera>.jsonl each (labnode.mlog)
+    # how the user gave the network settings (labnode run's flags), so the node's refusal and INSECURE
+    # warning say them so (camnet.network.NetworkSettings.words); node.toml's keys are the settings' names
+    network_words: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         P.validate_name(self.room, "room")

@@ -263,7 +263,7 @@ class Node:
     def network(self) -> NetworkSettings:
         c = self.config
         return NetworkSettings(c.connect, c.listen, c.multicast_scouting, c.keys, c.insecure,
-                               mode="client" if c.client else "peer")
+                               mode="client" if c.client else "peer", words=c.network_words)
 
     def check_identities(self) -> None:
         """Every camera has a valid identity in the keys folder, of the room this node serves."""

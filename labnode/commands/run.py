@@ -110,7 +110,7 @@ def node_config_from_args(args):
     from labnode.sources import check_source_uri
 
     check_numbers(args)
-    overrides, file_opts = _overrides(args), _file_options(args)
+    overrides, file_opts = {**_overrides(args), "network_words": network_words(args)}, _file_options(args)
     if args.config:
         if args.camera or args.source:
             raise UserError("give either --config or --camera/--source pairs, not both", field="--config")

@@ -103,6 +103,7 @@ def test_an_exposed_listen_without_keys_exits_2_and_with_insecure_runs_and_warns
     time.sleep(1.5)  # a health line or two later, the warning has still been given once
     assert node.alive()
     assert node.log().count("INSECURE") == 1, node.log()
+    assert f"INSECURE: --listen tcp/0.0.0.0:{port} without keys" in node.log() and "(--insecure)" in node.log()
 
 
 def test_an_exposed_listen_in_node_toml_is_refused_in_the_files_words(video, tmp_path):
