@@ -1,5 +1,6 @@
-"""Selection speed on one core: greedy and optimal at k = 9 in the paper's simulation room
-(30 cameras, 10 moving and 3 static occluders), and greedy with 1000 cameras.
+"""Selection speed: greedy and optimal at k = 9 in the paper's simulation room (30 cameras, 10
+moving and 3 static occluders) on one core, and greedy with 1000 cameras on one core and on two
+(the metric's camera rows split over threads, `clusterhead.core.parallel`, CAMNET_SELECTION_THREADS).
 
 Every timing includes all that a new prior costs (the priors change every tick): building the
 tick's metric tables from the target and occluder priors, then selecting. The room model
@@ -8,10 +9,12 @@ printed with its ratio to a straightforward implementation of the paper's Fig. 5
 recomputes p_ij on the full quadrature for every candidate.
 
 The N = 1000 figures are medians over the same `--ticks` priors (the circle also with the next
-lattices down, 9 x 9 and 5 x 5, and the default metric's MSE of the subsets they choose); `--baseline REV` measures
-them also on the tree of git revision REV (exported with `git archive` into a temporary folder
-and run in a child process, alternating with the working tree's), so that today's figure and
-the new one come from one run, and checks that both choose the same subsets.
+lattices down, 9 x 9 and 5 x 5, and the default metric's MSE of the subsets they choose; the
+two-thread figures in a child process on two CPUs, with a check that they choose the same
+subsets); `--baseline REV` measures them also on the tree of git revision REV (exported with
+`git archive` into a temporary folder and run in a child process, alternating with the working
+tree's), so that today's figure and the new one come from one run, and checks that both choose
+the same subsets.
 
 Run: `.venv/bin/python -m benchmarks.bench_selection [--ticks N] [--quick] [--baseline REV]`
 """
@@ -145,7 +148,7 @@ def naive_greedy(room: RoomModel, target: GaussianPrior, priors, diameter: float
 # Run in a child process with a tree on its path (the working tree or a baseline's): only names
 # that every tree since the N = 1000 cases were added has, so one driver measures both.
 _N1000_DRIVER = """
-import json, statistics, sys, time
+import json, os, statistics, sys, time
 import numpy as np
 from clusterhead.blas import limit_blas_threads
 limit_blas_threads()
@@ -154,8 +157,17 @@ from camnet.presets import paper_fig6_scene
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import prepare_metric
 from clusterhead.core.selection import greedy, optimal
-pin_one_core()
-ticks = int(sys.argv[1])
+ticks, threads = int(sys.argv[1]), int(sys.argv[2])
+if threads > 1:  # this tree's metric on `threads` CPUs (a tree without threads: none)
+    os.sched_setaffinity(0, range(min(threads, os.cpu_count() or 1)))  # (the parent may be pinned to one)
+    try:
+        from clusterhead.core import parallel
+    except ImportError:
+        print(json.dumps(None))
+        sys.exit(0)
+    parallel.set_threads(threads)
+else:
+    pin_one_core()
 scene = paper_fig6_scene(np.random.default_rng(1))
 rng = np.random.default_rng(2)
 priors = [tick_priors(scene, rng) for _ in range(ticks)]
@@ -192,13 +204,18 @@ for name, method, cases in (("fig6 greedy", greedy, priors), ("fig6 optimal", op
 print(json.dumps(out))
 """
 
+CASES = {"circle": "greedy k=9, N=1000 circle", "hall": "greedy k=9, N=1000 hall", "fig6 greedy": "greedy k=9, N=30",
+         "fig6 optimal": "optimal k=9, N=30"}
 
-def n1000_figures(tree: Path, ticks: int) -> dict:
+
+def n1000_figures(tree: Path, ticks: int, threads: int = 1) -> dict | None:
     """Greedy k = 9 over 1000 cameras (circle and hall), and greedy and optimal k = 9 over the 30
-    cameras of the paper's room, timed in a child process on `tree`: medians (ms) and subsets."""
+    cameras of the paper's room, timed in a child process on `tree` with the metric on `threads`
+    threads and CPUs (one: pinned to one core): medians (ms) and subsets; None when the tree has
+    no threads."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    run = subprocess.run([sys.executable, "-c", _N1000_DRIVER, str(ticks)], cwd=tree, env=env, check=True,
-                         capture_output=True, text=True)
+    run = subprocess.run([sys.executable, "-c", _N1000_DRIVER, str(ticks), str(threads)], cwd=tree, env=env,
+                         check=True, capture_output=True, text=True)
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
@@ -211,24 +228,31 @@ def export_tree(rev: str, into: Path) -> Path:
 
 
 def compare_n1000(rev: str, ticks: int, rounds: int) -> None:
-    """Today's (rev) and the working tree's figures of n1000_figures, alternating, in one run."""
+    """Today's (rev) and the working tree's figures of n1000_figures, alternating, in one run; the
+    working tree's also on two threads where this machine has two CPUs."""
     here = Path(__file__).resolve().parent.parent
+    two = (os.cpu_count() or 1) >= 2
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
         base = export_tree(rev, Path(tmp))
         n1000_figures(base, 1)  # compiles the baseline's kernels into its own cache
-        new, old = [], []
+        new, old, par = [], [], []
         for _ in range(rounds):
             old.append(n1000_figures(base, ticks))
             new.append(n1000_figures(here, ticks))
-    for name in ("circle", "hall", "fig6 greedy", "fig6 optimal"):
+            if two:
+                par.append(n1000_figures(here, ticks, 2))
+    for name, what in CASES.items():
         same = all(o[name]["chosen"] == n[name]["chosen"] for o, n in zip(old, new))
         o_ms = ", ".join(f"{o[name]['median_ms']:.1f}" for o in old)
         n_ms = ", ".join(f"{n[name]['median_ms']:.1f}" for n in new)
-        what = {"circle": "greedy k=9, N=1000 circle", "hall": "greedy k=9, N=1000 hall",
-                "fig6 greedy": "greedy k=9, N=30", "fig6 optimal": "optimal k=9, N=30"}[name]
         count = len(old[0][name]["chosen"])
-        print(f"  {what:26s} median over {count} priors: {rev} {o_ms} ms; working tree {n_ms} ms; "
-              f"same subsets: {'yes' if same else 'NO'}")
+        line = (f"  {what:26s} median over {count} priors: {rev} {o_ms} ms; working tree {n_ms} ms; "
+                f"same subsets: {'yes' if same else 'NO'}")
+        if par and par[0] is not None:
+            p_ms = ", ".join(f"{p[name]['median_ms']:.1f}" for p in par)
+            p_same = all(o[name]["chosen"] == p[name]["chosen"] for o, p in zip(old, par))
+            line += f"; 2 threads {p_ms} ms, same subsets: {'yes' if p_same else 'NO'}"
+        print(line)
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -278,7 +302,7 @@ def main(argv=None) -> int:
 
     big = ring_room(1000)
     big_room = RoomModel(big)
-    g1000, coarse_ms, coarse_excess = [], [], []
+    g1000, coarse_ms, coarse_excess, circle_chosen = [], [], [], []
     coarse = MetricConfig(coarse_nodes=9, pair_nodes=5)  # the next lattices down (docs/math.md section 3)
     greedy(prepare_metric(big_room, priors[0][0], priors[0][1], d, coarse), 9)
     for p in priors:
@@ -286,6 +310,7 @@ def main(argv=None) -> int:
         m = prepare_metric(big_room, p[0], p[1], d, config)
         best = greedy(m, 9)
         g1000.append(time.perf_counter() - t0)
+        circle_chosen.append(list(best.cameras))
         t0 = time.perf_counter()
         other = greedy(prepare_metric(big_room, p[0], p[1], d, coarse), 9)
         coarse_ms.append(time.perf_counter() - t0)
@@ -294,13 +319,13 @@ def main(argv=None) -> int:
     hall = hall_room(1000)
     hall_model = RoomModel(hall)
     shift = np.array([500.0, 500.0])  # the priors, moved to the middle of the hall
-    g_hall, active = [], []
+    g_hall, active, hall_chosen = [], [], []
     for p in priors:
         target = type(p[0])(p[0].mean + shift, p[0].cov)
         occ = [type(o)(o.mean + shift, o.cov) for o in p[1]]
         t0 = time.perf_counter()
         m = prepare_metric(hall_model, target, occ, d, config)
-        greedy(m, 9)
+        hall_chosen.append(list(greedy(m, 9).cameras))
         g_hall.append(time.perf_counter() - t0)
         active.append(len(m.active))
 
@@ -320,6 +345,12 @@ def main(argv=None) -> int:
           f"{100 * max(coarse_excess):+.3f}% at most")
     print(f"  greedy  k=9 N=1000  median {statistics.median(g_hall) * 1e3:8.2f} ms   (target <= 100 ms)   1000 cameras "
           f"scattered over a 1000 x 1000 hall; {statistics.median(active):.0f} can see the prior, the rest pruned")
+    if (os.cpu_count() or 1) >= 2:
+        par = n1000_figures(Path(__file__).resolve().parent.parent, ticks, 2)
+        for name, chosen in (("circle", circle_chosen), ("hall", hall_chosen)):
+            same = "yes" if par[name]["chosen"] == chosen else "NO"
+            print(f"  greedy  k=9 N=1000  median {par[name]['median_ms']:8.2f} ms   (target <= 100 ms)   the {name}, "
+                  f"metric on 2 threads and 2 CPUs (CAMNET_SELECTION_THREADS=2); same subsets: {same}")
     print(f"  naive Fig. 5 greedy k=9 (N=30)  median {naive_med * 1e3:8.1f} ms over {len(naive)} priors")
     if args.baseline:
         compare_n1000(args.baseline, ticks, args.rounds)

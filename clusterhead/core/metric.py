@@ -42,6 +42,7 @@ from clusterhead.core.quadrature import (
     unit_rule,
 )
 from camnet.scene import GaussianPrior
+from clusterhead.core.parallel import for_rows, map_rows
 
 
 
@@ -95,26 +96,30 @@ class Metric:
         # Prune cameras whose FOV cone cannot reach the prior's support.
         support = float(np.sqrt((offsets**2).sum(1)).max())
         reach = np.flatnonzero(room.sees_region(np.asarray(target.mean, float), float(support)))
-        visible = room.static_visibility(points, reach)
+        visible = _static_visibility(room, points, reach)
         keep = visible.any(axis=1)
         self.active = reach[keep]  # global indices of cameras that can see the prior
-        visible = visible[keep]
-        pos = cams.position[self.active]
+        visible = np.ascontiguousarray(visible[keep])
+        pos = np.ascontiguousarray(cams.position[self.active])
+        n_active = len(self.active)
 
         # Moving-occluder factors on the coarse lattice, interpolated (in log) to the fine points.
         self.m = occluders.m
+        vis_factor = np.ones(visible.shape)
         if self.m:
             # q only where it can matter: coarse nodes that some fine point camera i sees
             # interpolates from, directly or through the pair lattice (elsewhere p_ii = 0).
-            needed = _needed_coarse_nodes(visible, rule.fine_from_coarse.index, rule.fine_from_coarse.weight,
-                                          rule.fine_from_pair.index, rule.fine_from_pair.weight,
-                                          rule.pair_stencil.index, rule.pair_stencil.weight, len(coarse))
+            fine, pairs = rule.fine_from_coarse, rule.pair_stencil
+            needed = np.zeros((n_active, len(coarse)), np.bool_)
+            for_rows(_needed_coarse_nodes, n_active, visible, _coarse_mask(rule), needed)
             q = camera_stadium_probability(pos, coarse, occluders, config.occlusion_model, needed)
             # p_ii's occluder factor at the fine points; q and 1 - q on the coarser pair
             # lattice, where the pair corrections live; whether s can block camera i at all.
-            fine, pairs = rule.fine_from_coarse, rule.pair_stencil
-            vis_factor, self._q, self._keep, self._relevant = _occluder_tables(
-                q, fine.index, fine.weight, pairs.index, pairs.weight)
+            n_pair = pairs.index.shape[0]
+            self._q, self._keep = np.empty((n_active, n_pair, self.m)), np.empty((n_active, n_pair, self.m))
+            self._relevant = np.zeros((n_active, self.m), np.bool_)
+            for_rows(_occluder_tables, n_active, q, visible, fine.index, fine.weight, pairs.index, pairs.weight,
+                     vis_factor, self._q, self._keep, self._relevant)
             pair_pts = place_pair_points(rule, np.asarray(target.mean, float), self.sigma_x, root)
             self.pair_points = pair_pts
             if config.occlusion_model == "exact":
@@ -125,14 +130,14 @@ class Metric:
                 self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
                 self._sight_angle = sight_angles(self._length, occluders.diameter / 2.0)
                 self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
-        else:
-            vis_factor = np.ones(visible.shape)
 
         a = np.ascontiguousarray(cams.a[self.active])
         # p_ii at the fine points (eq. 6) and the per-camera moments, in one compiled pass:
         # g = p_ii a_i^T x~, E[p_ii], E[p_ii x~], E[p_ii x~ x~^T].
-        self._g, self._wg, self.visibility_active, moments = _camera_moments(
-            visible, vis_factor, offsets, a, rule.weights)
+        self._g, self._wg = np.zeros(visible.shape), np.zeros(visible.shape)
+        self.visibility_active, moments = np.zeros(n_active), np.zeros((n_active, 5))
+        for_rows(_camera_moments, n_active, visible, vis_factor, offsets, a, rule.weights, self._g, self._wg,
+                 self.visibility_active, moments)
         mean_off, sxx, sxy, syy = moments[:, :2], moments[:, 2], moments[:, 3], moments[:, 4]
         self._rho = (mean_off * a).sum(-1)
         self._b = np.column_stack([sxx * a[:, 0] + sxy * a[:, 1], sxy * a[:, 0] + syy * a[:, 1]])
@@ -189,11 +194,20 @@ class Metric:
         # Entries with cameras whose columns are already known: Sigma_z is symmetric.
         known = np.zeros(len(self.active), bool)
         known[list(self._columns)] = True
-        base = wg @ g[j]  # a_i^T E[p_ii p_jj x~ x~^T] a_j: visibilities as if independent
         if self.m:
             log_f = self._pair_log_factor(j, known)  # (n_active, Lp)
+            # Rows whose pair factor is 1 (to 1e-9) keep the product with visibilities as if
+            # independent, a_i^T E[p_ii p_jj x~ x~^T] a_j = wg @ g_j; the others get the sum
+            # with the factor. Where no row keeps it (j, the known rows aside), it is not computed.
+            plain = np.abs(log_f).max(axis=1, initial=0.0) <= 1e-9
+            plain[j] = False
+            plain &= ~known
+            base = wg @ g[j] if plain.any() else np.zeros(len(self.active))
             stencil = self.rule.fine_from_pair
-            _apply_pair_factors(base, log_f, wg, g[j], stencil.index, stencil.weight, j)
+            for_rows(_apply_pair_factors, len(base), base, log_f, wg, j,
+                     *_pair_stencil(g[j], stencil.index, stencil.weight))
+        else:
+            base = wg @ g[j]  # a_i^T E[p_ii p_jj x~ x~^T] a_j: visibilities independent
         col = base - self._rho * self._rho[j]
         for c, other in self._columns.items():
             col[c] = other[j]
@@ -253,26 +267,16 @@ class Metric:
 
 
 _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
+# The per-camera kernels below take `rows`, the cameras to compute, and write only those rows of
+# their outputs, so `parallel.for_rows` can split the cameras over threads (the same numbers).
 
 
 @_jit
-def _exp_near_zero(e):
-    """exp(e), by its Taylor polynomial where |e| < 1/32 (within 2 ulp; twice as fast)."""
-    if abs(e) < 0.03125:
-        return 1.0 + e * (1.0 + e * (0.5 + e * (1 / 6 + e * (1 / 24 + e * (1 / 120 + e * (1 / 720 + e / 5040))))))
-    return math.exp(e)
-
-
-@_jit
-def _camera_moments(visible, factor, offsets, a, weights):
-    """Per camera i (rows of `visible`, `factor`): g = p_ii a_i^T x~ and w g at the fine points,
-    E[p_ii] and the moments (E[p_ii x~] (2), E[p_ii x~ x~^T] as xx, xy, yy), p_ii = visible * factor."""
-    n, n_fine = visible.shape
-    g = np.zeros((n, n_fine))
-    wg = np.zeros((n, n_fine))
-    vis = np.zeros(n)
-    moments = np.zeros((n, 5))
-    for i in range(n):
+def _camera_moments(rows, visible, factor, offsets, a, weights, g, wg, vis, moments):
+    """Per camera i: g = p_ii a_i^T x~ and w g at the fine points, E[p_ii] and the moments
+    (E[p_ii x~] (2), E[p_ii x~ x~^T] as xx, xy, yy), p_ii = visible * factor; g, wg zero on entry."""
+    n_fine = visible.shape[1]
+    for i in rows:
         a0, a1 = a[i, 0], a[i, 1]
         e = m0 = m1 = mxx = mxy = myy = 0.0
         for p in range(n_fine):
@@ -292,44 +296,54 @@ def _camera_moments(visible, factor, offsets, a, weights):
             myy += yw * oy * oy
         vis[i] = e
         moments[i, 0], moments[i, 1], moments[i, 2], moments[i, 3], moments[i, 4] = m0, m1, mxx, mxy, myy
-    return g, wg, vis, moments
 
 
 @_jit
-def _needed_coarse_nodes(visible, fine_index, fine_weight, pair_fine_index, pair_fine_weight, pair_index, pair_weight,
-                         n_coarse):
-    """(cameras, coarse nodes): whether a coarse node feeds a fine point the camera sees, directly
-    or through a pair node (through the stencils' nonzero weights)."""
-    n, n_fine = visible.shape
-    needed = np.zeros((n, n_coarse), np.bool_)
-    pair_needed = np.zeros(pair_index.shape[0], np.bool_)
-    for i in range(n):
-        pair_needed[:] = False
+def _coarse_masks(fine_index, fine_weight, pair_fine_index, pair_fine_weight, pair_index, pair_weight, n_coarse):
+    """Per fine point, the coarse nodes its value depends on (directly, or through the pair nodes
+    it interpolates from; the stencils' nonzero weights), as bits of uint64 words."""
+    words = (n_coarse + 63) // 64
+    mask = np.zeros((fine_index.shape[0], words), np.uint64)
+    for p in range(fine_index.shape[0]):
+        for k in range(fine_index.shape[1]):
+            if fine_weight[p, k] != 0.0:
+                c = fine_index[p, k]
+                mask[p, c // 64] |= np.uint64(1) << np.uint64(c % 64)
+        for k in range(pair_fine_index.shape[1]):
+            if pair_fine_weight[p, k] != 0.0:
+                node = pair_fine_index[p, k]
+                for kk in range(pair_index.shape[1]):
+                    if pair_weight[node, kk] != 0.0:
+                        c = pair_index[node, kk]
+                        mask[p, c // 64] |= np.uint64(1) << np.uint64(c % 64)
+    return mask
+
+
+@_jit
+def _needed_coarse_nodes(rows, visible, mask, needed):
+    """needed[i, c]: whether coarse node c feeds a fine point camera i sees (the union of the
+    points' _coarse_masks); needed is False on entry."""
+    n_fine, words = mask.shape
+    acc = np.zeros(words, np.uint64)
+    for i in rows:
+        acc[:] = 0
         for p in range(n_fine):
-            if not visible[i, p]:
-                continue
-            for k in range(fine_index.shape[1]):
-                if fine_weight[p, k] != 0.0:
-                    needed[i, fine_index[p, k]] = True
-            for k in range(pair_fine_index.shape[1]):
-                if pair_fine_weight[p, k] != 0.0:
-                    pair_needed[pair_fine_index[p, k]] = True
-        for pair_node in range(pair_index.shape[0]):
-            if pair_needed[pair_node]:
-                for k in range(pair_index.shape[1]):
-                    if pair_weight[pair_node, k] != 0.0:
-                        needed[i, pair_index[pair_node, k]] = True
-    return needed
+            if visible[i, p]:
+                for w in range(words):
+                    acc[w] |= mask[p, w]
+        for c in range(needed.shape[1]):
+            needed[i, c] = (acc[c // 64] >> np.uint64(c % 64)) & np.uint64(1) != 0
 
 
 @_jit
-def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):  # noqa: C901 - one numba pass over q
-    """From q (cameras, coarse nodes, M): prod_s (1 - q) at the fine points (interpolated in
-    log), q and 1 - q (floored at 1e-12) at the pair nodes, and whether each occluder can block each camera."""
-    n, n_coarse, m = q.shape
-    log_keep_coarse = np.zeros((n, n_coarse))
-    relevant = np.zeros((n, m), np.bool_)
-    for i in range(n):
+def _occluder_tables(rows, q, visible, fine_index, fine_weight, pair_index, pair_weight,  # noqa: C901 - one pass
+                     factor, q_pair, keep_pair, relevant):
+    """From q (cameras, coarse nodes, M), per camera i: prod_s (1 - q) at the fine points i sees
+    (interpolated in log; `factor`, not written where i cannot see), q and 1 - q (floored at
+    1e-12) at the pair nodes, and whether each occluder can block i (relevant, False on entry)."""
+    n_coarse, m = q.shape[1], q.shape[2]
+    log_keep_coarse = np.zeros(n_coarse)
+    for i in rows:
         for c in range(n_coarse):
             keep = 1.0  # prod_s max(1 - q, 1e-12): one log per node instead of one per occluder
             for s in range(m):
@@ -337,53 +351,117 @@ def _occluder_tables(q, fine_index, fine_weight, pair_index, pair_weight):  # no
                     keep *= max(1.0 - q[i, c, s], 1e-12)
                     if q[i, c, s] > 1e-12:
                         relevant[i, s] = True
-            log_keep_coarse[i, c] = math.log(keep) if keep != 1.0 else 0.0
-    factor = np.empty((n, fine_index.shape[0]))
-    for i in range(n):
+            log_keep_coarse[c] = math.log(keep) if keep != 1.0 else 0.0
         for p in range(fine_index.shape[0]):
+            if not visible[i, p]:  # p_ii = 0 there whatever the factor
+                continue
             acc = 0.0
             for k in range(fine_index.shape[1]):
-                acc += fine_weight[p, k] * log_keep_coarse[i, fine_index[p, k]]
+                acc += fine_weight[p, k] * log_keep_coarse[fine_index[p, k]]
             factor[i, p] = math.exp(acc) if acc != 0.0 else 1.0
-    n_pair = pair_index.shape[0]
-    q_pair = np.empty((n, n_pair, m))
-    keep = np.empty((n, n_pair, m))
-    for i in range(n):
-        for p in range(n_pair):
+        for p in range(pair_index.shape[0]):
             for s in range(m):
                 v = 0.0
                 for k in range(pair_index.shape[1]):
                     v += pair_weight[p, k] * q[i, pair_index[p, k], s]
                 v = min(max(v, 0.0), 1.0)
                 q_pair[i, p, s] = v
-                keep[i, p, s] = max(1.0 - v, 1e-12)
-    return factor, q_pair, keep, relevant
+                keep_pair[i, p, s] = max(1.0 - v, 1e-12)
 
 
 @_jit
-def _apply_pair_factors(column, log_factor, wg, g_j, index, weight, j):
+def _pair_stencil(g_j, index, weight):
+    """The points camera j sees (g_j != 0) and the pair-lattice stencil there, entry-major
+    ((K, points): one stencil entry across all points), for _apply_pair_factors."""
+    points = np.flatnonzero(g_j != 0.0)
+    n_pts, width = points.shape[0], index.shape[1]
+    stencil_index = np.empty((width, n_pts), np.int64)
+    stencil_weight = np.empty((width, n_pts))
+    sub_g = np.empty(n_pts)
+    for t in range(n_pts):
+        for k in range(width):
+            stencil_index[k, t] = index[points[t], k]
+            stencil_weight[k, t] = weight[points[t], k]
+        sub_g[t] = g_j[points[t]]
+    return points, stencil_index, stencil_weight, sub_g
+
+
+@_jit
+def _exceeds(values, bound):
+    """Whether some |value| > bound."""
+    for v in values:
+        if abs(v) > bound:
+            return True
+    return False
+
+
+@_jit
+def _exp_of(e, f):
+    """f = exp(e): the Taylor polynomial everywhere (within 2 ulp where |e| < 1/32, twice as fast as
+    math.exp; a loop without branches, which vectorises), then math.exp where |e| >= 1/32."""
+    large = False
+    for t in range(e.shape[0]):
+        x = e[t]
+        large |= abs(x) >= 0.03125
+        f[t] = 1.0 + x * (1.0 + x * (0.5 + x * (1 / 6 + x * (1 / 24 + x * (1 / 120 + x * (1 / 720 + x / 5040))))))
+    if large:
+        for t in range(e.shape[0]):
+            if abs(e[t]) >= 0.03125:
+                f[t] = math.exp(e[t])
+
+
+@_jit
+def _apply_pair_factors(rows, column, log_factor, wg, j, points, stencil_index, stencil_weight, sub_g):
     """column[i] = sum_x w p_ii p_jj (a_i^T x~)(a_j^T x~) f_ij(x) for the cameras i != j whose pair
-    factor f_ij = p_ij / (p_ii p_jj) is not 1 (log_factor on the pair lattice, interpolated)."""
-    n, n_pair = log_factor.shape
-    for i in range(n):
-        if i == j:
+    factor f_ij = p_ij / (p_ii p_jj) is not 1 (log_factor on the pair lattice, interpolated).
+
+    Per row in passes over the points j sees (_pair_stencil), each term as one loop over the
+    points would compute it (the same sum, bit for bit): the interpolated log factor, one stencil
+    entry across all points at a time; its exp (_exp_of); the ordered sum over the points i sees
+    too. The first two vectorise."""
+    n_pts, width = points.shape[0], stencil_index.shape[0]
+    e = np.empty(n_pts)
+    f = np.empty(n_pts)
+    for i in rows:
+        row = log_factor[i]
+        if i == j or not _exceeds(row, 1e-9):  # f_ij = 1 (to 1e-9): Sigma_z[i, j] stays wg @ g_j
             continue
-        differs = False
-        for c in range(n_pair):
-            if abs(log_factor[i, c]) > 1e-9:
-                differs = True
-                break
-        if not differs:
-            continue
+        e[:] = 0.0
+        for k in range(width):
+            ki, kw = stencil_index[k], stencil_weight[k]
+            for t in range(n_pts):
+                e[t] += kw[t] * row[ki[t]]
+        _exp_of(e, f)
+        wi = wg[i]
         acc = 0.0
-        for p in range(index.shape[0]):
-            if wg[i, p] == 0.0 or g_j[p] == 0.0:  # i or j cannot see this point
-                continue
-            e = 0.0
-            for k in range(index.shape[1]):
-                e += weight[p, k] * log_factor[i, index[p, k]]
-            acc += wg[i, p] * (_exp_near_zero(e) if e != 0.0 else 1.0) * g_j[p]
+        for t in range(n_pts):
+            w = wi[points[t]]
+            if w != 0.0:  # (where i cannot see: no term, as for a factor that overflowed)
+                acc += w * f[t] * sub_g[t]
         column[i] = acc
+
+
+def _static_visibility(room: RoomModel, points: np.ndarray, cams: np.ndarray) -> np.ndarray:
+    """room.static_visibility(points, cams), the cameras split over the metric's threads."""
+    parts = map_rows(lambda rows: room.static_visibility(points, cams[rows]), len(cams))
+    if len(parts) == 1:
+        return parts[0][1]
+    out = np.empty((len(cams), len(points)), np.bool_)
+    for rows, part in parts:
+        out[rows] = part
+    return out
+
+
+def _coarse_mask(rule) -> np.ndarray:
+    """_coarse_masks of a rule's stencils, kept on the (cached, immutable) rule."""
+    mask = rule.__dict__.get("_coarse_mask")
+    if mask is None:
+        fine, pair_fine, pairs = rule.fine_from_coarse, rule.fine_from_pair, rule.pair_stencil
+        mask = _coarse_masks(fine.index, fine.weight, pair_fine.index, pair_fine.weight, pairs.index, pairs.weight,
+                             len(rule.coarse_points))
+        mask.setflags(write=False)
+        object.__setattr__(rule, "_coarse_mask", mask)
+    return mask
 
 
 def solve_psd(k: np.ndarray, b: np.ndarray) -> np.ndarray:

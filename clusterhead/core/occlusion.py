@@ -28,6 +28,7 @@ import numba
 import numpy as np
 
 from camnet.scene import OCCLUSION_MODELS
+from clusterhead.core.parallel import for_rows
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _INV_SQRT_2 = 1.0 / math.sqrt(2.0)
@@ -156,48 +157,59 @@ def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_de
     sd_w = s_ww * inv_w
     sd_c = max(sqrt_det * inv_w, 1e-150)  # conditional std along the segment: sqrt(s_uu - s_uw² / s_ww)
     inv_c = 1.0 / sd_c
-    # Eq. (b): the Gaussian integrated along the segment, constant across its width 2r.
-    pdf_w0 = _INV_SQRT_2PI * inv_w * _bell(m_w * inv_w)
     mc = m_u - slope * m_w
-    out = 2 * r * pdf_w0 * (_ndtr((ell - mc) * inv_c) - _ndtr(-mc * inv_c))
     if exact:
-        # Where D is small against the occluder's spread, add the stadium's end caps (half discs
-        # of area π r²/2, density constant across them); elsewhere integrate across the stadium
+        # Where D is small against the occluder's spread, eq. (b) plus the stadium's end caps (half
+        # discs of area π r²/2, density constant across them); elsewhere integrate across the stadium
         # over w in [-r, r] ∩ [m_w - 6 sd_w, m_w + 6 sd_w] with w = r sin t (no square-root ends).
-        inv_r = 1.0 / r
-        t_lo = _asin_clipped((m_w - 6 * sd_w) * inv_r)
-        t_hi = _asin_clipped((m_w + 6 * sd_w) * inv_r)
         # The integrand varies across w on the scales sd_w (the Gaussian) and sd_c / |slope|
         # (where the conditional along-segment mean sweeps past the ends); `window` is the width
         # in t in units of scale / r.
         scale = min(sd_w, sd_c / max(abs(slope), 1e-12))
-        window = (t_hi - t_lo) * r
-        if window < THIN_STADIUM * scale:
-            caps = pdf_w0 * _INV_SQRT_2PI * inv_c * (_bell(mc * inv_c) + _bell((ell - mc) * inv_c))
-            out += 0.5 * math.pi * r * r * caps
-        else:
-            narrow = window / scale
-            group = 0
-            while narrow >= _GL_UPPER[group]:
-                group += 1
-            half = 0.5 * (t_hi - t_lo)
-            mid = 0.5 * (t_hi + t_lo)
-            full = t_lo == -0.5 * math.pi and t_hi == 0.5 * math.pi
-            acc = 0.0
-            for node in range(_GL_COUNT[group]):
-                if full:
-                    w = r * _GL_SIN_FULL[group, node]
-                    h = r * _GL_COS_FULL[group, node]
-                else:
-                    t = mid + half * _GL_NODES[group, node]
-                    w = r * math.sin(t)
-                    h = r * math.cos(t)
-                dw = w - m_w
-                cm = m_u + slope * dw
-                along = _ndtr((ell + h - cm) * inv_c) - _ndtr((-h - cm) * inv_c)
-                acc += _GL_WEIGHTS[group, node] * h * _bell(dw * inv_w) * along
-            out = acc * half * _INV_SQRT_2PI * inv_w
+        thin = THIN_STADIUM * scale
+        # window <= π r (t in [-π/2, π/2]), so where π r is below `thin` the asin's cannot change
+        # the choice (the same rounded comparison): skipped.
+        if not math.pi * r < thin:
+            inv_r = 1.0 / r
+            t_lo = _asin_clipped((m_w - 6 * sd_w) * inv_r)
+            t_hi = _asin_clipped((m_w + 6 * sd_w) * inv_r)
+            window = (t_hi - t_lo) * r
+            if not window < thin:  # wide: eq. (b) is not needed (computed only where used)
+                return min(max(_stadium_across(ell, r, m_u, m_w, slope, inv_c, inv_w, t_lo, t_hi, window / scale),
+                               0.0), 1.0)
+    # Eq. (b): the Gaussian integrated along the segment, constant across its width 2r.
+    pdf_w0 = _INV_SQRT_2PI * inv_w * _bell(m_w * inv_w)
+    out = 2 * r * pdf_w0 * (_ndtr((ell - mc) * inv_c) - _ndtr(-mc * inv_c))
+    if exact:
+        caps = pdf_w0 * _INV_SQRT_2PI * inv_c * (_bell(mc * inv_c) + _bell((ell - mc) * inv_c))
+        out += 0.5 * math.pi * r * r * caps
     return min(max(out, 0.0), 1.0)
+
+
+@_jit
+def _stadium_across(ell, r, m_u, m_w, slope, inv_c, inv_w, t_lo, t_hi, narrow):
+    """_stadium_one's wide case: Gauss-Legendre across the stadium in t (w = r sin t), `narrow` =
+    window / scale choosing the node count."""
+    group = 0
+    while narrow >= _GL_UPPER[group]:
+        group += 1
+    half = 0.5 * (t_hi - t_lo)
+    mid = 0.5 * (t_hi + t_lo)
+    full = t_lo == -0.5 * math.pi and t_hi == 0.5 * math.pi
+    acc = 0.0
+    for node in range(_GL_COUNT[group]):
+        if full:
+            w = r * _GL_SIN_FULL[group, node]
+            h = r * _GL_COS_FULL[group, node]
+        else:
+            t = mid + half * _GL_NODES[group, node]
+            w = r * math.sin(t)
+            h = r * math.cos(t)
+        dw = w - m_w
+        cm = m_u + slope * dw
+        along = _ndtr((ell + h - cm) * inv_c) - _ndtr((-h - cm) * inv_c)
+        acc += _GL_WEIGHTS[group, node] * h * _bell(dw * inv_w) * along
+    return acc * half * _INV_SQRT_2PI * inv_w
 
 
 @_jit
@@ -229,13 +241,13 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
 
 
 @_jit
-def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, exact):
-    out = np.zeros((cameras.shape[0], points.shape[0], centres.shape[0]))
+def _stadium_grid(rows, cameras, points, needed, radius, centres, moments, min_std, exact, out):
+    """out[i] (points, M) for the cameras i in `rows` (camera_stadium_probability; rows split over threads)."""
     inv_det, sqrt_det = _determinants(moments)
     reach2 = np.empty(centres.shape[0])
     for s in range(centres.shape[0]):
         reach2[s] = _screen_reach2(radius, min_std[s])
-    for i in range(cameras.shape[0]):
+    for i in rows:
         sx, sy = cameras[i, 0], cameras[i, 1]
         for p in range(points.shape[0]):
             if not needed[i, p]:
@@ -244,18 +256,20 @@ def _stadium_grid(cameras, points, needed, radius, centres, moments, min_std, ex
             for s in range(centres.shape[0]):
                 out[i, p, s] = _stadium_one(sx, sy, ell, ex, ey, radius, centres[s, 0], centres[s, 1], moments[s, 0],
                                             moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], reach2[s], exact)
-    return out
 
 
 def camera_stadium_probability(cameras: np.ndarray, points: np.ndarray, occ: OccluderTables, model: str = "exact",
                                needed: np.ndarray | None = None) -> np.ndarray:
     """stadium_probability from each camera (n, 2) to each point (P, 2): (n, P, M), computed only
-    where `needed` (n, P) is true (0 elsewhere)."""
+    where `needed` (n, P) is true (0 elsewhere). Cameras are split over `parallel.threads()`."""
     exact = _check_model(model)
     if needed is None:
         needed = np.ones((len(cameras), len(points)), np.bool_)
-    return _stadium_grid(_flat(cameras, 2), _flat(points, 2), np.ascontiguousarray(needed, np.bool_),
-                         occ.diameter / 2.0, occ._centres, occ._moments, occ.min_std, exact)
+    cameras, points = _flat(cameras, 2), _flat(points, 2)
+    out = np.zeros((len(cameras), len(points), occ.m))
+    for_rows(_stadium_grid, len(cameras), cameras, points, np.ascontiguousarray(needed, np.bool_), occ.diameter / 2.0,
+             occ._centres, occ._moments, occ.min_std, exact, out)
+    return out
 
 
 def _check_model(model: str) -> bool:
@@ -490,8 +504,8 @@ def _lens_matters(peak, h):
 
 
 @_jit
-def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r, centres,
-                     precision, norm, min_std, exact, out):
+def _pair_log_factor(rows, j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r,
+                     centres, precision, norm, min_std, exact, out):
     """out[i, pt] = log(p_ij / (p_ii p_jj)) at pair-lattice point pt, for camera j and every i
     but the skipped ones (left 0).
 
@@ -500,8 +514,8 @@ def _pair_log_factor(j, skip, occluders, q, keep, cover, mahalanobis, length, be
     P(s blocks both) = P(s covers x) + P(s in the lens); both <= min(q_i, q_j), so the lens is
     needed only where s can block both cameras and a cheap bound says it matters.
     """
-    n_cams, n_points = out.shape
-    for i in range(n_cams):
+    n_points = out.shape[1]
+    for i in rows:
         if i == j or skip[i]:
             continue
         for pt in range(n_points):
@@ -553,7 +567,7 @@ def pair_log_factor(j: int, occluders: np.ndarray, q: np.ndarray, keep: np.ndarr
     exact = _check_model(model)
     out = np.zeros(q.shape[:2])
     skip = np.zeros(q.shape[0], np.bool_) if skip is None else np.asarray(skip, np.bool_)
-    _pair_log_factor(int(j), skip, np.asarray(occluders, np.int64), q, keep, cover, mahalanobis, length, beta_star,
-                     toward, points, occ.diameter / 2.0, occ._centres, occ._precision_table, occ._norm, occ.min_std,
-                     exact, out)
+    for_rows(_pair_log_factor, len(out), int(j), skip, np.asarray(occluders, np.int64), q, keep, cover, mahalanobis,
+             length, beta_star, toward, points, occ.diameter / 2.0, occ._centres, occ._precision_table, occ._norm,
+             occ.min_std, exact, out)
     return out
