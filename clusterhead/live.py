@@ -53,7 +53,7 @@ HEALTH_EVERY = 10.0  # s between two health lines (and two lines about one kind 
 NO_NODE_AFTER = 5.0  # s without any node before the head says so
 MAX_RECORDS = 100_000  # ticks kept for the summary's percentiles (about 2 h at 15 Hz)
 GIVE_UP_AFTER = 10.0  # s of ticks failing without one success: the run ends, non-zero
-MIN_TICK_SPACING = 0.75  # frame periods between two ticks' queries at least (frame mode: at most ~the frame rate)
+MIN_TICK_SPACING = 0.95  # frame periods between two ticks' queries at least (frame mode: at most ~the frame rate)
 
 
 @dataclass
@@ -222,6 +222,7 @@ class LiveLoop:
         self._tick_cpu0 = 0.0  # the loop thread's CPU clock when the tick began
         self._ahead_cpu = 0.0  # CPU of this tick's plan when it was made ahead (in the step before)
         self._used: dict[str, float] = {}  # camera -> capture time of the last frame it gave (never used twice)
+        self._asked_at: float | None = None  # time.time() the last tick's queries went out
 
     def run(self, duration: float | None = None, max_ticks: int | None = None, started: float | None = None) -> None:
         """Tick until `stop`, `duration` seconds after `started` (time.monotonic(); default now) or `max_ticks`."""
@@ -346,7 +347,7 @@ class LiveLoop:
         self.plan_costs.append(t_plan)
         if self.query_at is not None and plan is not None:
             # The cameras just chosen may differ from the last tick's: wait for theirs.
-            self.query_at = self.locker.due(plan.camera_ids, time.time(), self._used) or self.query_at
+            self.query_at = self.locker.due(plan.camera_ids, time.time(), self._used, self._asked_at) or self.query_at
         if self.query_at is not None and self.query_at > time.time():
             self.stop.wait(self.query_at - time.time())  # selected ahead of the frames: now ask
         if plan is None:
@@ -409,7 +410,8 @@ class LiveLoop:
         """Seconds to wait before the next tick: a fixed clock, or until the next frames are due."""
         wake = None
         if self.tick_mode == "frame" and plan is not None:
-            wake = self.locker.next_tick(plan.camera_ids, asked.answers, late=bool(asked.stale))
+            wake = self.locker.next_tick(plan.camera_ids, asked.answers, late=bool(asked.stale), since=asked.query_ts)
+            self._asked_at = asked.query_ts
             self._used.update(used_frames(asked.answers))
             wake = None if wake is None else max(wake, asked.query_ts + MIN_TICK_SPACING * self.period)
         if wake is None:
@@ -444,7 +446,8 @@ class LiveLoop:
             self.ahead = _AheadPlan(nxt, time.perf_counter() - t0, time.thread_time() - c0, alive_now,
                                     self.head.occluder_priors)
             if nxt is not None:
-                wake = max(self.locker.due(nxt.camera_ids, time.time(), self._used) or wake, not_before)
+                wake = max(self.locker.due(nxt.camera_ids, time.time(), self._used, self._asked_at) or wake,
+                           not_before)
                 self.query_at = wake
         except Exception:  # noqa: BLE001 - planned again at the tick, where errors are logged
             self.ahead = None

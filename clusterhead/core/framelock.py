@@ -88,22 +88,30 @@ class FrameLock:
             best = nxt if best is None else min(best, nxt)
         return best
 
-    def due(self, cams: Sequence[str], now: float, after: Mapping[str, float] | None = None) -> float | None:
-        """When every camera in `cams` will have a frame newer than `now` ready; None if one's
-        clock is unknown (never answered).
+    def due(self, cams: Sequence[str], now: float, after: Mapping[str, float] | None = None,
+            since: float | None = None) -> float | None:
+        """When every camera in `cams` will have a new frame ready; None if one's clock is unknown
+        (never answered).
 
-        `after` (camera -> capture time of the frame it gave the last tick): those cameras need
-        only a frame newer than that one, and the others none (their latest is new to this
-        selection). Consecutive ticks then follow the frames one for one, rather than skipping the
-        frames captured while the head published and selected ("newer than now" would)."""
+        New means newer than `now`, or, given `after` (camera -> capture time of the last frame it
+        gave) and `since` (when the last tick asked, s), the camera's first frame after the last one
+        it gave, and captured after `since`. Consecutive ticks then follow the frames one for one
+        instead of skipping the frames captured while the head published and selected ("newer
+        than now" would), a frame is never used twice, and a camera new to the selection gives a
+        frame at least as fresh as the last tick's."""
         due = []
         for cid in cams:
-            if after is None:
+            if after is None and since is None:
                 nxt = self.next_frame(cid, now)
-            elif cid in after:  # its first frame past the one used (half a period of slack for jitter)
-                nxt = self.next_frame(cid, after[cid] + self.period / 2 + self.margin)
             else:
-                nxt = now if self.next_frame(cid, now) is not None else None
+                used = (after or {}).get(cid)
+                # its first frame past the one used (half a period of slack for jitter) ...
+                nxt = self.next_frame(cid, used + self.period / 2 + self.margin) if used is not None else None
+                if since is not None:  # ... and captured after the last tick asked
+                    fresh = self.next_frame(cid, since + self.margin)
+                    nxt = fresh if nxt is None or fresh is None else max(nxt, fresh)
+                if used is None and since is None and self.next_frame(cid, now) is not None:
+                    nxt = now  # nothing to wait for: its latest frame is new to this tick
             if nxt is None:
                 return None
             due.append(nxt)
@@ -112,10 +120,10 @@ class FrameLock:
         return min(max(due) + self.margin, now + 1.5 * self.period)
 
     def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None],
-                  late: bool = False) -> float | None:
-        """Learn from this tick's answers; when the asked cameras' next frames are there."""
+                  late: bool = False, since: float | None = None) -> float | None:
+        """Learn from this tick's answers (asked at `since`); when the asked cameras' next frames are there."""
         self.observe(asked, answers, late)
-        return self.due(asked, time.time(), used_frames(answers))
+        return self.due(asked, time.time(), used_frames(answers), since)
 
 
 def used_frames(answers: Mapping[str, P.Measurement | None]) -> dict[str, float]:

@@ -68,3 +68,21 @@ def test_ticks_follow_the_frames_one_for_one_however_long_the_head_was_busy(phas
     assert lock.due([*cams, "fresh"], now, after=used) is None  # ... once its clock is known
     lock.observe(["fresh"], {"fresh": m(now - 0.01)}, now=now)
     assert lock.due([*cams, "fresh"], now, after=used) == pytest.approx(lock.due(cams, now, after=used), abs=1e-9)
+
+
+def test_a_camera_new_to_the_selection_gives_a_frame_captured_after_the_last_tick_asked():
+    period = 1 / 15
+    lock = FrameLock(period)
+    for n in range(4):
+        lock.observe(["old"], {"old": m(T0 + n * period)}, now=T0 + n * period + 0.004)
+        lock.observe(["new"], {"new": m(T0 + (n + 0.5) * period)}, now=T0 + (n + 0.5) * period + 0.004)
+    asked_at = T0 + 3 * period + 0.006  # the last tick asked "old" for its frame 3
+    used = {"old": T0 + 3 * period}
+    now = asked_at + 0.010
+    due = lock.due(["old", "new"], now, after=used, since=asked_at)
+    # "new"'s frame 3.5 came after the last tick asked; "old"'s next is frame 4: the later of the two.
+    assert due == pytest.approx(T0 + 4 * period + lock.margin, abs=1e-9)
+    # Had "new"'s frame come before the last tick asked, the tick waits for its next one.
+    late_ask = T0 + 3.6 * period
+    assert lock.due(["new"], late_ask + 0.001, after=used, since=late_ask) == pytest.approx(
+        T0 + 4.5 * period + lock.margin, abs=1e-9)
