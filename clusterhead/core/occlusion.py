@@ -376,35 +376,39 @@ def _density_one(x, y, mx, my, pxx, pxy, pyy, norm):
 
 
 @_jit
-def _lens_probability_one(px, py, cos_angle, area, half, reach, bx, by, r, mx, my, pxx, pxy, pyy, norm):
+def _lens_probability_one(px, py, cos_angle, area, half, reach, bx, by, r, mx, my, pxx, pxy, pyy, norm, nodes):
     """P(occluder centre in the lens between two sight lines that meet at (px, py)).
 
     The lens lies along the bisector, from the disc's edge out to where the two strips part (or
     to the nearer camera when the cameras are close together). Wide lenses (> 45°) are small:
     their area times the density at their centroid. Narrow ones are long slivers: their width
-    times the density, integrated along the bisector.
+    times the density, integrated along the bisector. That quadrature (its points and weights x
+    widths) does not depend on the occluder: `nodes` (2, 2 LENS_NODES) holds it, made here when
+    nodes[0, 0] < 0 (the caller's mark for a new lens) and reused for the lens's other occluders.
     """
     if cos_angle <= SMALL_ANGLE_COS:
         if not area > 0.0:
             return 0.0
         d = 0.5 * (r + reach)
         return _density_one(px + d * bx, py + d * by, mx, my, pxx, pxy, pyy, norm) * area
-    # At distance t along the bisector the lens spans |y| < (r - t sin(φ/2)) / cos(φ/2), less the
-    # disc around x (|y| < sqrt(r² - t²) for t < r); integrate on [0, r] and [r, reach].
-    sin_h, cos_h = math.sin(half), math.cos(half)
-    far = max(reach, r)
+    if nodes[0, 0] < 0.0:
+        # At distance t along the bisector the lens spans |y| < (r - t sin(φ/2)) / cos(φ/2), less
+        # the disc around x (|y| < sqrt(r² - t²) for t < r); integrate on [0, r] and [r, reach].
+        sin_h, cos_h = math.sin(half), math.cos(half)
+        far = max(reach, r)
+        for piece in range(2):
+            t0 = 0.0 if piece == 0 else r
+            t1 = r if piece == 0 else far
+            mid, span = 0.5 * (t0 + t1), 0.5 * (t1 - t0)
+            for node in range(LENS_NODES):
+                t = mid + span * _LENS_NODES[node]
+                width = 2.0 * max(max(r - t * sin_h, 0.0) / cos_h - math.sqrt(max(r * r - t * t, 0.0)), 0.0)
+                nodes[0, piece * LENS_NODES + node] = t
+                nodes[1, piece * LENS_NODES + node] = _LENS_WEIGHTS[node] * width * span
     acc = 0.0
-    for piece in range(2):
-        t0 = 0.0 if piece == 0 else r
-        t1 = r if piece == 0 else far
-        mid, span = 0.5 * (t0 + t1), 0.5 * (t1 - t0)
-        for node in range(LENS_NODES):
-            t = mid + span * _LENS_NODES[node]
-            strip = max(r - t * sin_h, 0.0) / cos_h
-            disc = math.sqrt(max(r * r - t * t, 0.0))
-            width = 2.0 * max(strip - disc, 0.0)
-            acc += _LENS_WEIGHTS[node] * width * span * _density_one(px + t * bx, py + t * by, mx, my, pxx, pxy,
-                                                                     pyy, norm)
+    for k in range(2 * LENS_NODES):
+        t = nodes[0, k]
+        acc += nodes[1, k] * _density_one(px + t * bx, py + t * by, mx, my, pxx, pxy, pyy, norm)
     return acc
 
 
@@ -473,11 +477,13 @@ def lens_geometry(toward_i: np.ndarray, toward_j: np.ndarray, shorter: np.ndarra
 @_jit
 def _lens_probability_table(points, cos_angle, area, half, reach, bisector, r, which, centres, precision, norm):
     out = np.empty(points.shape[0])
+    nodes = np.empty((2, 2 * LENS_NODES))
     for e in range(points.shape[0]):
         s = which[e]
+        nodes[0, 0] = -1.0  # each row its own lens
         out[e] = _lens_probability_one(points[e, 0], points[e, 1], cos_angle[e], area[e], half[e], reach[e],
                                        bisector[e, 0], bisector[e, 1], r, centres[s, 0], centres[s, 1],
-                                       precision[s, 0], precision[s, 1], precision[s, 2], norm[s])
+                                       precision[s, 0], precision[s, 1], precision[s, 2], norm[s], nodes)
     return out
 
 
@@ -515,6 +521,7 @@ def _pair_log_factor(rows, j, skip, occluders, q, keep, cover, mahalanobis, leng
     needed only where s can block both cameras and a cheap bound says it matters.
     """
     n_points = out.shape[1]
+    nodes = np.empty((2, 2 * LENS_NODES))  # a lens's quadrature (_lens_probability_one)
     for i in rows:
         if i == j or skip[i]:
             continue
@@ -537,12 +544,13 @@ def _pair_log_factor(rows, j, skip, occluders, q, keep, cover, mahalanobis, leng
                                 toward[i, pt, 0], toward[i, pt, 1], toward[j, pt, 0], toward[j, pt, 1],
                                 length[near, pt], beta_star[near, pt], r)
                             have_lens = True
+                            nodes[0, 0] = -1.0  # its quadrature: made on first use, for every occluder
                         # area x the largest density within reach of x
                         gap = max(mahalanobis[pt, s] - reach / min_std[s], 0.0)
                         if _lens_matters(area * norm[s], 0.5 * gap * gap):
                             both += _lens_probability_one(points[pt, 0], points[pt, 1], cos_angle, area, half, reach,
                                                           bx, by, r, centres[s, 0], centres[s, 1], precision[s, 0],
-                                                          precision[s, 1], precision[s, 2], norm[s])
+                                                          precision[s, 1], precision[s, 2], norm[s], nodes)
                     union = qi + qj - min(both, smaller)
                 else:
                     union = qi + qj  # approximation (c)
