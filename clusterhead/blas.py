@@ -8,9 +8,11 @@ is not loaded yet, through threadpoolctl when it is. CAMNET_BLAS_THREADS overrid
 
 The metric's per-camera tables can be split over threads instead (`clusterhead.core.parallel`:
 the same numbers, bit for bit, whatever the count). CAMNET_SELECTION_THREADS sets how many
-(default 1; `auto`: every CPU this process may run on), capped at the CPUs available. Leave it 1
-where processes already share the cores (the simulation study's workers, a replay's nodes on
-the head's machine); set 2 on a 2-core head that only selects and fuses.
+(default 1; `auto`: every CPU this process may run on), capped at the CPUs available. Only rooms
+with at least 2 x `parallel.MIN_ROWS` cameras that can see the prior are split at all. Leave it 1
+where the cores are already shared (the simulation study's workers, a replay's nodes on the
+head's machine, `clusterhead run --selection-thread`, whose selection already runs beside the
+ticks on the second core); set 2 on a 2-core head that selects on its loop thread.
 """
 
 from __future__ import annotations

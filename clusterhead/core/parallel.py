@@ -6,9 +6,13 @@ entry is computed by the same code on the same values as in one thread: the tabl
 selections, are bit for bit the same whatever the count. The kernels are compiled with
 nogil=True, so plain Python threads run them in parallel.
 
-The count is one process-wide setting, `set_threads` (default 1: today's single thread). The
+The rows are cut into a few chunks per thread, which the threads take in turn as they finish
+one: where another process holds a core, the calling thread simply does more of the chunks, so a
+split is never much slower than one thread (a static half each would wait for the slower half).
+
+The count is one process-wide setting, `set_threads` (default 1: the calling thread only). The
 head's entry points set it from CAMNET_SELECTION_THREADS (`clusterhead.blas`); it is capped at
-the CPUs this process may run on, so a head never runs more selection threads than cores.
+the CPUs this process may run on, so the head never runs more selection threads than cores.
 """
 
 from __future__ import annotations
@@ -20,8 +24,8 @@ from typing import Callable
 
 import numpy as np
 
-ROW_BLOCK = 16  # rows go to the threads in blocks of this many (balanced, no shared cache lines)
-MIN_ROWS = 64  # fewer rows than this stay on the calling thread (a dispatch costs ~50 us)
+MIN_ROWS = 64  # a part has at least this many rows (fewer cameras stay on the calling thread)
+CHUNKS_PER_THREAD = 4  # chunks per thread taking part (a dispatch costs a few microseconds)
 
 _threads = 1
 _pool: ThreadPoolExecutor | None = None
@@ -64,40 +68,42 @@ def _executor(workers: int) -> ThreadPoolExecutor:
         return _pool
 
 
-def row_parts(n: int, parts: int) -> list[np.ndarray]:
-    """Rows 0..n-1 dealt to `parts` parts in blocks of ROW_BLOCK (int64 arrays, ascending)."""
-    rows = np.arange(n, dtype=np.int64)
-    owner = (rows // ROW_BLOCK) % parts
-    return [rows[owner == t] for t in range(parts)]
+def row_chunks(n: int, parts: int) -> list[np.ndarray]:
+    """Rows 0..n-1 as CHUNKS_PER_THREAD * parts contiguous, ascending int64 chunks (fewer when
+    they would be shorter than MIN_ROWS / CHUNKS_PER_THREAD), in order."""
+    count = max(min(CHUNKS_PER_THREAD * parts, n * CHUNKS_PER_THREAD // MIN_ROWS), 1)
+    return np.array_split(np.arange(n, dtype=np.int64), count)
 
 
-def for_rows(kernel: Callable, n: int, *args) -> None:
-    """kernel(rows, *args) over rows 0..n-1: once on the calling thread, or split over the
-    threads in force (each part an ascending int64 array; the kernel writes only its rows)."""
+def map_rows(function: Callable, n: int) -> list[tuple[np.ndarray, object]]:
+    """(rows, function(rows)) for chunks of 0..n-1 covering each row once, in row order: one call
+    on the calling thread for all rows, or chunks taken in turn by the threads in force."""
     parts = min(_threads, max(n // MIN_ROWS, 1))
     if parts <= 1:
-        kernel(np.arange(n, dtype=np.int64), *args)
-        return
-    chunks = row_parts(n, parts)
-    pool = _executor(parts - 1)
-    futures = [pool.submit(kernel, rows, *args) for rows in chunks[1:]]
+        rows = np.arange(n, dtype=np.int64)
+        return [(rows, function(rows))]
+    chunks = row_chunks(n, parts)
+    results: list = [None] * len(chunks)
+    turn = iter(range(len(chunks)))
+    lock = threading.Lock()
+
+    def drain() -> None:
+        while True:
+            with lock:
+                c = next(turn, None)
+            if c is None:
+                return
+            results[c] = function(chunks[c])
+
+    futures = [_executor(parts - 1).submit(drain) for _ in range(parts - 1)]
     try:
-        kernel(chunks[0], *args)
+        drain()
     finally:
         for future in futures:
             future.result()
+    return list(zip(chunks, results))
 
 
-def map_rows(function: Callable, n: int) -> list:
-    """function(rows) for each part of 0..n-1 (as for_rows), results in part order, with the parts."""
-    parts = min(_threads, max(n // MIN_ROWS, 1))
-    chunks = row_parts(n, parts) if parts > 1 else [np.arange(n, dtype=np.int64)]
-    if len(chunks) == 1:
-        return [(chunks[0], function(chunks[0]))]
-    pool = _executor(len(chunks) - 1)
-    futures = [pool.submit(function, rows) for rows in chunks[1:]]
-    try:
-        first = function(chunks[0])
-    finally:
-        rest = [future.result() for future in futures]
-    return list(zip(chunks, [first] + rest))
+def for_rows(kernel: Callable, n: int, *args) -> None:
+    """kernel(rows, *args) over rows 0..n-1 (map_rows; the kernel writes only its rows)."""
+    map_rows(lambda rows: kernel(rows, *args), n)

@@ -151,12 +151,35 @@ def test_needed_coarse_nodes_are_those_the_seen_points_interpolate_from(preset):
     np.testing.assert_array_equal(bits.astype(bool), direct | via_pairs)
 
 
-@pytest.mark.parametrize("n, parts", [(0, 2), (15, 2), (17, 3), (200, 2), (1000, 3)])
-def test_row_parts_deal_every_row_once_in_blocks(n, parts):
-    chunks = parallel.row_parts(n, parts)
-    assert sorted(np.concatenate(chunks).tolist()) == list(range(n))
-    for t, rows in enumerate(chunks):
-        assert np.all(np.diff(rows) > 0) and np.all((rows // parallel.ROW_BLOCK) % parts == t)
+@pytest.mark.parametrize("n, parts", [(0, 2), (15, 2), (130, 2), (200, 3), (1000, 2)])
+def test_row_chunks_cover_every_row_once_in_order(n, parts):
+    chunks = parallel.row_chunks(n, parts)
+    assert np.concatenate(chunks).tolist() == list(range(n))
+    assert len(chunks) <= parallel.CHUNKS_PER_THREAD * parts
+
+
+def test_a_busy_helper_thread_only_leaves_the_caller_more_chunks():
+    """Chunks go to whichever thread is free: with the helper held up, the caller does the rest."""
+    import threading
+
+    seen: list[tuple[str, list[int]]] = []
+    gate = threading.Event()
+
+    def function(rows):
+        if threading.current_thread() is not threading.main_thread():
+            gate.wait(5.0)  # the helper is slow (another process has its core)
+        else:
+            seen.append(("caller", rows.tolist()))
+        return rows.sum()
+
+    with _forced_threads(2):
+        timer = threading.Timer(1.0, gate.set)
+        timer.start()
+        parts = parallel.map_rows(function, 1000)
+        timer.cancel()
+    assert [rows.tolist() for rows, _ in parts] == [c.tolist() for c in parallel.row_chunks(1000, 2)]
+    assert [value for _, value in parts] == [rows.sum() for rows, _ in parts]
+    assert len(seen) >= len(parts) - 1  # the caller did every chunk but the one (or none) the helper took
 
 
 def test_selection_threads_setting(monkeypatch, capsys):
