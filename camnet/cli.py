@@ -7,9 +7,10 @@ commands of every package use it; the network flags are `camnet.flags`):
 - `number(...)` is an argparse `type=`; `check_range`, `positive_float` and `nonnegative_float`
   check a value known only later (a bound from a file, a flag parsed as a plain float);
 - signals: `interrupt_on_signals` makes SIGINT and SIGTERM end a command as Ctrl-C does ("interrupted",
-  exit code 130, after its clean-up ran), `interrupts_deferred` keeps such an interrupt out of a block
-  that must not be cut (a frame's video chunk and its timestamp line, closing a session), and
-  `on_stop_signals` lets a service (a node, a router) stop at its own pace instead;
+  exit code 130, after its clean-up ran; never inside an import, see `_importing`),
+  `interrupts_deferred` keeps such an interrupt out of a block that must not be cut (a frame's video
+  chunk and its timestamp line, closing a session), and `on_stop_signals` lets a service (a node, a
+  router) stop at its own pace instead;
 - `run_command(module)`: a ``python -m`` entry point, interruptible from its first import on.
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import signal
 import threading
 from contextlib import contextmanager
@@ -26,6 +28,7 @@ from typing import Callable, Iterator, NoReturn, Sequence
 from camnet.errors import UserError, run_cli
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C; a service manager's or `kill`'s stop
+REDELIVER_S = 0.01  # s: a signal that lands in an import is sent again this much later
 
 
 # ------------------------------------------------------------------ the one-line parser and numbers
@@ -121,7 +124,24 @@ def _interrupt(signum: int, frame) -> None:
     if _DEFERRAL.depth:  # inside interrupts_deferred(): raised when the block ends
         _DEFERRAL.pending = signum
         return
+    if _importing(frame):  # raised once the import is over: the signal comes again shortly
+        timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
     raise KeyboardInterrupt
+
+
+def _importing(frame) -> bool:
+    """Whether `frame` runs inside an import. A KeyboardInterrupt must not start there: an import's
+    bare ``except:`` (OpenCV's loader has two) swallows it, and one escaping the text that
+    dataclasses and namedtuple exec at import makes CPython end the process by SIGINT (status -2)
+    even after the command caught it and chose 130."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib._bootstrap"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def interrupt_on_signals() -> None:

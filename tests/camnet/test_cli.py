@@ -103,6 +103,26 @@ def test_a_ctrl_c_during_the_commands_imports_is_not_lost_in_a_librarys_bare_exc
     assert capsys.readouterr().err == "interrupted\n"
 
 
+def test_a_ctrl_c_during_a_lazy_import_ends_130_not_by_sigint(tmp_path):
+    """A KeyboardInterrupt escaping text an import execs (dataclasses, namedtuple) makes CPython end a
+    `python -m` process by SIGINT (status -2) even after the command caught it: seen as one run in
+    about 40 of recordings.synth, whose tqdm import comes just after the session is created. The
+    handler lets the import finish and raises then."""
+    (tmp_path / "lazy_part.py").write_text(
+        "exec('import os, signal\\nos.kill(os.getpid(), signal.SIGINT)\\nsum(range(1000))')\n")
+    (tmp_path / "fake_command.py").write_text(
+        "import time\n"
+        "def main(argv):\n"
+        "    import lazy_part  # imported while the command runs\n"
+        "    time.sleep(30)\n"
+        "    return 0\n")
+    (tmp_path / "fake_entry.py").write_text(
+        "import sys\nfrom camnet.cli import run_command\nsys.exit(run_command('fake_command'))\n")
+    r = subprocess.run([sys.executable, "-m", "fake_entry"], capture_output=True, text=True, timeout=60,
+                       cwd=tmp_path)
+    assert (r.returncode, r.stderr) == (130, "interrupted\n")
+
+
 def test_a_service_stops_at_its_own_pace_and_its_handlers_are_restored():
     before = signal.getsignal(signal.SIGTERM)
     got = []
