@@ -10,6 +10,7 @@ import argparse
 import sys
 from types import ModuleType
 
+from camnet.cli import OneLineParser
 from camnet.errors import run_cli
 from clusterhead.commands import demo, evaluate, keys, replay, router, run, select, simulate
 
@@ -17,7 +18,7 @@ COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, dem
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="clusterhead", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="clusterhead", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)

@@ -7,6 +7,7 @@ import argparse
 import logging
 import sys
 
+from camnet.cli import OneLineParser
 from camnet.errors import run_cli
 from labnode._version import __version__
 from labnode.commands import list_cameras, query, record, replay_measurements, run
@@ -15,7 +16,7 @@ COMMANDS = (run, list_cameras, query, record, replay_measurements)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="labnode", description="camnet lab node: cameras -> scan-line -> zenoh")
+    parser = OneLineParser(prog="labnode", description="camnet lab node: cameras -> scan-line -> zenoh")
     parser.add_argument("--version", action="version", version=f"labnode {__version__}")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

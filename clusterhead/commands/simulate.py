@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 
-from camnet.cli import OneLineParser
 from camnet.errors import UserError
 from camnet.presets import PRESETS, preset_scene
 from camnet.scene import SELECTION_METHODS
@@ -96,12 +94,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _one_line_errors(parser: argparse.ArgumentParser) -> None:
-    """Flag errors (bad type, missing --preset/--scene) as one `error: --flag: reason` line with exit
-    code 2, as every command's (camnet.cli.OneLineParser; the dispatcher made this sub-parser)."""
-    parser.error = types.MethodType(OneLineParser.error, parser)  # type: ignore[method-assign]
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "simulate", help="reproduce the paper's simulation study (Fig. 6) or experiment set-up (Fig. 9)",
@@ -124,6 +116,5 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--json", metavar="OUT.json", default=None, help="write the results as JSON")
     p.add_argument("--plot", metavar="OUT.png", default=None, help="write a plot like the paper's Fig. 6")
     p.add_argument("--quiet", action="store_true", help="no table and no progress bar")
-    p.set_defaults(func=run)
-    _one_line_errors(p)
+    p.set_defaults(func=run)  # flag errors are one line: the dispatcher's parser is camnet.cli.OneLineParser
     return p
