@@ -92,19 +92,20 @@ def check_range(value: float, flag: str, minimum: float | None = None, maximum: 
 
 
 def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:
-    """A finite number > 0 from a flag, or one line naming the flag."""
+    """A finite number > 0 from a flag parsed as a plain float, refused in `number`'s words."""
     if value is None and allow_none:
         return None
-    if value is None or not math.isfinite(value) or value <= 0:
-        raise UserError(f"must be a finite number > 0, got {value}", field=flag)
+    if value is None:
+        raise UserError("must be a number, got None", source=flag)
+    reason = _out_of_range(value, None, None, 0, "")
+    if reason:
+        raise UserError(f"{reason}, got {value:g}", source=flag)
     return float(value)
 
 
 def nonnegative_float(value: float, flag: str) -> float:
-    """A finite number >= 0 from a flag, or one line naming the flag."""
-    if not math.isfinite(value) or value < 0:
-        raise UserError(f"must be a finite number >= 0, got {value}", field=flag)
-    return float(value)
+    """A finite number >= 0 from a flag parsed as a plain float, refused in `number`'s words."""
+    return float(check_range(value, flag, minimum=0))
 
 
 # ------------------------------------------------------------------------------------ signals

@@ -10,8 +10,8 @@ import threading
 
 import pytest
 
-from camnet.cli import (OneLineParser, check_range, interrupts_deferred, number, on_stop_signals, run_command,
-                        signals_interrupt)
+from camnet.cli import (OneLineParser, check_range, interrupts_deferred, nonnegative_float, number, on_stop_signals,
+                        positive_float, run_command, signals_interrupt)
 from camnet.errors import UserError
 
 
@@ -29,6 +29,10 @@ def test_flag_errors_are_one_line_naming_the_flag():
         q.parse_args([])
     with pytest.raises(UserError, match="^--margin: must be finite, got nan$"):
         check_range(float("nan"), "--margin", maximum=10)
+    with pytest.raises(UserError, match="^--duration: must be > 0, got -1$"):  # a flag parsed as a plain float
+        positive_float(-1.0, "--duration")
+    with pytest.raises(UserError, match="^--report-every: must be finite, got inf$"):
+        nonnegative_float(float("inf"), "--report-every")
 
 
 def test_a_signal_inside_a_deferred_block_interrupts_when_the_block_ends():
