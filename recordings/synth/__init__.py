@@ -15,21 +15,9 @@ cluster head's replay).
 
 Modules: `options` (RenderOptions, units), `plans` (FrameSchedule: the target per frame), `cameras`
 (the scene's cameras as rendered), `world` (geometry and ray casting), `textures`, `render`
-(render_session), `views` (target_views); the command is recordings.commands.synth.
+(render_session), `views` (target_views); the command is recordings.commands.synth. Each name is
+loaded from its module on first use (`recordings.synth._lazy`), so the command's signal handlers are
+in place before numpy and OpenCV load.
 """
 
-from recordings.synth.cameras import RAY_ITERATIONS, complete_scene, pinhole
-from recordings.synth.options import METRES, TRUTH_FILE, RenderOptions
-from recordings.synth.plans import (FrameSchedule, grid_points, inside_with_margin, placement_plan, prior_placements,
-                                    read_points, trajectory_plan)
-from recordings.synth.render import (CameraRenderer, people_paths, person_objects, render_session, sigma_v,
-                                     tripod_objects)
-from recordings.synth.views import TargetViews, target_views, true_scene
-from recordings.synth.world import Box, Column, Room3D, Rod, Sphere, trace_objects
-
-__all__ = [
-    "METRES", "RAY_ITERATIONS", "TRUTH_FILE", "Box", "CameraRenderer", "Column", "FrameSchedule", "RenderOptions",
-    "Rod", "Room3D", "Sphere", "TargetViews", "complete_scene", "grid_points", "inside_with_margin", "people_paths",
-    "person_objects", "pinhole", "placement_plan", "prior_placements", "read_points", "render_session", "sigma_v",
-    "target_views", "trace_objects", "trajectory_plan", "tripod_objects", "true_scene",
-]
+from recordings.synth._lazy import __all__, __dir__, __getattr__  # noqa: F401  (PEP 562)

@@ -69,6 +69,14 @@ def test_argument_errors_are_one_line(module, args):
     assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
 
 
+def test_synth_installs_its_signal_handlers_before_numpy_and_opencv_load():
+    """`python -m recordings.synth` imports the package first: were numpy and OpenCV loaded there, a
+    Ctrl-C in the first half second of a fresh clone would meet Python's default handler inside
+    OpenCV's loader, whose bare except: swallows it (seen: 4 of 5 such Ctrl-Cs lost, the render ran on)."""
+    r = run_py("-c", "import sys, recordings.synth; print(sorted({'numpy', 'cv2'} & set(sys.modules)))")
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
+
+
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
