@@ -163,6 +163,7 @@ class ScaleFigures:
     reused: int
     all_ticks: int
     rms_error: float  # scene units, the published fixes against the walk
+    breakdown_p99: tuple[float, float, float] = (0.0, 0.0, 0.0)  # capture->query, query->answers, answers->published
 
 
 def _pct(a, q: float) -> float:
@@ -219,7 +220,10 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
     return ScaleFigures(cameras, processes, len(steady), len(steady) / seconds, _pct(lat, 50), _pct(lat, 99),
                         _pct(tick_cpu, 50), _pct(tick_cpu, 99), _pct(comp, 50), _pct(tick_cpu - comp, 50),
                         _pct(tick_cpu - comp, 99), proc_cpu, summary.link.timeouts, summary.selections_reused,
-                        summary.ticks, float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"))
+                        summary.ticks, float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"),
+                        tuple(_pct(np.array(a) * 1e3, 99) for a in (
+                            [r.query_ts - r.capture_ts for r in steady], [r.answers_ts - r.query_ts for r in steady],
+                            [r.published_ts - r.answers_ts for r in steady])))
 
 
 def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, thread: bool = False) -> None:
@@ -234,6 +238,8 @@ def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, th
               f"{r.tick_cpu_p50:>8.2f}/{r.tick_cpu_p99:<8.2f} {r.compute_cpu_p50:>11.2f} "
               f"{r.bookkeeping_cpu_p50:>6.2f}/{r.bookkeeping_cpu_p99:<6.2f} {r.process_cpu_per_tick:>12.2f} "
               f"{r.timeouts:>8} {r.reused:>5}/{r.all_ticks:<5} {r.rms_error:>7.2f}")
+    parts = [f"N = {r.cameras}: " + " / ".join(f"{v:.1f}" for v in r.breakdown_p99) for r in rows]
+    print("  p99 of capture -> query / query -> answers / answers -> published: " + "; ".join(parts))
     if rows:
         last = rows[-1]
         print(f"  goal: p99 <= 20 ms at N = {last.cameras}: ratio {last.latency_p99 / 20.0:.2f}; bookkeeping per "
