@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from camnet.cli import OneLineParser
 from camnet.errors import UserError
 from recordings.build import NAMES, RECORDINGS, build, compare_folders, folder_bytes, recipe, render
-from camnet.cli import OneLineParser
 
 DESCRIPTION = "Recipes of the bundled sessions; regenerates them bit-for-bit."
 

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from camnet.errors import UserError
-
 from camnet.cli import OneLineParser
+from camnet.errors import UserError
 from recordings.session import Session, load_session, repair_session
 
 
