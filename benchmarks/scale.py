@@ -247,6 +247,47 @@ def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, th
               f"{last.bookkeeping_cpu_p50 / max(rows[0].bookkeeping_cpu_p50, 1e-9):.2f} (flat: about 1)")
 
 
+def probe_queries(cameras: int, k: int, processes: int = 2, rounds: int = 300, fps: float = 30.0,
+                  out: Path = ROOT / "out" / "bench-scale") -> dict[str, np.ndarray]:
+    """Bare zenoh gets (no head): k random cameras' latest measurements asked at once, `rounds`
+    times at `fps`, from `processes` log-replay processes; the time to issue them and to have every
+    answer, ms."""
+    import tempfile
+    import time
+
+    import zenoh
+
+    from camnet.network import zenoh_config
+    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
+
+    scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
+    scene = load_scene(scene_path)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    shift = int(math.ceil(time.time() + 3.0 - T0))
+    issue, total = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, Path(tmp), processes=processes, shift=shift)
+        try:
+            with zenoh.open(zenoh_config(listen=[ep])) as session:
+                time.sleep(8.0)  # every node connected and publishing
+                rng = np.random.default_rng(0)
+                request = P.MeasurementRequest().to_bytes()
+                for _ in range(rounds):
+                    cams = rng.choice(scene.camera_ids, min(k, cameras), replace=False)
+                    t0 = time.perf_counter()
+                    handles = [session.get(P.query_key(scene.room.name, c), payload=request, timeout=0.1)
+                               for c in cams]
+                    t1 = time.perf_counter()
+                    for h in handles:
+                        list(h)
+                    issue.append(t1 - t0)
+                    total.append(time.perf_counter() - t0)
+                    time.sleep(1 / fps)
+        finally:
+            stop_nodes(nodes)
+    return {"issue": np.array(issue) * 1e3, "total": np.array(total) * 1e3}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cameras", type=int, default=128)
@@ -254,7 +295,17 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench-scale")
+    p.add_argument("--probe-queries", type=int, default=None, metavar="K",
+                   help="instead: time bare zenoh gets of K cameras at once against the lab's log-replay nodes")
     args = p.parse_args(argv)
+    if args.probe_queries:
+        for k in sorted({1, args.probe_queries}):
+            r = probe_queries(args.cameras, k, fps=args.fps)
+            pct = {name: np.percentile(a, [50, 90, 99]) for name, a in r.items()}
+            print(f"{args.cameras} cameras in 2 replay processes, {k} gets at once: issued in "
+                  f"{pct['issue'][0]:.2f} ms (p50), every answer in {pct['total'][0]:.2f} / {pct['total'][1]:.2f} / "
+                  f"{pct['total'][2]:.2f} ms (p50 / p90 / p99)")
+        return 0
     scene_path, logs = make_lab(args.out / str(args.cameras), args.cameras, args.fps, args.seconds, args.seed)
     print(f"scene {scene_path}, logs {logs} ({args.cameras} cameras, {args.fps:g} fps, {args.seconds:g} s)")
     return 0
