@@ -42,7 +42,7 @@ from clusterhead.core.quadrature import (
     unit_rule,
 )
 from camnet.scene import GaussianPrior
-from clusterhead.core.parallel import for_rows, map_rows
+from clusterhead.core.parallel import MIN_ROWS, for_rows, map_rows, threads
 
 
 
@@ -199,10 +199,7 @@ class Metric:
             # Rows whose pair factor is 1 (to 1e-9) keep the product with visibilities as if
             # independent, a_i^T E[p_ii p_jj x~ x~^T] a_j = wg @ g_j; the others get the sum
             # with the factor. Where no row keeps it (j, the known rows aside), it is not computed.
-            plain = np.abs(log_f).max(axis=1, initial=0.0) <= 1e-9
-            plain[j] = False
-            plain &= ~known
-            base = wg @ g[j] if plain.any() else np.zeros(len(self.active))
+            base = wg @ g[j] if _some_row_plain(log_f, j, known) else np.zeros(len(self.active))
             stencil = self.rule.fine_from_pair
             for_rows(_apply_pair_factors, len(base), base, log_f, wg, j,
                      *_pair_stencil(g[j], stencil.index, stencil.weight))
@@ -387,6 +384,16 @@ def _pair_stencil(g_j, index, weight):
 
 
 @_jit
+def _some_row_plain(log_factor, j, known):
+    """Whether a row i other than j and the known ones has a pair factor of 1 (to 1e-9) at every
+    pair node (_apply_pair_factors leaves it to wg @ g_j)."""
+    for i in range(log_factor.shape[0]):
+        if i != j and not known[i] and not _exceeds(log_factor[i], 1e-9):
+            return True
+    return False
+
+
+@_jit
 def _exceeds(values, bound):
     """Whether some |value| > bound."""
     for v in values:
@@ -443,6 +450,8 @@ def _apply_pair_factors(rows, column, log_factor, wg, j, points, stencil_index, 
 
 def _static_visibility(room: RoomModel, points: np.ndarray, cams: np.ndarray) -> np.ndarray:
     """room.static_visibility(points, cams), the cameras split over the metric's threads."""
+    if threads() <= 1 or len(cams) < 2 * MIN_ROWS:
+        return room.static_visibility(points, cams)
     parts = map_rows(lambda rows: room.static_visibility(points, cams[rows]), len(cams))
     if len(parts) == 1:
         return parts[0][1]

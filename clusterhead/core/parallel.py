@@ -106,4 +106,7 @@ def map_rows(function: Callable, n: int) -> list[tuple[np.ndarray, object]]:
 
 def for_rows(kernel: Callable, n: int, *args) -> None:
     """kernel(rows, *args) over rows 0..n-1 (map_rows; the kernel writes only its rows)."""
+    if _threads <= 1 or n < 2 * MIN_ROWS:
+        kernel(np.arange(n, dtype=np.int64), *args)
+        return
     map_rows(lambda rows: kernel(rows, *args), n)

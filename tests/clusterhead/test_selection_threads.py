@@ -64,7 +64,7 @@ def _tables(metric: Metric) -> dict[str, np.ndarray]:
 
 
 @settings(max_examples=8, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(140, 260), model=st.sampled_from(["exact", "paper"]))
+@given(seed=st.integers(0, 10_000), n=st.integers(180, 260), model=st.sampled_from(["exact", "paper"]))
 def test_threads_give_the_same_tables_and_selection_bit_for_bit(seed, n, model):
     """1, 2 and 3 threads (3: more parts than this machine may have CPUs, set past the cap) build the
     same tables and greedy picks the same cameras in the same order with the same MSE, exactly."""
