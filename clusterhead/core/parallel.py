@@ -30,6 +30,7 @@ CHUNKS_PER_THREAD = 4  # chunks per thread taking part (a dispatch costs a few m
 _threads = 1
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
+_pool_pid = 0  # the process that made the pool (a forked child has none of its threads)
 _lock = threading.Lock()
 
 
@@ -58,13 +59,13 @@ def threads() -> int:
 
 def _executor(workers: int) -> ThreadPoolExecutor:
     """The pool of helper threads (made on first use, grown when a larger count is set)."""
-    global _pool, _pool_size
+    global _pool, _pool_size, _pool_pid
     with _lock:
-        if _pool is None or _pool_size < workers:
-            if _pool is not None:
+        if _pool is None or _pool_size < workers or _pool_pid != os.getpid():
+            if _pool is not None and _pool_pid == os.getpid():
                 _pool.shutdown(wait=False)
             _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camnet-metric")
-            _pool_size = workers
+            _pool_size, _pool_pid = workers, os.getpid()
         return _pool
 
 
@@ -99,8 +100,9 @@ def map_rows(function: Callable, n: int) -> list[tuple[np.ndarray, object]]:
     try:
         drain()
     finally:
-        for future in futures:
-            future.result()
+        for future in futures:  # a helper that has not started by now has nothing left to do
+            if not future.cancel():
+                future.result()
     return list(zip(chunks, results))
 
 

@@ -182,6 +182,33 @@ def test_a_busy_helper_thread_only_leaves_the_caller_more_chunks():
     assert len(seen) >= len(parts) - 1  # the caller did every chunk but the one (or none) the helper took
 
 
+def test_a_forked_child_splits_its_rows_too():
+    """A child forked after the pool was made (it has none of the pool's threads) selects the same,
+    instead of waiting for helpers that do not exist."""
+    import os
+    import signal
+    import time
+
+    room, target, occluders, diameter = _ring(200, np.random.default_rng(3))
+    with _forced_threads(2):
+        expected = greedy(prepare_metric(room, target, occluders, diameter), 5).cameras
+        pid = os.fork()
+        if pid == 0:  # the child: exit status 0 when it selects the same
+            same = False
+            try:
+                same = greedy(prepare_metric(room, target, occluders, diameter), 5).cameras == expected
+            finally:
+                os._exit(0 if same else 3)
+    deadline = time.monotonic() + 60.0
+    while (done := os.waitpid(pid, os.WNOHANG))[0] == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if done[0] == 0:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        pytest.fail("the forked child hung")
+    assert os.waitstatus_to_exitcode(done[1]) == 0
+
+
 def test_selection_threads_setting(monkeypatch, capsys):
     from clusterhead.blas import SELECTION_THREADS, limit_blas_threads, set_selection_threads
 
