@@ -288,6 +288,32 @@ def probe_queries(cameras: int, k: int, processes: int = 2, rounds: int = 300, f
     return {"issue": np.array(issue) * 1e3, "total": np.array(total) * 1e3}
 
 
+def selection_lag(cameras: int, lag: int, ticks: int = 300, k: int = 9, fps: float = 30.0,
+                  out: Path = ROOT / "out" / "bench-scale") -> np.ndarray:
+    """What a selection `lag` ticks old costs (`clusterhead run --selection-thread`): the head
+    tracks the logged walk, selecting fresh at every tick; per tick (after 30), the predicted MSE
+    of the subset chosen `lag` ticks before under this tick's priors, over the fresh one's."""
+    from clusterhead.core.planning import Head, HeadConfig
+    from labnode.mlog import read_log
+
+    scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
+    scene = load_scene(scene_path)
+    by_camera = {p.stem: read_log(p) for p in sorted(logs.glob("*.jsonl"))}
+    head = Head(scene, HeadConfig(k=k, method="greedy", localizer="bayes", reuse_kl=0.0))
+    alive = set(by_camera)
+    sizes = {c: (lg.info.resolution if lg.info else (320, 240)) for c, lg in by_camera.items()}
+    plans, ratios = [], []
+    for i in range(ticks):
+        plan = head.plan(T0 + i / fps, alive, sizes)
+        plans.append(plan)
+        if i > 30 and len(plans) > lag:
+            index = {c: j for j, c in enumerate(plan.room.cameras.ids)}
+            old = [index[c] for c in plans[-1 - lag].camera_ids]
+            ratios.append(plan.metric.mse(old) / plan.selection.mse)
+        head.finish(plan, {c: by_camera[c].measurements[i] for c in plan.camera_ids}, sizes)
+    return np.array(ratios)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cameras", type=int, default=128)
@@ -297,7 +323,15 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench-scale")
     p.add_argument("--probe-queries", type=int, default=None, metavar="K",
                    help="instead: time bare zenoh gets of K cameras at once against the lab's log-replay nodes")
+    p.add_argument("--selection-lag", type=int, default=None, metavar="T",
+                   help="instead: the predicted-MSE cost of selections 1..T ticks old along the walk")
     args = p.parse_args(argv)
+    if args.selection_lag:
+        for lag in range(1, args.selection_lag + 1):
+            r = selection_lag(args.cameras, lag, fps=args.fps)
+            print(f"{args.cameras} cameras, a selection {lag} tick(s) old: predicted MSE / a fresh one's median "
+                  f"{np.median(r):.4f}, p99 {np.percentile(r, 99):.4f}, worst {r.max():.4f} ({len(r)} ticks)")
+        return 0
     if args.probe_queries:
         for k in sorted({1, args.probe_queries}):
             r = probe_queries(args.cameras, k, fps=args.fps)

@@ -7,7 +7,7 @@ Here the selection runs beside the ticks: a tick takes the newest finished selec
 tracker's prior of a tick or two before) and asks for the next one, which is computed while this
 tick's answers are awaited and fused. The compiled kernels release the interpreter's lock, so on
 a second core the two overlap. What it costs: at 128 cameras, a selection one tick old has a
-predicted MSE under the current prior 0.04 % above a fresh one's (median; p99 2.7 %), measured
+predicted MSE under the current prior 0.04 % above a fresh one's (median; p99 3.2 %), measured
 over the scale benchmark's walk (docs/performance.md).
 
 A tick falls back to selecting itself when no selection was made for its candidates and occluder
