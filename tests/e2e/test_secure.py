@@ -33,7 +33,11 @@ def lab_keys(session_path, tmp_path_factory) -> Path:
     return folder
 
 
-REPLAY = ("--trials", 4, "--k", "2-4", "--methods", "greedy,closest", "--speed", 3, "--seed", 5)
+# Speed 2, not 3: at 3x (45 fps) sixteen decoding nodes on two cores fall behind their pace and skip
+# frames the replay then cannot get (1-2 % of the answers, run after run, on a quiet machine); the
+# replay takes as long at 2x (its time goes to starting the nodes and selecting).
+SPEED = 2
+REPLAY = ("--trials", 4, "--k", "2-4", "--methods", "greedy,closest", "--speed", SPEED, "--seed", 5)
 FAKETIME_LIB = Path("/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1")
 
 
@@ -88,13 +92,13 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
     ep = f"tcp/127.0.0.1:{free_port()}"
     cfg = tmp_path / "node-cam05.toml"
     ring = max(256, 2 * max(c.n_frames for c in session.cameras) + 64)
-    cfg.write_text(node_toml(session.scene.room.name, "cam05", cam.video, cam.background, ep, session.fps * 3, ring))
+    cfg.write_text(node_toml(session.scene.room.name, "cam05", cam.video, cam.background, ep, session.fps * SPEED, ring))
     env = {**os.environ, "LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME": "+0.5s", "DONT_FAKE_MONOTONIC": "1"}
     with open(tmp_path / "node.log", "wb") as fh:
         node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
                                 stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
     try:
-        warm_s = max(c.n_frames for c in session.cameras) / session.fps / 3 + 1.0
+        warm_s = max(c.n_frames for c in session.cameras) / session.fps / SPEED + 1.0
         _wait_until_serving(node, ep, session.scene.room.name, "cam05", warm_s)
         report, proc = complete_replay(tmp_path / "skewed.json", session_path, *REPLAY, "--listen", ep,
                                        "--external", "cam05")
