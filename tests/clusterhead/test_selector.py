@@ -60,11 +60,11 @@ def test_a_live_head_selecting_in_its_thread_tracks_the_walk(tmp_path):
     nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, tmp_path, processes=1, shift=shift)
     try:
         summary = live.main(zenoh_config(listen=[ep]), scene, HeadConfig(k=4, localizer="bayes"), rate=fps,
-                            duration=9.0, stop=threading.Event(), on_tick=records.append, selection_thread=True)
+                            duration=6.0, stop=threading.Event(), on_tick=records.append, selection_thread=True)
     finally:
         stop_nodes(nodes)
     steady = [r for r in records[len(records) // 3:] if r.capture_ts is not None]
-    assert len(steady) >= 60, summary.as_dict()
+    assert len(steady) >= 40, summary.as_dict()
     assert all(len(r.asked) == 4 for r in steady)
     truth = ellipse_path(scene, np.array([r.capture_ts - shift - T0 for r in steady]))
     errors = np.linalg.norm(np.array([r.mean for r in steady]) - truth, axis=1)

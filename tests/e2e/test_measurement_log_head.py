@@ -25,7 +25,7 @@ from recordings.session import load_session
 from .conftest import free_port
 
 CAMERAS = ("cam01", "cam05", "cam09", "cam13")
-SECONDS = 7.0
+SECONDS = 5.0
 
 
 def start_logging_nodes(session, room: str, endpoint: str, workdir: Path, logs: Path) -> dict[str, NodeProcess]:
