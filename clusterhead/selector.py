@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from clusterhead.core.planning import Head, TickPlan, plan_tick, same_priors
+from clusterhead.core.planning import Head, TickPlan, same_priors
 
 log = logging.getLogger("clusterhead")
 
@@ -86,11 +86,10 @@ class BackgroundSelector:
 
     def prior(self, time_s: float):
         with self.tracker_lock:
-            return self.head.tracker.prior(time_s) if self.head.config.track else self.head.scene.target
+            return self.head.prior(time_s)
 
     def _run(self) -> None:
         head = self.head
-        cfg = head.config
         while True:
             with self._cv:
                 while self._request is None and not self._closed:
@@ -100,9 +99,7 @@ class BackgroundSelector:
                 req, self._request = self._request, None
             t0, c0 = time.perf_counter(), time.thread_time()
             try:
-                plan = plan_tick(head.candidates, req.alive, self.prior(req.time_s), req.occluders,
-                                 head.scene.moving_occluders.diameter, cfg.method, cfg.k, cfg.metric_config(),
-                                 req.time_s)
+                plan = head.select_for(req.time_s, req.alive, self.prior(req.time_s), req.occluders)
             except Exception as exc:  # noqa: BLE001 - the tick selects itself then, and logs its own errors
                 log.debug("background selection failed: %s", exc)
                 plan = None

@@ -239,15 +239,24 @@ class Head:
                 and same_priors(last.occluders, self.occluder_priors) and 0 <= time_s - last.time <= cfg.reselect_after
                 and symmetric_kl(prior, last.metric.target) <= cfg.reuse_kl)
 
+    def prior(self, time_s: float) -> GaussianPrior:
+        """The target prior at `time_s`: the tracker's prediction, or the scene's without tracking."""
+        return self.tracker.prior(time_s) if self.config.track else self.scene.target
+
+    def select_for(self, time_s: float, alive: Iterable[str], prior: GaussianPrior,
+                   occluders: Sequence[GaussianPrior]) -> TickPlan | None:
+        """A fresh selection among `alive` for these priors (no reuse, no state kept)."""
+        cfg = self.config
+        return plan_tick(self.candidates, alive, prior, occluders, self.scene.moving_occluders.diameter,
+                         cfg.method, cfg.k, cfg.metric_config(), time_s)
+
     def _select(self, time_s: float, alive: Iterable[str]) -> TickPlan | None:
-        prior = self.tracker.prior(time_s) if self.config.track else self.scene.target
+        prior = self.prior(time_s)
         alive = frozenset(alive) & frozenset(self.scene.camera_ids)
         if self._can_reuse(time_s, alive, prior):
             self.reused += 1
             return replace(self.last, time=time_s, tick_prior=prior, reused=True)
-        cfg = self.config
-        plan = plan_tick(self.candidates, alive, prior, self.occluder_priors, self.scene.moving_occluders.diameter,
-                         cfg.method, cfg.k, cfg.metric_config(), time_s)
+        plan = self.select_for(time_s, alive, prior, self.occluder_priors)
         self.last = plan
         return plan
 
