@@ -12,9 +12,9 @@ from types import ModuleType
 
 from camnet.cli import OneLineParser
 from camnet.errors import run_cli
-from clusterhead.commands import demo, evaluate, keys, replay, router, run, select, simulate
+from clusterhead.commands import demo, evaluate, keys, replay, router, run, score, select, simulate
 
-COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys, router)
+COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys, router, score)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,257 @@
+"""`clusterhead score`'s edge: a dataset and its scene read, every frame scored by
+`clusterhead.core.scoring` on a pool of worker processes, and the result as JSON, a table and a PNG.
+
+Each target's random stream is seeded by (seed, frame, person) (`scoring.target_rng`), so the
+numbers depend on the seed only, not on the number of workers or how the frames are chunked.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from camnet.errors import UserError
+from camnet.scene import METRES_PER_UNIT, Scene
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.scoring import ALL, Person, Protocol, Tally, score_frame, summarize
+
+CHUNK_FRAMES = 4  # frames per task: small enough for a smooth progress bar, large enough to amortize
+
+
+def cm_per_unit(units: str) -> float:
+    """Centimetres in one scene unit."""
+    return METRES_PER_UNIT[units] / 0.01
+
+
+@dataclass(frozen=True)
+class FrameTask:
+    """Frames to score: (frame number, its people) each."""
+
+    frames: tuple[tuple[int, tuple[Person, ...]], ...]
+
+
+@dataclass(frozen=True)
+class ScoreResult:
+    protocol: Protocol
+    units: str  # the scene's
+    tally: Tally
+    frames: int
+    elapsed_s: float  # wall time, s
+    workers: int
+
+
+# ============================================================================ inputs
+
+
+def load_inputs(dataset_dir: str | Path, scene_path: str | Path | None) -> tuple[Any, Scene]:
+    """The dataset and its scene (default DATASET/scene.toml), or one line saying why not."""
+    from camnet.scene import load_scene
+    from recordings.dataset import load_dataset
+
+    dataset_dir = Path(dataset_dir)
+    if not dataset_dir.is_dir():
+        raise UserError("no such dataset folder", source=str(dataset_dir))
+    dataset = load_dataset(dataset_dir)
+    if scene_path is None:
+        scene_path = dataset_dir / "scene.toml"
+        if not Path(scene_path).is_file():
+            raise UserError("the dataset has no scene.toml: give its scene with --scene SCENE", source=str(dataset_dir))
+    return dataset, load_scene(scene_path)
+
+
+def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[Person, ...]]]:
+    """The dataset's frames as the scorer's people: boxes by scene camera index, positions in the
+    scene's units. A dataset camera the scene does not have is an error (its boxes would be lost)."""
+    index = {c.id: i for i, c in enumerate(scene.cameras)}
+    missing = [c for c in dataset.camera_ids if c not in index]
+    if missing:
+        raise UserError(f"the scene has no camera {', '.join(map(repr, missing))} of the dataset "
+                        f"(scene cameras: {', '.join(index)})", source=scene.source, field="cameras")
+    to_scene = METRES_PER_UNIT[dataset.units] / METRES_PER_UNIT[scene.units]
+    cams = [index[c] for c in dataset.camera_ids]
+    out = []
+    for f, number in enumerate(dataset.frames):
+        rows = dataset.rows_of(f)
+        people = []
+        for r in range(rows.start, rows.stop):
+            boxes = {cams[c]: tuple(float(v) for v in dataset.boxes[r, c])
+                     for c in range(len(cams)) if not np.isnan(dataset.boxes[r, c, 0])}
+            people.append(Person(int(dataset.person[r]), np.asarray(dataset.positions[r], float) * to_scene, boxes))
+        out.append((int(number), tuple(people)))
+    return out
+
+
+# ============================================================================ the run
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(scene: Scene, protocol: Protocol) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    _WORKER["room"] = RoomModel.from_scene(scene)
+    _WORKER["protocol"] = protocol
+
+
+def _score_task(task: FrameTask) -> tuple[Tally, int]:
+    return _score_frames(_WORKER["room"], _WORKER["protocol"], task), len(task.frames)
+
+
+def _score_frames(room: RoomModel, protocol: Protocol, task: FrameTask) -> Tally:
+    tally = Tally()
+    for number, people in task.frames:
+        tally.add(score_frame(room, people, number, protocol), len(people))
+    return tally
+
+
+def run_score(scene: Scene, frames: Sequence[tuple[int, tuple[Person, ...]]], protocol: Protocol,
+              workers: int | None = None, progress: Callable[[int], None] | None = None) -> ScoreResult:
+    """Score every frame on `workers` processes (default: all cores; 1: in this process);
+    `progress(n)` is called as frames finish. Spawned workers: a script needs the main guard."""
+    t0 = time.perf_counter()
+    tasks = [FrameTask(tuple(frames[i:i + CHUNK_FRAMES])) for i in range(0, len(frames), CHUNK_FRAMES)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    tally = Tally()
+    if workers == 1:
+        room = RoomModel.from_scene(scene)
+        for task in tasks:
+            tally.merge(_score_frames(room, protocol, task))
+            if progress:
+                progress(len(task.frames))
+    else:
+        _run_pool(scene, protocol, tasks, workers, tally, progress)
+    return ScoreResult(protocol, scene.units, tally, len(frames), time.perf_counter() - t0, workers)
+
+
+def _run_pool(scene: Scene, protocol: Protocol, tasks: list[FrameTask], workers: int, tally: Tally,
+              progress: Callable[[int], None] | None) -> None:
+    import multiprocessing
+
+    with _single_threaded_children():
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_init, initargs=(scene, protocol))
+        try:
+            pending: set[Future] = {pool.submit(_score_task, task) for task in tasks}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    part, n = fut.result()
+                    tally.merge(part)
+                    if progress:
+                        progress(n)
+        except BaseException:  # Ctrl-C or a failed frame: stop now, not after the running ones
+            alive = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in alive:
+                proc.terminate()
+            raise
+        pool.shutdown(wait=True)
+
+
+@contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Workers inherit one BLAS/OpenMP/numba thread each: the pool itself fills the cores."""
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+    saved = {n: os.environ.get(n) for n in names}
+    os.environ.update({n: "1" for n in names})
+    try:
+        yield
+    finally:
+        for n, v in saved.items():
+            if v is None:
+                os.environ.pop(n, None)
+            else:
+                os.environ[n] = v
+
+
+# ============================================================================ reports
+
+
+def summary_json(result: ScoreResult) -> dict[str, Any]:
+    """`score --json`'s one object: lengths in cm whatever the scene's units."""
+    rows = summarize(result.tally, result.protocol, cm_per_unit(result.units))
+    return {"units": "cm", "targets": int(result.tally.targets), "rows": rows}
+
+
+def format_table(summary: dict[str, Any], title: str = "") -> str:
+    """RMS per selector against k, one block per localizer (the median and the fallbacks beside)."""
+    rows = summary["rows"]
+    selectors = list(dict.fromkeys(r["selector"] for r in rows))
+    localizers = list(dict.fromkeys(r["localizer"] for r in rows))
+    ks = sorted({r["k"] for r in rows if r["selector"] != ALL})
+    at = {(r["selector"], r["k"], r["localizer"]): r for r in rows}
+    lines = [title] if title else []
+    seen = rows[0]["seen"] if rows else "boxes"
+    lines.append(f"{summary['targets']} targets, seen: {seen}; RMS [cm] (median, fallbacks: targets with < 2 reports)")
+    for loc in localizers:
+        lines.append(f"\n{loc}")
+        named = [s for s in selectors if s != ALL]
+        lines.append(" k  " + "".join(f"{s:<22}" for s in named))
+        for k in ks:
+            cells = []
+            for s in named:
+                r = at.get((s, k, loc))
+                cells.append(f"{_cell(r):<22}")
+            lines.append(f"{k:>2}  " + "".join(cells).rstrip())
+        for key, r in at.items():
+            if key[0] == ALL and key[2] == loc:
+                lines.append(f"all {r['k']} cameras: {_cell(r)}")
+    return "\n".join(lines)
+
+
+def _cell(row: dict | None) -> str:
+    if row is None or row["rms"] is None:
+        return "-"
+    return f"{row['rms']:.1f} ({row['median']:.1f}, {row['fallbacks']})"
+
+
+COLORS = {"greedy": "tab:blue", "optimal": "black", "closest": "tab:red", "uniform": "tab:green"}
+MARKERS = {"greedy": "o", "optimal": "s", "closest": "^", "uniform": "v"}
+
+
+def plot_png(summary: dict[str, Any], title: str = "") -> bytes:
+    """RMS against k per selector (as docs/results-fig9.png), one panel per localizer; `all`
+    cameras a dashed line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["rows"]
+    localizers = list(dict.fromkeys(r["localizer"] for r in rows))
+    selectors = [s for s in dict.fromkeys(r["selector"] for r in rows) if s != ALL]
+    fig, axes = plt.subplots(1, max(len(localizers), 1), figsize=(4.6 * max(len(localizers), 1), 4.2),
+                             squeeze=False)
+    top = max([r["rms"] for r in rows if r["rms"] is not None] + [1.0])
+    for ax, loc in zip(axes[0], localizers):
+        for s in selectors:
+            pts = sorted((r["k"], r["rms"]) for r in rows if r["selector"] == s and r["localizer"] == loc)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], label=s, color=COLORS.get(s),
+                    marker=MARKERS.get(s, "o"), markersize=5, linewidth=1.5)
+        for r in rows:
+            if r["selector"] == ALL and r["localizer"] == loc:
+                ax.axhline(r["rms"], color="gray", linestyle="--", linewidth=1, label=f"all {r['k']} cameras")
+        ax.set_title(f"{loc} localizer", fontsize=10)
+        ax.set_xlabel("number of selected cameras k")
+        ax.set_ylabel(f"RMS localization error [{summary['units']}]")
+        ax.set_ylim(0, 1.08 * top)
+        ks = sorted({r["k"] for r in rows if r["selector"] != ALL})
+        if ks:
+            ax.set_xticks(ks)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or f"{summary['targets']} targets", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
