@@ -26,7 +26,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from camnet.scene import GaussianPrior
-from clusterhead.core.fusion import LOCALIZERS, Answer, camera_models, localize
+from clusterhead.core.bayes import CameraModel, FirstPass
+from clusterhead.core.fusion import LOCALIZERS, Answer, camera_models, localize, prepare_bayes
 from clusterhead.core.geometry import RoomModel, discs_block
 from clusterhead.core.metric import Metric, MetricConfig, prepare_metric
 from clusterhead.core.selection import METHODS, select
@@ -165,38 +166,54 @@ class Outcome:
 
 
 def score_target(room: RoomModel, person: Person, others: np.ndarray, protocol: Protocol,
-                 rng: np.random.Generator) -> list[Outcome]:
-    """Every selector, k and localizer on one target (`others`: (M, 2) the frame's other people)."""
+                 rng: np.random.Generator, models: Mapping[int, CameraModel] | None = None) -> list[Outcome]:
+    """Every selector, k and localizer on one target (`others`: (M, 2) the frame's other people;
+    `models`: `camera_models(room)`, when the caller has them)."""
     others = np.asarray(others, float).reshape(-1, 2)
+    models = models if models is not None else camera_models(room)
     prior = target_prior(person.position, protocol.prior_sd, rng)
     metric = prepare_metric(room, prior, list(occluder_priors(others, protocol.occluder_sd)),
                             protocol.occluder_diameter, protocol.metric)
     reports = reporting(person, others, room, protocol.seen, protocol.occluder_diameter)
+    shared = None  # the Bayes first pass of every camera: a subset's is its rows (each camera's row is its own)
     fixes: dict[tuple[str, frozenset], np.ndarray] = {}  # the same subset is localized once
     out = []
     for pick in picks(metric, protocol):
         answers = [_answer(c, reports.get(c)) for c in pick.cameras]
         reported = sum(a.column is not None for a in answers)
-        models = None
         for loc in protocol.localizers:
             key = (loc, frozenset(pick.cameras))
             mean = fixes.get(key)
             if mean is None:
-                models = models or camera_models(room, only=pick.cameras)
-                mean = localize(loc, room, metric, answers, models, target_height=protocol.target_height).mean
+                first = None
+                if loc == "bayes":
+                    if shared is None:
+                        shared = prepare_bayes(room, metric, range(room.n), models, prior,
+                                               target_height=protocol.target_height)
+                    first = subset_first_pass(shared, pick.cameras)
+                mean = localize(loc, room, metric, answers, models, target_height=protocol.target_height,
+                                first_pass=first).mean
                 fixes[key] = mean
             error = float(np.linalg.norm(np.asarray(mean, float) - person.position))
             out.append(Outcome(pick.selector, pick.k, loc, error, reported, len(pick.cameras), pick.select_s))
     return out
 
 
+def subset_first_pass(shared: FirstPass, cameras: Sequence[int]) -> FirstPass:
+    """The Bayes first pass of some of the cameras `shared` was prepared for (in that order)."""
+    idx = list(cameras)
+    return FirstPass(tuple(shared.cameras[i] for i in idx), shared.grid, shared.prior_log, shared.p_seen[idx],
+                     tuple(shared.projections[i] for i in idx))
+
+
 def score_frame(room: RoomModel, people: Sequence[Person], frame: int, protocol: Protocol) -> list[Outcome]:
     """Every annotated person of one frame as the target, the others as its occluders."""
     positions = np.array([p.position for p in people], float).reshape(-1, 2)
+    models = camera_models(room)
     out: list[Outcome] = []
     for j, person in enumerate(people):
         others = np.delete(positions, j, axis=0)
-        out += score_target(room, person, others, protocol, target_rng(protocol.seed, frame, person.id))
+        out += score_target(room, person, others, protocol, target_rng(protocol.seed, frame, person.id), models)
     return out
 
 

@@ -53,19 +53,17 @@ class ScoreResult:
 
 
 def load_inputs(dataset_dir: str | Path, scene_path: str | Path | None) -> tuple[Any, Scene]:
-    """The dataset and its scene (default DATASET/scene.toml), or one line saying why not."""
+    """The dataset and its scene (default: the one its dataset.toml names), or one line saying why not."""
     from camnet.scene import load_scene
-    from recordings.dataset import load_dataset
+    from recordings.dataset import DATASET_FILE, load_dataset
 
-    dataset_dir = Path(dataset_dir)
-    if not dataset_dir.is_dir():
-        raise UserError("no such dataset folder", source=str(dataset_dir))
-    dataset = load_dataset(dataset_dir)
-    if scene_path is None:
-        scene_path = dataset_dir / "scene.toml"
-        if not Path(scene_path).is_file():
-            raise UserError("the dataset has no scene.toml: give its scene with --scene SCENE", source=str(dataset_dir))
-    return dataset, load_scene(scene_path)
+    dataset = load_dataset(dataset_dir, with_scene=scene_path is None)
+    if scene_path is not None:
+        return dataset, load_scene(scene_path)
+    if dataset.scene is None:
+        raise UserError("names no scene file: give the scene with --scene SCENE.toml",
+                        source=str(Path(dataset_dir) / DATASET_FILE), field="scene")
+    return dataset, dataset.scene
 
 
 def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[Person, ...]]]:
@@ -76,6 +74,12 @@ def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[Person, ...]]]:
     if missing:
         raise UserError(f"the scene has no camera {', '.join(map(repr, missing))} of the dataset "
                         f"(scene cameras: {', '.join(index)})", source=scene.source, field="cameras")
+    for cam in dataset.cameras:
+        intr = scene.cameras[index[cam.camera_id]].intrinsics
+        if intr is not None and (intr.width, intr.height) != (cam.width, cam.height):
+            raise UserError(f"camera {cam.camera_id!r}: the boxes are in {cam.width}x{cam.height} images but the "
+                            f"scene's intrinsics are for {intr.width}x{intr.height}", source=scene.source,
+                            field="cameras")
     to_scene = METRES_PER_UNIT[dataset.units] / METRES_PER_UNIT[scene.units]
     cams = [index[c] for c in dataset.camera_ids]
     out = []
