@@ -294,6 +294,9 @@ class Measurement(_Payload):
     ``center_col`` is the target's centre in full-resolution image columns (pixel centres at
     integer values, so 0 is the middle of the leftmost pixel), sub-pixel, ``None`` when not seen.
     ``occluder_runs`` are the other foreground runs as ``(start, end)`` columns, end exclusive.
+    ``center_row`` (optional, px, same pixel convention as ``center_col``): the image row of the
+    target's centre when the node knows it, ``None`` otherwise (always ``None`` when not seen). It
+    is left out of the JSON when ``None``, so a node that does not send it speaks v1 as before.
     """
 
     TYPE: ClassVar[str] = "measurement"
@@ -310,11 +313,16 @@ class Measurement(_Payload):
     occluder_runs: tuple[tuple[float, float], ...] = ()
     node_version: str = ""
     blind: bool = False  # the node knows this camera cannot see now (ROI outside the image, a covered lens)
+    center_row: float | None = None  # px, the target centre's image row when known; None: unknown
 
     def __post_init__(self):
         validate_name(self.room, "room")
         validate_name(self.camera_id, "camera id")
         _int(self.frame_index, "frame_index", minimum=0)
+        if self.center_row is not None:
+            if not self.seen:
+                raise ProtocolError("center_row must be null when seen is false")
+            _set(self, "center_row", _finite(self.center_row, "center_row", minimum=-0.5))
         _finite(self.timestamp, "timestamp", minimum=0.0)
         _bool(self.seen, "seen")
         width = _int(self.image_width, "image_width", minimum=1)
@@ -349,6 +357,8 @@ class Measurement(_Payload):
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
         d["occluder_runs"] = [list(r) for r in self.occluder_runs]
+        if d["center_row"] is None:
+            del d["center_row"]  # unknown: the v1 payload of a node that measures no row
         return d
 
 

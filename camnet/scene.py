@@ -80,6 +80,7 @@ class Camera:
     tilt: float = 0.0  # downward pitch, radians
     intrinsics: Intrinsics | None = None
     home_room: str | None = None  # the room whose node serves it (a shared camera); None: the scene's room
+    roll: float = 0.0  # about the optical axis, radians (camnet.camera's sign: the horizon rises to the right)
 
     @property
     def axis(self) -> np.ndarray:
@@ -146,6 +147,22 @@ class Scene:
     moving_occluders: MovingOccluders
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     source: str = "<scene>"
+    target_height: float | None = None  # [target] height as given (scene units); see `target_centre_height`
+
+    @property
+    def target_centre_height(self) -> float | None:
+        """Height of the target's centre above the floor (scene units) that the localizers and the
+        metric linearize at: `[target] height`, else the cameras' mean height (exactly their
+        common height when they share one); None when no camera has a height (the target is then
+        taken at each camera's own height)."""
+        if self.target_height is not None:
+            return self.target_height
+        heights = [c.height for c in self.cameras if c.height is not None]
+        if not heights:
+            return None
+        if all(h == heights[0] for h in heights):
+            return float(heights[0])
+        return float(np.mean(heights))
 
     @property
     def camera_ids(self) -> tuple[str, ...]:
@@ -250,8 +267,8 @@ class _Reader(FieldReader):
 
 
 _TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection")
-_CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "intrinsics",
-                "room")
+_CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "roll_deg",
+                "intrinsics", "room")
 _INTRINSICS_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion")
 
 
@@ -292,7 +309,11 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
         h = r.number(occ["height"], f"{key}.height", positive=True) if "height" in occ else None
         static.append(StaticOccluder(poly, h))
 
-    target = r.gaussian(r.require(data, "", "target"), "target")
+    target_data = r.table(r.require(data, "", "target"), "target")
+    r.keys(target_data, "target", ("mean", "cov", "height"))
+    target = r.gaussian({k: v for k, v in target_data.items() if k != "height"}, "target")
+    target_height = (r.number(target_data["height"], "target.height", positive=True)
+                     if "height" in target_data else None)
     if not room.contains(np.asarray(target.mean, float)[None, :])[0]:
         raise r.fail("target.mean", f"{np.asarray(target.mean).tolist()} is outside the room: the target is in it")
 
@@ -310,7 +331,7 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
 
     selection = _read_selection(r, data.get("selection", {}), len(cameras))
     return Scene(units, room, cameras, tuple(static), target, MovingOccluders(diameter, priors),
-                 selection, source)
+                 selection, source, target_height)
 
 
 def _read_room(r: _Reader, data: Any) -> Room:
@@ -367,10 +388,11 @@ def _read_cameras(r: _Reader, data: Any, room: Room) -> tuple[Camera, ...]:
         tilt = math.radians(r.number(c.get("tilt_deg", 0.0), f"{key}.tilt_deg"))
         if not -math.pi / 2 < tilt < math.pi / 2:
             raise r.fail(f"{key}.tilt_deg", "must be in (-90, 90) degrees")
+        roll_deg = r.number(c.get("roll_deg", 0.0), f"{key}.roll_deg", minimum=-180.0, maximum=180.0)
         intr = _read_intrinsics(r, c["intrinsics"], f"{key}.intrinsics") if "intrinsics" in c else None
         home = _key_name(r, c["room"], f"{key}.room", "room name") if "room" in c else None
         cams.append(Camera(cid, pos, math.radians(theta_deg), math.radians(fov_deg), sigma_o, zeta,
-                           height, tilt, intr, home))
+                           height, tilt, intr, home, math.radians(roll_deg)))
     return tuple(cams)
 
 
@@ -477,6 +499,8 @@ def camera_to_table(cam: Camera) -> dict[str, Any]:
         t["height"] = float(cam.height)
     if cam.tilt:
         t["tilt_deg"] = round(math.degrees(cam.tilt), 10)
+    if cam.roll:
+        t["roll_deg"] = round(math.degrees(cam.roll), 10)
     if cam.home_room is not None:
         t["room"] = cam.home_room
     if cam.intrinsics is not None:
@@ -511,6 +535,8 @@ def scene_to_toml(scene: Scene, header: str = "") -> str:
         if occ.height is not None:
             out.append(f"height = {_fmt(occ.height)}")
     out += ["", "[target]", f"mean = {_vec(scene.target.mean)}", f"cov = {_mat(scene.target.cov)}"]
+    if scene.target_height is not None:
+        out.append(f"height = {_fmt(scene.target_height)}")
     out += ["", "[moving_occluders]", f"diameter = {_fmt(scene.moving_occluders.diameter)}"]
     for p in scene.moving_occluders.priors:
         out += ["", "[[moving_occluders.priors]]", f"mean = {_vec(p.mean)}", f"cov = {_mat(p.cov)}"]

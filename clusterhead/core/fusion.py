@@ -33,12 +33,15 @@ LOCALIZERS = ("linear", "visibility", "bayes")
 
 @dataclass(frozen=True)
 class Answer:
-    """A camera's answer at one tick: its centre column (pixels) or None (not seen / no reply)."""
+    """A camera's answer at one tick: its centre column (pixels) or None (not seen / no reply), and
+    the centre's image row (pixels) when the node measured it (None: unknown; the localizers then
+    take the row at which the camera sees the linearization point at the target's height)."""
 
     camera: int  # index into the room's cameras
     column: float | None
     image_width: int | None = None
     image_height: int | None = None
+    row: float | None = None  # px, image row of the target's centre; None: unknown
 
 
 @dataclass(frozen=True)

@@ -169,3 +169,18 @@ def test_zenoh_config_is_explicit_peer_without_multicast():
     assert json.loads(zenoh_config(multicast_scouting=True).get_json("scouting/multicast/enabled")) is True
     with pytest.raises(P.ProtocolError, match="endpoint"):
         zenoh_config(connect=["127.0.0.1:7447"])
+
+
+def test_center_row_is_optional_and_old_payloads_still_decode():
+    old = measurement().to_bytes()
+    assert "center_row" not in json.loads(old)  # a node that measures no row sends v1 as before
+    assert P.Measurement.from_bytes(old).center_row is None
+    with_row = measurement(center_row=251.25)
+    d = json.loads(with_row.to_bytes())
+    assert d["v"] == 1 and d["center_row"] == 251.25
+    assert P.Measurement.from_bytes(with_row.to_bytes()) == with_row
+    for bad, reason in ((dict(center_row=float("nan")), "finite"), (dict(center_row="12"), "number"),
+                        (dict(seen=False, center_col=None, center_row=3.0), "null when seen is false"),
+                        (dict(center_row=-3.0), ">= -0.5")):
+        with pytest.raises(P.ProtocolError, match=reason):
+            measurement(**bad)

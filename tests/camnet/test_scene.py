@@ -179,3 +179,34 @@ def test_a_shared_camera_keeps_its_home_room_through_save_load_and_update(tmp_pa
     update_cameras(path, {"cam02": {"room": "B"}})  # its own room: not shared, and the key is kept as written
     assert load_scene(path).shared_cameras == {} and 'room = "B"' in path.read_text()
     assert parse_scene(GOOD, "r.toml").shared_cameras == {}
+
+
+def test_roll_and_target_height_are_read_in_degrees_kept_by_save_and_update(tmp_path):
+    text = GOOD.replace("zeta = 0.0012\n[[cameras]]", "zeta = 0.0012\nheight = 100.0\ntilt_deg = 20.0\n"
+                        "roll_deg = -3.0\n[[cameras]]", 1).replace("cov = [[35.5,-43.5],[-43.5,126.5]]",
+                                                                   "cov = [[35.5,-43.5],[-43.5,126.5]]\nheight = 40.0")
+    s = parse_scene(text, "r.toml")
+    assert s.cameras[0].roll == pytest.approx(np.radians(-3.0)) and s.cameras[1].roll == 0.0
+    assert s.target_height == 40.0 and s.target_centre_height == 40.0
+    path = tmp_path / "s.toml"
+    save_scene(s, path)
+    back = load_scene(path)
+    assert back.cameras[0].roll == pytest.approx(s.cameras[0].roll, abs=1e-12) and back.target_height == 40.0
+    assert "roll_deg" not in scene_to_toml(back).split("[[cameras]]")[2]  # a level camera's file is as before
+    update_cameras(path, {"cam02": {"roll_deg": 2.5}})
+    assert load_scene(path).cameras[1].roll == pytest.approx(np.radians(2.5))
+    with pytest.raises(SceneError, match=r"s.toml: cameras\[1\].roll_deg: must be <= 180"):
+        update_cameras(path, {"cam02": {"roll_deg": 200.0}})
+    with pytest.raises(SceneError, match=r"r.toml: target.height: must be > 0"):
+        parse_scene(text.replace("height = 40.0", "height = -1.0"), "r.toml")
+
+
+def test_the_target_height_defaults_to_the_cameras_mean_height():
+    s = parse_scene(GOOD, "r.toml")
+    assert s.target_height is None and s.target_centre_height is None  # no camera height: unknown
+    two = parse_scene(GOOD.replace("zeta = 0.0012\n[[cameras]]", "zeta = 0.0012\nheight = 1.2192\n[[cameras]]", 1)
+                      .replace("zeta = 0.0012\n[[static", "zeta = 0.0012\nheight = 1.2192\n[[static"), "r.toml")
+    assert two.target_centre_height == 1.2192  # exactly their common height
+    mixed = parse_scene(GOOD.replace("zeta = 0.0012\n[[cameras]]", "zeta = 0.0012\nheight = 100.0\n[[cameras]]", 1)
+                        .replace("zeta = 0.0012\n[[static", "zeta = 0.0012\nheight = 50.0\n[[static"), "r.toml")
+    assert mixed.target_centre_height == 75.0
