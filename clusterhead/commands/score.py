@@ -51,8 +51,9 @@ def protocol_from_args(args: argparse.Namespace, scene) -> Protocol:
 
 
 def target_height(scene) -> float | None:
-    """The scene's `[target] height` (of the box centre the cameras report), when it has one."""
-    return getattr(scene, "target_height", None)
+    """The height of the box centres the cameras report: the scene's `[target] height`, else the
+    cameras' mean height (`Scene.target_centre_height`, as the head takes it)."""
+    return scene.target_centre_height
 
 
 def _plot_path(path: str | None) -> Path | None:

@@ -18,7 +18,6 @@ Positions and lengths are in the scene's units; `summarize` turns them into the 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -62,7 +61,7 @@ class Protocol:
     seen: str = "boxes"
     seed: int = 0
     metric: MetricConfig = field(default_factory=MetricConfig)
-    target_height: float | None = None  # of the reported point (the box centre) above the floor; None: the scene's
+    target_height: float | None = None  # of the reported box centre above the floor; None: each camera's own
 
     def __post_init__(self) -> None:
         for name in self.selectors:
@@ -141,15 +140,10 @@ def picks(metric: Metric, protocol: Protocol) -> list[Pick]:
 
 
 def _answer(camera: int, report: tuple | None) -> Answer:
-    """The camera's answer: its column, and its row when `Answer` carries one."""
+    """The camera's answer: its box centre's column and row, or nothing."""
     if report is None:
         return Answer(camera, None)
-    if "row" in _ANSWER_FIELDS:
-        return Answer(camera, float(report[0]), row=float(report[1]))
-    return Answer(camera, float(report[0]))
-
-
-_ANSWER_FIELDS = {f.name for f in dataclasses.fields(Answer)}
+    return Answer(camera, float(report[0]), row=float(report[1]))
 
 
 @dataclass(frozen=True)
