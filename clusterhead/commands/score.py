@@ -19,6 +19,8 @@ from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.metric import MetricConfig
 from clusterhead.core.scoring import SEEN_MODES, SELECTORS, Protocol
 
+DEFAULT_KS = (2, 3, 4)
+
 
 def parse_names(text: str, allowed: tuple[str, ...], flag: str) -> tuple[str, ...]:
     """'a,b' -> the names in the order given, without repeats, each one of `allowed`."""
@@ -41,7 +43,8 @@ def protocol_from_args(args: argparse.Namespace, scene) -> Protocol:
 
     to_scene = 0.01 / METRES_PER_UNIT[scene.units]  # cm -> scene units
     check_quadrature_points(args.quadrature_points)
-    ks = parse_ks(args.k, len(scene.cameras), flag="-k")
+    n = len(scene.cameras)
+    ks = parse_ks(args.k, n, flag="-k") if args.k else tuple(k for k in DEFAULT_KS if k <= n) or (n,)
     model = args.occlusion_model or scene.selection.occlusion_model
     points = args.quadrature_points or scene.selection.quadrature_points or DEFAULT_POINTS
     return Protocol(args.prior_sd * to_scene, args.occluder_sd * to_scene, args.occluder_diameter * to_scene,
@@ -115,7 +118,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="the moving occluders' diameter, cm (default 50)")
     p.add_argument("--selectors", default=",".join(SELECTORS),
                    help=f"comma-separated, of {','.join(SELECTORS)} (default all of them; 'all': every camera)")
-    p.add_argument("-k", "--k", default="2,3,4", metavar="K", help="subset sizes: 2,3,4 or 2-4 (default 2,3,4)")
+    p.add_argument("-k", "--k", default=None, metavar="K",
+                   help="subset sizes: 2,3,4 or 2-4 (default 2,3,4, those the scene has cameras for)")
     p.add_argument("--seen", choices=SEEN_MODES, default="boxes",
                    help="who reports: a camera with the person's box (boxes, default); geometric: and no other "
                         "person's disc crosses its floor sight line")
