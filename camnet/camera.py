@@ -40,10 +40,12 @@ UNDISTORT_ITERATIONS = 20
 """Fixed-point iterations of `undistort` (what the head has always used)."""
 
 __all__ = [
+    "BeyondHorizonError",
     "LENS_LENGTHS",
     "UNDISTORT_ITERATIONS",
     "PinholeCamera",
     "distort",
+    "floor_normal",
     "floor_pose_from_rotation",
     "inverse_tilt_matrix",
     "lens_coefficients",
@@ -52,6 +54,11 @@ __all__ = [
     "tilt_matrix",
     "undistort",
 ]
+
+
+class BeyondHorizonError(ValueError):
+    """A pixel whose ray never meets the target's horizontal plane (a row at or above that plane's
+    horizon in the image): no floor position can have been seen there."""
 
 
 # ---------------------------------------------------------------------------- lens
@@ -178,6 +185,15 @@ def rotation(theta: float, tilt: float, roll: float = 0.0) -> np.ndarray:
         cr, sr = math.cos(roll), math.sin(roll)
         x, y = cr * x + sr * y, cr * y - sr * x
     return np.array([x, y, z])
+
+
+def floor_normal(theta: float, tilt: float, roll: float = 0.0) -> np.ndarray:
+    """a_i (2,) of a camera with this pose (radians): `PinholeCamera.floor_normal`. Without roll
+    it is [-sin θ, cos θ] whatever the tilt (the camera's x axis stays level)."""
+    if roll == 0.0:
+        return np.array([-math.sin(theta), math.cos(theta)])
+    r0 = rotation(theta, tilt, roll)[0]
+    return -r0[:2] / math.hypot(r0[0], r0[1])
 
 
 def floor_pose_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
@@ -336,3 +352,81 @@ class PinholeCamera:
         forward = w[..., 0] * math.cos(theta) + w[..., 1] * math.sin(theta)
         left = -w[..., 0] * math.sin(theta) + w[..., 1] * math.cos(theta)
         return left / forward
+
+    # ------------------------------------------------------------------ the target's plane
+
+    def floor_normal(self) -> np.ndarray:
+        """The paper's a_i (2,): the unit floor direction of the image's leftward axis (minus the
+        camera's x axis, its vertical part dropped). A camera without roll: [-sin θ, cos θ].
+
+        The column's plane through the lens, (x_cam − x_u z_cam) = 0, cuts the target's plane in
+        a line whose floor normal is that of x_cam alone once the depth term is moved to the
+        measurement's side (docs/math.md, "One camera geometry"): so a_i is one vector per
+        camera, whatever the prior, the column or the row.
+        """
+        if self.floor_pose is not None:
+            return floor_normal(*self.floor_pose)
+        r0 = self.rotation[0]
+        return -r0[:2] / math.hypot(r0[0], r0[1])
+
+    def rows_at(self, points_xy, target_height: float | None = None) -> np.ndarray:
+        """Distorted image rows (pixels) at which the camera sees floor points (N, 2) with the target
+        at `target_height` (None: at the camera's height). A point at or behind the camera's
+        image plane has no row: the centre row cy is returned for it (it cannot have been seen)."""
+        pts = np.atleast_2d(np.asarray(points_xy, float))
+        h = float(self.centre[2]) if target_height is None else float(target_height)
+        uv, depth = self.project(np.column_stack([pts, np.full(len(pts), h)]))
+        return np.where(depth > 1e-9, uv[:, 1], self.cy)
+
+    def lateral_offset(self, column, row, at_xy, target_height: float | None = None,
+                       min_depth: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """The paper's z_i = a_iᵀ(x − c_i) (scene units) of pixels (column, row), linearized at the
+        floor points `at_xy` (N, 2), and its slope dz/d(at_xy) (N, 2).
+
+        The target is on the plane `target_height` above the floor (None: at the camera's height).
+        `row` (pixels; scalar, (N,) or None, NaN entries too): None is the row at which the camera
+        sees `at_xy` on that plane (`rows_at`). With x_u the pixel's undistorted normalized x, r0
+        and r2 the camera's x and z axes and D(x) = r2ᵀ(X − C) the optical depth of the point X
+        of the plane above x, the column's plane gives exactly r0ᵀ(X − C) = x_u D(x); so
+        a_iᵀ(x − c_i) = (r0_z Δh − x_u D(x)) / |r0_xy| with Δh the target's height above the lens,
+        and D is frozen at `at_xy` (clamped at `min_depth`). A level camera with the target at its
+        height and no roll: z = tan(bearing) · (the axis depth of at_xy), the paper's.
+        Raises BeyondHorizonError for a pixel whose ray never meets the plane.
+        """
+        at = np.atleast_2d(np.asarray(at_xy, float))
+        col = np.broadcast_to(np.asarray(column, float), (len(at),))
+        if row is None:
+            v = self.rows_at(at, target_height)
+        else:
+            v = np.broadcast_to(np.asarray(row, float), (len(at),)).copy()
+            unknown = np.isnan(v)
+            if unknown.any():
+                v[unknown] = self.rows_at(at[unknown], target_height)
+        x = (col - self.cx) / self.fx
+        y = (v - self.cy) / self.fy
+        xu, yu = undistort(x, y, self.distortion)
+        xu, yu = np.asarray(xu, float), np.asarray(yu, float)
+        theta, tilt, roll = self.pose()
+        dh = 0.0 if target_height is None else float(target_height) - float(self.centre[2])
+        r = self.rotation
+        if dh != 0.0:
+            up = xu * r[0, 2] + yu * r[1, 2] + r[2, 2]  # the ray's vertical component
+            away = ~(up * dh > 0) & np.isfinite(col)
+            if away.any():
+                j = int(np.flatnonzero(away)[0])
+                raise BeyondHorizonError(
+                    f"pixel (column {col[j]:.6g}, row {v[j]:.6g}) looks {'above' if dh < 0 else 'below'} the horizon "
+                    f"of the target's plane {abs(dh):.6g} {'below' if dh < 0 else 'above'} the lens: its ray never "
+                    "meets it (a wrong row, tilt or target height)")
+        axis = np.array([math.cos(theta), math.sin(theta)])
+        rel = at - self.centre[:2]
+        forward = np.array([float(axis @ rel_j) for rel_j in rel])  # the floor depth, as the head always had it
+        depth = np.maximum(forward * math.cos(tilt) - math.sin(tilt) * dh, min_depth)
+        if roll == 0.0:
+            z = -xu * depth
+            slope = -xu[:, None] * (math.cos(tilt) * axis)[None, :]
+        else:
+            scale = math.hypot(r[0, 0], r[0, 1])
+            z = (r[0, 2] * dh - xu * depth) / scale
+            slope = -xu[:, None] * (r[2, :2] / scale)[None, :]
+        return z, slope

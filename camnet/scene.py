@@ -89,8 +89,11 @@ class Camera:
 
     @property
     def a(self) -> np.ndarray:
-        """The paper's a_i = [-sin(theta), cos(theta)]: the image-plane (leftward) direction."""
-        return np.array([-math.sin(self.theta), math.cos(self.theta)])
+        """The paper's a_i: the image's leftward direction on the floor, [-sin(theta), cos(theta)]
+        without roll (`camnet.camera.floor_normal`; docs/math.md, "One camera geometry")."""
+        from camnet.camera import floor_normal
+
+        return floor_normal(self.theta, self.tilt, self.roll)
 
 
 @dataclass(frozen=True)

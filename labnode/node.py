@@ -181,7 +181,7 @@ class CameraWorker:
         m = P.Measurement(
             room=self.room, camera_id=self.spec.camera_id, frame_index=r.frame_index, timestamp=r.timestamp,
             seen=r.seen, center_col=r.center_col, width_px=r.width_px, image_width=r.image_width,
-            occluder_runs=r.occluder_runs, node_version=__version__, blind=blind,
+            occluder_runs=r.occluder_runs, node_version=__version__, blind=blind, center_row=r.center_row,
         )
         payload = m.to_bytes()
         self.stats.frames += 1

@@ -117,6 +117,7 @@ class ScanResult:
     image_width: int
     background_ready: bool  # False while the initial background is being learned (no occluders yet)
     target_pixels: int = 0  # matching scanned pixels in the target run (a confidence hint)
+    center_row: float | None = None  # px, full-resolution image row of the target run's centre (None: not seen)
 
 
 # --------------------------------------------------------------------------- pure stages
@@ -197,6 +198,17 @@ def binary_centroid(target_cols: np.ndarray, start: int, end: int) -> float:
     """Count-weighted centroid of the run's columns (sub-pixel, but steps with the mask edges)."""
     weights = target_cols[start:end].astype(np.float64)
     return float(np.dot(np.arange(start, end, dtype=np.float64), weights) / weights.sum())
+
+
+def target_row(tmask: np.ndarray, start: int, end: int, config: ScanlineConfig) -> float:
+    """Full-resolution image row of the target's centre: the count-weighted mean of the scanned rows
+    matching the colour within the run's columns (scanned row i is image row top + i·row_step, so
+    the row is exact to about half a ``row_step``). A tilted camera's column means a different
+    floor bearing at each row: the head needs it (docs/protocol.md, ``center_row``)."""
+    counts = cv2.reduce(tmask[:, start:end], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
+    top = config.roi_rows[0] if config.roi_rows is not None else 0
+    i = float(np.dot(np.arange(counts.size, dtype=np.float64), counts) / counts.sum())
+    return float(top + config.row_step * i)
 
 
 def refine_center(rows_bgr: np.ndarray, tmask: np.ndarray, start: int, end: int, pad: int = 2,
@@ -371,4 +383,5 @@ class CameraProcessor:
 
         if located is None:
             return ScanResult(frame_index, float(timestamp), False, None, 0.0, occluders, width, bg.ready, 0)
-        return ScanResult(frame_index, float(timestamp), True, center, run_width, occluders, width, bg.ready, pixels)
+        return ScanResult(frame_index, float(timestamp), True, center, run_width, occluders, width, bg.ready, pixels,
+                          target_row(tmask, start, end, cfg))

@@ -49,6 +49,7 @@ class CameraModel:
     intrinsics: Intrinsics
     sigma_o: float
     zeta: float
+    roll: float = 0.0  # radians, about the optical axis (camnet.camera's sign)
 
     @staticmethod
     def from_camera(camera: Camera, image_width: int | None = None, image_height: int | None = None) -> "CameraModel":
@@ -57,11 +58,11 @@ class CameraModel:
             intr = Intrinsics.from_fov(image_width or DEFAULT_IMAGE_WIDTH, image_height or DEFAULT_IMAGE_HEIGHT,
                                        camera.fov)
         return CameraModel(np.asarray(camera.position, float), float(camera.theta), float(camera.tilt),
-                           camera.height, intr, float(camera.sigma_o), float(camera.zeta))
+                           camera.height, intr, float(camera.sigma_o), float(camera.zeta), float(camera.roll))
 
     def __post_init__(self):
         # Used by every projection: camnet's rotation, and whether the lens does anything.
-        object.__setattr__(self, "_rotation", cam_model.rotation(self.theta, self.tilt))
+        object.__setattr__(self, "_rotation", cam_model.rotation(self.theta, self.tilt, self.roll))
         object.__setattr__(self, "_distorted", bool(cam_model.lens_coefficients(self.intrinsics.distortion).any()))
 
     def rotation(self) -> np.ndarray:
@@ -81,7 +82,8 @@ class CameraModel:
         and `column_sigma`, the geometry in one compiled pass and the lens by `camnet.camera.distort`."""
         pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
         cam_h = 0.0 if self.height is None else float(self.height)
-        dz = (cam_h if target_height is None else float(target_height)) - cam_h
+        # a lens of unknown height: the target at it (as the linear localizers take it)
+        dz = (cam_h if target_height is None or self.height is None else float(target_height)) - cam_h
         intr = self.intrinsics
         xn, yn, depth, sigma = _floor_geometry(pts, float(self.position[0]), float(self.position[1]), self._rotation,
                                                dz, float(intr.fx), float(self.sigma_o) ** 2, float(self.zeta),

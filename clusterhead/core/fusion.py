@@ -83,20 +83,39 @@ def with_intrinsics(camera: Camera, model: CameraModel) -> Camera:
 
 def column_z(camera: Camera, model: CameraModel, prior: GaussianPrior, column: float | np.ndarray) -> np.ndarray:
     """The paper's z_i = a_iᵀ(x − c_i) (length units) of one camera's column(s) (pixels, NaN stays
-    NaN), linearized at the depth of the prior mean along its optical axis."""
+    NaN) read as the paper reads them: at the centre row, linearized once at the floor depth of the
+    prior mean along the optical axis (the replay's regression anchor; `answer_lines` is the one
+    camera geometry the localizers use)."""
     cam = with_intrinsics(camera, model)
     depth = max(localization.axis_depth(cam, prior.mean), 1e-6)
     return localization.measurement_from_column(cam, column, depth)
 
 
-def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
-                   models: Mapping[int, CameraModel]) -> np.ndarray:
-    """`column_z` of the seen answers, NaN for the others."""
-    out = np.full(len(answers), np.nan)
+def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int, CameraModel], at: np.ndarray,
+                 target_height: float | None, strict: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+    """The answers' z_i (NaN where not seen) linearized at the floor point `at`, and their slopes
+    dz_i/d(at) (zero where not seen): `localization.column_measurement` with each answer's row
+    (None: the row at which its camera sees `at` at the target's height). `strict`: None when `at`
+    is at or behind the image plane of a camera that saw (no linearization there); otherwise its
+    depth is clamped, as the paper's reading at the prior mean always did."""
+    z = np.full(len(answers), np.nan)
+    slope = np.zeros((len(answers), 2))
     for j, ans in enumerate(answers):
-        if ans.column is not None:
-            out[j] = float(column_z(room.scene.cameras[ans.camera], models[ans.camera], prior, ans.column))
-    return out
+        if ans.column is None:
+            continue
+        cam = with_intrinsics(room.scene.cameras[ans.camera], models[ans.camera])
+        dh = 0.0 if target_height is None or cam.height is None else target_height - cam.height
+        if strict and np.cos(cam.tilt) * localization.axis_depth(cam, at) - np.sin(cam.tilt) * dh <= 0.0:
+            return None
+        zj, sj = localization.column_measurement(cam, ans.column, at, target_height, ans.row)
+        z[j], slope[j] = zj[0], sj[0]
+    return z, slope
+
+
+def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
+                   models: Mapping[int, CameraModel], target_height: float | None = None) -> np.ndarray:
+    """The seen answers' z_i linearized once at the prior mean (`answer_lines`), NaN for the others."""
+    return answer_lines(room, answers, models, np.asarray(prior.mean, float), target_height, strict=False)[0]
 
 
 def static_visibility_fn(room: RoomModel, cams: Sequence[int]):
@@ -145,28 +164,44 @@ def prepare_bayes(room: RoomModel, metric: Metric, cams: Sequence[int], models: 
 def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[Answer],
              models: Mapping[int, CameraModel], bayes_config: BayesConfig | None = None,
              target_height: float | None = None, prior: GaussianPrior | None = None,
-             first_pass: FirstPass | None = None) -> Fix:
+             first_pass: FirstPass | None = None, relinearize: bool = True) -> Fix:
     """Estimate the target position from the answers (scene units), under the metric's priors.
 
     `prior` overrides the metric's target prior for the `visibility` and `bayes` localizers (a
     selection reused from an earlier tick); `linear` needs the metric built on the tick's prior.
     `first_pass`: from `prepare_bayes` with the same cameras, models and prior (bayes only).
+    `target_height`: of the target's centre above the floor (None: the scene's
+    `target_centre_height`). The linear localizers linearize each column at their own estimate
+    (`localization.relinearized`; `relinearize=False`: once, at the prior mean, as the paper).
+    Raises `camnet.camera.BeyondHorizonError` for an answer whose row's ray never meets the
+    target's plane.
     """
     if prior is None:
         prior = metric.target
     elif localizer == "linear" and prior is not metric.target:
         raise ValueError("the linear estimator needs the metric of the tick's own prior")
+    if target_height is None:
+        target_height = room.scene.target_centre_height
     idx = [a.camera for a in answers]
     seen_mask = np.array([a.column is not None for a in answers], bool)
     if localizer in ("linear", "visibility"):
-        z = measurements_z(room, prior, answers, models)
         if localizer == "linear":
-            est = localization.linear_estimate(metric, idx, z, seen_mask)
+            def estimate(z):
+                return localization.linear_estimate(metric, idx, z, seen_mask)
         else:
             cams = room.cameras
-            est = localization.visibility_aware_estimate(cams.position[idx], cams.a[idx],
-                                                         cams.noise_variance(prior.mean)[idx], prior, z, seen_mask,
-                                                         indices=idx)
+            a, noise = cams.a[idx], cams.noise_variance(prior.mean)[idx]
+
+            def estimate(z):
+                return localization.visibility_aware_estimate(cams.position[idx], a, noise, prior, z, seen_mask,
+                                                              indices=idx)
+        mu = np.asarray(prior.mean, float)
+        if relinearize and seen_mask.any():
+            est = localization.relinearized(
+                estimate, lambda at: answer_lines(room, answers, models, at, target_height), mu,
+                first=answer_lines(room, answers, models, mu, target_height, strict=False))
+        else:
+            est = estimate(measurements_z(room, prior, answers, models, target_height))
         return Fix(est.mean, est.cov, est.cameras_used, localizer)
     if localizer == "bayes":
         obs = [Observation(models[a.camera], a.column) for a in answers]

@@ -28,6 +28,8 @@ class CameraArray:
     fov: np.ndarray  # (N,) radians
     sigma_o: np.ndarray  # (N,)
     zeta: np.ndarray  # (N,)
+    tilt: np.ndarray | None = None  # (N,) radians; None: all level
+    roll: np.ndarray | None = None  # (N,) radians; None: none rolled
 
     @property
     def n(self) -> int:
@@ -39,8 +41,16 @@ class CameraArray:
 
     @property
     def a(self) -> np.ndarray:
-        """The paper's a_i = [-sin θ_i, cos θ_i] (N, 2)."""
-        return np.column_stack([-np.sin(self.theta), np.cos(self.theta)])
+        """The paper's a_i (N, 2): [-sin θ_i, cos θ_i] for a camera without roll; a rolled camera's
+        is `camnet.camera.PinholeCamera.floor_normal` (its image's leftward axis on the floor), the
+        direction the localizers' z_i measure along (docs/math.md, "One camera geometry")."""
+        a = np.column_stack([-np.sin(self.theta), np.cos(self.theta)])
+        if self.roll is not None and np.any(self.roll != 0.0):
+            from camnet.camera import floor_normal
+
+            for i in np.flatnonzero(self.roll != 0.0):
+                a[i] = floor_normal(float(self.theta[i]), float(self.tilt[i]), float(self.roll[i]))
+        return a
 
     def noise_variance(self, point: np.ndarray) -> np.ndarray:
         """σ_v² = σ_o² + ζ·d², d the distance from each camera to `point` (the prior mean)."""
@@ -57,6 +67,8 @@ class CameraArray:
             np.array([c.fov for c in cams], float),
             np.array([c.sigma_o for c in cams], float),
             np.array([c.zeta for c in cams], float),
+            np.array([c.tilt for c in cams], float),
+            np.array([c.roll for c in cams], float),
         )
 
 

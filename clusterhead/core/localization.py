@@ -7,12 +7,15 @@
   the target (the others are dropped), as a Kalman measurement update.
 
 Measurements z_i are in length units, as in eq. (1): z_i = a_i^T (x - c_i) + v_i, the target's
-offset from camera i's optical axis, obtained from the image column by `measurement_from_column`.
+offset from camera i's optical axis, obtained from the image pixel by `column_measurement` (the one
+camera geometry of `camnet.camera`: tilt, roll, lens, the target's height; docs/math.md) or, read
+at the centre row as the paper does, by `measurement_from_column`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -28,17 +31,35 @@ class LinearEstimate:
     mean: np.ndarray  # (2,)
     cov: np.ndarray  # (2, 2) error covariance
     cameras_used: tuple[int, ...]  # scene indices of the measurements that informed it
+    gain: np.ndarray | None = None  # (2, len(subset)) d mean / d z (zero for a camera that did not see)
+
+
+def pinhole(camera: Camera, intrinsics=None) -> PinholeCamera:
+    """The scene camera as the one camera model (its tilt and roll; at height 0 when unknown, where
+    the localizers then take the target at the lens's height)."""
+    intr = intrinsics if intrinsics is not None else camera.intrinsics
+    if intr is None:
+        raise ValueError(f"camera {camera.id!r} has no intrinsics: calibrate it or give fx, cx")
+    height = 0.0 if camera.height is None else camera.height
+    return PinholeCamera.from_floor(camera.position, height, camera.theta, camera.tilt, intr, camera.roll)
+
+
+def column_measurement(camera: Camera, column, at_xy, target_height: float | None = None, row=None,
+                       intrinsics=None) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's z_i (length units, (N,)) of a centre column (and row, pixels; None or NaN:
+    unknown) linearized at floor points `at_xy` (N, 2), and dz_i/d(at_xy) (N, 2):
+    `camnet.camera.PinholeCamera.lateral_offset` with the target `target_height` above the floor
+    (None, or a camera of unknown height: at the lens's height). Raises
+    `camnet.camera.BeyondHorizonError` for a row whose ray never meets that plane."""
+    h = None if camera.height is None else target_height
+    return pinhole(camera, intrinsics).lateral_offset(column, row, at_xy, h)
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:
     """tan of the horizontal angle between the optical axis and the ray through image `column`
     (pixels), positive to the LEFT (the direction of a_i): `camnet.camera.PinholeCamera.column_tangent`
     (distortion removed, the downward tilt accounted for). The row defaults to the centre row."""
-    if camera.intrinsics is None:
-        raise ValueError(f"camera {camera.id!r} has no intrinsics: calibrate it or give fx, cx")
-    height = 0.0 if camera.height is None else camera.height  # the height does not change a bearing
-    pinhole = PinholeCamera.from_floor(camera.position, height, camera.theta, camera.tilt, camera.intrinsics)
-    return pinhole.column_tangent(column, row)
+    return pinhole(camera).column_tangent(column, row)  # the height does not change a bearing
 
 
 def measurement_from_column(camera: Camera, column: float | np.ndarray, depth: float,
@@ -58,7 +79,7 @@ def linear_estimate(metric: Metric, subset, z: np.ndarray, seen: np.ndarray) -> 
     idx = np.asarray(list(subset), int)
     mu = np.asarray(metric.target.mean, float)
     if len(idx) == 0:
-        return LinearEstimate(mu.copy(), metric.sigma_x.copy(), ())
+        return LinearEstimate(mu.copy(), metric.sigma_x.copy(), (), np.zeros((2, 0)))
     cams = metric.room.cameras
     seen = np.asarray(seen, bool)
     a = cams.a[idx]
@@ -69,7 +90,7 @@ def linear_estimate(metric: Metric, subset, z: np.ndarray, seen: np.ndarray) -> 
     gain = solve_psd(k, b)  # Sigma_z^-1 Sigma_xz^T
     mean = mu + gain.T @ (centred - metric.z_mean_offset(idx))
     cov = metric.sigma_x - b.T @ gain
-    return LinearEstimate(mean, 0.5 * (cov + cov.T), tuple(int(i) for i in idx[seen]))
+    return LinearEstimate(mean, 0.5 * (cov + cov.T), tuple(int(i) for i in idx[seen]), gain.T * seen[None, :])
 
 
 def visibility_aware_estimate(positions: np.ndarray, a: np.ndarray, noise_variance: np.ndarray,
@@ -85,11 +106,52 @@ def visibility_aware_estimate(positions: np.ndarray, a: np.ndarray, noise_varian
     used = np.flatnonzero(seen)
     ids = tuple(int(i) for i in (used if indices is None else np.asarray(indices)[used]))
     if len(used) == 0:
-        return LinearEstimate(mu.copy(), sigma.copy(), ())
+        return LinearEstimate(mu.copy(), sigma.copy(), (), np.zeros((2, len(seen))))
     h = a[used]
     innovation = np.asarray(z, float)[used] - ((mu - positions[used]) * h).sum(1)
     s = h @ sigma @ h.T + np.diag(noise_variance[used])
     gain = np.linalg.solve(s, h @ sigma).T  # Sigma H^T S^-1
     mean = mu + gain @ innovation
     cov = sigma - gain @ h @ sigma
-    return LinearEstimate(mean, 0.5 * (cov + cov.T), ids)
+    full = np.zeros((2, len(seen)))
+    full[:, used] = gain
+    return LinearEstimate(mean, 0.5 * (cov + cov.T), ids, full)
+
+
+RELINEARIZATIONS = 8
+"""At most this many re-linearizations of a linear estimate at its own estimate (docs/math.md: with
+the rows reported, or an undistorted lens, the second one only confirms the first)."""
+
+
+def relinearized(estimate: Callable[[np.ndarray], LinearEstimate],
+                 measure: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray] | None], start: np.ndarray,
+                 first: tuple[np.ndarray, np.ndarray] | None = None, iterations: int = RELINEARIZATIONS,
+                 tolerance: float = 1e-12) -> LinearEstimate:
+    """A linear estimate whose measurements are linearized at that estimate itself.
+
+    `measure(x0)` gives the z_i (NaN: not seen) linearized at x0 and their slopes dz_i/dx0 (zero
+    where not seen), or None when x0 cannot be a linearization point (behind a camera that saw);
+    `estimate(z)` is an estimator linear in z with its `gain`; `first`: the lines at `start`
+    (default `measure(start)`), e.g. with clamped depths. Each step solves the fixed point
+    x = estimate(z(x0) + slope (x − x0)) of the frozen-depth model exactly (a 2x2 system), then
+    re-linearizes there; it stops when a step moves less than `tolerance` (relative) or after
+    `iterations` steps, and keeps the last good point when a step would leave the cameras' front.
+    """
+    x0 = np.asarray(start, float)
+    lines = measure(x0) if first is None else first
+    if lines is None:
+        raise ValueError("the linearization point is behind a camera that saw the target")
+    est = estimate(lines[0])
+    for _ in range(iterations):
+        system = np.eye(2) - est.gain @ lines[1]
+        if not np.all(np.isfinite(system)) or np.linalg.cond(system) > 1e8:
+            break  # the estimate cannot fix its own depths (one camera along its own axis, say)
+        x1 = x0 + np.linalg.solve(system, est.mean - x0)
+        new_lines = measure(x1) if np.all(np.isfinite(x1)) else None
+        if new_lines is None:
+            break
+        done = float(np.linalg.norm(x1 - x0)) <= tolerance * (1.0 + float(np.linalg.norm(x1)))
+        x0, lines, est = x1, new_lines, estimate(new_lines[0])
+        if done:
+            break
+    return est

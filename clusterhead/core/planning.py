@@ -185,10 +185,12 @@ def fuse(plan: TickPlan, answers: Mapping[str, P.Measurement | None], localizer:
     ans = []
     for cid in plan.camera_ids:
         m = answers.get(cid)
-        col = None
+        col = row = None
         if m is not None and m.seen:
             col = scaled_column(room.scene.cameras[index[cid]], m.center_col, m.image_width)
-        ans.append(Answer(index[cid], col))
+            if m.center_row is not None:  # same scale as the columns: a node streams at the calibrated aspect
+                row = scaled_column(room.scene.cameras[index[cid]], m.center_row, m.image_width)
+        ans.append(Answer(index[cid], col, row=row))
     return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
                     first_pass=first)
 

@@ -1,5 +1,6 @@
 """The rendered cameras: the scene's cameras completed with what is rendered (height, intrinsics)
-and their projection model, `camnet.camera.PinholeCamera` (the one camera model)."""
+and their projection model, `camnet.camera.PinholeCamera` (the one camera model, with the scene's
+tilt and roll)."""
 
 from __future__ import annotations
 
@@ -29,4 +30,4 @@ def complete_scene(scene: Scene, opts: RenderOptions) -> Scene:
 def pinhole(cam: Camera) -> PinholeCamera:
     """The projection model of a completed scene camera (see `complete_scene`)."""
     assert cam.intrinsics is not None and cam.height is not None
-    return PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt, cam.intrinsics)
+    return PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt, cam.intrinsics, cam.roll)
