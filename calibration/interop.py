@@ -335,7 +335,7 @@ class FloorPose:
     theta: float  # radians
     height: float  # scene units above the floor
     tilt: float  # radians, downward positive
-    roll: float  # radians, the image's horizon against the floor (camnet assumes 0)
+    roll: float  # radians, about the optical axis (camnet.camera's sign), kept in the scene as roll_deg
     intrinsics: Intrinsics
 
 
@@ -354,7 +354,7 @@ def world_from_floor(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
     if cam.height is None:
         raise UserError(f"camera {cam.id!r} has no height; exporting a 3-D pose needs it (set cameras.height)",
                         field="cameras")
-    r = rotation(cam.theta, cam.tilt)
+    r = rotation(cam.theta, cam.tilt, cam.roll)
     center = np.array([cam.position[0], cam.position[1], cam.height])
     return r, -r @ center
 

@@ -7,9 +7,10 @@ where the target appears. Its residual against the known floor point is v_i; d i
 from the camera to the point.
 
 The fit is maximum likelihood for Gaussian v with a variance linear in (sigma_o^2, zeta); its
-score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, so it is
-solved by iterating non-negative weighted least squares. The 95 % intervals come from a seeded
-bootstrap that resamples placements (frames of one placement share their error).
+score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, which
+starts the fit; Newton steps on the likelihood finish it (`calibration.variance`). The 95 %
+intervals come from a seeded bootstrap that resamples placements (frames of one placement share
+their error); a resample is a count per measurement (`ml_variance_fit_weighted`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.pose import column_tangents, expected_rows, project_columns
-from calibration.variance import ml_variance_fit
+from calibration.variance import ml_variance_fit, ml_variance_fit_weighted
 from camnet.errors import UserError
 from camnet.scene import Camera, Intrinsics
 
@@ -140,15 +141,15 @@ def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, b
         n_clipped = int((~keep).sum())
         if n_clipped:
             r, d, groups = r[keep], d[keep], groups[keep]
+    r2, d2 = r ** 2, d ** 2
     s, zeta = ml_variance_fit(r, d)
     uniq, inverse = np.unique(groups, return_inverse=True)
     rng = np.random.default_rng(seed)
-    members = [np.flatnonzero(inverse == g) for g in range(len(uniq))]
     boot = []
-    for _ in range(bootstrap):
+    for _ in range(bootstrap):  # a resample of the groups is a count per measurement
         pick = rng.integers(0, len(uniq), len(uniq))
-        idx = np.concatenate([members[g] for g in pick])
-        boot.append(ml_variance_fit(r[idx], d[idx]))
+        counts = np.bincount(pick, minlength=len(uniq))[inverse]
+        boot.append(ml_variance_fit_weighted(r2, d2, counts, (s, zeta)))
     if boot:
         b = np.array(boot)
         so_ci = tuple(float(x) for x in np.sqrt(np.percentile(b[:, 0], [2.5, 97.5])))

@@ -25,9 +25,11 @@ WORLD_UNITS = tuple(METRES_PER_UNIT)
 """Length units a calibration file's world may be in (the scene's own table)."""
 
 
-def add_scene_arguments(parser: argparse.ArgumentParser, *, writes: bool = True) -> None:
+def add_scene_arguments(parser: argparse.ArgumentParser, *, writes: bool = True, required: bool = True) -> None:
     """--scene, --json and (for the commands that write the scene) --dry-run."""
-    if writes:
+    if writes and not required:
+        parser.add_argument("--scene", help="scene file (TOML) to update in place (default: the dataset's)")
+    elif writes:
         parser.add_argument("--scene", required=True, help="scene file (TOML) to update in place")
     else:
         parser.add_argument("--scene", required=True, help="scene file (TOML) to read")
@@ -41,10 +43,11 @@ def add_cameras_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cameras", help="only these camera ids (comma separated)")
 
 
-def add_session_arguments(parser: argparse.ArgumentParser) -> None:
-    """The recorded calibration session and how to read it (pose and noise)."""
-    parser.add_argument("session", help="recorded calibration session (folder)")
-    add_scene_arguments(parser)
+def add_session_arguments(parser: argparse.ArgumentParser, scene_required: bool = True) -> None:
+    """The recorded calibration session and how to read it (pose and noise; noise also takes a dataset)."""
+    parser.add_argument("session", help="recorded calibration session (folder)" if scene_required else
+                        "recorded calibration session, or dataset (folder with dataset.toml)")
+    add_scene_arguments(parser, required=scene_required)
     add_cameras_argument(parser)
     parser.add_argument("--plot", help="write a PNG of the residuals")
     parser.add_argument("--placements", metavar="CSV",

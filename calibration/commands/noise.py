@@ -1,24 +1,28 @@
 """`calibrate noise`: the paper's noise model sigma_v^2 = sigma_o^2 + zeta d^2 per camera (or pooled)
-from a recorded calibration session, into the scene. Run `calibrate pose` first.
+from a recorded calibration session, or from a dataset's boxes and ground truth, into the scene.
+Run `calibrate pose` first (a session) or `calibrate dataset` (a dataset).
 
     calibrate noise SESSION --scene SCENE [--pooled] [--bootstrap 300] [--seed 0] [--clip 5] [--plot PNG]
+    calibrate noise DATASET [--scene SCENE] [...]      (default scene: the one dataset.toml names)
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
-from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments
+from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments, id_list
 from calibration.noise import (DEFAULT_BOOTSTRAP, DEFAULT_CLIP, MIN_NOISE_POINTS, CameraResiduals, NoiseFit,
                                camera_residuals, fit_noise)
 from camnet.cli import number
 from camnet.errors import UserError
+from camnet.scene import Scene, load_scene
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,7 @@ class NoiseReport:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     s = subparsers.add_parser("noise", help="sigma_o and zeta of sigma_v^2 = sigma_o^2 + zeta d^2")
-    add_session_arguments(s)
+    add_session_arguments(s, scene_required=False)
     s.add_argument("--pooled", action="store_true", help="write the pooled fit to every camera")
     s.add_argument("--bootstrap", type=number(0, MAX_BOOTSTRAP, integer=True), default=DEFAULT_BOOTSTRAP,
                    help=f"bootstrap resamples for the 95%% intervals (default {DEFAULT_BOOTSTRAP})")
@@ -88,12 +92,54 @@ def _print(fits: list[NoiseFit], pooled: NoiseFit, edge: dict[str, int], units: 
               f"reaches 0): more placements near and far, or --pooled ({pooled.n_points} points)")
 
 
-def run(args) -> int:
+@dataclass(frozen=True)
+class _Inputs:
+    """What the fit needs of a session or a dataset: the scene and, per camera, its residuals."""
+
+    scene_path: Path
+    scene: Scene
+    source: str  # the session or dataset folder
+    camera_ids: list[str]
+    residuals: Callable[[str], CameraResiduals]
+
+
+def _session(args) -> _Inputs:
+    if args.scene is None:
+        raise UserError("required with a session (the scene file to update)", source="--scene")
     inputs = session_inputs(args, "noise")
-    source = str(inputs.session.path)
+    return _Inputs(inputs.scene_path, inputs.scene, str(inputs.session.path), inputs.camera_ids,
+                   lambda cid: _residuals(cid, inputs))
+
+
+def _dataset(args) -> _Inputs:
+    """A dataset: its boxes' centre columns against its ground truth's, through the scene's cameras."""
+    from calibration.dataset_fit import box_residuals
+    from recordings.dataset import load_dataset
+
+    for flag, value in (("--placements", args.placements), ("--marker-height", args.marker_height),
+                        ("--node-config", args.node_config)):
+        if value is not None:
+            raise UserError("is for a recorded session; a dataset has its boxes and ground truth", source=flag)
+    d = load_dataset(args.session, with_scene=args.scene is None)
+    if args.scene is None and d.scene is None:
+        raise UserError("names no scene (dataset.toml: scene); pass --scene", source=str(d.path / "dataset.toml"))
+    scene_path = Path(args.scene) if args.scene else d.path / d.scene_file
+    scene = load_scene(scene_path) if args.scene else d.scene
+    ids = id_list(args.cameras) or list(d.camera_ids)
+    for cid in ids:
+        d.camera_index(cid)
+    cams = {cid: scene_camera(scene, cid) for cid in ids}
+    return _Inputs(scene_path, scene, str(d.path), ids, lambda cid: box_residuals(d, cams[cid], str(scene_path)))
+
+
+def run(args) -> int:
+    from recordings.dataset import DATASET_FILE
+
+    inputs = _dataset(args) if (Path(args.session) / DATASET_FILE).is_file() else _session(args)
+    source = inputs.source
     residuals, fits = [], []
     for cid in inputs.camera_ids:  # camera by camera: the first camera that cannot be fitted is the one reported
-        cr = _residuals(cid, inputs)
+        cr = inputs.residuals(cid)
         residuals.append(cr)
         fits.append(fit_noise(cid, cr.residuals, cr.distances, cr.groups, bootstrap=args.bootstrap, seed=args.seed,
                               source=source, clip=args.clip))
