@@ -61,7 +61,7 @@ class Protocol:
     seen: str = "boxes"
     seed: int = 0
     metric: MetricConfig = field(default_factory=MetricConfig)
-    target_height: float | None = None  # of the reported box centre above the floor; None: each camera's own
+    target_height: float | None = None  # of the reported box centre above the floor; None: the scene's
 
     def __post_init__(self) -> None:
         for name in self.selectors:
@@ -169,6 +169,7 @@ def score_target(room: RoomModel, person: Person, others: np.ndarray, protocol: 
     metric = prepare_metric(room, prior, list(occluder_priors(others, protocol.occluder_sd)),
                             protocol.occluder_diameter, protocol.metric)
     reports = reporting(person, others, room, protocol.seen, protocol.occluder_diameter)
+    height = protocol.target_height if protocol.target_height is not None else room.scene.target_centre_height
     shared = None  # the Bayes first pass of every camera: a subset's is its rows (each camera's row is its own)
     fixes: dict[tuple[str, frozenset], np.ndarray] = {}  # the same subset is localized once
     out = []
@@ -182,11 +183,9 @@ def score_target(room: RoomModel, person: Person, others: np.ndarray, protocol: 
                 first = None
                 if loc == "bayes":
                     if shared is None:
-                        shared = prepare_bayes(room, metric, range(room.n), models, prior,
-                                               target_height=protocol.target_height)
+                        shared = prepare_bayes(room, metric, range(room.n), models, prior, target_height=height)
                     first = subset_first_pass(shared, pick.cameras)
-                mean = localize(loc, room, metric, answers, models, target_height=protocol.target_height,
-                                first_pass=first).mean
+                mean = localize(loc, room, metric, answers, models, target_height=height, first_pass=first).mean
                 fixes[key] = mean
             error = float(np.linalg.norm(np.asarray(mean, float) - person.position))
             out.append(Outcome(pick.selector, pick.k, loc, error, reported, len(pick.cameras), pick.select_s))
