@@ -240,7 +240,8 @@ def plot_png(summary: dict[str, Any], title: str = "") -> bytes:
         for s in selectors:
             pts = sorted((r["k"], r["rms"]) for r in rows if r["selector"] == s and r["localizer"] == loc)
             ax.plot([p[0] for p in pts], [p[1] for p in pts], label=s, color=COLORS.get(s),
-                    marker=MARKERS.get(s, "o"), markersize=5, linewidth=1.5)
+                    marker=MARKERS.get(s, "o"), markersize=5, linewidth=1.5,
+                    linestyle="--" if s == "optimal" else "-", zorder=3 if s == "greedy" else 2)
         for r in rows:
             if r["selector"] == ALL and r["localizer"] == loc:
                 ax.axhline(r["rms"], color="gray", linestyle="--", linewidth=1, label=f"all {r['k']} cameras")
@@ -253,7 +254,9 @@ def plot_png(summary: dict[str, Any], title: str = "") -> bytes:
             ax.set_xticks(ks)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(title or f"{summary['targets']} targets", fontsize=10)
+    seen = rows[0]["seen"] if rows else "boxes"
+    fig.suptitle(f"{title + ': ' if title else ''}{summary['targets']} targets, seen: {seen} "
+                 "(optimal dashed: under greedy where they agree)", fontsize=10)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
