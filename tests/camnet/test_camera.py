@@ -304,3 +304,59 @@ def test_camera_validates_its_inputs():
         camera.PinholeCamera.from_floor((0.0, 0.0), 1.0, 0.0, 0.0, _intrinsics((0.1, 0.2, 0.3)))
     with pytest.raises(ValueError):
         camera.PinholeCamera(1.0, 1.0, 0.0, 0.0, (), np.zeros(2), np.eye(3))
+
+
+# ---------------------------------------------------------------------------- the target's plane
+
+LAB_LENS = (-0.21, 0.06, 0.0012, -0.0007, -0.01)
+
+
+def _lab_camera(tilt_deg=35.0, roll_deg=3.0, dist=LAB_LENS):
+    return camera.PinholeCamera.from_floor((40.0, -30.0), 300.0, 0.6, math.radians(tilt_deg), _intrinsics(dist),
+                                           roll=math.radians(roll_deg))
+
+
+def test_lateral_offset_is_a_i_times_the_offset_at_the_linearization_point():
+    """Tilted 35°, rolled 3°, a distorting lens: a floor point at the target's height projected to
+    (column, row) and read back at itself is a_iᵀ(x − c_i), to 1e-9; and without the row too."""
+    cam = _lab_camera()
+    rng = np.random.default_rng(5)
+    forward = np.array([math.cos(0.6), math.sin(0.6)])
+    left = np.array([-math.sin(0.6), math.cos(0.6)])
+    pts = cam.centre[:2] + rng.uniform(300, 700, (50, 1)) * forward + rng.uniform(-150, 150, (50, 1)) * left
+    uv, depth = cam.project(np.column_stack([pts, np.full(50, 100.0)]))
+    assert (depth > 0).all()
+    expected = (pts - cam.centre[:2]) @ cam.floor_normal()
+    z, slope = cam.lateral_offset(uv[:, 0], uv[:, 1], pts, 100.0)
+    np.testing.assert_allclose(z, expected, rtol=0, atol=1e-9)
+    z_rowless, _ = cam.lateral_offset(uv[:, 0], None, pts, 100.0)
+    np.testing.assert_allclose(z_rowless, expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cam.rows_at(pts, 100.0), uv[:, 1], rtol=0, atol=1e-9)
+    # the slope is the frozen optical depth's: moving the linearization point along the plane
+    step = np.array([3.0, -2.0])
+    z2, _ = cam.lateral_offset(uv[:, 0], uv[:, 1], pts + step, 100.0)
+    np.testing.assert_allclose(z2 - z, slope @ step, rtol=0, atol=1e-9)
+
+
+def test_floor_normal_is_the_papers_a_without_roll_and_the_left_axis_with_it():
+    for tilt in (0.0, 0.3, 0.9):
+        cam = camera.PinholeCamera.from_floor((0.0, 0.0), 2.0, 1.1, tilt, _intrinsics(()))
+        assert cam.floor_normal().tolist() == [-math.sin(1.1), math.cos(1.1)]
+    rolled = _lab_camera()
+    a = rolled.floor_normal()
+    assert a @ a == pytest.approx(1.0, abs=1e-15)
+    left = -rolled.rotation[0]
+    np.testing.assert_allclose(a, left[:2] / np.linalg.norm(left[:2]), atol=1e-15)
+    assert camera.floor_normal(*rolled.pose()).tolist() == a.tolist()
+    world = camera.PinholeCamera.from_world(rolled.rotation, rolled.translation, _intrinsics(()))
+    np.testing.assert_allclose(world.floor_normal(), a, atol=1e-12)
+
+
+def test_a_ray_that_never_meets_the_targets_plane_is_refused():
+    cam = _lab_camera(tilt_deg=10.0, roll_deg=0.0, dist=())
+    with pytest.raises(camera.BeyondHorizonError, match="above the horizon"):
+        cam.lateral_offset(300.0, 10.0, np.array([[500.0, 300.0]]), 100.0)  # 10° down, top rows look up
+    z, _ = cam.lateral_offset(300.0, 10.0, np.array([[500.0, 300.0]]), 300.0)  # the lens's own height: a bearing
+    assert np.isfinite(z).all()
+    with pytest.raises(camera.BeyondHorizonError, match="below the horizon"):
+        cam.lateral_offset(300.0, 400.0, np.array([[500.0, 300.0]]), 350.0)  # looks down at a plane above

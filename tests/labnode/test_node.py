@@ -60,6 +60,7 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
         # The measurement matches the known target column of that frame.
         m = next(m for m in list(got) if m.frame_index >= 20)
         assert m.seen and abs(m.center_col - cols[m.frame_index]) <= 1.0  # MJPEG-compressed, so 1 px
+        assert abs(m.center_row - 200.0) <= 3.0  # the blob's centre row (labnode.synthetic draws it at 200), to the row step
         assert m.image_width == 640 and m.node_version
 
         ok, err = get_one(s, P.query_key("testlab", "camA"))

@@ -210,3 +210,15 @@ def test_real_video_person_on_treadmill(data_dir):
     assert all(250 <= s and e <= 800 for s, e in r.occluder_runs), r.occluder_runs
     # while the background is learned (first frames) nothing is reported as an occluder
     assert results[0].occluder_runs == () and not results[0].background_ready
+
+
+@pytest.mark.parametrize("true_row", [60.0, 200.0, 351.5])
+@pytest.mark.parametrize("row_step,roi", [(1, None), (4, None), (3, (40, 400))])
+def test_the_target_centre_row_is_reported(true_row, row_step, roi):
+    """The node sends its target blob's centre row (a tilted camera needs it), to the row step."""
+    p = _learned(ScanlineConfig(row_step=row_step, roi_rows=roi))
+    r = p.process(S.render(BASE, 250.0, target_row=true_row, seed=4), 20, 20.0)
+    assert r.seen and r.center_row is not None
+    assert abs(r.center_row - true_row) <= 0.5 + row_step / 2
+    missing = p.process(S.render(BASE, None, seed=5), 21, 21.0)
+    assert not missing.seen and missing.center_row is None

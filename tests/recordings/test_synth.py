@@ -165,3 +165,29 @@ def test_synth_cli_bad_flags_give_one_line(tmp_path, args, flag):
 def test_synth_cli_bad_scene_names_the_file(tmp_path):
     r = run_py("-m", "recordings.synth", str(tmp_path / "nope.toml"), "--placements", "1", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and r.stderr == f"error: {tmp_path / 'nope.toml'}: no such file\n"
+
+
+def test_a_tilted_rolled_camera_draws_the_target_where_the_one_camera_model_projects_it(tmp_path):
+    """The renderer's rays are camnet.camera's, with the scene's tilt and roll: the green marker's
+    centroid lands where PinholeCamera (built here from the scene's pose) projects it, column and row."""
+    from camnet.camera import PinholeCamera
+
+    base = small_scene(2)
+    scene = replace(base, cameras=tuple(replace(c, tilt=math.radians(6.0), roll=math.radians(r))
+                                        for c, r in zip(base.cameras, (5.0, -4.0))))
+    s = render_session(tmp_path / "rolled", scene, tiny_plan(), seed=3, people=0, opts=TINY, progress=False)
+    tv = target_views(s)
+    gt = s.ground_truth
+    checked = 0
+    for j, cam in enumerate(complete_scene(scene, TINY).cameras):
+        model = PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt, cam.intrinsics, cam.roll)
+        for i, _, img in iter_frames(s, cam.id):
+            if not tv.visible[i, j]:
+                continue
+            (u, v), = model.project(np.r_[gt.positions[i], gt.marker_height][None])[0]
+            mask = cv2.inRange(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), (45, 100, 60), (75, 255, 255))
+            ys, xs = np.nonzero(mask)
+            assert len(xs) >= 6, (cam.id, i)
+            assert abs(xs.mean() - u) < 0.75 and abs(ys.mean() - v) < 0.75, (cam.id, i, xs.mean(), u, ys.mean(), v)
+            checked += 1
+    assert checked >= 2
