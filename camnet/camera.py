@@ -14,15 +14,24 @@ Conventions (radians inside; pixels in the image; scene length units in the worl
   order k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy; the tilted sensor (τx, τy) is applied after the
   radial/tangential/prism distortion, as `cv2.projectPoints` does.
 
-Who uses it: the cluster head (Bayes grid projection `PinholeCamera.project_floor`, bearings
-`column_tangent`, and `lens_terms` compiled with numba in its kernels), the synthetic recordings
-(`project`, `rays`), calibration (pose fit, caliscope/aniposelib interop: `floor_pose_from_rotation`).
+The target's plane: `lateral_offset` turns a pixel (column, row when known) into the paper's
+z_i = a_iᵀ(x − c_i) for a target whose centre is on a horizontal plane, with a_i = `floor_normal`;
+docs/math.md, section 7a, derives it. `BeyondHorizonError` is a row whose ray never meets that plane.
+
+Who uses it: the cluster head's linear localizers (`lateral_offset`, through
+`clusterhead.core.localization.column_measurement`) and its metric (`floor_normal`, through
+`clusterhead.core.geometry.CameraArray.a` and `camnet.scene.Camera.a`); the Bayes likelihood
+(`clusterhead.core.bayes.CameraModel`: `rotation`, and `distort` after its own compiled
+geometry pass, which is `project_floor`'s arithmetic); the synthetic recordings (`project`, `rays`
+with the scene's tilt and roll); calibration (`column_tangent` in the pose and noise fits,
+`floor_pose_from_rotation` and `rotation` in the caliscope/aniposelib interop).
 
 Why numpy only: the camera PC's node imports neither numba nor OpenCV's projection helpers, and one
-definition everybody can import is what keeps the copies from drifting. `lens_terms` is plain
-arithmetic so the head can `numba.njit` it without a second copy. The arithmetic order of
-`lens_terms`, `distort`, `undistort`, `rotation` and `column_tangent` is that of the code they
-replace, so the numbers are bit-identical to it.
+definition everybody can import is what keeps copies from drifting. `lens_terms` is plain
+arithmetic, so `numba.njit(lens_terms)` gives the same bits (tested); the head's kernels do not
+inline it (numba's cache checks only the caller's file) and apply the lens with `distort`. The
+arithmetic order of `lens_terms`, `distort`, `undistort`, `rotation` and `column_tangent` is kept
+fixed: the regression tables (docs/results.md, `make demo`) depend on their bits.
 """
 
 from __future__ import annotations
@@ -379,15 +388,18 @@ class PinholeCamera:
         return np.where(depth > 1e-9, uv[:, 1], self.cy)
 
     def lateral_offset(self, column, row, at_xy, target_height: float | None = None,
-                       min_depth: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+                       min_depth: float = 1e-6, image_rows: tuple[float, float] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
         """The paper's z_i = a_iᵀ(x − c_i) (scene units) of pixels (column, row), linearized at the
         floor points `at_xy` (N, 2), and its slope dz/d(at_xy) (N, 2).
 
         The target is on the plane `target_height` above the floor (None: at the camera's height).
         `row` (pixels; scalar, (N,) or None, NaN entries too): None is the row at which the camera
-        sees `at_xy` on that plane (`rows_at`). With x_u the pixel's undistorted normalized x, r0
-        and r2 the camera's x and z axes and D(x) = r2ᵀ(X − C) the optical depth of the point X
-        of the plane above x, the column's plane gives exactly r0ᵀ(X − C) = x_u D(x); so
+        sees `at_xy` on that plane (`rows_at`), clamped to `image_rows` (first, last; pixels) when
+        given: the target was seen in the image, and far outside it a lens model folds. With x_u
+        the pixel's undistorted normalized x, r0 and r2 the camera's x and z axes and
+        D(x) = r2ᵀ(X − C) the optical depth of the point X of the plane above x, the column's plane
+        gives exactly r0ᵀ(X − C) = x_u D(x); so
         a_iᵀ(x − c_i) = (r0_z Δh − x_u D(x)) / |r0_xy| with Δh the target's height above the lens,
         and D is frozen at `at_xy` (clamped at `min_depth`). A level camera with the target at its
         height and no roll: z = tan(bearing) · (the axis depth of at_xy), the paper's.
@@ -395,13 +407,11 @@ class PinholeCamera:
         """
         at = np.atleast_2d(np.asarray(at_xy, float))
         col = np.broadcast_to(np.asarray(column, float), (len(at),))
-        if row is None:
-            v = self.rows_at(at, target_height)
-        else:
-            v = np.broadcast_to(np.asarray(row, float), (len(at),)).copy()
-            unknown = np.isnan(v)
-            if unknown.any():
-                v[unknown] = self.rows_at(at[unknown], target_height)
+        v = np.full(len(at), np.nan) if row is None else np.broadcast_to(np.asarray(row, float), (len(at),)).copy()
+        unknown = np.isnan(v)
+        if unknown.any():
+            derived = self.rows_at(at[unknown], target_height)
+            v[unknown] = derived if image_rows is None else np.clip(derived, *image_rows)
         x = (col - self.cx) / self.fx
         y = (v - self.cy) / self.fy
         xu, yu = undistort(x, y, self.distortion)

@@ -1,7 +1,8 @@
-"""The camnet wire contract: zenoh key expressions, payloads and session configuration.
+"""The camnet wire contract: zenoh key expressions and the JSON payloads.
 
 This module is the ONE owner of what travels between lab nodes and the cluster head.
-Both sides import it; nobody re-spells a key or a field. See docs/protocol.md.
+Both sides import it; nobody re-spells a key or a field. See docs/protocol.md. (The zenoh
+session configuration both sides use, `zenoh_config`, is `camnet.network`'s.)
 
 Payloads are UTF-8 JSON objects carrying ``"v"`` (protocol major version) and ``"type"``.
 Every payload is a frozen dataclass that validates itself on construction, so

@@ -21,6 +21,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from camnet.camera import BeyondHorizonError
 from clusterhead.core import localization
 from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
 from clusterhead.core.geometry import RoomModel
@@ -96,8 +97,9 @@ def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int
     """The answers' z_i (NaN where not seen) linearized at the floor point `at`, and their slopes
     dz_i/d(at) (zero where not seen): `localization.column_measurement` with each answer's row
     (None: the row at which its camera sees `at` at the target's height). `strict`: None when `at`
-    is at or behind the image plane of a camera that saw (no linearization there); otherwise its
-    depth is clamped, as the paper's reading at the prior mean always did."""
+    is at or behind the image plane of a camera that saw, or the row it implies looks past the
+    horizon (no linearization there); otherwise the depth is clamped and such a row is the centre
+    row, as the paper's reading at the prior mean always had it."""
     z = np.full(len(answers), np.nan)
     slope = np.zeros((len(answers), 2))
     for j, ans in enumerate(answers):
@@ -107,7 +109,14 @@ def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int
         dh = 0.0 if target_height is None or cam.height is None else target_height - cam.height
         if strict and np.cos(cam.tilt) * localization.axis_depth(cam, at) - np.sin(cam.tilt) * dh <= 0.0:
             return None
-        zj, sj = localization.column_measurement(cam, ans.column, at, target_height, ans.row)
+        try:
+            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, ans.row)
+        except BeyondHorizonError:
+            if ans.row is not None:
+                raise  # the node's row: a wrong row, tilt or target height
+            if strict:
+                return None  # no line at this point: the row it implies looks past the horizon
+            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, cam.intrinsics.cy)
         z[j], slope[j] = zj[0], sj[0]
     return z, slope
 

@@ -47,12 +47,15 @@ def pinhole(camera: Camera, intrinsics=None) -> PinholeCamera:
 def column_measurement(camera: Camera, column, at_xy, target_height: float | None = None, row=None,
                        intrinsics=None) -> tuple[np.ndarray, np.ndarray]:
     """The paper's z_i (length units, (N,)) of a centre column (and row, pixels; None or NaN:
-    unknown) linearized at floor points `at_xy` (N, 2), and dz_i/d(at_xy) (N, 2):
+    unknown: the row at which the camera sees `at_xy`, clamped to its image) linearized at floor
+    points `at_xy` (N, 2), and dz_i/d(at_xy) (N, 2):
     `camnet.camera.PinholeCamera.lateral_offset` with the target `target_height` above the floor
     (None, or a camera of unknown height: at the lens's height). Raises
     `camnet.camera.BeyondHorizonError` for a row whose ray never meets that plane."""
     h = None if camera.height is None else target_height
-    return pinhole(camera, intrinsics).lateral_offset(column, row, at_xy, h)
+    intr = intrinsics if intrinsics is not None else camera.intrinsics
+    rows = None if intr is None else (0.0, float(intr.height - 1))
+    return pinhole(camera, intrinsics).lateral_offset(column, row, at_xy, h, image_rows=rows)
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:
