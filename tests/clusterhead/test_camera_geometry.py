@@ -154,3 +154,26 @@ def test_adding_a_camera_never_raises_the_mse_with_tilt_and_roll(seed, k):
     subset = list(order[:k])
     assert metric.mse(subset + [int(order[k])]) <= metric.mse(subset) + 1e-9 * metric.prior_trace
     assert 0.0 <= metric.mse(subset) <= metric.prior_trace + 1e-9
+
+
+@pytest.mark.parametrize("width", [640, 320], ids=["calibrated size", "half-resolution stream"])
+def test_the_head_uses_the_rows_the_nodes_send(width):
+    """Measurement.center_row reaches the localizers (scaled with the column when a node streams
+    at another resolution): the head's tick gives the point back."""
+    import time
+
+    from camnet import protocol as P
+    from clusterhead.core.planning import Head, HeadConfig
+
+    scene = tilted_scene()
+    head = Head(scene, HeadConfig(k=4, localizer="linear", track=False))
+    plan = head.plan(0.0, scene.camera_ids)
+    scale = width / 640
+
+    def sent(cid, u, v):
+        return P.Measurement(room=scene.room.name, camera_id=cid, frame_index=1, timestamp=time.time(), seen=True,
+                             center_col=(u + 0.5) * scale - 0.5, width_px=6.0, image_width=width,
+                             center_row=(v + 0.5) * scale - 0.5)
+
+    answers = {c.id: sent(c.id, u, v) for c, (u, v) in zip(scene.cameras, pixels(scene, TRUTH))}
+    np.testing.assert_allclose(head.finish(plan, answers).mean, TRUTH, rtol=0, atol=1e-9)
