@@ -177,3 +177,28 @@ def test_the_head_uses_the_rows_the_nodes_send(width):
 
     answers = {c.id: sent(c.id, u, v) for c, (u, v) in zip(scene.cameras, pixels(scene, TRUTH))}
     np.testing.assert_allclose(head.finish(plan, answers).mean, TRUTH, rtol=0, atol=1e-9)
+
+
+def test_relinearized_solves_the_frozen_depth_fixed_point_and_keeps_the_last_good_point():
+    """An estimator linear in z, measurements affine in the linearization point: one step lands on
+    the point that is its own linearization; a step that `measure` refuses keeps the previous one."""
+    gain = np.array([[0.8, 0.1, 0.0], [0.0, 0.5, 0.6]])
+    slope = np.array([[0.2, 0.1], [-0.3, 0.05], [0.1, 0.4]])
+    offset = np.array([3.0, -1.0, 2.0])
+
+    def estimate(z):
+        return localization.LinearEstimate(gain @ z, np.eye(2), (0, 1, 2), gain)
+
+    def measure(x):
+        return offset + slope @ x, slope
+
+    est = localization.relinearized(estimate, measure, np.zeros(2))
+    np.testing.assert_allclose(est.mean, gain @ (offset + slope @ est.mean), atol=1e-12)
+    calls = []
+
+    def refusing(x):
+        calls.append(x)
+        return measure(x) if len(calls) == 1 else None
+
+    kept = localization.relinearized(estimate, refusing, np.zeros(2))
+    np.testing.assert_allclose(kept.mean, gain @ offset)  # the start's estimate, not a refused point's
