@@ -128,8 +128,15 @@ def _gather(paths: list[Path]) -> dict[str, dict[str, _Node]]:
     return cams
 
 
+_PARTNER = {"camera_matrix": "distortion_coefficients", "distortion_coefficients": "camera_matrix",
+            "rvec": "tvec", "tvec": "rvec"}
+
+
 def _missing(name: str, nodes: dict[str, _Node], need: str) -> UserError:
-    files = sorted({n.source for n in nodes.values()})
+    """The node `need` is in none of the camera's files: name the file its partner is in (the
+    intrinsics' or the pose's file), else the camera's files."""
+    partner = nodes.get(_PARTNER[need])
+    files = [partner.source] if partner is not None else sorted({n.source for n in nodes.values()})
     return UserError(f"no node {need} for camera {name} (an OpenCV calibration has camera_matrix and "
                      "distortion_coefficients, and rvec and tvec: pass both files of a split one)",
                      source=", ".join(files), field=need)
