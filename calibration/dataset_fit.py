@@ -1,10 +1,10 @@
 """A dataset (recordings.dataset: boxes and ground truth) measured against its scene's cameras:
 the noise model's residuals, and how well the calibration puts the people's feet on their boxes.
 
-A camera's measurement of a person is its box's centre column, read at the box centre's row
-(`camnet.camera.PinholeCamera.column_tangent`, roll included): the tangent of the ray's bearing
-on the floor. As in `calibration.noise`, z = depth * tan(bearing) is the paper's measurement in
-length units, its residual against a_i . (x - c_i) at the ground truth x is v_i, and d = |x - c_i|.
+A camera's measurement of a person is its box's centre column at the box centre's row, made into
+the paper's z_i = a_i^T(x - c_i) (length units) on the plane of the target's centre the way the
+cluster head makes it (`clusterhead.core.localization.column_measurement`, roll and lens
+included); its residual against a_i^T(x - c_i) at the ground truth x is v_i, and d = |x - c_i|.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 
 from calibration.noise import CameraResiduals
 from camnet.camera import PinholeCamera
+from clusterhead.core.localization import column_measurement
 from camnet.errors import UserError
 from camnet.scene import Camera, Scene
 from recordings.dataset import Dataset
@@ -36,26 +37,32 @@ def dataset_scene(d: Dataset, scene: Scene | None = None) -> Scene:
     return scene
 
 
-def box_residuals(d: Dataset, cam: Camera, source: str) -> CameraResiduals:
+def box_residuals(d: Dataset, cam: Camera, source: str, target_height: float | None = None) -> CameraResiduals:
     """The lateral residuals (scene units) of one camera's boxes, grouped by person.
 
-    A box reaching past the image's left or right edge is left out (counted in `n_edge`): a
-    detector clips it there, which moves its centre column inward, and a hand-drawn one past the
-    edge is a guess.
+    z is what the cluster head makes of the box (`clusterhead.core.localization.column_measurement`:
+    the centre column at the centre row on the plane `target_height` above the floor, the scene's
+    `[target] height` when None), linearized at the ground truth, so sigma_o and zeta describe the
+    measurement the localizers take. A box reaching past the image's left or right edge is left
+    out (counted in `n_edge`, with the rare centre whose ray never meets that plane): a detector
+    clips it there, which moves its centre column inward, and a hand-drawn one past the edge is a guess.
     """
     ci = d.camera_index(cam.id)
     pc = pinhole(cam, source)
     w = d.cameras[ci].width
     boxes = d.boxes[:, ci]
     seen = ~np.isnan(boxes[:, 0])
-    inside = seen & (boxes[:, 0] >= 0) & (boxes[:, 2] <= w)
-    b, pts = boxes[inside], d.positions[inside]
-    columns, rows = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+    keep = seen & (boxes[:, 0] >= 0) & (boxes[:, 2] <= w)
+    columns, rows = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
+    h = target_height
+    if h is not None and keep.any():
+        up = pc.rays(np.column_stack([columns[keep], rows[keep]]))[:, 2]
+        keep[np.flatnonzero(keep)[~(up * (h - cam.height) > 0)]] = False
+    pts = d.positions[keep]
+    z, _ = column_measurement(cam, columns[keep], pts, h, rows[keep])
     rel = pts - cam.position
-    depth = rel @ cam.axis
-    z = depth * pc.column_tangent(columns, rows)
-    return CameraResiduals(cam.id, z - rel @ cam.a, np.linalg.norm(rel, axis=1), d.person[inside],
-                           int(seen.sum() - inside.sum()))
+    return CameraResiduals(cam.id, z - rel @ cam.a, np.linalg.norm(rel, axis=1), d.person[keep],
+                           int(seen.sum() - keep.sum()))
 
 
 @dataclass(frozen=True)

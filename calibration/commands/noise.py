@@ -129,7 +129,8 @@ def _dataset(args) -> _Inputs:
     for cid in ids:
         d.camera_index(cid)
     cams = {cid: scene_camera(scene, cid) for cid in ids}
-    return _Inputs(scene_path, scene, str(d.path), ids, lambda cid: box_residuals(d, cams[cid], str(scene_path)))
+    h = scene.target_centre_height
+    return _Inputs(scene_path, scene, str(d.path), ids, lambda cid: box_residuals(d, cams[cid], str(scene_path), h))
 
 
 def run(args) -> int:
