@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f]")
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, mode: int | None = None) -> None:
@@ -69,7 +72,9 @@ def toml_value(value: Any, digits: int | None = None) -> str:
     """A Python or numpy value as a TOML value: strings (escaped), booleans, integers, floats,
     arrays (nested lists, tuples, numpy arrays) and inline tables (mappings)."""
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        # TOML forbids the other control characters in a string (tab aside): \uXXXX them
+        return '"' + _CONTROL.sub(lambda m: f"\\u{ord(m.group()):04x}", escaped) + '"'
     if isinstance(value, (bool, np.bool_)):
         return "true" if value else "false"
     if isinstance(value, (int, np.integer)):

@@ -9,11 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from camnet.scene import Intrinsics
 from recordings.dataset import (BOXES_FILE, DATASET_FILE, PEOPLE_FILE, Dataset, DatasetCamera, DatasetError,
                                 load_dataset, write_dataset)
-from tests.recordings.conftest import small_scene
+from tests.recordings.conftest import run_py, small_scene
 
 NAN4 = [np.nan] * 4
 
@@ -154,3 +156,47 @@ def test_a_camera_of_the_dataset_must_be_in_the_scene(tmp_path):
         load_dataset(tmp_path)
     with pytest.raises(DatasetError, match="boxes.csv: line 3: camera 'cam06' is not in dataset.toml's cameras"):
         load_dataset(tmp_path, with_scene=False)  # without the scene, the boxes still name a camera it lacks
+
+
+@st.composite
+def datasets(draw) -> Dataset:
+    """Any valid dataset without a scene: frames with or without people, boxes past the border,
+    fractional pixels, cameras without a box of someone."""
+    n_cams = draw(st.integers(1, 3))
+    cams = tuple(DatasetCamera(f"c{i}", draw(st.integers(1, 4000)), draw(st.integers(1, 3000))) for i in range(n_cams))
+    frames = np.array(sorted(draw(st.sets(st.integers(0, 10**7), min_size=1, max_size=5))), np.int64)
+    rows = sorted(draw(st.sets(st.tuples(st.integers(0, len(frames) - 1), st.integers(0, 2**31 - 1)), max_size=8)))
+    n = len(rows)
+    coord = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+    positions = np.array([[draw(coord), draw(coord)] for _ in range(n)]).reshape(n, 2)
+    boxes = np.full((n, n_cams, 4), np.nan)
+    for r in range(n):
+        for c, cam in enumerate(cams):
+            if draw(st.booleans()):
+                x0 = draw(st.floats(-cam.width, cam.width - 0.5))
+                y0 = draw(st.floats(-cam.height, cam.height - 0.5))
+                x1 = draw(st.floats(max(x0, 0.0) + 0.25, 3.0 * cam.width))
+                y1 = draw(st.floats(max(y0, 0.0) + 0.25, 3.0 * cam.height))
+                boxes[r, c] = (x0, y0, x1, y1)
+    return Dataset("m", cams, frames, np.array([f for f, _ in rows], np.int64), np.array([p for _, p in rows], np.int64),
+                   positions, boxes, fps=draw(st.none() | st.floats(0.01, 1000)),
+                   meta=draw(st.dictionaries(st.sampled_from(["source", "recipe", "note"]), st.text(max_size=20))))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(datasets())
+def test_any_dataset_reads_back_exactly_what_was_written(tmp_path, d):
+    folder = tmp_path / "any"
+    write_dataset(folder, d)
+    assert_same(d, load_dataset(folder))
+
+
+def test_the_check_command_describes_or_prints_one_line(tmp_path):
+    write_dataset(tmp_path / "ds", small_dataset())
+    ok = run_py("-m", "recordings.dataset", str(tmp_path / "ds"))
+    assert ok.returncode == 0 and "3 frames, 4 person-frames, 2 people, 2 cameras, 7 boxes" in ok.stdout
+    _edit(tmp_path / "ds" / BOXES_FILE, ",40,200", ",5,200")
+    bad = run_py("-m", "recordings.dataset", str(tmp_path / "ds"))
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"error: {tmp_path / 'ds' / BOXES_FILE}: line 2: an empty box (xmin < xmax and ymin < ymax are needed), "
+        "got [10.0, 20.0, 5.0, 200.0]"]
