@@ -1,10 +1,11 @@
 """The paper's noise model sigma_v^2 = sigma_o^2 + zeta * d^2, fitted to measurement residuals.
 
 The measurement z_i of the paper is in length units: the target's lateral offset a_i . (x - c_i)
-read from the image, i.e. depth * tan(bearing) with the depth along the optical axis, the tan
-being the head's `PinholeCamera.column_tangent` (`calibration.pose.column_tangents`) at the row
-where the target appears. Its residual against the known floor point is v_i; d is the distance
-from the camera to the point.
+read from the image, as the cluster head reads it (`clusterhead.core.localization.column_measurement`,
+`camnet.camera.PinholeCamera.lateral_offset`: the column's line on the target's plane, roll and
+lens included; for a level camera depth * tan(bearing)), undistorted at the row where the target
+appears. Its residual against the known floor point is v_i; d is the distance from the camera
+to the point.
 
 The fit is maximum likelihood for Gaussian v with a variance linear in (sigma_o^2, zeta); its
 score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, which
@@ -20,10 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.pose import column_tangents, expected_rows, project_columns
+from calibration.pose import expected_rows, project_columns
 from calibration.variance import ml_variance_fit, ml_variance_fit_weighted
 from camnet.errors import UserError
 from camnet.scene import Camera, Intrinsics
+from clusterhead.core.localization import column_measurement
 
 MIN_NOISE_POINTS = 8
 """Distinct floor points a camera must see to fit two noise parameters with a usable interval."""
@@ -34,18 +36,22 @@ thing, a half-occluded marker), not the Gaussian noise the model describes; they
 
 
 def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr: Intrinsics,
-                      rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      rows: np.ndarray | None = None,
+                      target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(residual z_measured - a.(p - c), distance d) per measurement, both in length units.
 
-    `rows` (pixels): where the target's centre appears, for undistorting its column; None: where
-    the camera sees a target at its own height at these points (`expected_rows`).
+    z is the cluster head's measurement of the column (`clusterhead.core.localization.column_measurement`:
+    on the plane `target_height` above the floor, None: the camera's height; roll and lens
+    included), linearized at the known point p, and a is the camera's a_i, so the noise fitted is
+    that of what the localizers take. `rows` (pixels): where the target's centre appears, for
+    undistorting its column; None: where the camera sees a target at its own height at these
+    points (`expected_rows`).
     """
     points = np.asarray(points, float)
     rel = points - cam.position
-    depth = rel @ cam.axis
     if rows is None:
         rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None)
-    z = depth * column_tangents(columns, intr, cam.tilt, rows)
+    z, _ = column_measurement(cam, columns, points, target_height, rows, intr)
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
 
 
@@ -86,7 +92,7 @@ def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, gr
     """
     points = np.asarray(points, float)
     rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
-    r, d = lateral_residuals(points, columns, cam, intr, rows)
+    r, d = lateral_residuals(points, columns, cam, intr, rows, target_height)
     keep = np.ones(len(r), bool)
     groups = np.asarray(groups)
     if edge_sigmas > 0 and len(r) >= 2:
