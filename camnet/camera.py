@@ -169,6 +169,19 @@ def undistort(x, y, distortion, iterations: int = UNDISTORT_ITERATIONS) -> tuple
         xd, yd = _homography(inverse_tilt_matrix(d[12], d[13]), xd, yd)
     if not d[:12].any():
         return xd, yd
+    if xd.size == 1 and yd.size == 1:  # one pixel (a localizer's): Python floats, the same IEEE arithmetic, 10x faster
+        shape = np.broadcast_shapes(xd.shape, yd.shape)
+        coefficients = d.tolist()
+        xs, ys = float(xd.reshape(-1)[0]), float(yd.reshape(-1)[0])
+        xus, yus = xs, ys
+        try:
+            for _ in range(iterations):
+                radial, dx, dy = lens_terms(xus, yus, coefficients)
+                xus = (xs - dx) / radial
+                yus = (ys - dy) / radial
+            return np.full(shape, xus), np.full(shape, yus)
+        except (ZeroDivisionError, OverflowError):  # diverged: numpy's inf and nan below
+            xd, yd = np.broadcast_to(xd, shape), np.broadcast_to(yd, shape)
     xu, yu = xd.copy(), yd.copy()
     for _ in range(iterations):
         radial, dx, dy = lens_terms(xu, yu, d)

@@ -21,7 +21,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from camnet.camera import BeyondHorizonError
+from camnet.camera import BeyondHorizonError, PinholeCamera
 from clusterhead.core import localization
 from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
 from clusterhead.core.geometry import RoomModel
@@ -93,13 +93,15 @@ def column_z(camera: Camera, model: CameraModel, prior: GaussianPrior, column: f
 
 
 def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int, CameraModel], at: np.ndarray,
-                 target_height: float | None, strict: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+                 target_height: float | None, strict: bool = True,
+                 pinholes: Mapping[int, PinholeCamera] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The answers' z_i (NaN where not seen) linearized at the floor point `at`, and their slopes
     dz_i/d(at) (zero where not seen): `localization.column_measurement` with each answer's row
     (None: the row at which its camera sees `at` at the target's height). `strict`: None when `at`
     is at or behind the image plane of a camera that saw, or the row it implies looks past the
     horizon (no linearization there); otherwise the depth is clamped and such a row is the centre
-    row, as the paper's reading at the prior mean always had it."""
+    row, as the paper's reading at the prior mean always had it. `pinholes`: `answer_pinholes`."""
+    pinholes = pinholes if pinholes is not None else answer_pinholes(room, answers, models)
     z = np.full(len(answers), np.nan)
     slope = np.zeros((len(answers), 2))
     for j, ans in enumerate(answers):
@@ -109,16 +111,31 @@ def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int
         dh = 0.0 if target_height is None or cam.height is None else target_height - cam.height
         if strict and np.cos(cam.tilt) * localization.axis_depth(cam, at) - np.sin(cam.tilt) * dh <= 0.0:
             return None
+        model = pinholes[ans.camera]
         try:
-            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, ans.row)
+            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, ans.row, model=model)
         except BeyondHorizonError:
             if ans.row is not None:
                 raise  # the node's row: a wrong row, tilt or target height
             if strict:
                 return None  # no line at this point: the row it implies looks past the horizon
-            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, cam.intrinsics.cy)
+            zj, sj = localization.column_measurement(cam, ans.column, at, target_height, cam.intrinsics.cy,
+                                                     model=model)
         z[j], slope[j] = zj[0], sj[0]
     return z, slope
+
+
+def answer_pinholes(room: RoomModel, answers: Sequence[Answer],
+                    models: Mapping[int, CameraModel]) -> dict[int, PinholeCamera]:
+    """The one camera model of each camera that saw (built once per tick, asked at every step)."""
+    return {a.camera: localization.pinhole(with_intrinsics(room.scene.cameras[a.camera], models[a.camera]))
+            for a in answers if a.column is not None}
+
+
+def _lines_are_affine(answers: Sequence[Answer], pinholes: Mapping[int, PinholeCamera]) -> bool:
+    """Whether every seen answer's line is exactly affine in the linearization point: its row
+    reported, or a camera without lens distortion (its x_u does not depend on the row)."""
+    return all(a.row is not None or not any(pinholes[a.camera].distortion) for a in answers if a.column is not None)
 
 
 def measurements_z(room: RoomModel, prior: GaussianPrior, answers: Sequence[Answer],
@@ -206,9 +223,11 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
                                                               indices=idx)
         mu = np.asarray(prior.mean, float)
         if relinearize and seen_mask.any():
+            pins = answer_pinholes(room, answers, models)
             est = localization.relinearized(
-                estimate, lambda at: answer_lines(room, answers, models, at, target_height), mu,
-                first=answer_lines(room, answers, models, mu, target_height, strict=False))
+                estimate, lambda at: answer_lines(room, answers, models, at, target_height, pinholes=pins), mu,
+                first=answer_lines(room, answers, models, mu, target_height, strict=False, pinholes=pins),
+                affine=_lines_are_affine(answers, pins))
         else:
             est = estimate(measurements_z(room, prior, answers, models, target_height))
         return Fix(est.mean, est.cov, est.cameras_used, localizer)

@@ -45,17 +45,19 @@ def pinhole(camera: Camera, intrinsics=None) -> PinholeCamera:
 
 
 def column_measurement(camera: Camera, column, at_xy, target_height: float | None = None, row=None,
-                       intrinsics=None) -> tuple[np.ndarray, np.ndarray]:
+                       intrinsics=None, model: PinholeCamera | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The paper's z_i (length units, (N,)) of a centre column (and row, pixels; None or NaN:
     unknown: the row at which the camera sees `at_xy`, clamped to its image) linearized at floor
     points `at_xy` (N, 2), and dz_i/d(at_xy) (N, 2):
     `camnet.camera.PinholeCamera.lateral_offset` with the target `target_height` above the floor
     (None, or a camera of unknown height: at the lens's height). Raises
-    `camnet.camera.BeyondHorizonError` for a row whose ray never meets that plane."""
+    `camnet.camera.BeyondHorizonError` for a row whose ray never meets that plane. `model`: the
+    camera's `pinhole` when the caller already has it (a localizer asks many times)."""
     h = None if camera.height is None else target_height
     intr = intrinsics if intrinsics is not None else camera.intrinsics
     rows = None if intr is None else (0.0, float(intr.height - 1))
-    return pinhole(camera, intrinsics).lateral_offset(column, row, at_xy, h, image_rows=rows)
+    model = model if model is not None else pinhole(camera, intrinsics)
+    return model.lateral_offset(column, row, at_xy, h, image_rows=rows)
 
 
 def column_tangent(camera: Camera, column: float | np.ndarray, row: float | None = None) -> np.ndarray:
@@ -129,7 +131,7 @@ the rows reported, or an undistorted lens, the second one only confirms the firs
 def relinearized(estimate: Callable[[np.ndarray], LinearEstimate],
                  measure: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray] | None], start: np.ndarray,
                  first: tuple[np.ndarray, np.ndarray] | None = None, iterations: int = RELINEARIZATIONS,
-                 tolerance: float = 1e-12) -> LinearEstimate:
+                 tolerance: float = 1e-12, affine: bool = False) -> LinearEstimate:
     """A linear estimate whose measurements are linearized at that estimate itself.
 
     `measure(x0)` gives the z_i (NaN: not seen) linearized at x0 and their slopes dz_i/dx0 (zero
@@ -139,6 +141,8 @@ def relinearized(estimate: Callable[[np.ndarray], LinearEstimate],
     x = estimate(z(x0) + slope (x − x0)) of the frozen-depth model exactly (a 2x2 system), then
     re-linearizes there; it stops when a step moves less than `tolerance` (relative) or after
     `iterations` steps, and keeps the last good point when a step would leave the cameras' front.
+    `affine`: the lines are exactly affine in x0 (every row reported, or no lens): the first step
+    is the fixed point and no second one is taken to confirm it.
     """
     x0 = np.asarray(start, float)
     lines = measure(x0) if first is None else first
@@ -153,7 +157,7 @@ def relinearized(estimate: Callable[[np.ndarray], LinearEstimate],
         new_lines = measure(x1) if np.all(np.isfinite(x1)) else None
         if new_lines is None:
             break
-        done = float(np.linalg.norm(x1 - x0)) <= tolerance * (1.0 + float(np.linalg.norm(x1)))
+        done = affine or float(np.linalg.norm(x1 - x0)) <= tolerance * (1.0 + float(np.linalg.norm(x1)))
         x0, lines, est = x1, new_lines, estimate(new_lines[0])
         if done:
             break
