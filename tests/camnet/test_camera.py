@@ -360,3 +360,17 @@ def test_a_ray_that_never_meets_the_targets_plane_is_refused():
     assert np.isfinite(z).all()
     with pytest.raises(camera.BeyondHorizonError, match="below the horizon"):
         cam.lateral_offset(300.0, 400.0, np.array([[500.0, 300.0]]), 350.0)  # looks down at a plane above
+
+
+@pytest.mark.parametrize("n", LENGTHS)
+def test_one_pixel_undistorts_to_the_same_bits_as_an_array(n):
+    """A localizer undistorts one pixel at a time (Python floats); the result is the array path's."""
+    rng = np.random.default_rng(seed("one pixel", n))
+    dist = random_lens(n, rng)
+    x, y = image_points(rng, 50)
+    many = camera.undistort(x, y, dist)
+    for j in range(50):
+        one = camera.undistort(x[j:j + 1], y[j:j + 1], dist)
+        assert one[0].shape == (1,) and (one[0][0], one[1][0]) == (many[0][j], many[1][j])
+        scalar = camera.undistort(float(x[j]), float(y[j]), dist)
+        assert np.shape(scalar[0]) == () and float(scalar[0]) == many[0][j]
