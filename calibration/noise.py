@@ -50,7 +50,7 @@ def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr
     points = np.asarray(points, float)
     rel = points - cam.position
     if rows is None:
-        rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None)
+        rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None, cam.roll)
     z, _ = column_measurement(cam, columns, points, target_height, rows, intr)
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
 
@@ -91,7 +91,7 @@ def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, gr
     `edge_sigmas` sigma_v (from a first fit) of the edge are left out.
     """
     points = np.asarray(points, float)
-    rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
+    rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height, cam.roll)
     r, d = lateral_residuals(points, columns, cam, intr, rows, target_height)
     keep = np.ones(len(r), bool)
     groups = np.asarray(groups)
@@ -99,7 +99,7 @@ def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, gr
         s2, zeta = robust_variance_fit(r, d)
         depth = np.maximum((points - cam.position) @ cam.axis, 1e-9)
         margin = edge_sigmas * intr.fx * np.sqrt(s2 + zeta * d ** 2) / depth
-        cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
+        cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height, cam.roll)
         keep = np.isfinite(cols) & (cols - margin >= 0) & (cols + margin <= intr.width - 1)
         if len(np.unique(groups[keep])) < MIN_NOISE_POINTS:
             keep[:] = True  # too few left: better slightly low than nothing (the count is reported)

@@ -21,7 +21,7 @@ from scipy.optimize import least_squares
 
 from calibration.errors import BadInput
 from calibration.variance import ml_variance_fit
-from camnet.camera import PinholeCamera, distort, undistort
+from camnet.camera import PinholeCamera, distort, rotation, undistort
 from camnet.errors import UserError
 from camnet.scene import Intrinsics
 from clusterhead.core.geometry import wrap_angle
@@ -43,12 +43,12 @@ BEHIND_CAMERA = 1e-9
 
 
 def floor_camera(position, theta: float, intr: Intrinsics, tilt: float = 0.0,
-                 height: float | None = None) -> PinholeCamera:
-    """The `camnet.camera` model of a camera at floor `position` (scene units) with yaw `theta` and
-    downward `tilt` (radians), its centre `height` above the floor (0 when unknown: only heights
-    relative to the camera's then matter)."""
+                 height: float | None = None, roll: float = 0.0) -> PinholeCamera:
+    """The `camnet.camera` model of a camera at floor `position` (scene units) with yaw `theta`,
+    downward `tilt` and `roll` (radians), its centre `height` above the floor (0 when unknown: only
+    heights relative to the camera's then matter)."""
     return PinholeCamera.from_floor(np.asarray(position, float), 0.0 if height is None else float(height),
-                                    float(theta), float(tilt), intr)
+                                    float(theta), float(tilt), intr, float(roll))
 
 
 def scale_focal(intr: Intrinsics, factor: float) -> Intrinsics:
@@ -62,36 +62,41 @@ def horizontal_row(intr: Intrinsics, tilt: float) -> float:
     return intr.cy - intr.fy * math.tan(tilt)
 
 
-def horizontal_rows(columns, intr: Intrinsics, tilt: float = 0.0) -> np.ndarray:
+def horizontal_rows(columns, intr: Intrinsics, tilt: float = 0.0, roll: float = 0.0) -> np.ndarray:
     """Distorted image rows (pixels) where horizontal rays land at these distorted `columns`.
 
-    Undistorted, a horizontal ray has y_n = -tan(tilt); the lens moves it by an amount that depends
+    Undistorted, a horizontal ray has y_n = -tan(tilt) (a rolled camera: the y_n at which the ray
+    through x_n has no vertical part, a slanted line); the lens moves it by an amount that depends
     on the column, so undistorting the column and distorting the row alternate until they agree.
     """
     u = np.asarray(columns, float).ravel()
     v = np.full_like(u, horizontal_row(intr, tilt))
-    if len(u) == 0 or not np.any(intr.distortion):
+    lens = bool(np.any(intr.distortion))
+    if len(u) == 0 or (not lens and roll == 0.0):
         return v
+    r = rotation(0.0, tilt, roll)
     y_horizontal = np.full_like(u, -math.tan(tilt))
-    for _ in range(HORIZONTAL_ROW_ROUNDS):
+    for _ in range(HORIZONTAL_ROW_ROUNDS if lens else 1):
         xu, _ = undistort((u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, intr.distortion)
+        if roll != 0.0:
+            y_horizontal = -(xu * r[0, 2] + r[2, 2]) / r[1, 2]
         _, yd = distort(xu, y_horizontal, intr.distortion)
         v = intr.fy * yd + intr.cy
     return v
 
 
-def column_tangents(columns, intr: Intrinsics, tilt: float = 0.0, rows=None) -> np.ndarray:
+def column_tangents(columns, intr: Intrinsics, tilt: float = 0.0, rows=None, roll: float = 0.0) -> np.ndarray:
     """tan of the horizontal bearings (positive to the image's left) of measured centre columns:
     `PinholeCamera.column_tangent`, undistorted at `rows` (pixels; None: where a horizontal ray
     lands, `horizontal_rows`)."""
     u = np.asarray(columns, float).ravel()
-    v = horizontal_rows(u, intr, tilt) if rows is None else np.asarray(rows, float).ravel()
-    return floor_camera((0.0, 0.0), 0.0, intr, tilt).column_tangent(u, v)
+    v = horizontal_rows(u, intr, tilt, roll) if rows is None else np.asarray(rows, float).ravel()
+    return floor_camera((0.0, 0.0), 0.0, intr, tilt, None, roll).column_tangent(u, v)
 
 
-def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None) -> np.ndarray:
+def bearings(columns, intr: Intrinsics, tilt: float = 0.0, rows=None, roll: float = 0.0) -> np.ndarray:
     """Horizontal bearings (radians, positive to the image's left) of measured centre columns."""
-    return np.arctan(column_tangents(columns, intr, tilt, rows))
+    return np.arctan(column_tangents(columns, intr, tilt, rows, roll))
 
 
 def predicted_bearings(points: np.ndarray, position: np.ndarray, theta: float) -> np.ndarray:
@@ -102,12 +107,12 @@ def predicted_bearings(points: np.ndarray, position: np.ndarray, theta: float) -
 
 def project_image(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
                   tilt: float = 0.0, height: float | None = None,
-                  target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  target_height: float | None = None, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Distorted image (columns, rows), pixels, of the target at floor points (NaN behind the camera).
 
     With `height` or `target_height` unknown the target is taken at the camera's height.
     """
-    cam = floor_camera(position, theta, intr, tilt, height)
+    cam = floor_camera(position, theta, intr, tilt, height, roll)
     pts = np.asarray(points, float).reshape(-1, 2)
     z = cam.centre[2] if height is None or target_height is None else float(target_height)
     world = np.column_stack([pts, np.full(len(pts), z)])
@@ -121,40 +126,41 @@ def project_image(points: np.ndarray, position: np.ndarray, theta: float, intr: 
 
 
 def project_columns(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
-                    tilt: float = 0.0, height: float | None = None, target_height: float | None = None) -> np.ndarray:
+                    tilt: float = 0.0, height: float | None = None, target_height: float | None = None,
+                    roll: float = 0.0) -> np.ndarray:
     """Distorted image columns (pixels) of floor points (NaN behind the camera)."""
-    return project_image(points, position, theta, intr, tilt, height, target_height)[0]
+    return project_image(points, position, theta, intr, tilt, height, target_height, roll)[0]
 
 
 def expected_rows(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics, tilt: float,
-                  height: float | None, target_height: float | None) -> np.ndarray:
+                  height: float | None, target_height: float | None, roll: float = 0.0) -> np.ndarray:
     """Rows (pixels) where the target's centre appears at these floor points: the row its column
     is undistorted at. The marker at `target_height` when both heights are known, else at the
     camera's height (a horizontal ray); behind the camera, the horizontal ray's undistorted row."""
-    rows = project_image(points, position, theta, intr, tilt, height, target_height)[1]
+    rows = project_image(points, position, theta, intr, tilt, height, target_height, roll)[1]
     return np.where(np.isfinite(rows), rows, horizontal_row(intr, tilt))
 
 
 def in_view(points: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics, tilt: float = 0.0,
-            margin_px: float = 0.0) -> np.ndarray:
+            margin_px: float = 0.0, roll: float = 0.0) -> np.ndarray:
     """True where a floor point projects inside the image width (with `margin_px` to spare)."""
-    cols = project_columns(points, position, theta, intr, tilt)
+    cols = project_columns(points, position, theta, intr, tilt, roll=roll)
     # a strongly distorted lens folds points far outside the FOV back into the image: check the bearing too
-    half = horizontal_fov_edges(intr, tilt)
+    half = horizontal_fov_edges(intr, tilt, roll)
     phi = predicted_bearings(points, position, theta)
     ok = np.isfinite(cols) & (cols >= margin_px) & (cols <= intr.width - 1 - margin_px)
     return ok & (phi <= half[0] + 1e-9) & (phi >= half[1] - 1e-9)
 
 
-def horizontal_fov_edges(intr: Intrinsics, tilt: float = 0.0) -> tuple[float, float]:
+def horizontal_fov_edges(intr: Intrinsics, tilt: float = 0.0, roll: float = 0.0) -> tuple[float, float]:
     """Bearings (radians) of horizontal rays through the left (first) and right (last) image columns."""
-    b = bearings([0.0, intr.width - 1.0], intr, tilt)
+    b = bearings([0.0, intr.width - 1.0], intr, tilt, None, roll)
     return float(b[0]), float(b[1])
 
 
-def horizontal_fov(intr: Intrinsics, tilt: float = 0.0) -> float:
+def horizontal_fov(intr: Intrinsics, tilt: float = 0.0, roll: float = 0.0) -> float:
     """Horizontal field of view (radians) with the distortion taken into account."""
-    left, right = horizontal_fov_edges(intr, tilt)
+    left, right = horizontal_fov_edges(intr, tilt, roll)
     return left - right
 
 
@@ -213,6 +219,7 @@ class _PoseProblem:
     refine: tuple[str, ...]
     height: float | None
     target_height: float | None
+    roll: float = 0.0
 
     def unpack(self, x) -> tuple[float, np.ndarray, float]:
         """(theta, position, focal scale) of a parameter vector."""
@@ -228,7 +235,7 @@ class _PoseProblem:
     def predicted_columns(self, x, idx) -> np.ndarray:
         theta, pos, fs = self.unpack(x)
         cols = project_columns(self.points[idx], pos, theta, scale_focal(self.intr, fs), self.tilt, self.height,
-                               self.target_height)
+                               self.target_height, self.roll)
         return np.where(np.isfinite(cols), cols, -4.0 * self.intr.width)  # behind the camera: a large residual
 
     def residual_px(self, x, idx) -> np.ndarray:
@@ -252,7 +259,7 @@ def _check_fit(camera_id: str, points: np.ndarray, refine: tuple[str, ...], loss
 def _start_theta(p: _PoseProblem, theta0: float | None) -> float:
     """The scene's theta, or the circular mean of (direction to the point - bearing) when that
     explains the bearings better (a scene theta far off, or none)."""
-    phi_meas = bearings(p.columns, p.intr, p.tilt)
+    phi_meas = bearings(p.columns, p.intr, p.tilt, None, p.roll)
     d = p.points - p.position
     direction = np.arctan2(d[:, 1], d[:, 0])
     from_data = float(np.angle(np.mean(np.exp(1j * (direction - phi_meas)))))
@@ -335,7 +342,7 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
              position: np.ndarray, theta0: float | None = None, tilt: float = 0.0,
              refine: tuple[str, ...] = (), loss: str = "soft_l1", height: float | None = None,
              target_height: float | None = None, source: str | None = None, weighted: bool = True,
-             edge_sigmas: float = 3.0, groups: np.ndarray | None = None) -> PoseFit:
+             edge_sigmas: float = 3.0, groups: np.ndarray | None = None, roll: float = 0.0) -> PoseFit:
     """Fit theta (and, if asked, position and focal length) to measured columns of known floor points.
 
     `points` (N, 2) are the target's floor positions where the camera saw it and `columns` (N,)
@@ -350,7 +357,7 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     """
     refine = tuple(r for r in REFINABLE if r in refine)
     p = _PoseProblem(np.asarray(points, float).reshape(-1, 2), np.asarray(columns, float).ravel(), intr,
-                     np.asarray(position, float), tilt, refine, height, target_height)
+                     np.asarray(position, float), tilt, refine, height, target_height, roll)
     n_distinct, need = _check_fit(camera_id, p.points, refine, loss, source)
     sol, f_scale = _first_pass(p, _start_theta(p, theta0), loss)
     sol, sigma_px, used = _second_pass(p, sol, f_scale, loss, weighted, edge_sigmas, need)
@@ -359,8 +366,8 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
     norm_all = p.residual_px(sol.x, np.arange(len(p.points))) / (sigma_px if weighted else 1.0)
     # the measured columns as the head converts them, at the rows where the fitted camera sees the target
     fitted = scale_focal(intr, fs)
-    rows = expected_rows(p.points, pos, theta, fitted, tilt, height, target_height)
-    tangent = column_tangents(p.columns, fitted, tilt, rows)
+    rows = expected_rows(p.points, pos, theta, fitted, tilt, height, target_height, roll)
+    tangent = column_tangents(p.columns, fitted, tilt, rows, roll)
     rel = p.points - pos
     depth = rel @ np.array([math.cos(theta), math.sin(theta)])
     return PoseFit(
@@ -384,7 +391,8 @@ def fit_pose(camera_id: str, points: np.ndarray, columns: np.ndarray, intr: Intr
 
 
 def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, theta: float, intr: Intrinsics,
-                  tilt: float = 0.0, blockers: np.ndarray | None = None, margin_px: float = 5.0) -> np.ndarray:
+                  tilt: float = 0.0, blockers: np.ndarray | None = None, margin_px: float = 5.0,
+                  roll: float = 0.0) -> np.ndarray:
     """Indices of measurements where the camera should have seen the target but did not.
 
     "Should have": the point projects inside the image (with a margin), in front of the camera,
@@ -394,7 +402,7 @@ def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, th
     from clusterhead.core.geometry import segments_cross
 
     points = np.asarray(points, float).reshape(-1, 2)
-    expected = in_view(points, position, theta, intr, tilt, margin_px)
+    expected = in_view(points, position, theta, intr, tilt, margin_px, roll)
     if blockers is not None and len(points):
         # a camera on a wall sees past it, also one the scene accepted a hair outside (Room.contains)
         eps = 1e-5 * max(float(np.ptp(np.asarray(blockers).reshape(-1, 2), axis=0).max()), 1.0)

@@ -191,7 +191,7 @@ def scene_cameras(cams: list[WorldCamera]) -> tuple[Camera, ...]:
     out = []
     for c in cams:
         p = floor_pose(c, floor)
-        out.append(Camera(c.name, p.position, p.theta, horizontal_fov(p.intrinsics, p.tilt), INITIAL_SIGMA_O,
+        out.append(Camera(c.name, p.position, p.theta, horizontal_fov(p.intrinsics, p.tilt, p.roll), INITIAL_SIGMA_O,
                           INITIAL_ZETA, p.height, p.tilt, p.intrinsics, None, p.roll))
     return tuple(out)
 

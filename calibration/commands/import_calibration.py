@@ -181,7 +181,7 @@ def run(args) -> int:
     updates, reports = {}, []
     for c, sid in chosen:
         p = _camera_pose(c, floor, scene.units, src)
-        fov = horizontal_fov(p.intrinsics, p.tilt)
+        fov = horizontal_fov(p.intrinsics, p.tilt, p.roll)
         updates[sid] = {"position": [round(float(x), 6) for x in p.position],
                         "theta_deg": round(math.degrees(p.theta), 6), "height": round(p.height, 6),
                         "tilt_deg": round(math.degrees(p.tilt), 6), "roll_deg": round(math.degrees(p.roll), 6),

@@ -96,7 +96,7 @@ def run(args) -> int:
     views, size = _views(args, board)
     flags = calibration_flags(args.fix_aspect, args.zero_tangent, args.fix_k3, args.rational)
     fit = calibrate(views, size, flags, cam.id, str(args.images or args.video), drop_outliers=not args.keep_outliers)
-    fov = horizontal_fov(fit.intrinsics, cam.tilt)
+    fov = horizontal_fov(fit.intrinsics, cam.tilt, cam.roll)
     update = {"intrinsics": intrinsics_to_table(fit.intrinsics), "fov_deg": round(math.degrees(fov), 6)}
     written = write_scene(scene_path, {cam.id: update}, args.dry_run)
     if args.json:

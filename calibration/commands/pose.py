@@ -102,9 +102,9 @@ def _fit_camera(cid: str, inputs: SessionInputs, refine: tuple[str, ...], loss: 
     vis = seen_frames(m, session, f"pose needs at least {min_points(refine)}")
     with naming_flags({"loss": "--loss"}):
         fit = fit_pose(cid, vis.points, vis.columns, k, cam.position, cam.theta, cam.tilt, refine, loss, cam.height,
-                       inputs.marker_height, source=str(session.path), groups=vis.groups)
+                       inputs.marker_height, source=str(session.path), groups=vis.groups, roll=cam.roll)
     k_new = scale_focal(k, fit.focal_scale)
-    missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, blockers)
+    missed = missed_points(m.points, m.seen, fit.position, fit.theta, k_new, cam.tilt, blockers, roll=cam.roll)
     update: dict[str, Any] = {"theta_deg": round(math.degrees(fit.theta), 6)}
     clamped, pos = None, fit.position
     if "position" in refine:
@@ -114,7 +114,7 @@ def _fit_camera(cid: str, inputs: SessionInputs, refine: tuple[str, ...], loss: 
         update["position"] = [round(float(x), 6) for x in pos]
     if "focal" in refine:
         update["intrinsics"] = intrinsics_to_table(k_new)
-        update["fov_deg"] = round(math.degrees(horizontal_fov(k_new, cam.tilt)), 6)
+        update["fov_deg"] = round(math.degrees(horizontal_fov(k_new, cam.tilt, cam.roll)), 6)
     report = CameraPoseReport(
         cid, math.degrees(fit.theta), math.degrees(fit.theta_std), math.degrees(cam.theta), pos, fit.position_std,
         fit.focal_scale, clamped, fit.n_points, fit.n_measurements, fit.rms_deg, fit.rms_lateral,

@@ -16,7 +16,7 @@ import pytest
 
 from calibration.noise import camera_residuals, fit_noise, lateral_residuals
 from calibration.variance import ml_variance_fit
-from calibration.pose import bearings, fit_pose, missed_points, project_columns
+from calibration.pose import bearings, fit_pose, missed_points, project_columns, project_image
 from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
 from camnet.errors import UserError
 
@@ -194,3 +194,27 @@ def test_a_scene_theta_far_off_still_converges(off_deg):
     fit = fit_pose(cam.id, m.points, m.columns, cam.intrinsics, cam.position, cam.theta + math.radians(off_deg),
                    cam.tilt)
     assert abs(math.degrees(fit.theta - cam.theta)) < 0.2
+
+
+def test_a_rolled_camera_s_pose_and_noise_fits_take_its_roll():
+    """A camera 20 deg down and rolled 3 deg (WILDTRACK's worst): noise-free columns of a marker
+    at 30 in give theta back to 1e-6 deg and zero noise residuals with the roll; without it theta
+    is off by 0.09 deg (bearings 0.3 deg RMS) and the noise residuals by up to 2.5 in."""
+    cam = replace(fig9_cameras()[0], tilt=math.radians(20.0), roll=math.radians(3.0), height=90.0)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(ROOM_LO, ROOM_HI, size=(400, 2))
+    cols, rows = project_image(pts, cam.position, cam.theta, cam.intrinsics, cam.tilt, cam.height, 30.0, cam.roll)
+    k = cam.intrinsics
+    ok = np.isfinite(cols) & (cols > 5) & (cols < k.width - 5) & (rows > 5) & (rows < k.height - 5)  # in the image
+    pts, cols = pts[ok], cols[ok]
+    assert len(pts) > 50
+    kw = dict(tilt=cam.tilt, height=cam.height, target_height=30.0, weighted=False, edge_sigmas=0.0)
+    fit = fit_pose(cam.id, pts, cols, cam.intrinsics, cam.position, cam.theta + 0.02, roll=cam.roll, **kw)
+    assert math.degrees(abs(fit.theta - cam.theta)) < 1e-6
+    level = fit_pose(cam.id, pts, cols, cam.intrinsics, cam.position, cam.theta + 0.02, **kw)
+    assert math.degrees(abs(level.theta - cam.theta)) > 0.05 and level.rms_deg > 0.2 > 1e6 * fit.rms_deg
+    res = camera_residuals(cam.id, pts, cols, np.arange(len(pts)), cam, cam.intrinsics, 30.0, edge_sigmas=0.0)
+    assert np.abs(res.residuals).max() < 1e-6
+    flat = camera_residuals(cam.id, pts, cols, np.arange(len(pts)), replace(cam, roll=0.0), cam.intrinsics, 30.0,
+                            edge_sigmas=0.0)
+    assert np.abs(flat.residuals).max() > 1.0
