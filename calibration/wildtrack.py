@@ -30,7 +30,7 @@ from calibration.opencv_storage import opencv_cameras
 from calibration.pose import horizontal_fov
 from camnet.camera import PinholeCamera, undistort
 from camnet.errors import UserError
-from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene
+from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, parse_scene, scene_to_toml
 from recordings.dataset import Dataset, DatasetCamera
 
 CAMERAS = ("CVLab1", "CVLab2", "CVLab3", "CVLab4", "IDIAP1", "IDIAP2", "IDIAP3")
@@ -238,6 +238,7 @@ def wildtrack(folder: str | Path, intrinsics: str = "zero", max_frames: int | No
                                                                               ((y1 - y0) / 4) ** 2]))
     scene = Scene(UNITS, _room(cams), cameras, (), prior, MovingOccluders(OCCLUDER_DIAMETER), source="scene.toml",
                   target_height=None if target_height is None else round(target_height, 1))
+    scene = parse_scene(scene_to_toml(scene), "scene.toml")  # checked as a user's, at the file's precision
     meta = {"source": "WILDTRACK (EPFL CVLab, Idiap, ETH Zurich), its own layout", "intrinsics": intrinsics,
             "citation": "Chavdarova et al., WILDTRACK: A Multi-camera HD Dataset for Dense Unscripted Pedestrian "
                         "Detection, CVPR 2018",
