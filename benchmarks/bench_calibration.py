@@ -2,6 +2,8 @@
 
 Run: ``.venv/bin/python -m benchmarks.bench_calibration`` (``--quick`` for fewer repeats).
 Accuracy against the number of points is `python -m calibration.accuracy` (docs/calibration.md).
+With the shared WILDTRACK frames present it also times `calibrate dataset wildtrack` and
+`calibrate noise` on them, in this process (wall and CPU seconds; imports excluded).
 """
 
 from __future__ import annotations
@@ -78,7 +80,32 @@ def main(argv=None) -> int:
         miss = _median_ms(lambda: BoardDetector(parse_board("chessboard:10x7:25")).detect(img, "x"), max(1, reps // 3))
         print(f"chessboard detection, 640x480: found {found:.1f} ms/view, not found (SB fallback) {miss:.0f} ms/view "
               f"({miss / found:.0f}x)")
+    _wildtrack()
     return 0
+
+
+def _wildtrack() -> None:
+    """`calibrate dataset wildtrack` + `calibrate noise` on the shared even frames, if present."""
+    src = DATA / "wildtrack-even"
+    if not src.is_dir():
+        return
+    import contextlib
+    import io
+    import tempfile
+
+    from calibration.cli import main as calibrate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "wildtrack"
+        times = []
+        for argv in (["dataset", "wildtrack", str(src), "-o", str(out), "--json"], ["noise", str(out), "--json"]):
+            wall, cpu = time.perf_counter(), time.process_time()
+            with contextlib.redirect_stdout(io.StringIO()):
+                assert calibrate(argv) == 0
+            times.append((time.perf_counter() - wall, time.process_time() - cpu))
+    (dw, dc), (nw, nc) = times
+    print(f"WILDTRACK 200 frames, 21 321 boxes: calibrate dataset {dw:.2f} s ({dc:.2f} s CPU), "
+          f"calibrate noise (7 cameras + pooled, 300 resamples) {nw:.2f} s ({nc:.2f} s CPU)")
 
 
 if __name__ == "__main__":
