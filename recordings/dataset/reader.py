@@ -114,7 +114,7 @@ def _read_scene(c: _Check, path: Path, units: str, cameras: tuple[DatasetCamera,
 
 def _csv_rows(path: Path, header: tuple[str, ...]) -> list[tuple[int, list[str]]]:
     """(line number, fields) of a CSV file after its header line; blank lines skipped."""
-    text = read_user_text(path, DatasetError)
+    text = read_user_text(path, DatasetError).removeprefix("\ufeff")  # a spreadsheet's byte-order mark
     lines = text.splitlines()
     if not lines or tuple(f.strip() for f in lines[0].split(",")) != header:
         got = lines[0][:60] if lines else "an empty file"

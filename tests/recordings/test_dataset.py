@@ -76,6 +76,15 @@ def test_rows_are_sorted_however_people_csv_lists_them(tmp_path):
     assert_same(small_dataset(), load_dataset(tmp_path))
 
 
+def test_a_spreadsheet_s_csv_reads_too(tmp_path):
+    """Windows line ends, a byte-order mark, spaces after the commas, blank lines."""
+    write_dataset(tmp_path, small_dataset())
+    for name in (PEOPLE_FILE, BOXES_FILE):
+        text = (tmp_path / name).read_text().replace(",", ", ").replace("\n", "\r\n\r\n")
+        (tmp_path / name).write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert_same(small_dataset(), load_dataset(tmp_path))
+
+
 def test_the_writer_refuses_a_broken_dataset(tmp_path):
     d = small_dataset()
     with pytest.raises(DatasetError, match="sorted by frame then person"):
