@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from camnet.cli import number
+from camnet.cli import number, signals_interrupt
 from camnet.errors import UserError
 from camnet.scene import METRES_PER_UNIT
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points, parse_ks
@@ -71,6 +71,11 @@ def _plot_path(path: str | None) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    with signals_interrupt():  # SIGTERM and SIGINT (even inherited ignored): the workers stopped, exit 130
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from camnet.files import atomic_write_bytes

@@ -127,3 +127,44 @@ def test_a_camera_the_scene_lacks_is_named(tiny, tmp_path):
     done = score(str(tiny), "--scene", str(other))
     assert done.returncode == 2
     assert "'B'" in done.stderr and "other.toml" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_sigterm_stops_the_workers_and_exits_130(tmp_path):
+    """A long run on two workers, started with SIGINT ignored (as a script's background job is):
+    SIGTERM ends it as Ctrl-C does, and no worker is left behind."""
+    import os
+    import signal
+    import time
+
+    scene = two_camera_scene()
+    frames = 400
+    boxes = np.tile(np.array([[CENTRE_BOX, CENTRE_BOX]], float), (frames, 1, 1))
+    d = Dataset("cm", (DatasetCamera("A", 1920, 1080), DatasetCamera("B", 1920, 1080)), np.arange(frames),
+                np.arange(frames), np.ones(frames, int), np.tile(TRUTH, (frames, 1)), boxes, scene, "scene.toml")
+    write_dataset(tmp_path / "long", d)
+    proc = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "score", str(tmp_path / "long"), "--workers", "2",
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+
+    def children() -> list[int]:
+        out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout
+        return [int(p) for p in out.split()]
+
+    deadline = time.monotonic() + 120
+    while len(children()) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    workers = children()
+    assert proc.poll() is None and len(workers) >= 2, "the run ended before its workers started"
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted"
+    time.sleep(0.5)
+    for pid in workers:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        state = open(f"/proc/{pid}/stat").read().split(") ")[1][0]
+        assert state == "Z", f"worker {pid} still running"
