@@ -199,7 +199,7 @@ def format_table(summary: dict[str, Any], title: str = "") -> str:
     for loc in localizers:
         lines.append(f"\n{loc}")
         named = [s for s in selectors if s != ALL]
-        lines.append(" k  " + "".join(f"{s:<22}" for s in named))
+        lines.append((" k  " + "".join(f"{s:<22}" for s in named)).rstrip())
         for k in ks:
             cells = []
             for s in named:
