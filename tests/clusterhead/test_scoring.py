@@ -14,11 +14,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from camnet.scene import Camera, GaussianPrior, Intrinsics, MovingOccluders, Room, Scene
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.scoring import (
     ALL,
+    Outcome,
     Person,
     Protocol,
     Tally,
@@ -125,3 +128,33 @@ def test_a_bad_protocol_is_refused():
         Protocol(S, 30.0, 50.0, selectors=("best",))
     with pytest.raises(ValueError, match="seen"):
         Protocol(S, 30.0, 50.0, seen="maybe")
+
+_outcomes = st.lists(st.builds(Outcome, st.sampled_from(["greedy", "closest"]), st.sampled_from([2, 3]),
+                               st.sampled_from(["linear", "bayes"]),
+                               st.floats(0, 500, allow_nan=False), st.integers(0, 3), st.just(3),
+                               st.floats(0, 0.01, allow_nan=False)), max_size=30)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_outcomes, min_size=1, max_size=6), st.data())
+def test_tallies_merged_in_any_grouping_give_one_tally_s_rows(batches, data):
+    """However the frames are split over workers, the rows are those of one tally (up to the
+    order the errors are summed in); each row keeps its laws."""
+    protocol = Protocol(S, 30.0, 50.0, selectors=("greedy", "closest"), ks=(2, 3), localizers=("linear", "bayes"))
+    whole = Tally()
+    for b in batches:
+        whole.add(b, 1)
+    cut = data.draw(st.integers(0, len(batches)))
+    left, right = Tally(), Tally()
+    for i, b in enumerate(batches):
+        (left if i < cut else right).add(b, 1)
+    right.merge(left)
+    rows, merged = summarize(whole, protocol, 2.54), summarize(right, protocol, 2.54)
+    assert [(r["selector"], r["k"], r["localizer"], r["n"], r["fallbacks"]) for r in rows] == \
+        [(r["selector"], r["k"], r["localizer"], r["n"], r["fallbacks"]) for r in merged]
+    for r, m in zip(rows, merged):
+        for key in ("rms", "median", "p90", "seen_fraction", "select_ms"):
+            assert m[key] == pytest.approx(r[key], rel=1e-9, abs=1e-12)
+        assert 0 <= r["fallbacks"] <= r["n"] and 0.0 <= r["seen_fraction"] <= 1.0
+        assert r["median"] <= r["p90"] + 1e-9 and r["p90"] <= 500 * 2.54 + 1e-9
+    assert whole.targets == right.targets == len(batches)
