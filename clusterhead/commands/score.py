@@ -17,7 +17,7 @@ from camnet.scene import METRES_PER_UNIT
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points, parse_ks
 from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.metric import MetricConfig
-from clusterhead.core.scoring import SEEN_MODES, SELECTORS, Protocol
+from clusterhead.core.scoring import SEEN_MODES, SELECTORS, Protocol, ScoreInputError
 
 DEFAULT_KS = (2, 3, 4)
 
@@ -92,6 +92,8 @@ def _run(args: argparse.Namespace) -> int:
                disable=True if args.quiet else None, leave=False)
     try:
         result = run_score(scene, frames, protocol, args.workers, bar.update)
+    except ScoreInputError as exc:
+        raise UserError(str(exc), source=args.dataset) from None
     finally:
         bar.close()
     summary = summary_json(result)

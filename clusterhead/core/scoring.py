@@ -24,6 +24,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from camnet.camera import BeyondHorizonError
 from camnet.scene import GaussianPrior
 from clusterhead.core.bayes import CameraModel, FirstPass
 from clusterhead.core.fusion import LOCALIZERS, Answer, camera_models, localize, prepare_bayes
@@ -199,6 +200,11 @@ def subset_first_pass(shared: FirstPass, cameras: Sequence[int]) -> FirstPass:
                      tuple(shared.projections[i] for i in idx))
 
 
+class ScoreInputError(ValueError):
+    """A dataset the protocol cannot score (a box centre no floor point at the target's height can
+    have made); the message names the frame and the person."""
+
+
 def score_frame(room: RoomModel, people: Sequence[Person], frame: int, protocol: Protocol) -> list[Outcome]:
     """Every annotated person of one frame as the target, the others as its occluders."""
     positions = np.array([p.position for p in people], float).reshape(-1, 2)
@@ -206,7 +212,11 @@ def score_frame(room: RoomModel, people: Sequence[Person], frame: int, protocol:
     out: list[Outcome] = []
     for j, person in enumerate(people):
         others = np.delete(positions, j, axis=0)
-        out += score_target(room, person, others, protocol, target_rng(protocol.seed, frame, person.id), models)
+        try:
+            out += score_target(room, person, others, protocol, target_rng(protocol.seed, frame, person.id), models)
+        except BeyondHorizonError as exc:
+            views = ", ".join(room.cameras.ids[c] for c in sorted(person.boxes) if 0 <= c < room.n)
+            raise ScoreInputError(f"frame {frame}, person {person.id} (boxes in {views}): {exc}") from None
     return out
 
 

@@ -168,3 +168,22 @@ def test_sigterm_stops_the_workers_and_exits_130(tmp_path):
             continue
         state = open(f"/proc/{pid}/stat").read().split(") ")[1][0]
         assert state == "Z", f"worker {pid} still running"
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_box_above_the_horizon_is_one_line_naming_frame_and_person(tmp_path, workers):
+    """The target's centre 50 cm below the lenses, a box centre above the image's centre row (level
+    cameras): no floor point at that height can have made it."""
+    from dataclasses import replace
+
+    scene = replace(two_camera_scene(), target_height=50.0)
+    low = (CENTRE_BOX[0], 600.0, CENTRE_BOX[2], 680.0)  # centred below the centre row: fine
+    high = (CENTRE_BOX[0], 100.0, CENTRE_BOX[2], 300.0)
+    d = Dataset("cm", (DatasetCamera("A", 1920, 1080), DatasetCamera("B", 1920, 1080)), np.array([0, 10]),
+                np.array([0, 1]), np.array([1, 4]), np.array([TRUTH, TRUTH], float),
+                np.array([[low, low], [high, low]], float), scene, "scene.toml")
+    write_dataset(tmp_path / "high", d)
+    done = score(str(tmp_path / "high"), "--workers", workers, "--localizers", "visibility")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "frame 10, person 4" in lines[0] and "horizon" in lines[0], done.stderr
