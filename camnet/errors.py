@@ -5,6 +5,12 @@ from __future__ import annotations
 USER_ERROR_EXIT_CODE = 2
 
 
+class PermanentError(Exception):
+    """A failure that trying again will not cure (a setting the device refuses, a URI naming no
+    valid source): whoever retries on failure (a node's camera source) stops and reports it instead.
+    Library code raises it; a command turns it into a one-line UserError."""
+
+
 class UserError(Exception):
     """An error the user can fix (bad file, bad flag). Printed as one line, never a traceback."""
 

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from camnet import protocol as P
+from camnet.errors import PermanentError
 from camnet.network import NetworkSettings, check_exposure, endpoint_host, session_config
 from labnode._version import __version__
 from labnode.blind import BlindDetector
@@ -48,7 +49,7 @@ __all__ = ["CameraSpec", "CameraStats", "CameraWorker", "MeasurementRing", "Node
            "CameraSettingsError"]
 
 
-class CameraSettingsError(ValueError):
+class CameraSettingsError(PermanentError, ValueError):
     """A camera's settings that can never work (the camera stops; the node exits 2 if all do)."""
 
 
@@ -142,7 +143,7 @@ class CameraWorker:
                     check_frame_fits(self.spec.scanline, frame.image.shape[0])
                     checked = True
                 self._frame(frame)
-        except ValueError as exc:  # settings the source or the frames refuse (a pixel format, the ROI)
+        except PermanentError as exc:  # settings the source or the frames refuse (a pixel format, the ROI)
             self.config_error = str(exc)
             log.error("camera %s: stopped: %s", self.spec.camera_id, exc)
         except Exception:  # a bug must not hang the node silently

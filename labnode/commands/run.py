@@ -22,7 +22,7 @@ from pathlib import Path
 
 from camnet import protocol as P
 from camnet.cli import nonnegative_float, on_stop_signals, positive_float
-from camnet.errors import UserError
+from camnet.errors import PermanentError, UserError
 from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
 from camnet.network import SETTINGS, NetworkError
 
@@ -161,7 +161,7 @@ def _start(node, args) -> None:
         raise
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
-    except ValueError as exc:  # a camera's own settings, e.g. an unreadable background image
+    except PermanentError as exc:  # a camera's own settings, e.g. an unreadable background image
         raise UserError(str(exc)) from None
     except Exception as exc:  # zenoh cannot bind/listen: port in use, bad address
         raise UserError(f"cannot open the zenoh session: {_zenoh_reason(exc)}", field="--connect/--listen") from None

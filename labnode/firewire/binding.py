@@ -183,7 +183,7 @@ OFF, ON = 0, 1  # dc1394switch_t
 # --------------------------------------------------------------------------- structs
 
 
-class Camera(Structure):  # dc1394camera_t (camera.h)
+class Dc1394Camera(Structure):  # dc1394camera_t (camera.h); camnet.scene.Camera is the scene file's
     _fields_ = [
         ("guid", c_uint64),
         ("unit", c_int),
@@ -240,7 +240,7 @@ class VideoFrame(Structure):  # dc1394video_frame_t (video.h)
         ("packets_per_frame", c_uint32),
         ("timestamp", c_uint64),  # µs since the epoch, start of frame, from the bus cycle timer
         ("frames_behind", c_uint32),
-        ("camera", POINTER(Camera)),
+        ("camera", POINTER(Dc1394Camera)),
         ("id", c_uint32),
         ("allocated_image_bytes", c_uint64),
         ("little_endian", c_int),
@@ -260,14 +260,14 @@ class ColorCodings(Structure):  # dc1394color_codings_t (types.h)
     _fields_ = [("num", c_uint32), ("codings", c_int * COLOR_CODING_NUM)]
 
 
-STRUCTS = {"dc1394camera_t": Camera, "dc1394camera_id_t": CameraId, "dc1394camera_list_t": CameraList,
+STRUCTS = {"dc1394camera_t": Dc1394Camera, "dc1394camera_id_t": CameraId, "dc1394camera_list_t": CameraList,
            "dc1394video_frame_t": VideoFrame, "dc1394video_modes_t": VideoModes,
            "dc1394framerates_t": Framerates, "dc1394color_codings_t": ColorCodings}
 
 
 # --------------------------------------------------------------------------- prototypes
 
-_cam = POINTER(Camera)
+_cam = POINTER(Dc1394Camera)
 _u32p = POINTER(c_uint32)
 _err = c_int  # dc1394error_t
 LOG_HANDLER = ctypes.CFUNCTYPE(None, c_int, c_char_p, c_void_p)

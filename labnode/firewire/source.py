@@ -20,7 +20,7 @@ import numpy as np
 
 from labnode.firewire import binding as B
 from labnode.firewire.convert import BYTES_PER_PIXEL, FILTER_NAMES, SUPPORTED, bayer_pattern, to_bgr
-from labnode.sources import Frame, FrameSource, SourceError
+from labnode.sources import Frame, FrameSource, SourceError, SourceSettingsError
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +34,7 @@ NO_CAMERA_HINT = ("libdc1394 finds no FireWire camera: either there is no FireWi
                   "MODE=\"0660\" and the user in group video; see docs/labnode.md)")
 
 
-class Dc1394ConfigError(SourceError, ValueError):
+class Dc1394ConfigError(SourceError, SourceSettingsError):
     """Refused, not retried: no libdc1394, a camera this process never had open, a setting the
     camera lacks, a bus over budget. The node stops that camera; ``labnode run`` exits 2."""
 
@@ -48,7 +48,7 @@ def parse_target(rest: str) -> tuple[int | None, int]:
         return None, -1
     m = re.fullmatch(r"guid=(?:0x)?([0-9A-Fa-f]{1,16})(?:,unit=(\d+))?", rest.strip())
     if not m:
-        raise ValueError(f"dc1394:{rest}: expected dc1394:guid=0x<16 hex digits>[,unit=N] or dc1394: "
+        raise Dc1394ConfigError(f"dc1394:{rest}: expected dc1394:guid=0x<16 hex digits>[,unit=N] or dc1394: "
                          "(see labnode list-cameras --firewire)")
     return int(m.group(1), 16), int(m.group(2)) if m.group(2) is not None else -1
 
@@ -200,11 +200,11 @@ class Dc1394Source(FrameSource):
         self._key = parse_target(target)
         mode = video_mode(mode)
         if mode.is_format7 and fps is not None:
-            raise ValueError(f"{self.uri}: a Format7 mode sets its rate through packet_size, not fps")
+            raise Dc1394ConfigError(f"{self.uri}: a Format7 mode sets its rate through packet_size, not fps")
         if not mode.is_format7 and (roi or packet_size or coding):
-            raise ValueError(f"{self.uri}: roi, packet_size and coding are for Format7 modes (mode=FORMAT7_0)")
+            raise Dc1394ConfigError(f"{self.uri}: roi, packet_size and coding are for Format7 modes (mode=FORMAT7_0)")
         if n_buffers < 2 or timeout_s <= 0:
-            raise ValueError(f"{self.uri}: n_buffers must be >= 2 and timeout_s > 0")
+            raise Dc1394ConfigError(f"{self.uri}: n_buffers must be >= 2 and timeout_s > 0")
         self.mode, self.iso, self.bus, self.bayer, self.timeout_s = mode, _iso(iso), bus, bayer, timeout_s
         self.dropped = 0  # corrupt frames
         self.skipped = 0  # complete frames passed over because a newer one was waiting

@@ -22,7 +22,7 @@ URIs, `open_source`), `file`, `v4l2`, `aravis` (one per kind of source), `resili
 """
 
 from labnode.sources.aravis import AravisSource, import_aravis, list_aravis_devices
-from labnode.sources.base import Frame, FrameSource, SourceError
+from labnode.sources.base import Frame, FrameSource, SourceError, SourceSettingsError
 from labnode.sources.file import FileSource
 from labnode.sources.registry import (SOURCES, check_source_uri, open_source, source_class, source_option_kinds,
                                       split_uri)
@@ -32,7 +32,7 @@ from labnode.sources.v4l2 import V4L2Source, resolve_v4l2_device
 
 __all__ = [
     "SOURCES", "AravisSource", "FileSource", "Frame", "FrameSource", "ResilientSource", "SourceError",
-    "SourceStatus", "UsbCamera", "V4L2Source", "check_source_uri", "source_option_kinds", "import_aravis",
-    "list_aravis_devices",
+    "SourceSettingsError", "SourceStatus", "UsbCamera", "V4L2Source", "check_source_uri", "source_option_kinds",
+    "import_aravis", "list_aravis_devices",
     "list_cameras", "open_source", "resolve_v4l2_device", "source_class", "split_uri",
 ]

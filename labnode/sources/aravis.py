@@ -10,7 +10,7 @@ import time
 import cv2
 import numpy as np
 
-from labnode.sources.base import Frame, FrameSource, SourceError
+from labnode.sources.base import Frame, FrameSource, SourceError, SourceSettingsError
 
 
 def import_aravis():
@@ -72,7 +72,7 @@ class AravisSource(FrameSource):
             for _ in range(max(2, n_buffers)):
                 stream.push_buffer(Aravis.Buffer.new_allocate(payload))
             cam.start_acquisition()
-        except (SourceError, ValueError):  # ValueError: settings the camera does not offer
+        except (SourceError, SourceSettingsError):  # SourceSettingsError: settings the camera does not offer
             raise
         except Exception as exc:  # GLib.Error from the device
             raise SourceError(f"{self.uri}: cannot configure camera: {exc}") from exc
@@ -106,7 +106,7 @@ class AravisSource(FrameSource):
         self.fps = float(cam.get_frame_rate()) if cam.is_frame_rate_available() else float(fps or 0.0)
 
     def _pixel_format(self, cam, pixel_format: str | None) -> str:
-        """The format asked for (ValueError if the camera lacks it: a configuration error), else
+        """The format asked for (SourceSettingsError if the camera lacks it: a configuration error), else
         the first of the preferred ones the camera offers."""
         formats = list(cam.dup_available_pixel_formats_as_strings() or [])
         if pixel_format is None:
@@ -114,7 +114,7 @@ class AravisSource(FrameSource):
             if pixel_format is None:
                 raise SourceError(f"{self.uri}: no supported pixel format among {formats}")
         elif pixel_format not in formats:
-            raise ValueError(f"pixel_format {pixel_format!r} not offered by {self.uri} ({', '.join(formats)})")
+            raise SourceSettingsError(f"pixel_format {pixel_format!r} not offered by {self.uri} ({', '.join(formats)})")
         return pixel_format
 
     def read(self) -> Frame | None:

@@ -11,9 +11,16 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from camnet.errors import PermanentError
+
 
 class SourceError(RuntimeError):
     """The source failed (cannot open, device gone, read error); it may work after a reopen."""
+
+
+class SourceSettingsError(PermanentError, ValueError):
+    """A URI, option or setting the source refuses (an unknown option, a pixel format the camera
+    lacks): never retried, the node stops that camera. A ValueError too: it is a bad value."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +63,7 @@ def parse_bool(value: object, name: str) -> bool:
         return True
     if text in ("0", "false", "no", "off"):
         return False
-    raise ValueError(f"option {name}={value!r} is not a boolean")
+    raise SourceSettingsError(f"option {name}={value!r} is not a boolean")
 
 
 OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
@@ -90,10 +97,10 @@ def check_option_range(name: str, value: object) -> None:
 
 def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], scheme: str) -> dict:
     """`opts` converted by the source class's `OPTIONS`, numbers in their documented range
-    (`OPTION_RANGES`); ValueError naming an unknown or bad option."""
+    (`OPTION_RANGES`); SourceSettingsError naming an unknown or bad option."""
     unknown = set(opts) - set(spec)
     if unknown:
-        raise ValueError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
+        raise SourceSettingsError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
                          f"(known: {', '.join(sorted(spec))})")
     out = {}
     for name, value in opts.items():
@@ -107,7 +114,7 @@ def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], sche
                 out[name] = kind(value)
             check_option_range(name, out[name])
         except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"option {name}={value!r} for {scheme} {exc}") from exc
+            raise SourceSettingsError(f"option {name}={value!r} for {scheme} {exc}") from exc
     return out
 
 

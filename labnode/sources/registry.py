@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 
-from labnode.sources.base import FrameSource, coerce_options
+from labnode.sources.base import FrameSource, SourceSettingsError, coerce_options
 
 SOURCES: dict[str, tuple[str, str]] = {
     "file": ("labnode.sources.file:FileSource", "file:PATH"),
@@ -36,7 +36,7 @@ def split_uri(uri: str) -> tuple[str, str, dict[str, str]]:
     """``scheme:rest?k=v&k=v`` -> (scheme, rest, options)."""
     scheme, sep, rest = uri.partition(":")
     if not sep or scheme not in SOURCES:
-        raise ValueError(f"source {uri!r}: expected {_usage()}")
+        raise SourceSettingsError(f"source {uri!r}: expected {_usage()}")
     opts: dict[str, str] = {}
     if "?" in rest:
         base, _, query = rest.rpartition("?")
@@ -53,12 +53,12 @@ def _resolve(uri: str, opts: dict) -> tuple[type[FrameSource], str, dict]:
     scheme, rest, uri_opts = split_uri(uri)
     cls = source_class(scheme)
     if cls.TARGET_HINT and not rest:
-        raise ValueError(f"{scheme}: source needs {cls.TARGET_HINT}")
+        raise SourceSettingsError(f"{scheme}: source needs {cls.TARGET_HINT}")
     return cls, rest, coerce_options({**uri_opts, **opts}, cls.OPTIONS, f"{scheme}:")
 
 
 def open_source(uri: str, **opts) -> FrameSource:
-    """Open the source a URI names. Raises ValueError for a bad URI/option, SourceError when
+    """Open the source a URI names. Raises SourceSettingsError (never retried) for a bad URI/option, SourceError when
     the source cannot be opened now (missing file, camera unplugged)."""
     cls, rest, checked = _resolve(uri, opts)
     return cls(rest, **checked)
@@ -70,6 +70,6 @@ def check_source_uri(uri: str, **opts) -> None:
 
 
 def source_option_kinds(uri: str) -> dict:
-    """The option name -> type/converter table of the source a URI names (ValueError for a bad URI)."""
+    """The option name -> type/converter table of the source a URI names (SourceSettingsError for a bad URI)."""
     scheme, _, _ = split_uri(uri)
     return dict(source_class(scheme).OPTIONS)

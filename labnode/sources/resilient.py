@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from camnet.errors import PermanentError
 from labnode.sources.base import Frame, FrameSource
 
 log = logging.getLogger("labnode.sources")
@@ -86,8 +87,8 @@ class ResilientSource(FrameSource):
             if self._src is None:
                 try:
                     self._src = self._factory()
-                except ValueError:
-                    raise  # a configuration error will not fix itself
+                except PermanentError:
+                    raise  # a setting the source refuses will not fix itself
                 except Exception as exc:  # noqa: BLE001 - SourceError, OpenCV/GLib errors
                     self._fail(exc)
                     continue

@@ -18,6 +18,7 @@ from labnode.sources import (
     FileSource,
     ResilientSource,
     SourceError,
+    SourceSettingsError,
     check_source_uri,
     list_cameras,
     open_source,
@@ -144,6 +145,31 @@ def test_resilient_source_reports_a_clean_end(video):
     while src.read() is not None:
         n += 1
     assert n == 30 and src.status.state == "ended" and src.status.failures == 0
+
+
+def test_resilient_source_gives_up_on_a_refused_setting_and_retries_anything_else(video):
+    """A PermanentError (a bad option) is raised at once; any other failure to open, a ValueError
+    from a driver included, is retried until the source opens."""
+    opened = []
+
+    def bad_option():
+        opened.append("bad")
+        return open_source(f"file:{video[0]}", speed=2)
+
+    with pytest.raises(SourceSettingsError, match="unknown option"):
+        ResilientSource(bad_option, backoff_s=0.01).read()
+    assert opened == ["bad"]  # tried once, never again
+
+    attempts = iter([ValueError("a driver's own ValueError"), None])
+
+    def flaky():
+        if (failure := next(attempts)) is not None:
+            raise failure
+        return FileSource(video[0], pace=False)
+
+    src = ResilientSource(flaky, backoff_s=0.01)
+    assert src.read() is not None and src.status.failures == 1
+    src.close()
 
 
 # --------------------------------------------------------------------------- Aravis
