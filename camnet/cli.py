@@ -11,7 +11,9 @@ commands of every package use it; the network flags are `camnet.flags`):
   `interrupts_deferred` keeps such an interrupt out of a block that must not be cut (a frame's video
   chunk and its timestamp line, closing a session), and `on_stop_signals` lets a service (a node, a
   router) stop at its own pace instead;
-- `run_command(module)`: a ``python -m`` entry point, interruptible from its first import on.
+- `run_command(module)`: a ``python -m`` entry point, interruptible from its first import on;
+- `command_modules(table, argv)`: a dispatcher imports only the command it runs, so a command's
+  engine (numba, zenoh, cryptography) loads only for that command and the modules import at the top.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ import importlib
 import math
 import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
-from typing import Callable, Iterator, NoReturn, Sequence
+from types import ModuleType
+from typing import Callable, Iterator, Mapping, NoReturn, Sequence
 
 from camnet.errors import UserError, run_cli
 
@@ -217,3 +221,13 @@ def run_command(module: str, argv: Sequence[str] | None = None) -> int:
         return command.main(args)
 
     return run_cli(main, argv)
+
+
+def command_modules(table: Mapping[str, str], argv: Sequence[str] | None = None) -> list[ModuleType]:
+    """The command modules (`table`: command name -> module) a dispatcher builds its parser from:
+    only the one `argv` names when it names one (`clusterhead select` never loads the live head's
+    zenoh or the keys' cryptography), else all of them (``--help``, a misspelt command)."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    named = next((a for a in args if a in table), None)
+    names = [named] if named is not None else list(table)
+    return [importlib.import_module(table[name]) for name in names]

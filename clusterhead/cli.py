@@ -2,38 +2,40 @@
 the live head, the replay of recorded sessions, the demo.
 
 A dispatcher only: each command is a module of `clusterhead.commands` with `add_parser(subparsers)`
-(its sub-parser, `set_defaults(func=run)`) and `run(args) -> int`; `COMMANDS` is the whole list."""
+(its sub-parser, `set_defaults(func=run)`) and `run(args) -> int`; `COMMANDS` is the whole list,
+and only the module of the command given is imported (`camnet.cli.command_modules`)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from types import ModuleType
+from typing import Sequence
 
-from camnet.cli import OneLineParser
+from camnet.cli import OneLineParser, command_modules
 from camnet.errors import run_cli
-from clusterhead.commands import demo, evaluate, keys, replay, router, run, select, simulate
+from clusterhead.blas import limit_blas_threads
 
-COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys, router)
+COMMANDS: dict[str, str] = {name: f"clusterhead.commands.{name}" for name in
+                            ("select", "evaluate", "simulate", "run", "replay", "demo", "keys", "router")}
+"""Command name -> its module, in the order `clusterhead --help` lists them."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
+    """The parser of the command `argv` names (every command's when it names none: `build_parser()`)."""
     parser = OneLineParser(prog="clusterhead", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in COMMANDS:
+    for command in command_modules(COMMANDS, argv):
         command.add_parser(sub)
     return parser
 
 
 def _main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     return int(args.func(args) or 0)
 
 
 def main(argv: list[str] | None = None) -> int:
     """The `clusterhead` entry point: the BLAS limit of the head's entry points, then the command."""
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     return run_cli(_main, argv)
 

@@ -18,8 +18,14 @@ import argparse
 import json
 from pathlib import Path
 
-from camnet.cli import OneLineParser
+from camnet.cli import OneLineParser, signals_interrupt
 from camnet.errors import UserError, run_cli
+from camnet.files import atomic_write_bytes, atomic_write_text
+from clusterhead.blas import limit_blas_threads
+from clusterhead.commands.replay import flag_errors, replay_options
+from clusterhead.core.simulation import selection_comparison
+from clusterhead.replay import replay
+from clusterhead.reports import format_comparison, format_replay_report, rms_plot_png
 
 DEMO_SESSION = Path(__file__).resolve().parents[2] / "recordings" / "demo"
 
@@ -41,10 +47,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def _selection_only(out: Path) -> int:
-    from camnet.files import atomic_write_bytes, atomic_write_text
-    from clusterhead.core.simulation import selection_comparison
-    from clusterhead.reports import format_comparison, rms_plot_png
-
     result = selection_comparison().as_json()
     print(format_comparison(result))
     atomic_write_text(out / "selection.json", json.dumps(result, indent=1) + "\n")
@@ -64,13 +66,6 @@ def run(args: argparse.Namespace) -> int:
         if not args.selection_only:
             print(f"no session at {session}: showing the selection comparison instead of a replay\n")
         return _selection_only(out)
-
-    from camnet.files import atomic_write_bytes
-    from camnet.cli import signals_interrupt
-    from clusterhead.commands.replay import flag_errors, replay_options
-    from clusterhead.replay import replay
-    from clusterhead.reports import format_replay_report, rms_plot_png
-
     rrd = out / "replay.rrd"
     js = out / "replay.json"
     options = replay_options(trials=args.trials, speed=args.speed, rerun=f"save:{rrd}", json_path=str(js))
@@ -93,7 +88,5 @@ def _main(argv: list[str] | None = None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m clusterhead.demo`: the BLAS limit of the head's entry points, then the command."""
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     return run_cli(_main, argv)

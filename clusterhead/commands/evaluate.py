@@ -8,6 +8,7 @@ import json
 import math
 
 from camnet.errors import UserError
+from camnet.scene import load_scene
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points
 from clusterhead.commands.select import scene_metric
 
@@ -23,8 +24,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    from camnet.scene import load_scene
-
     scene = load_scene(args.scene)
     ids = [c.strip() for c in args.cameras.split(",") if c.strip()]
     if not ids:

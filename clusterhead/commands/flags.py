@@ -11,7 +11,7 @@ import sys
 from dataclasses import dataclass
 
 from camnet.errors import UserError
-from camnet.scene import SELECTION_METHODS
+from camnet.scene import MIN_QUADRATURE_POINTS, OCCLUSION_MODELS, SELECTION_METHODS
 
 RERUN_SINK_HELP = "Rerun output: save:FILE.rrd | serve[:PORT] | connect[:URL]"
 
@@ -101,7 +101,7 @@ def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
 def checked_exposure(sink: str, flag: str, insecure: bool = False) -> None:
     """A Rerun sink checked before anything opens: well formed, and not sent beyond this machine
     in the clear unless `insecure` (then one warning); a refusal names `flag`."""
-    from clusterhead.viz import SinkError, parse_sink, sink_exposure
+    from clusterhead.viz import SinkError, parse_sink, sink_exposure  # loads rerun: only when a sink is given
 
     try:
         warning = sink_exposure(parse_sink(sink), insecure)
@@ -138,8 +138,6 @@ def parse_offset(text: str, flag: str = "--floor-offset") -> tuple[float, float]
 
 def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
     """--occlusion-model and --quadrature-points: the metric's settings, overriding the scene's [selection]."""
-    from camnet.scene import OCCLUSION_MODELS
-
     parser.add_argument("--occlusion-model", choices=OCCLUSION_MODELS, default=None,
                         help="the metric's moving-occluder model (default: the scene's [selection], else exact)")
     parser.add_argument("--quadrature-points", type=int, default=None,
@@ -148,8 +146,6 @@ def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> int | None:
     """None (the default) or a quadrature size the metric accepts, else one line naming the flag."""
-    from camnet.scene import MIN_QUADRATURE_POINTS
-
     if points is not None and points < MIN_QUADRATURE_POINTS:
         raise UserError(f"must be >= {MIN_QUADRATURE_POINTS}, got {points}", field=flag)
     return points

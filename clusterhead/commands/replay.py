@@ -13,16 +13,16 @@ import argparse
 import logging
 from pathlib import Path
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import Any, Iterator
 
 from camnet.cli import signals_interrupt
 from camnet.errors import UserError
+from camnet.keys import HEAD, KeysError, load_identity
 from camnet.scene import SELECTION_METHODS
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, parse_ks, parse_methods, rerun_sink
 from clusterhead.core.experiment import ExperimentError
-
-if TYPE_CHECKING:
-    from clusterhead.replay import ReplayOptions
+from clusterhead.replay import ReplayOptions, replay
+from clusterhead.reports import format_replay_report
 
 # ReplayOptions field (ExperimentError.setting) -> the flag that sets it
 OPTION_FLAGS = {
@@ -44,8 +44,6 @@ def flag_errors(flags: dict[str, str] = OPTION_FLAGS) -> Iterator[None]:
 
 def replay_options(**settings: Any) -> ReplayOptions:
     """ReplayOptions(**settings), a bad value refused as a UserError naming its flag."""
-    from clusterhead.replay import ReplayOptions
-
     with flag_errors():
         return ReplayOptions(**settings)
 
@@ -112,8 +110,6 @@ def _keys(folder: str | None) -> Path | None:
     """The keys folder of --keys, with the head's identity in it (else one line naming the flag)."""
     if folder is None:
         return None
-    from camnet.keys import HEAD, KeysError, load_identity
-
     try:
         load_identity(folder, HEAD)
     except KeysError as exc:
@@ -122,9 +118,6 @@ def _keys(folder: str | None) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from clusterhead.replay import replay
-    from clusterhead.reports import format_replay_report
-
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     options = options_from_args(args)
     with flag_errors(), signals_interrupt():  # SIGTERM and SIGINT: the nodes stopped, the folder removed

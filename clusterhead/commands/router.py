@@ -19,9 +19,13 @@ import re
 import threading
 import time
 
+import zenoh
+
 from camnet.cli import on_stop_signals
 from camnet.errors import UserError
 from camnet.flags import add_network_arguments, network_settings
+from camnet.network import ROUTER, check_exposure, router_config
+from camnet.protocol import ProtocolError
 
 log = logging.getLogger("clusterhead.router")
 POLL_S = 0.5  # s between looks at the router's links (log lines only)
@@ -40,9 +44,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _config(args: argparse.Namespace):
     """The router's zenoh configuration; every refusal names its flag (exit code 2)."""
-    from camnet.network import ROUTER, check_exposure, router_config
-    from camnet.protocol import ProtocolError
-
     net = network_settings(args)
     if not net.listen and not net.connect:
         raise UserError("a router needs an endpoint: --listen tls/0.0.0.0:7447 (with --keys DIR), "
@@ -79,8 +80,6 @@ def _route(session, net, stop: threading.Event, duration: float | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Route until SIGTERM/SIGINT (or --duration); log every change in the links."""
-    import zenoh
-
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     net, conf, warning = _config(args)
     if warning:

@@ -16,10 +16,15 @@ import signal
 import sys
 import threading
 
+from camnet import protocol as P
 from camnet.errors import UserError
+from camnet.files import atomic_write_text
 from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float, positive_float
-from camnet.scene import SELECTION_METHODS, Scene
-from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments,
+from camnet.keys import HEAD
+from camnet.network import check_exposure, session_config
+from camnet.scene import SELECTION_METHODS, Scene, load_scene
+from clusterhead import live
+from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments, checked_exposure,
                                        lab_view_settings, rerun_sink)
 from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.planning import HeadConfig, HeadConfigError
@@ -35,8 +40,6 @@ CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  #
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The `run` sub-command and its flags."""
-    from clusterhead.live import DEFAULT_QUERY_TIMEOUT, TICK_MODES
-
     p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")
     p.add_argument("--k", type=int, default=None,
@@ -47,9 +50,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_network_arguments(p, listen_example="tcp/0.0.0.0:7447")
     p.add_argument("--rate", type=float, default=15.0,
                    help="ticks per second: the nodes' frame rate (default 15; 0.1 to 1000)")
-    p.add_argument("--tick", choices=TICK_MODES, default="frame",
+    p.add_argument("--tick", choices=live.TICK_MODES, default="frame",
                    help="frame: tick just after the asked nodes' frames are captured (default); timer: fixed rate")
-    p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3,
+    p.add_argument("--timeout-ms", type=float, default=live.DEFAULT_QUERY_TIMEOUT * 1e3,
                    help="query timeout per tick (default 30 ms; 1 to 10000)")
     add_rerun_arguments(p)
     add_lab_view_arguments(p)
@@ -94,10 +97,6 @@ def _zenoh_config(net: NetworkSettings, room: str | None = None):
     """The zenoh configuration of the network flags, as the lab's `head` identity with --keys;
     a malformed endpoint names the flags; an open link beyond loopback is refused (or, with
     --insecure, warned about once) before anything is opened."""
-    from camnet import protocol as P
-    from camnet.keys import HEAD
-    from camnet.network import check_exposure, session_config
-
     warning = check_exposure(net)
     if warning:
         logging.getLogger("clusterhead").warning(warning)
@@ -129,8 +128,6 @@ def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
 
 
 def _check_sink(sink: str | None, insecure: bool = False) -> None:
-    from clusterhead.commands.flags import checked_exposure
-
     if sink:
         checked_exposure(sink, "--rerun", insecure)
 
@@ -138,7 +135,7 @@ def _check_sink(sink: str | None, insecure: bool = False) -> None:
 def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
     """The views `live.main` logs to when the lab view is asked for (the room's own view too, given
     --rerun), or None (then `live.main` opens --rerun's sink itself). Opened before the session."""
-    from clusterhead.labview import LabView, RoomPlacement
+    from clusterhead.labview import LabView, RoomPlacement  # these two load rerun: only for a head with a view
     from clusterhead.viz import FanOut, RoomViz, parse_sink
 
     if lab is None:
@@ -161,10 +158,6 @@ def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
 
 def run(args: argparse.Namespace) -> int:
     """`clusterhead run`: the live head until Ctrl-C/SIGTERM or --duration; prints a one-line summary."""
-    from camnet.files import atomic_write_text
-    from camnet.scene import load_scene
-    from clusterhead import live
-
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scene = load_scene(args.scene)
     net = _network(args)

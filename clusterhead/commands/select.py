@@ -7,23 +7,19 @@ import argparse
 import json
 import math
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 from camnet.errors import UserError
-from camnet.scene import SELECTION_METHODS, Scene
+from camnet.scene import SELECTION_METHODS, Scene, check_k, load_scene
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points
-
-if TYPE_CHECKING:
-    from clusterhead.core.geometry import RoomModel
-    from clusterhead.core.metric import Metric
+from clusterhead.core.geometry import RoomModel
+from clusterhead.core.metric import Metric, MetricConfig, prepare_metric
+from clusterhead.core.quadrature import DEFAULT_POINTS
+from clusterhead.core.selection import select
 
 
 def scene_metric(scene: Scene, model: str | None, points: int | None) -> tuple[RoomModel, Callable[[], Metric]]:
     """The scene's room model and a builder of its metric; the flags override the scene's [selection]."""
-    from clusterhead.core.geometry import RoomModel
-    from clusterhead.core.metric import MetricConfig, prepare_metric
-    from clusterhead.core.quadrature import DEFAULT_POINTS
-
     sel = scene.selection
     config = MetricConfig(model or sel.occlusion_model, points or sel.quadrature_points or DEFAULT_POINTS)
     room = RoomModel.from_scene(scene)
@@ -43,9 +39,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    from camnet.scene import check_k, load_scene
-    from clusterhead.core.selection import select
-
     scene = load_scene(args.scene)
     k = args.k if args.k is not None else scene.selection.k
     if k is None:

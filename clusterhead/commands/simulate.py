@@ -8,17 +8,23 @@ processes (`clusterhead.simulate`); the table, JSON and plot come from `clusterh
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from camnet.errors import UserError
+from camnet.files import atomic_write_bytes, atomic_write_text
 from camnet.presets import PRESETS, preset_scene
-from camnet.scene import SELECTION_METHODS
+from camnet.scene import SELECTION_METHODS, load_scene
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points, parse_ks, parse_methods
 from clusterhead.core.metric import MetricConfig
+from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.simulation import PRESET_DEFAULTS, SCENE_FILE_DROPS, SimulationConfig
+from clusterhead.simulate import run_simulation
+from clusterhead.simulate_report import format_report, plot_png, summary_json
 
 
 def _positive(value: int | None, flag: str) -> None:
@@ -39,14 +45,10 @@ def _output_path(path: str | None, flag: str, suffixes: tuple[str, ...]) -> Path
 
 def config_from_args(args: argparse.Namespace) -> SimulationConfig:
     """Validate the flags (UserError: one line, exit 2) and build the configuration."""
-    from clusterhead.core.quadrature import DEFAULT_POINTS
-
     for flag in ("scenes", "drops", "workers"):
         _positive(getattr(args, flag), f"--{flag}")
     check_quadrature_points(args.quadrature_points)
     if args.scene is not None:
-        from camnet.scene import load_scene
-
         scene = load_scene(args.scene)
         if args.scenes not in (None, 1):
             raise UserError("a scene file is one scene (its own priors); --scenes is for the presets",
@@ -67,14 +69,6 @@ def config_from_args(args: argparse.Namespace) -> SimulationConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
-    from tqdm import tqdm
-
-    from camnet.files import atomic_write_bytes, atomic_write_text
-    from clusterhead.simulate import run_simulation
-    from clusterhead.simulate_report import format_report, plot_png, summary_json
-
     json_path = _output_path(args.json, "--json", (".json",))
     plot_path = _output_path(args.plot, "--plot", (".png",))
     config = config_from_args(args)

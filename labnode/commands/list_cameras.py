@@ -7,6 +7,9 @@ from __future__ import annotations
 import argparse
 import json
 
+from labnode.firewire import list_firewire_cameras
+from labnode.sources import list_aravis_devices, list_cameras
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("list-cameras",
@@ -32,14 +35,10 @@ def _print_usb(cams) -> None:
 
 
 def run(args) -> int:
-    from labnode.sources import list_aravis_devices, list_cameras
-
     cams = list_cameras(args.sysfs)
     arv = list_aravis_devices(include_fake=args.fake) if args.aravis else []
     firewire = None
     if args.firewire:
-        from labnode.firewire import list_firewire_cameras
-
         firewire = list_firewire_cameras()
     if args.json:
         out = {"usb": [dict(c.__dict__, video_nodes=list(c.video_nodes), uri=c.uri) for c in cams],

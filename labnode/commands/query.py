@@ -8,10 +8,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+import zenoh
+
 from camnet import protocol as P
 from camnet.errors import UserError
 from camnet.cli import positive_float
 from camnet.flags import add_network_arguments, network_settings
+from camnet.network import check_exposure, session_config
 from labnode.commands.run import add_room_argument
 
 
@@ -41,10 +44,6 @@ def _key(room: str, camera: str, leaf: str) -> str:
 
 
 def run(args) -> int:
-    import zenoh
-
-    from camnet.network import check_exposure, session_config
-
     room = args.room or "lab"
     net = network_settings(args)
     if not net.connect and not net.listen:

@@ -19,14 +19,15 @@ from pathlib import Path
 from camnet.cli import on_stop_signals
 from camnet.errors import UserError
 from camnet.protocol import ProtocolError, validate_name
+from labnode.record import Recorder, RecordSettings, SourceProblem, check_scene_cameras
+from recordings.session import KINDS, SESSION_FILE, SessionError
+from recordings.synth.plans import read_points
 
 EPILOG = "Interrupting (Ctrl-C) keeps what was captured."
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The `record` subcommand (dispatched by `args.func(args)`)."""
-    from recordings.session import KINDS
-
     p = subparsers.add_parser(
         "record", help="record cameras into a session folder",
         description="Record cameras (--camera ID --source URI, repeatable) into a session folder: one MJPEG "
@@ -86,8 +87,6 @@ def _points(args):
     """Step mode's floor points (P, 2), or None without --points."""
     if not args.points:
         return None
-    from recordings.synth import read_points
-
     if args.frames is not None or args.seconds is not None:
         raise UserError("step mode records --frames-per-point at each point; drop --frames/--seconds",
                         source="--points")
@@ -98,9 +97,6 @@ def _points(args):
 
 def settings_from_args(args):
     """The flags as `RecordSettings`, or one line naming the bad flag."""
-    from labnode.record import RecordSettings, check_scene_cameras
-    from recordings.session import SESSION_FILE, SessionError
-
     cams = _camera_pairs(args)
     _check_limits(args)
     points = _points(args)
@@ -127,9 +123,6 @@ def _say(text: str) -> None:
 
 def run(args) -> int:
     """Record; exit code 0, 1 when a camera was lost or the disk filled, 130 when interrupted."""
-    from labnode.record import Recorder, SourceProblem
-    from recordings.session import SessionError
-
     recorder = Recorder(settings_from_args(args), prompt=_prompt, say=_say)
     try:
         recorder.open()

@@ -11,12 +11,20 @@ import argparse
 import json
 import logging
 import threading
+import time
+from dataclasses import replace
 from pathlib import Path
+
+import zenoh
 
 from camnet.cli import on_stop_signals, positive_float
 from camnet.errors import UserError
 from camnet.flags import add_network_arguments, network_settings
+from camnet.network import check_exposure, session_config
 from labnode.commands.run import _zenoh_reason, add_room_argument
+from labnode.mlog import SUFFIX, read_log
+from labnode.node import Node, shifted_listen
+from labnode.replay import Replay, ReplayError, ReplaySettings
 
 log = logging.getLogger("labnode")
 
@@ -45,8 +53,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def log_files(items: list[str]) -> list[Path]:
     """The log files named, folders expanded to their *.jsonl; one line for a missing path."""
-    from labnode.mlog import SUFFIX
-
     out: list[Path] = []
     for item in items:
         path = Path(item)
@@ -63,8 +69,6 @@ def log_files(items: list[str]) -> list[Path]:
 
 
 def _settings(args):
-    from labnode.replay import ReplayError, ReplaySettings
-
     positive_float(args.speed, "--speed")
     if args.duration is not None:
         positive_float(args.duration, "--duration")
@@ -79,10 +83,6 @@ def _settings(args):
 
 
 def run(args) -> int:
-    from camnet.network import check_exposure
-    from labnode.mlog import read_log
-    from labnode.replay import Replay, ReplayError
-
     settings = _settings(args)
     net = network_settings(args)
     if not net.has_endpoint:
@@ -117,16 +117,10 @@ class _Sessions:
         self.net, self.order = net, [lg.camera_id for lg in logs]
         self.open: list = []
         if net.keys is not None:
-            from labnode.node import Node
-
             for lg in logs:  # every identity checked before anything is opened
                 Node.check_identity(net.keys, room or lg.room, lg.camera_id)
 
     def _open(self, settings, identity: str):
-        import zenoh
-
-        from camnet.network import session_config
-
         try:
             session = zenoh.open(session_config(settings, identity))
         except Exception as exc:  # port in use, an address this machine does not have
@@ -139,10 +133,6 @@ class _Sessions:
         return self._open(self.net, "")
 
     def for_camera(self, camera_id: str):
-        from dataclasses import replace
-
-        from labnode.node import shifted_listen
-
         i = self.order.index(camera_id)
         return self._open(replace(self.net, listen=shifted_listen(self.net.listen, i)), camera_id)
 
@@ -152,8 +142,6 @@ class _Sessions:
 
 
 def _serve(replay, stop: threading.Event, duration: float | None) -> None:
-    import time
-
     deadline = None if duration is None else time.monotonic() + duration
     while not stop.wait(0.2):
         if replay.wait(0):

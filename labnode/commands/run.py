@@ -20,11 +20,16 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
+
 from camnet import protocol as P
 from camnet.cli import nonnegative_float, on_stop_signals, positive_float
 from camnet.errors import PermanentError, UserError
 from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
 from camnet.network import SETTINGS, NetworkError
+from labnode.config import NETWORK_WORDS
+from labnode.node import CameraSpec, Node, NodeConfig, load_node_config
+from labnode.sources import check_source_uri
 
 log = logging.getLogger("labnode")
 
@@ -106,9 +111,6 @@ def _file_options(args) -> dict:
 
 def node_config_from_args(args):
     """The NodeConfig the flags describe, or one line naming the bad flag."""
-    from labnode.node import CameraSpec, NodeConfig, load_node_config
-    from labnode.sources import check_source_uri
-
     check_numbers(args)
     overrides, file_opts = {**_overrides(args), "network_words": network_words(args)}, _file_options(args)
     if args.config:
@@ -144,8 +146,6 @@ def network_words(args) -> dict[str, str]:
     (labnode.config.NETWORK_WORDS) unless a flag overrode it."""
     if not args.config:
         return dict(NETWORK_FLAGS)
-    from labnode.config import NETWORK_WORDS
-
     flags = _overrides(args)
     return {s: NETWORK_FLAGS[s] if s in flags else NETWORK_WORDS.get(s, s) for s in SETTINGS}
 
@@ -183,10 +183,6 @@ def _serve(node, stop: threading.Event, duration: float | None, report_every: fl
 
 
 def run(args) -> int:
-    import cv2
-
-    from labnode.node import Node
-
     cfg = node_config_from_args(args)
     if not cfg.connect and not cfg.listen:
         raise UserError("no zenoh endpoint: give --listen (e.g. tcp/0.0.0.0:7447) and/or --connect "
