@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import pkgutil
 import sys
 import time
 from pathlib import Path
 
+from clusterhead.blas import limit_blas_threads
+
 
 def main(argv: list[str]) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     here = Path(__file__).resolve().parent
     names = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
@@ -36,8 +37,6 @@ def main(argv: list[str]) -> int:
 
 
 def _takes_argv(fn) -> bool:
-    import inspect
-
     return len(inspect.signature(fn).parameters) > 0
 
 

@@ -12,11 +12,20 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from calibration.accuracy import ROOM  # noqa: E402
+from calibration.intrinsics import BoardDetector, parse_board  # noqa: E402
+from calibration.noise import camera_residuals, fit_noise  # noqa: E402
+from calibration.pose import fit_pose  # noqa: E402
+from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements  # noqa: E402
+from clusterhead.blas import limit_blas_threads  # noqa: E402
+
 DATA = REPO.parent / "shared" / "data"
 
 
@@ -30,18 +39,11 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def main(argv=None) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)
     reps = 3 if args.quick else 9
-
-    from calibration.accuracy import ROOM
-    from calibration.noise import camera_residuals, fit_noise
-    from calibration.pose import fit_pose
-    from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
 
     cams = fig9_cameras()
     cam = cams[1]
@@ -68,10 +70,6 @@ def main(argv=None) -> int:
 
     left = DATA / "opencv-chessboard-left-right" / "left01.jpg"
     if left.exists():
-        import cv2
-
-        from calibration.intrinsics import BoardDetector, parse_board
-
         img = cv2.imread(str(left))
         det = BoardDetector(parse_board("chessboard:9x6:25"))
         found = _median_ms(lambda: det.detect(img, "left01"), reps)

@@ -20,11 +20,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from labnode.sources import open_source  # noqa: E402
+
 FAKE_SOURCE = REPO / "tests" / "labnode" / "firewire" / "fake" / "fake_dc1394.c"
 GOAL_MS = 0.5
 
@@ -42,10 +46,6 @@ def _stats(ms: list[float]) -> dict[str, float]:
 def bench(frames: int) -> dict[str, dict[str, float]]:
     """Milliseconds per frame: the dequeue -> BGR path (wall clock, after the fd is readable), the
     CPU time of a whole ``read()``, and the OpenCV conversion alone for reference."""
-    import cv2
-
-    from labnode.sources import open_source
-
     cv2.setNumThreads(1)  # as labnode run does
     path, cpu = [], []
     with open_source("dc1394:?mode=640x480_YUV422&fps=30") as src:

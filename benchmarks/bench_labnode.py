@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import statistics
 import subprocess
 import sys
@@ -18,24 +19,27 @@ import threading
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+import zenoh
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from camnet import protocol as P  # noqa: E402
+from camnet.network import zenoh_config  # noqa: E402
+from labnode import synthetic as S  # noqa: E402
+from labnode.scanline import CameraProcessor  # noqa: E402
+
 
 def _free_port() -> int:
-    import socket
-
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
 def _frames(n: int = 200) -> tuple[np.ndarray, list[np.ndarray]]:
-    from labnode import synthetic as S
-
     base = S.background(640, 480, seed=1)
     cols = S.target_path(n)
     frames = [S.render(base, float(c), occluders=(S.Occluder(500 - 2 * i, 60),), seed=i) for i, c in enumerate(cols)]
@@ -44,10 +48,6 @@ def _frames(n: int = 200) -> tuple[np.ndarray, list[np.ndarray]]:
 
 def bench_scanline(n: int = 300) -> dict[str, float]:
     """Median ms per 640x480 frame on one OpenCV thread; MOG2 at one thread and at OpenCV's default."""
-    import cv2
-
-    from labnode.scanline import CameraProcessor
-
     base, frames = _frames(200)
     default_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -111,12 +111,6 @@ def _cpu_seconds(pid: int) -> float:
 def bench_node_cpu(seconds: float = 10.0) -> dict[str, float]:
     """One `labnode run` process, two file: cameras paced at 30 fps; CPU % of one core, and the
     frames per second it actually published (a subscriber in this process counts them)."""
-    import zenoh
-
-    from camnet import protocol as P
-    from camnet.network import zenoh_config
-    from labnode import synthetic as S
-
     with tempfile.TemporaryDirectory() as tmp:
         videos = []
         for k in range(2):
@@ -184,11 +178,6 @@ with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s:
 def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
     """Publish (another process, Measurement stamped just before put) to receive (this process)
     on loopback, including JSON encode + decode and validation."""
-    import zenoh
-
-    from camnet import protocol as P
-    from camnet.network import zenoh_config
-
     port = _free_port()
     lat: list[float] = []
     done = threading.Event()
@@ -214,8 +203,6 @@ def bench_latency(n: int = 2000, rate: float = 200.0) -> dict[str, float]:
 
 def _write_logs(folder: Path, cameras: int, fps: float, seconds: float) -> list[Path]:
     """One synthetic measurement log per camera: a target seen, two occluder runs, `fps` frames/s."""
-    from camnet import protocol as P
-
     folder.mkdir(parents=True, exist_ok=True)
     t0 = 1_700_000_000.0
     rng = np.random.default_rng(0)
@@ -238,11 +225,6 @@ def _write_logs(folder: Path, cameras: int, fps: float, seconds: float) -> list[
 def bench_replay_cpu(cameras: int = 128, processes: int = 4, fps: float = 30.0, seconds: float = 10.0) -> dict:
     """`processes` replay-measurements processes serving `cameras` logs at `fps`: the CPU % of one
     core they use together (after start-up), and the measurements/s a subscriber here received."""
-    import zenoh
-
-    from camnet import protocol as P
-    from camnet.network import zenoh_config
-
     with tempfile.TemporaryDirectory() as tmp:
         paths = _write_logs(Path(tmp) / "logs", cameras, fps, seconds + 6.0)
         port = _free_port()

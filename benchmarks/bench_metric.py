@@ -12,9 +12,10 @@ import sys
 
 import numpy as np
 
+from camnet.presets import paper_fig6_scene, paper_fig9_scene
+from clusterhead.blas import limit_blas_threads
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, prepare_metric
-from camnet.presets import paper_fig6_scene, paper_fig9_scene
 from clusterhead.core.simulation import empirical_mse
 
 PRESETS = {"paper-fig6": paper_fig6_scene, "paper-fig9": paper_fig9_scene}
@@ -66,8 +67,6 @@ def accuracy(scenes: int, drops: int = 40_000) -> None:
 
 
 def main(argv=None) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--convergence", action="store_true")

@@ -13,6 +13,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from camnet.presets import paper_fig9_scene
+from recordings.session import SessionWriter, iter_frames, load_session
+from recordings.synth import METRES, CameraRenderer, RenderOptions, Room3D, complete_scene, pinhole, tripod_objects
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -22,8 +26,6 @@ def _median_ms(samples: list[float]) -> float:
 
 def bench_write(tmp: Path, n: int = 120) -> tuple[float, float]:
     """ms per 640x480 frame through SessionWriter (q90, checkpoints every second) and cv2.VideoWriter."""
-    from recordings.session import SessionWriter
-
     rng = np.random.default_rng(0)
     base = cv2.GaussianBlur(rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), (9, 9), 3)
     frames = [np.clip(base.astype(int) + rng.integers(-3, 4, base.shape), 0, 255).astype(np.uint8) for _ in range(8)]
@@ -46,8 +48,6 @@ def bench_write(tmp: Path, n: int = 120) -> tuple[float, float]:
 
 
 def bench_demo() -> dict[str, float]:
-    from recordings.session import iter_frames, load_session
-
     demo = REPO / "recordings" / "demo"
     loads = []
     for _ in range(3):
@@ -67,10 +67,6 @@ def bench_demo() -> dict[str, float]:
 
 def bench_render(n: int = 30) -> tuple[float, float]:
     """Seconds to set up one 320x240 camera (static room, 3x3 rays per pixel); ms per frame with the target."""
-    from camnet.presets import paper_fig9_scene
-    from recordings.synth import (METRES, CameraRenderer, RenderOptions, Room3D, complete_scene, pinhole,
-                                  tripod_objects)
-
     opts = RenderOptions()
     scene = complete_scene(paper_fig9_scene(np.random.default_rng(9)), opts)
     room = Room3D(scene, opts, 0, [])

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import statistics
 import struct
 import subprocess
@@ -21,26 +22,27 @@ import threading
 import time
 from pathlib import Path
 
+import zenoh
+
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from camnet.access import init_lab_rooms, lab_rooms  # noqa: E402
+from camnet.keys import Lab  # noqa: E402
+from camnet.network import Security, zenoh_config  # noqa: E402
 
 PAYLOAD_BYTES = 300  # a Measurement's size on the wire
 KEY = "camnet/A/node/cam01/measurement"
 
 
 def _free_port() -> int:
-    import socket
-
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
 def _keys(folder: Path) -> Path:
-    from camnet.access import init_lab_rooms, lab_rooms
-    from camnet.keys import Lab
-
     keys = folder / "lab-keys"
     init_lab_rooms(keys, lab_rooms([Lab("A", ("cam01",), ("viewer",)), Lab("B", ("cam09",))], routers=["router"]))
     return keys
@@ -56,10 +58,6 @@ def _router(endpoint: str, keys: Path | None) -> subprocess.Popen:
 
 def _sessions(via_router: bool, tls: bool, keys: Path | None, port: int):
     """(node, head) sessions; through a router both connect to it as clients."""
-    import zenoh
-
-    from camnet.network import Security, zenoh_config
-
     proto = "tls" if tls else "tcp"
     endpoint = f"{proto}/127.0.0.1:{port}"
     head_id, cam_id = ("head-A", "cam01")
@@ -75,8 +73,6 @@ def _sessions(via_router: bool, tls: bool, keys: Path | None, port: int):
 
 def measure(via_router: bool, tls: bool, keys: Path | None, messages: int, rate: float) -> dict:
     """Median and p99 publish -> receive latency (ms) over `messages` messages at `rate` Hz."""
-    import zenoh
-
     port = _free_port()
     router = _router(f"{'tls' if tls else 'tcp'}/127.0.0.1:{port}", keys if tls else None) if via_router else None
     if router is not None:

@@ -30,19 +30,20 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 from math import comb
+from pathlib import Path
 
 import numpy as np
 
+from camnet.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
+from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
+from clusterhead.blas import limit_blas_threads
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, prepare_metric, solve_psd
 from clusterhead.core.occlusion import (
     OccluderTables, cover_probability, lens_geometry, lens_probability, stadium_probability,
 )
-from camnet.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
 from clusterhead.core.quadrature import place_rule, unit_rule
-from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
 from clusterhead.core.selection import greedy, optimal
 
 
@@ -265,8 +266,6 @@ def timed(fn, repeats: int) -> list[float]:
 
 
 def main(argv=None) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ticks", type=int, default=30, help="priors timed per figure")

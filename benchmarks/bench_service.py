@@ -25,6 +25,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +33,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from clusterhead.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
-from camnet.network import zenoh_config  # noqa: E402
+from benchmarks.scale import bench_scale, print_scale  # noqa: E402
+from camnet.keys import HEAD, Lab, init_lab  # noqa: E402
+from camnet.network import Security, zenoh_config  # noqa: E402
 from clusterhead import live  # noqa: E402
+from clusterhead.blas import limit_blas_threads  # noqa: E402
 from clusterhead.core.planning import HeadConfig  # noqa: E402
+from clusterhead.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
+from recordings.build import demo_recipe  # noqa: E402
 from recordings.session import load_session  # noqa: E402
+from recordings.synth import render_session, trajectory_plan  # noqa: E402
 
 SESSION = ROOT / "recordings" / "demo"
 TRACKING = ROOT / "out" / "bench-tracking"  # rendered on first use (about 20 s), then reused
@@ -46,11 +52,6 @@ def tracking_session(path: Path = TRACKING) -> Path:
     """The demo room's 16 cameras watching the target walk an ellipse (8 s, looping seamlessly)."""
     if (path / "session.toml").is_file():
         return path
-    from dataclasses import replace
-
-    from recordings.build import demo_recipe
-    from recordings.synth import render_session, trajectory_plan
-
     r = demo_recipe()
     fps = 15.0
     t = np.arange(0.0, 8.0, 1 / fps)
@@ -64,9 +65,6 @@ def tracking_session(path: Path = TRACKING) -> Path:
 
 def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: int, tick: str,
           reuse_kl: float, node_nice: int = 0, keys: bool = False) -> dict:
-    from camnet.keys import HEAD, Lab, init_lab
-    from camnet.network import Security
-
     session = load_session(session_path)
     scene = session.scene
     ep = f"{'tls' if keys else 'tcp'}/127.0.0.1:{free_port()}"
@@ -108,8 +106,6 @@ def bench(session_path: Path, seconds: float, warmup: float, localizer: str, k: 
 
 
 def main(argv=None) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=20.0)
@@ -166,8 +162,6 @@ def main(argv=None) -> int:
 
 
 def scale_main(args) -> int:
-    from benchmarks.scale import bench_scale, print_scale
-
     ns = [int(n) for n in args.cameras.split(",")]
     k = args.k or 9
     modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.selection_thread]

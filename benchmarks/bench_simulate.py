@@ -13,6 +13,7 @@ import sys
 import time
 
 from camnet.scene import SELECTION_METHODS as METHODS
+from clusterhead.blas import limit_blas_threads
 from clusterhead.core.simulation import PRESET_DEFAULTS, SimulationConfig
 from clusterhead.simulate import run_simulation
 from clusterhead.simulate_report import summary_json
@@ -40,8 +41,6 @@ def bench(methods: tuple[str, ...], workers: int | None = None) -> dict:
 
 
 def main(argv=None) -> int:
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--without-optimal", action="store_true", help="also time the run without optimal")

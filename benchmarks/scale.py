@@ -18,10 +18,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
+import threading
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -29,7 +33,12 @@ if str(ROOT) not in sys.path:
 
 from camnet import protocol as P  # noqa: E402
 from camnet.camera import PinholeCamera  # noqa: E402
+from camnet.network import zenoh_config  # noqa: E402
 from camnet.scene import Scene, SelectionConfig, load_scene, save_scene  # noqa: E402
+from clusterhead import live  # noqa: E402
+from clusterhead.core.planning import Head, HeadConfig  # noqa: E402
+from clusterhead.nodes import free_port, start_log_nodes, stop_nodes  # noqa: E402
+from labnode.mlog import MeasurementLogWriter, log_path, read_log  # noqa: E402
 
 DEMO_SCENE = ROOT / "recordings" / "demo" / "scene.toml"
 T0 = 1_700_000_000.0  # s: the logs' first capture time (replay-measurements shifts it to "now")
@@ -102,8 +111,6 @@ def camera_track(camera, fps: float, frames: int, scene: Scene, rng: np.random.G
 
 def write_logs(scene: Scene, folder: Path, fps: float, seconds: float, seed: int = 0) -> list[Path]:
     """One `<camera>.jsonl` per camera in `folder` (its NodeInfo, then a Measurement per frame)."""
-    from labnode.mlog import MeasurementLogWriter, log_path
-
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     frames = int(round(seconds * fps))
@@ -175,15 +182,6 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
                 selection_thread: bool = False, node_nice: int = 0,
                 out: Path = ROOT / "out" / "bench-scale") -> ScaleFigures:
     """The head (in this process) over `cameras` measurement-log nodes at `fps`, k-greedy."""
-    import tempfile
-    import threading
-    import time
-
-    from camnet.network import zenoh_config
-    from clusterhead import live
-    from clusterhead.core.planning import HeadConfig
-    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
-
     processes = processes or (2 if cameras <= 32 else 4)
     span = seconds + warmup + 8.0
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, span)
@@ -252,14 +250,6 @@ def probe_queries(cameras: int, k: int, processes: int = 2, rounds: int = 300, f
     """Bare zenoh gets (no head): k random cameras' latest measurements asked at once, `rounds`
     times at `fps`, from `processes` log-replay processes; the time to issue them and to have every
     answer, ms."""
-    import tempfile
-    import time
-
-    import zenoh
-
-    from camnet.network import zenoh_config
-    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
-
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
     scene = load_scene(scene_path)
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -293,9 +283,6 @@ def selection_lag(cameras: int, lag: int, ticks: int = 300, k: int = 9, fps: flo
     """What a selection `lag` ticks old costs (`clusterhead run --selection-thread`): the head
     tracks the logged walk, selecting fresh at every tick; per tick (after 30), the predicted MSE
     of the subset chosen `lag` ticks before under this tick's priors, over the fresh one's."""
-    from clusterhead.core.planning import Head, HeadConfig
-    from labnode.mlog import read_log
-
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
     scene = load_scene(scene_path)
     by_camera = {p.stem: read_log(p) for p in sorted(logs.glob("*.jsonl"))}

@@ -14,8 +14,10 @@ import math
 import sys
 
 import numpy as np
+from tqdm import tqdm
 
 from calibration.noise import camera_residuals, fit_noise
+from calibration.plots import pyplot, save_png
 from calibration.pose import fit_pose
 from calibration.synthetic import TrueNoise, fig9_cameras, synthetic_measurements
 
@@ -25,8 +27,6 @@ ROOM = (np.array([6.0, 6.0]), np.array([258.0, 222.0]))
 
 def run(counts=(100, 300, 1000, 3000), seeds: int = 20, progress: bool = True) -> dict:
     """{regime: {n: dict of error arrays}} over seeds x cameras."""
-    from tqdm import tqdm
-
     cams = fig9_cameras()
     out: dict = {}
     jobs = [(name, n, s) for name in REGIMES for n in counts for s in range(seeds)]
@@ -68,14 +68,7 @@ def table(results: dict) -> str:
 
 
 def plot(results: dict, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from calibration.plots import save_png
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    fig, axes = pyplot().subplots(1, 3, figsize=(12, 3.4))
     for name, by_n in results.items():
         seen = [np.median(c["seen"]) for c in by_n.values()]
         for ax, key, scale in zip(axes, ("theta", "sigma_o", "zeta"), (1.0, 100.0, 100.0)):

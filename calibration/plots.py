@@ -9,26 +9,29 @@ import numpy as np
 
 from calibration.noise import NoiseFit
 from calibration.pose import PoseFit
+from camnet.files import atomic_write_bytes
 
 
-def save_png(fig, path) -> None:
-    """Write the figure as a PNG, atomically, and close it."""
-    import matplotlib.pyplot as plt
-
-    from camnet.files import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def _grid(n: int):
-    import matplotlib
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
+    import matplotlib  # 0.3 s, these two: only a command asked for a plot loads them
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def save_png(fig, path) -> None:
+    """Write the figure as a PNG, atomically, and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    pyplot().close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _grid(n: int):
+    plt = pyplot()
     cols = min(4, max(n, 1))
     rows = math.ceil(max(n, 1) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False)

@@ -24,7 +24,7 @@ from calibration.variance import ml_variance_fit
 from camnet.camera import PinholeCamera, distort, undistort
 from camnet.errors import UserError
 from camnet.scene import Intrinsics
-from clusterhead.core.geometry import wrap_angle
+from clusterhead.core.geometry import segments_cross, wrap_angle
 
 REFINABLE = ("position", "focal")
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
@@ -391,8 +391,6 @@ def missed_points(points: np.ndarray, seen: np.ndarray, position: np.ndarray, th
     and no line-of-sight blocker (segments (E, 2, 2), `clusterhead.core.geometry.scene_segments`: the
     scene's static occluders and walls) lies between them.
     """
-    from clusterhead.core.geometry import segments_cross
-
     points = np.asarray(points, float).reshape(-1, 2)
     expected = in_view(points, position, theta, intr, tilt, margin_px)
     if blockers is not None and len(points):

@@ -13,11 +13,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from calibration.errors import NoGroundTruth
 from calibration.measurements import CameraMeasurements
 from camnet.errors import UserError, read_user_text
 from camnet.scene import Scene
+from labnode.config import load_node_config
+from labnode.scanline import CameraProcessor, ScanlineConfig
+from recordings.session import iter_frames, read_background
 
 
 @dataclass(frozen=True)
@@ -174,8 +178,6 @@ def check_session_against_scene(session, scene: Scene, cameras: list[str] | None
 
 def scanline_configs(node_configs: list[str] | None) -> dict:
     """Per-camera scan-line settings from lab-node config files (node.toml), as the nodes use them."""
-    from labnode.node import load_node_config
-
     out = {}
     for path in node_configs or []:
         for spec in load_node_config(path).cameras:
@@ -190,11 +192,6 @@ def measure_session(session, scene: Scene, camera_ids: list[str], config=None, p
     `config`: one ScanlineConfig for every camera, or a dict camera id -> ScanlineConfig
     (cameras not in it get the defaults).
     """
-    from tqdm import tqdm
-
-    from labnode.scanline import CameraProcessor, ScanlineConfig
-    from recordings.session import iter_frames, read_background
-
     out = {}
     total = sum(session.camera(c).n_frames for c in camera_ids)
     with tqdm(total=total, desc="scan-line", unit="frame", file=sys.stderr,

@@ -15,6 +15,7 @@ import numpy as np
 
 from calibration.measurements import CameraMeasurements
 from calibration.pose import in_view, project_columns
+from camnet.presets import paper_fig9_room
 from camnet.scene import Camera, Intrinsics
 
 
@@ -33,8 +34,6 @@ def lab_intrinsics(width: int = 640, height: int = 480, fov_deg: float = 47.0) -
 
 def fig9_cameras(every: int = 4, tilt_deg: float = 3.0) -> tuple[Camera, ...]:
     """Every `every`-th camera of the paper's lab (inches) with `lab_intrinsics` and a downward tilt."""
-    from camnet.presets import paper_fig9_room
-
     _, cams = paper_fig9_room()
     intr = lab_intrinsics()
     return tuple(replace(c, intrinsics=intr, tilt=math.radians(tilt_deg)) for c in cams[::every])

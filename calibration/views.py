@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import cv2
+from tqdm import tqdm
 
 from calibration.errors import BadInput
 from calibration.intrinsics import Board, BoardDetector, ViewDetection, judge_views
@@ -38,8 +39,6 @@ def _image_files(folder: Path, pattern: str) -> list[Path]:
 
 def folder_views(folder: str | Path, pattern: str, board: Board) -> tuple[list[ViewDetection], tuple[int, int]]:
     """(judged views, image size (width, height) in pixels) of the images in a folder; all of one size."""
-    from tqdm import tqdm
-
     detector = BoardDetector(board)
     views, size = [], None
     for f in tqdm(_image_files(Path(folder), pattern), desc="detect", unit="img", file=sys.stderr, disable=None,
@@ -60,8 +59,6 @@ def folder_views(folder: str | Path, pattern: str, board: Board) -> tuple[list[V
 
 def _video_frames(cap, every: int, n: int, detector: BoardDetector) -> tuple[list[ViewDetection], tuple | None]:
     """Detections on every `every`-th frame of an open capture of `n` frames (0: unknown)."""
-    from tqdm import tqdm
-
     views, size, i = [], None, 0
     with tqdm(total=n or None, desc="detect", unit="frame", file=sys.stderr, disable=None, leave=False) as bar:
         while cap.grab():

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import sys
+import tomllib
+from pathlib import Path
+
 USER_ERROR_EXIT_CODE = 2
 
 
@@ -24,8 +28,6 @@ class UserError(Exception):
 
 def run_cli(main_fn, argv=None) -> int:
     """Run a CLI entry point, turning UserError into one stderr line and exit code 2."""
-    import sys
-
     try:
         return int(main_fn(argv) or 0)
     except UserError as exc:
@@ -40,8 +42,6 @@ def run_cli(main_fn, argv=None) -> int:
 
 def read_user_text(path, error: type[UserError] = UserError, missing: str = "no such file") -> str:
     """A user's text file, or one line saying why it cannot be read (file named)."""
-    from pathlib import Path
-
     source = str(path)
     try:
         return Path(path).read_text(encoding="utf-8")
@@ -53,8 +53,6 @@ def read_user_text(path, error: type[UserError] = UserError, missing: str = "no 
 
 def read_user_toml(path, error: type[UserError] = UserError, missing: str = "no such file") -> dict:
     """A user's TOML file as a dict, or one line saying why not (file named)."""
-    import tomllib
-
     text = read_user_text(path, error, missing)
     try:
         return tomllib.loads(text)

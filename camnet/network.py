@@ -1,7 +1,7 @@
 """The zenoh session every camnet process opens: peer mode, explicit endpoints, no multicast, and
 on a lab network mutual TLS with the lab's certificates and generated access control.
 
-The one place a zenoh configuration is built (zenoh is imported lazily, inside the functions); the
+The one place a zenoh configuration is built (the keys' cryptography loads only for a link with keys); the
 commands' flags for it are in `camnet.flags`.
 
 Secure by default: an endpoint on anything but a loopback address, or multicast scouting, needs
@@ -22,6 +22,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
+
+import zenoh
 
 from camnet.errors import UserError
 from camnet.protocol import ProtocolError
@@ -139,8 +141,8 @@ def _tls_section(security: Security) -> tuple[dict, dict]:
 
     A one-room lab.json without routers gives `access_control(lab)`'s rules, as before; a lab of
     several rooms, or one with routers, gives `lab_access_control`'s (docs/deployment.md)."""
-    from camnet.access import access_control, lab_access_control, read_lab_rooms
-    from camnet.keys import Lab, load_identity
+    from camnet.access import access_control, lab_access_control, read_lab_rooms  # cryptography (70 ms), these
+    from camnet.keys import Lab, load_identity  # two: only a link with keys needs them
 
     ident = load_identity(security.keys, security.identity)
     lab = read_lab_rooms(security.keys)
@@ -168,8 +170,6 @@ def zenoh_config(connect: list[str] | tuple[str, ...] = (), listen: list[str] | 
     certificate and the lab's access control applies. Raises :class:`ProtocolError` for a
     malformed endpoint, a KeysError for unusable keys.
     """
-    import zenoh
-
     if mode not in MODES:
         raise ValueError(f"zenoh mode must be one of {MODES}, got {mode!r}")
     conf = zenoh.Config()
@@ -206,7 +206,7 @@ def session_config(settings: NetworkSettings, identity: str, *, room: str | None
     `room`, identity "head" is that room's head in a lab of several rooms (`head-<room>`)."""
     security = settings.security(identity)
     if security is not None and identity == HEAD and room is not None:
-        from camnet.access import LabError, read_lab_rooms
+        from camnet.access import LabError, read_lab_rooms  # cryptography (70 ms), these two: only with keys
         from camnet.keys import LAB_FILE, KeysError
 
         try:

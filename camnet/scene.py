@@ -15,9 +15,11 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from camnet.camera import distort
 from camnet.errors import UserError, read_user_text
 from camnet.fields import FieldReader
-from camnet.files import toml_float, toml_value
+from camnet.files import atomic_write_text, toml_float, toml_value
+from camnet.protocol import ProtocolError, validate_name
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
 _DIGITS = 10  # decimals a scene file keeps (its values are measured to far less)
@@ -328,8 +330,6 @@ def _read_room(r: _Reader, data: Any) -> Room:
 
 def _key_name(r: _Reader, value: Any, key: str, what: str) -> str:
     """Room names and camera ids name zenoh keys: the wire contract's rule decides what is valid."""
-    from camnet.protocol import ProtocolError, validate_name
-
     name = r.string(value, key)
     try:
         return validate_name(name, what)
@@ -400,8 +400,6 @@ def _lens_problem(fx: float, fy: float, cx: float, cy: float, width: int, height
 
     A real lens maps the undistorted radius to the distorted one monotonically across the image;
     coefficients that fold it (or flip its sign) give two scene directions for one pixel."""
-    from camnet.camera import distort
-
     if not any(distortion):
         return None
     corner = max(math.hypot(max(cx, width - cx) / fx, max(cy, height - cy) / fy), 1e-6)
@@ -530,8 +528,6 @@ def _toml_value(v: Any) -> str:
 
 
 def save_scene(scene: Scene, path: str | Path, header: str = "") -> None:
-    from camnet.files import atomic_write_text
-
     atomic_write_text(path, scene_to_toml(scene, header))
 
 
@@ -542,9 +538,7 @@ def update_cameras(path: str | Path, updates: Mapping[str, Mapping[str, Any]]) -
     "intrinsics" dict replaces that sub-table). The result is validated before it replaces the
     file, atomically; on any error the file is untouched.
     """
-    import tomlkit
-
-    from camnet.files import atomic_write_text
+    import tomlkit  # 9 ms: only the calibration's in-place edit needs it, never a command that reads a scene
 
     path = Path(path)
     load_scene(path)  # the file must be valid before we touch it

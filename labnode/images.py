@@ -10,6 +10,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from camnet.images import MAX_IMAGE_PIXELS, budget_reason, header_size
@@ -37,8 +38,6 @@ def image_size(path: str | Path) -> tuple[int, int]:
 
 def read_image(path: str | Path) -> np.ndarray:
     """The image as 8-bit BGR, refused (ImageError) before decoding when it is over the budget."""
-    import cv2
-
     width, height = image_size(path)
     if width < 1 or height < 1:
         raise ImageError(f"header says {width}x{height} px")

@@ -32,12 +32,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from camnet import protocol as P
 from camnet.errors import PermanentError
 from camnet.network import NetworkSettings, check_exposure, endpoint_host, session_config
 from labnode._version import __version__
 from labnode.blind import BlindDetector
 from labnode.config import CameraSpec, NodeConfig, load_node_config
+from labnode.images import ImageError, read_image
 from labnode.mlog import MeasurementLogWriter
 from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult, sample_rows
 from labnode.serving import CameraEndpoint, MeasurementRing, RateLimitedLog
@@ -81,8 +84,6 @@ class CameraWorker:
     """Source -> scan-line -> publish for one camera, in its own thread."""
 
     def __init__(self, node: "Node", spec: CameraSpec):
-        from labnode.images import ImageError, read_image
-
         self.node = node
         self.spec = spec
         self.room = node.config.room
@@ -275,7 +276,7 @@ class Node:
     def check_identity(keys, room: str, camera_id: str) -> None:
         """`camera_id` has a valid camera identity in `keys`, a camera of `room` in the lab's
         lab.json (one room or several: `camnet.access.read_lab_rooms`); KeysError in one line."""
-        from camnet.access import read_lab_rooms
+        from camnet.access import read_lab_rooms  # cryptography (70 ms), these two: only a node with keys
         from camnet.keys import LAB_FILE, KeysError, load_identity
 
         lab = read_lab_rooms(keys)
@@ -294,8 +295,6 @@ class Node:
                             source=str(Path(keys) / LAB_FILE))
 
     def _open_sessions(self) -> None:
-        import zenoh
-
         settings = self.network
         self.insecure_warning = check_exposure(settings)
         if self.insecure_warning:

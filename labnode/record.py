@@ -29,6 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from camnet.errors import UserError
+from camnet.scene import load_scene
 from labnode.sources import FrameSource, SourceError, open_source, split_uri
 from recordings.session import GroundTruth, SessionWriter
 
@@ -352,8 +353,6 @@ class _Steps:
 
 def check_scene_cameras(scene_path: str, camera_ids: Sequence[str]) -> None:
     """Refuse a scene file that lacks one of the cameras (one line naming the file)."""
-    from camnet.scene import load_scene
-
     scene = load_scene(scene_path)
     missing = [c for c in camera_ids if c not in scene.camera_ids]
     if missing:

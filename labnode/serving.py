@@ -16,6 +16,8 @@ import time
 from collections import deque
 from typing import Any, Callable
 
+import zenoh
+
 from camnet import protocol as P
 
 log = logging.getLogger("labnode.serving")
@@ -116,8 +118,6 @@ class CameraEndpoint:
         self._bad_query_log = RateLimitedLog(log)
 
     def declare(self, session) -> None:
-        import zenoh
-
         room, cam = self.room, self.camera_id
         self._session = session
         self._publisher = session.declare_publisher(

@@ -32,7 +32,7 @@ from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
 from camnet.scene import Intrinsics, MovingOccluders, Scene
 
-from recordings.session import Session
+from recordings.session import Session, load_session
 from recordings.synth import (FrameSchedule, RenderOptions, grid_points, placement_plan, prior_placements,
                               render_session)
 
@@ -122,8 +122,6 @@ def build(name: str, out: Path | None = None) -> Session:
         out.rename(old)
     tmp.rename(out)
     shutil.rmtree(old, ignore_errors=True)
-    from recordings.session import load_session
-
     return load_session(out)
 
 

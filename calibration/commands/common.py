@@ -15,8 +15,11 @@ import numpy as np
 from calibration.commands.flags import id_list, marker_height
 from calibration.errors import NoGroundTruth
 from calibration.measurements import CameraMeasurements
+from calibration.sessions import (check_session_against_scene, image_size, measure_session, read_placements_csv,
+                                  scanline_configs)
 from camnet.errors import UserError
 from camnet.scene import Camera, Intrinsics, Scene, SceneError, load_scene, update_cameras
+from recordings.session import load_session
 
 # ---------------------------------------------------------------------------- output
 
@@ -140,10 +143,6 @@ class SessionInputs:
 
 def session_inputs(args, command: str) -> SessionInputs:
     """Read the scene and the session, check they fit, and run the scan-line over the videos."""
-    from calibration.sessions import (check_session_against_scene, image_size, measure_session, read_placements_csv,
-                                      scanline_configs)
-    from recordings.session import load_session
-
     scene_path = Path(args.scene)
     scene = load_scene(scene_path)
     session = load_session(args.session)

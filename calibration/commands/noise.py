@@ -15,6 +15,7 @@ import numpy as np
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
 from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments
+from calibration.plots import plot_noise
 from calibration.noise import (DEFAULT_BOOTSTRAP, DEFAULT_CLIP, MIN_NOISE_POINTS, CameraResiduals, NoiseFit,
                                camera_residuals, fit_noise)
 from camnet.cli import number
@@ -104,8 +105,6 @@ def run(args) -> int:
                        bootstrap=args.bootstrap, seed=args.seed, source=source, clip=args.clip)
     updates = _updates(fits, pooled, inputs.camera_ids, args.pooled, source)
     if args.plot:
-        from calibration.plots import plot_noise
-
         data = {cr.camera_id: (cr.residuals, cr.distances) for cr in residuals}
         writing(args.plot, lambda: plot_noise(fits + [pooled], data, args.plot, inputs.scene.units, args.clip))
     written = write_scene(inputs.scene_path, updates, args.dry_run)

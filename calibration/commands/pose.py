@@ -16,6 +16,7 @@ import numpy as np
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
 from calibration.commands.flags import add_session_arguments, id_list, naming_flags
+from calibration.plots import plot_pose
 from calibration.pose import (LOSSES, REFINABLE, PoseFit, fit_pose, horizontal_fov, min_points, missed_points,
                               predicted_bearings, scale_focal)
 from camnet.errors import UserError
@@ -146,8 +147,6 @@ def run(args) -> int:
     blockers = scene_segments(inputs.scene)
     results = [_fit_camera(cid, inputs, refine, args.loss, blockers) for cid in inputs.camera_ids]
     if args.plot:  # before the scene: a plot that cannot be written leaves the scene untouched
-        from calibration.plots import plot_pose
-
         fits = [r.fit for r in results]
         predicted = {r.fit.camera_id: r.predicted for r in results}
         writing(args.plot, lambda: plot_pose(fits, predicted, args.plot))

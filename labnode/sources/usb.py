@@ -90,7 +90,7 @@ def _usb_device_dir(device_link: Path) -> Path | None:
 
 def _pyusb_video_devices() -> list[UsbCamera]:
     try:
-        import usb.core
+        import usb.core  # pyusb (20 ms), these two: only a listing of the cameras needs them, never a node
         import usb.util
     except ImportError:
         return []

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from camnet.camera import PinholeCamera
 from camnet.conventions import TARGET_BGR
@@ -262,13 +263,4 @@ def _finish(img: np.ndarray, rng: np.random.Generator, opts: RenderOptions, gain
 
 
 def _progress(total: int, enabled: bool, desc: str):
-    try:
-        from tqdm import tqdm
-
-        return tqdm(total=total, desc=desc, unit="frame", disable=not (enabled and sys.stderr.isatty()),
-                    file=sys.stderr)
-    except ImportError:  # pragma: no cover
-        class _Nop:
-            def update(self, n): ...
-            def close(self): ...
-        return _Nop()
+    return tqdm(total=total, desc=desc, unit="frame", disable=not (enabled and sys.stderr.isatty()), file=sys.stderr)
