@@ -7,7 +7,6 @@ same detector errors the cluster head will. Only frames with a known target posi
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from tqdm import tqdm
 from calibration.errors import NoGroundTruth
 from calibration.measurements import CameraMeasurements
 from camnet.errors import UserError, read_user_text
+from camnet.fields import number_problem, shown
 from camnet.scene import Scene
 from labnode.config import load_node_config
 from labnode.scanline import CameraProcessor, ScanlineConfig
@@ -48,15 +48,15 @@ def _csv_row(line: str, n: int, src: str) -> TimedPlacement:
     vals = []
     for col, text in zip(CSV_COLUMNS, parts):
         try:
-            v = float(text)
+            v: float | str = float(text)
         except ValueError:
-            raise UserError(f"must be a number, got {text!r}", source=src, field=f"line {n}, column {col}") from None
-        if not math.isfinite(v):
-            raise UserError(f"must be finite, got {text!r}", source=src, field=f"line {n}, column {col}")
-        if col.startswith("t_") and not 0 <= v <= MAX_SESSION_SECONDS:
-            raise UserError(f"must be in [0, {MAX_SESSION_SECONDS:g}] session seconds, got {text}", source=src,
-                            field=f"line {n}, column {col}")
-        vals.append(v)
+            v = text  # refused as "must be a number"
+        bounds = {"minimum": 0, "maximum": MAX_SESSION_SECONDS, "unit": "session seconds"} if col.startswith("t_") \
+            else {}
+        reason = number_problem(v, **bounds)
+        if reason:
+            raise UserError(f"{reason}, got {shown(text)}", source=src, field=f"line {n}, column {col}")
+        vals.append(float(v))
     if vals[3] <= vals[2]:
         raise UserError(f"t_end {vals[3]:g} is not after t_start {vals[2]:g}", source=src, field=f"line {n}")
     return TimedPlacement(np.array(vals[:2]), vals[2], vals[3])

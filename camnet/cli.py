@@ -5,7 +5,8 @@ commands of every package use it; the network flags are `camnet.flags`):
   refused) into a `camnet.errors.UserError`, so `run_cli` prints one line,
   ``error: --fps: must be <= 1000 (frames/s), got '5000'``, and exits with 2;
 - `number(...)` is an argparse `type=`; `check_range`, `positive_float` and `nonnegative_float`
-  check a value known only later (a bound from a file, a flag parsed as a plain float);
+  check a value known only later (a bound from a file, a flag parsed as a plain float); all four
+  say it in `camnet.fields.number_problem`'s words, as the files' checks do;
 - signals: `interrupt_on_signals` makes SIGINT and SIGTERM end a command as Ctrl-C does ("interrupted",
   exit code 130, after its clean-up ran; never inside an import, see `_importing`),
   `interrupts_deferred` keeps such an interrupt out of a block that must not be cut (a frame's video
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import signal
 import sys
@@ -30,6 +30,7 @@ from types import ModuleType
 from typing import Callable, Iterator, Mapping, NoReturn, Sequence
 
 from camnet.errors import UserError, run_cli
+from camnet.fields import check_number, number_problem, shown
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C; a service manager's or `kill`'s stop
 REDELIVER_S = 0.01  # s: a signal that lands in an import is sent again this much later
@@ -54,57 +55,30 @@ def number(minimum: float | None = None, maximum: float | None = None, *, intege
     strictly above `above`; the error says which bound failed."""
 
     def parse(text: str) -> float | int:
-        kind = "an integer" if integer else "a number"
         try:
             value: float | int = int(text) if integer else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {kind}{_unit(unit)}, got {text!r}") from None
-        reason = _out_of_range(value, minimum, maximum, above, unit)
+            value = text  # type: ignore[assignment]  # refused below as "must be a number" / "an integer"
+        reason = number_problem(value, integer=integer, minimum=minimum, maximum=maximum, above=above, unit=unit)
         if reason:
-            raise argparse.ArgumentTypeError(f"{reason}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"{reason}, got {shown(text)}")
         return value
 
     parse.__name__ = "integer" if integer else "number"  # argparse names the type in its messages
     return parse
 
 
-def _unit(unit: str) -> str:
-    return f" ({unit})" if unit else ""
-
-
-def _out_of_range(value: float, minimum: float | None, maximum: float | None, above: float | None,
-                  unit: str) -> str | None:
-    """Why `value` is refused ("must be finite", "must be > 0 (s)"), or None."""
-    if not math.isfinite(value):
-        return "must be finite"
-    if above is not None and not value > above:
-        return f"must be > {above:g}{_unit(unit)}"
-    if minimum is not None and value < minimum:
-        return f"must be >= {minimum:g}{_unit(unit)}"
-    if maximum is not None and value > maximum:
-        return f"must be <= {maximum:g}{_unit(unit)}"
-    return None
-
-
 def check_range(value: float, flag: str, minimum: float | None = None, maximum: float | None = None,
                 unit: str = "") -> float:
     """A bound known only after a file is read (e.g. the room's size): one line naming the flag."""
-    reason = _out_of_range(value, minimum, maximum, None, unit)
-    if reason:
-        raise UserError(f"{reason}, got {value:g}", source=flag)
-    return value
+    return check_number(value, flag, minimum=minimum, maximum=maximum, unit=unit)
 
 
 def positive_float(value: float | None, flag: str, *, allow_none: bool = False) -> float | None:
     """A finite number > 0 from a flag parsed as a plain float, refused in `number`'s words."""
     if value is None and allow_none:
         return None
-    if value is None:
-        raise UserError("must be a number, got None", source=flag)
-    reason = _out_of_range(value, None, None, 0, "")
-    if reason:
-        raise UserError(f"{reason}, got {value:g}", source=flag)
-    return float(value)
+    return float(check_number(value, flag, above=0))
 
 
 def nonnegative_float(value: float, flag: str) -> float:

@@ -1,18 +1,60 @@
 """Reading users' files field by field: every value checked for type, finiteness and range, and a
 refusal named by file and dotted key (one line, exit code 2).
 
-The scene file, the session files and node.toml all read through `FieldReader`, so a number is
-checked the same way wherever a user writes one.
+The scene file, the session files and node.toml all read through `FieldReader`; a flag's number
+(`camnet.cli.number`, `positive_float`, ...), node.toml's settings and a source's options go
+through `number_problem` too, so a number is refused in the same words wherever a user writes one:
+``must be a number``, ``must be an integer``, ``must be finite``, ``must be > 0 (s)``,
+``must be <= 1000 (frames/s)``, followed by ``got`` and the value as the user gave it (`shown`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping
-
-import numpy as np
+import numbers
+from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 from camnet.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+
+def number_problem(value: Any, *, integer: bool = False, minimum: float | None = None,
+                   maximum: float | None = None, above: float | None = None, below: float | None = None,
+                   unit: str = "") -> str | None:
+    """Why `value` is not a number this field takes (a finite number, an integer when `integer`, in
+    [minimum, maximum], strictly above `above` and below `below`; `unit` names the bound's unit),
+    in the one wording of every file and flag, or None when it is fine."""
+    in_unit = f" ({unit})" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or (
+            integer and not isinstance(value, numbers.Integral)):
+        return ("must be an integer" if integer else "must be a number") + in_unit
+    if not math.isfinite(value):
+        return "must be finite"
+    for bound, refused, sign in ((above, lambda b: not value > b, ">"), (below, lambda b: not value < b, "<"),
+                                 (minimum, lambda b: value < b, ">="), (maximum, lambda b: value > b, "<=")):
+        if bound is not None and refused(bound):
+            return f"must be {sign} {bound:g}{in_unit}" if isinstance(bound, float) else \
+                f"must be {sign} {bound}{in_unit}"
+    return None
+
+
+def shown(value: Any) -> str:
+    """A value as the user gave it, for "got ...": text quoted ('5000'), numbers as written (0.5, 1e-06, 64)."""
+    if isinstance(value, float) and math.isfinite(value) and float(f"{value:g}") == value:
+        return f"{value:g}"
+    return repr(value) if isinstance(value, (str, float)) or not isinstance(value, numbers.Real) else str(value)
+
+
+def check_number(value: Any, source: str | None = None, field: str | None = None, *,
+                 error: type[UserError] = UserError, **bounds: Any) -> Any:
+    """`value` when `number_problem(value, **bounds)` finds nothing, else `error` in one line naming
+    `source` and `field`: "--rate: must be <= 1000 (ticks/s), got 5000"."""
+    reason = number_problem(value, **bounds)
+    if reason:
+        raise error(f"{reason}, got {shown(value)}", source=source, field=field)
+    return value
 
 
 class FieldReader:
@@ -45,30 +87,22 @@ class FieldReader:
         return data[name]
 
     def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False,
-               minimum: float | None = None, maximum: float | None = None) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number, got {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise self.fail(key, f"must be finite, got {value!r}")
-        if positive and v <= 0:
-            raise self.fail(key, f"must be > 0, got {value!r}")
-        if nonneg and v < 0:
-            raise self.fail(key, f"must be >= 0, got {value!r}")
-        if minimum is not None and v < minimum:
-            raise self.fail(key, f"must be >= {minimum:g}, got {value!r}")
-        if maximum is not None and v > maximum:
-            raise self.fail(key, f"must be <= {maximum:g}, got {value!r}")
-        return v
+               minimum: float | None = None, maximum: float | None = None, unit: str = "") -> float:
+        """A finite number (> 0 when `positive`, >= 0 when `nonneg`, in [minimum, maximum])."""
+        if nonneg:
+            minimum = 0.0 if minimum is None else max(minimum, 0.0)
+        self._check(value, key, minimum=minimum, maximum=maximum, above=0.0 if positive else None, unit=unit)
+        return float(value)
 
     def integer(self, value: Any, key: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(key, f"must be an integer, got {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be >= {minimum}, got {value}")
-        if maximum is not None and value > maximum:
-            raise self.fail(key, f"must be <= {maximum}, got {value}")
+        """An integer in [minimum, maximum] (a TOML float such as 3.0 is refused)."""
+        self._check(value, key, integer=True, minimum=minimum, maximum=maximum)
         return int(value)
+
+    def _check(self, value: Any, key: str, **bounds: Any) -> None:
+        reason = number_problem(value, **bounds)
+        if reason:
+            raise self.fail(key, f"{reason}, got {shown(value)}")
 
     def boolean(self, value: Any, key: str) -> bool:
         """A TOML boolean: the string "false" or the number 1 is refused, never read as a switch."""
@@ -84,6 +118,8 @@ class FieldReader:
         return value
 
     def array(self, value: Any, key: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        import numpy as np  # camnet.cli checks numbers here: a command's signal handlers come before numpy
+
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from camnet import protocol as P
 from camnet.errors import UserError, read_user_toml
-from camnet.fields import FieldReader
+from camnet.fields import FieldReader, number_problem, shown
 from labnode.scanline import ScanlineConfig
 from labnode.sources import check_source_uri, source_option_kinds
 
@@ -36,6 +36,10 @@ class CameraSpec:
 RING_SIZE_RANGE = (1, 100_000)  # per camera (55 min at 30 fps, ~30 MB: a replay keeps a whole session)
 BACKOFF_MIN_S = 0.05  # s: the shortest retry delay (a zero back-off would flood the log)
 BACKOFF_MAX_S = 3600.0  # s: the longest
+_RANGES = {"ring_size": {"integer": True, "minimum": RING_SIZE_RANGE[0], "maximum": RING_SIZE_RANGE[1]},
+           **{name: {"minimum": BACKOFF_MIN_S, "maximum": BACKOFF_MAX_S, "unit": "s"}
+              for name in ("backoff_s", "backoff_max_s")}}
+"""NodeConfig's numbers, as `camnet.fields.number_problem` checks them (node.toml's reader and the flags too)."""
 
 
 @dataclass(frozen=True)
@@ -65,14 +69,10 @@ class NodeConfig:
             raise ValueError("a node needs at least one camera")
         if len(set(ids)) != len(ids):
             raise ValueError(f"camera ids must be unique, got {ids}")
-        lo, hi = RING_SIZE_RANGE
-        if isinstance(self.ring_size, bool) or not isinstance(self.ring_size, int) or not lo <= self.ring_size <= hi:
-            raise ValueError(f"ring_size must be an integer in {lo}..{hi}, got {self.ring_size!r}")
-        for name in ("backoff_s", "backoff_max_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not BACKOFF_MIN_S <= v <= BACKOFF_MAX_S:
-                raise ValueError(f"{name} must be a number of seconds in {BACKOFF_MIN_S:g}..{BACKOFF_MAX_S:g}, "
-                                 f"got {v!r}")
+        for name, bounds in _RANGES.items():
+            reason = number_problem(getattr(self, name), **bounds)
+            if reason:
+                raise ValueError(f"{name} {reason}, got {shown(getattr(self, name))}")
         if self.backoff_max_s < self.backoff_s:
             raise ValueError(f"backoff_max_s ({self.backoff_max_s:g} s) must be >= backoff_s ({self.backoff_s:g} s)")
         for name in ("multicast_scouting", "insecure", "client"):  # a truthy "false" must not turn them on
@@ -179,7 +179,7 @@ def _read_settings(reader: NodeFileReader, data: Mapping[str, Any], base_dir: Pa
                                           maximum=RING_SIZE_RANGE[1])
     for key in ("backoff_s", "backoff_max_s"):
         if key in data:
-            out[key] = reader.number(data[key], key, minimum=BACKOFF_MIN_S, maximum=BACKOFF_MAX_S)  # s
+            out[key] = reader.number(data[key], key, minimum=BACKOFF_MIN_S, maximum=BACKOFF_MAX_S, unit="s")
     if "backoff_s" in out and "backoff_max_s" in out and out["backoff_max_s"] < out["backoff_s"]:
         raise reader.fail("backoff_max_s",
                           f"must be >= backoff_s ({out['backoff_s']:g} s), got {out['backoff_max_s']:g}")

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 from typing import Sequence
 
 from camnet import protocol as P
+from camnet.fields import number_problem, shown
 from labnode.mlog import CameraLog
 from labnode.serving import CameraEndpoint, MeasurementRing
 
@@ -47,12 +48,12 @@ class ReplaySettings:
     room: str | None = None  # serve under this room instead of the logged one
 
     def __post_init__(self):
-        if not (math.isfinite(self.speed) and 0 < self.speed <= 1000):
-            raise ReplayError(f"speed must be in (0, 1000], got {self.speed}")
+        for name, bounds in (("speed", {"above": 0, "maximum": 1000}),
+                             ("ring_size", {"integer": True, "minimum": 1, "maximum": 100_000})):
+            if reason := number_problem(getattr(self, name), **bounds):
+                raise ReplayError(f"{name} {reason}, got {shown(getattr(self, name))}")
         if self.shift is not None and self.keep_timestamps:
             raise ReplayError("give a shift or keep the timestamps, not both")
-        if not 1 <= self.ring_size <= 100_000:
-            raise ReplayError(f"ring_size must be in 1..100000, got {self.ring_size}")
         if self.room is not None:
             P.validate_name(self.room, "room")
 

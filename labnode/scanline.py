@@ -17,6 +17,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from camnet.fields import number_problem, shown
+
 
 @dataclass(frozen=True)
 class ScanlineConfig:
@@ -47,40 +49,21 @@ class ScanlineConfig:
     min_run_px: int = 2  # shorter runs are noise and dropped
 
     def __post_init__(self):
-        for name, (low, high) in _INT_RANGES.items():
+        for name, bounds in _RANGES.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not low <= v <= high:
-                raise ValueError(f"{name} must be an integer in {low}..{high}, got {v!r}")
-        if self.row_step < 1:
-            raise ValueError("row_step must be >= 1")
+            reason = number_problem(v, **bounds)
+            if reason:
+                raise ValueError(f"{name} {reason}, got {shown(v)}")
         if self.roi_rows is not None:
             top, bottom = self.roi_rows
             if not 0 <= top < bottom:
                 raise ValueError("roi_rows must be (top, bottom) with 0 <= top < bottom")
             object.__setattr__(self, "roi_rows", (int(top), int(bottom)))
-        self._check_background()
         for name in ("target_hsv_low", "target_hsv_high"):
             v = tuple(int(x) for x in getattr(self, name))
             if len(v) != 3 or not (0 <= v[0] <= 180 and 0 <= v[1] <= 255 and 0 <= v[2] <= 255):
                 raise ValueError(f"{name} must be (H 0-180, S 0-255, V 0-255)")
             object.__setattr__(self, name, v)
-        if self.target_min_rows < 1 or self.target_min_pixels < 1:
-            raise ValueError("target_min_rows and target_min_pixels must be >= 1")
-        if self.merge_gap_px < 0 or self.min_run_px < 1:
-            raise ValueError("merge_gap_px must be >= 0 and min_run_px >= 1")
-
-    def _check_background(self) -> None:
-        """The background-subtraction parameters' ranges."""
-        if not 0 <= self.diff_threshold <= 255:
-            raise ValueError("diff_threshold must be in 0..255")
-        if self.learn_frames < 1:
-            raise ValueError("learn_frames must be >= 1")
-        if not 0.0 <= self.update_rate <= 1.0:
-            raise ValueError("update_rate must be in [0, 1]")
-        if self.update_every < 1:
-            raise ValueError("update_every must be >= 1")
-        if not 0.0 < self.occluder_min_fraction <= 1.0:
-            raise ValueError("occluder_min_fraction must be in (0, 1]")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -99,6 +82,11 @@ _INT_RANGES = {  # the documented ranges of the integer parameters (docs/labnode
     "row_step": (1, 1024), "diff_threshold": (0, 255), "learn_frames": (1, 10_000), "update_every": (1, 100_000),
     "target_min_rows": (1, 10_000), "target_min_pixels": (1, 10_000_000), "merge_gap_px": (0, 100_000),
     "min_run_px": (1, 100_000),
+}
+_RANGES: dict[str, dict] = {  # camnet.fields.number_problem's bounds of every numeric parameter
+    **{name: {"integer": True, "minimum": low, "maximum": high} for name, (low, high) in _INT_RANGES.items()},
+    "update_rate": {"minimum": 0.0, "maximum": 1.0},  # 0 = a frozen background
+    "occluder_min_fraction": {"above": 0.0, "maximum": 1.0},
 }
 
 Run = tuple[float, float]

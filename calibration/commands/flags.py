@@ -11,6 +11,7 @@ from contextlib import contextmanager
 from calibration.errors import BadInput
 from camnet.cli import number
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.scene import METRES_PER_UNIT
 from recordings.session.model import MAX_MARKER_M
 
@@ -73,11 +74,10 @@ def marker_height(value: float | None, session, scene=None) -> float | None:
     """--marker-height (scene units, > 0 and at most MAX_MARKER_M metres in the scene's units), else
     the session's ground truth's, else None."""
     if value is not None:
-        if not value > 0:
-            raise UserError(f"must be > 0, got {value}", source="--marker-height")
-        if scene is not None and value > MAX_MARKER_M / METRES_PER_UNIT[scene.units]:
-            raise UserError(f"must be <= {MAX_MARKER_M / METRES_PER_UNIT[scene.units]:g} ({scene.units}: "
-                            f"{MAX_MARKER_M:g} m), got {value:g}", source="--marker-height")
+        check_number(value, "--marker-height", above=0)
+        if scene is not None:
+            check_number(value, "--marker-height", maximum=MAX_MARKER_M / METRES_PER_UNIT[scene.units],
+                         unit=f"{scene.units}: {MAX_MARKER_M:g} m")
         return value
     return session.ground_truth.marker_height if session.ground_truth is not None else None
 

@@ -11,6 +11,7 @@ import sys
 from dataclasses import dataclass
 
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.scene import MIN_QUADRATURE_POINTS, OCCLUSION_MODELS, SELECTION_METHODS
 
 RERUN_SINK_HELP = "Rerun output: save:FILE.rrd | serve[:PORT] | connect[:URL]"
@@ -146,6 +147,4 @@ def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> int | None:
     """None (the default) or a quadrature size the metric accepts, else one line naming the flag."""
-    if points is not None and points < MIN_QUADRATURE_POINTS:
-        raise UserError(f"must be >= {MIN_QUADRATURE_POINTS}, got {points}", field=flag)
-    return points
+    return None if points is None else check_number(points, field=flag, integer=True, minimum=MIN_QUADRATURE_POINTS)

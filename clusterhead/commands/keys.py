@@ -15,6 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.access import LabError, init_lab_rooms, lab_rooms, read_lab_rooms, write_lab_rooms
 from camnet.keys import DEFAULT_DAYS, KeysError, Lab, add_identity, init_lab, list_identities, read_lab
 from camnet.scene import load_scene
@@ -56,8 +57,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if getattr(args, "days", 1) < 1:
-        raise UserError(f"must be >= 1, got {args.days}", field="--days")
+    check_number(getattr(args, "days", 1), field="--days", integer=True, minimum=1)
     try:
         if args.keys_command == "init":
             return _init(args)

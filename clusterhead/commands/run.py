@@ -18,8 +18,9 @@ import threading
 
 from camnet import protocol as P
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.files import atomic_write_text
-from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float, positive_float
+from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float
 from camnet.keys import HEAD
 from camnet.network import check_exposure, session_config
 from camnet.scene import SELECTION_METHODS, Scene, load_scene
@@ -106,21 +107,18 @@ def _zenoh_config(net: NetworkSettings, room: str | None = None):
         raise UserError(str(exc), field="--connect/--listen") from None
 
 
-def in_range(value: float | None, flag: str, low: float, high: float) -> float:
-    """A finite number within [low, high] from a flag, or one line naming the flag and the range."""
-    value = positive_float(value, flag)
-    if not low <= value <= high:
-        raise UserError(f"must be between {low:g} and {high:g}, got {value:g}", field=flag)
-    return value
+def in_range(value: float | None, flag: str, low: float, high: float, unit: str = "") -> float:
+    """A finite number within [low, high] from a flag, or one line naming the flag and the bound."""
+    return float(check_number(value, field=flag, minimum=low, maximum=high, unit=unit))
 
 
 def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
     """--rate (ticks/s), --timeout-ms and --duration (s), each finite and within its range."""
-    rate = in_range(args.rate, "--rate", *RATE_RANGE)
-    timeout_ms = in_range(args.timeout_ms, "--timeout-ms", *TIMEOUT_MS_RANGE)
+    rate = in_range(args.rate, "--rate", *RATE_RANGE, unit="ticks/s")
+    timeout_ms = in_range(args.timeout_ms, "--timeout-ms", *TIMEOUT_MS_RANGE, unit="ms")
     duration = None
     if args.duration is not None:
-        duration = in_range(args.duration, "--duration", 1e-3, MAX_DURATION)
+        duration = in_range(args.duration, "--duration", 1e-3, MAX_DURATION, unit="s")
     if timeout_ms / 1e3 > 1.0 / rate:
         raise UserError(f"a query timeout of {timeout_ms:g} ms is longer than a tick at --rate {rate:g} "
                         f"({1e3 / rate:g} ms)", field="--timeout-ms")

@@ -16,6 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.files import atomic_write_bytes, atomic_write_text
 from camnet.presets import PRESETS, preset_scene
 from camnet.scene import SELECTION_METHODS, load_scene
@@ -28,8 +29,8 @@ from clusterhead.simulate_report import format_report, plot_png, summary_json
 
 
 def _positive(value: int | None, flag: str) -> None:
-    if value is not None and value < 1:
-        raise UserError(f"must be >= 1, got {value}", source=flag)
+    if value is not None:
+        check_number(value, flag, integer=True, minimum=1)
 
 
 def _output_path(path: str | None, flag: str, suffixes: tuple[str, ...]) -> Path | None:

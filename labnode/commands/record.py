@@ -18,6 +18,7 @@ from pathlib import Path
 
 from camnet.cli import on_stop_signals
 from camnet.errors import UserError
+from camnet.fields import check_number
 from camnet.protocol import ProtocolError, validate_name
 from labnode.record import Recorder, RecordSettings, SourceProblem, check_scene_cameras
 from recordings.session import KINDS, SESSION_FILE, SessionError
@@ -73,14 +74,12 @@ def _camera_pairs(args) -> tuple[tuple[str, str], ...]:
 
 
 def _check_limits(args) -> None:
-    if args.frames is not None and args.frames < 1:
-        raise UserError(f"must be >= 1, got {args.frames}", source="--frames")
-    if args.seconds is not None and not args.seconds > 0:
-        raise UserError(f"must be > 0, got {args.seconds}", source="--seconds")
-    if not 1 <= args.quality <= 100:
-        raise UserError(f"must be in 1..100, got {args.quality}", source="--quality")
-    if not args.sync_every > 0:
-        raise UserError(f"must be > 0, got {args.sync_every}", source="--sync-every")
+    if args.frames is not None:
+        check_number(args.frames, "--frames", integer=True, minimum=1)
+    if args.seconds is not None:
+        check_number(args.seconds, "--seconds", above=0, unit="s")
+    check_number(args.quality, "--quality", integer=True, minimum=1, maximum=100)
+    check_number(args.sync_every, "--sync-every", above=0, unit="s")
 
 
 def _points(args):

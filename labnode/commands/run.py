@@ -25,6 +25,7 @@ import cv2
 from camnet import protocol as P
 from camnet.cli import nonnegative_float, on_stop_signals, positive_float
 from camnet.errors import PermanentError, UserError
+from camnet.fields import check_number
 from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
 from camnet.network import SETTINGS, NetworkError
 from labnode.config import NETWORK_WORDS
@@ -85,9 +86,7 @@ def _overrides(args) -> dict:
         out["client"] = True
     if args.ring_size is not None:
         lo, hi = RING_FLAG_RANGE
-        if not lo <= args.ring_size <= hi:
-            raise UserError(f"must be in {lo}..{hi}, got {args.ring_size}", field="--ring-size")
-        out["ring_size"] = args.ring_size
+        out["ring_size"] = check_number(args.ring_size, field="--ring-size", integer=True, minimum=lo, maximum=hi)
     if args.log_measurements:
         out["log_measurements"] = Path(args.log_measurements)
     return out

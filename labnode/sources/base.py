@@ -4,7 +4,6 @@ anything is opened)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -12,6 +11,7 @@ import cv2
 import numpy as np
 
 from camnet.errors import PermanentError
+from camnet.fields import number_problem
 
 
 class SourceError(RuntimeError):
@@ -83,16 +83,14 @@ it is a configuration error (negative or NaN frame rates must not become a defau
 
 
 def check_option_range(name: str, value: object) -> None:
-    """A numeric option must be finite and, when `OPTION_RANGES` names it, in its range."""
+    """A numeric option must be finite and, when `OPTION_RANGES` names it, in its range (in
+    `camnet.fields.number_problem`'s words, as every file and flag)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return
-    if not math.isfinite(value):
-        raise ValueError("must be finite")
-    if name in OPTION_RANGES:
-        low, high, open_low = OPTION_RANGES[name]
-        if value < low or (open_low and value == low) or value > high:
-            lo = f"> {low:g}" if open_low else f">= {low:g}"
-            raise ValueError(f"must be {lo} and <= {high:g}")
+    low, high, open_low = OPTION_RANGES.get(name, (None, None, False))
+    reason = number_problem(value, minimum=None if open_low else low, above=low if open_low else None, maximum=high)
+    if reason:
+        raise ValueError(reason)
 
 
 def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], scheme: str) -> dict:
@@ -101,7 +99,7 @@ def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], sche
     unknown = set(opts) - set(spec)
     if unknown:
         raise SourceSettingsError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
-                         f"(known: {', '.join(sorted(spec))})")
+                                  f"(known: {', '.join(sorted(spec))})")
     out = {}
     for name, value in opts.items():
         kind = spec[name]

@@ -204,9 +204,9 @@ def test_a_session_background_over_the_budget_is_refused(tmp_path):
 @pytest.mark.parametrize("row,where,reason", [
     ("nan,20,0,1", "line 2, column x", "must be finite"),
     ("10,inf,0,1", "line 2, column y", "must be finite"),
-    ("10,20,soon,1", "line 2, column t_start", "must be a number, got 'soon'"),
-    ("10,20,0,1e12", "line 2, column t_end", "must be in [0, 1e+07] session seconds"),
-    ("10,20,-5,1", "line 2, column t_start", "must be in [0"),
+    ("10,20,soon,1", "line 2, column t_start", "must be a number (session seconds), got 'soon'"),
+    ("10,20,0,1e12", "line 2, column t_end", "must be <= 1e+07 (session seconds), got '1e12'"),
+    ("10,20,-5,1", "line 2, column t_start", "must be >= 0 (session seconds), got '-5'"),
     ("10,20,0", "line 2", "expected 4 numbers"),
     ("1e6,20,0,1", "line 2, columns x,y", "is outside the room"),
 ])

@@ -303,7 +303,7 @@ def test_cli_config_errors_name_the_field(tmp_path):
     run = subprocess.run([sys.executable, "-m", "labnode", "run", "--config", str(bad)], capture_output=True,
                          text=True, cwd=REPO, timeout=60)
     assert run.returncode == 2
-    assert run.stderr.strip() == f"error: {bad}: camera[0].scanline: row_step must be an integer in 1..1024, got 0"
+    assert run.stderr.strip() == f"error: {bad}: camera[0].scanline: row_step must be >= 1, got 0"
 
 
 def test_settings_a_camera_refuses_end_the_run_with_exit_2(aravis, port):
