@@ -174,6 +174,25 @@ def _cheaper(units: int, speed: int, fps: float | None) -> str:
 # --------------------------------------------------------------------------- the source
 
 
+@dataclass(frozen=True)
+class FeatureSettings:
+    """The camera features the user fixed, and when the others (left to the camera's auto loops) lock."""
+
+    given: dict[str, int]  # brightness, exposure, shutter, gain: the camera's own units
+    white_balance: tuple[int, ...] | None  # (u_b, v_r), or None: the camera's auto white balance
+    lock_at: int  # the frame at which the auto features are locked (-1: never)
+
+
+@dataclass(frozen=True)
+class Dc1394Identity:
+    """The camera a source opened, as libdc1394 reports it."""
+
+    guid: int
+    unit: int
+    vendor: str
+    model: str
+
+
 class Dc1394Source(FrameSource):
     """An IIDC camera through libdc1394: fixed mode and rate (or Format7 ROI), DMA ring of
     ``n_buffers``, features fixed, frames copied out and converted to BGR before the buffer goes back.
@@ -209,23 +228,23 @@ class Dc1394Source(FrameSource):
         self.dropped = 0  # corrupt frames
         self.skipped = 0  # complete frames passed over because a newer one was waiting
         self._index = 0
-        self._lock_at = settle_frames if lock else -1
-        self._given = {name: v for name, v in (("brightness", brightness), ("exposure", exposure),
-                                                ("shutter", shutter), ("gain", gain)) if v is not None}
-        self._white_balance = white_balance
+        given = {name: v for name, v in (("brightness", brightness), ("exposure", exposure), ("shutter", shutter),
+                                         ("gain", gain)) if v is not None}
+        self.features = FeatureSettings(given, white_balance, settle_frames if lock else -1)
         self._ctx = self._cam = None
-        self._capturing = False
+        self.claim: BandwidthClaim | None = None  # this camera's share of its bus, once claimed
+        self._poll: select.poll | None = None  # the capture's descriptor, once capturing
         try:
             self.lib = B.load()
         except B.LibraryMissing as exc:
             raise Dc1394ConfigError(f"{self.uri}: {exc}") from None
         try:
             self._open_camera()
-            self._configure(fps, roi, packet_size, coding)
+            what = self._configure(fps, roi, packet_size, coding)
             self._set_features()
-            self._claim_bandwidth()
+            self._claim_bandwidth(what)
             self._start(n_buffers)
-            if self._lock_at == 0:
+            if self.features.lock_at == 0:
                 self._lock_auto_features()
         except BaseException:
             self.close()
@@ -271,37 +290,42 @@ class Dc1394Source(FrameSource):
         if not cam:
             raise self._refuse(f"cannot open camera 0x{guid:016x} (unplugged, or no permission on its /dev/fw*?)")
         self._cam = cam
-        self.guid, self.unit = guid, cam.contents.unit
-        self.vendor = (cam.contents.vendor or b"").decode(errors="replace")
-        self.model = (cam.contents.model or b"").decode(errors="replace")
+        self.camera = Dc1394Identity(guid, cam.contents.unit, (cam.contents.vendor or b"").decode(errors="replace"),
+                                     (cam.contents.model or b"").decode(errors="replace"))
         # A crashed earlier run can leave the camera streaming; modes cannot change while it does.
         self._call(lib.dc1394_video_set_transmission(cam, B.OFF), "transmission off")
 
-    def _configure(self, fps: float | None, roi, packet_size: int | None, coding) -> None:
+    @property
+    def bandwidth_units(self) -> int:
+        """Allocation units per 125 µs bus cycle this camera's stream takes (0 before it is claimed)."""
+        return self.claim.units if self.claim is not None else 0
+
+    def _configure(self, fps: float | None, roi, packet_size: int | None, coding) -> str:
+        """Set the mode, rate (or Format7 ROI) and bus speed; returns what the stream is, for messages."""
         lib, cam, mode = self.lib, self._cam, self.mode
         if self.iso >= 800 and not cam.contents.bmode_capable:
-            raise Dc1394ConfigError(f"{self.uri}: iso={self.iso} needs a 1394B camera; {self.model} is 1394a (use 400)")
+            raise Dc1394ConfigError(f"{self.uri}: iso={self.iso} needs a 1394B camera; {self.camera.model} is 1394a "
+                                    "(use 400)")
         op = B.OperationMode.B1394 if self.iso >= 800 else B.OperationMode.LEGACY
         self._call(lib.dc1394_video_set_operation_mode(cam, op), "operation mode")
         self._call(lib.dc1394_video_set_iso_speed(cam, ISO_SPEEDS[self.iso]), f"iso speed S{self.iso}")
         modes = supported_modes(lib, cam)
         if mode not in modes:
-            raise Dc1394ConfigError(f"{self.uri}: {self.model} does not offer mode {mode.label} "
+            raise Dc1394ConfigError(f"{self.uri}: {self.camera.model} does not offer mode {mode.label} "
                                     f"(it offers {', '.join(m.label for m in modes)})")
         self._call(lib.dc1394_video_set_mode(cam, mode), f"mode {mode.label}")
         if mode.is_format7:
-            self._configure_format7(roi, packet_size, coding)
-            return
+            return self._configure_format7(roi, packet_size, coding)
         fps = 15.0 if fps is None else fps  # the paper's rate; two VGA cameras fit one S400 bus
         rates = supported_rates(lib, cam, mode)
         if fps not in rates:
             raise Dc1394ConfigError(f"{self.uri}: {mode.label} runs at {', '.join(f'{r:g}' for r in rates)} fps "
-                                    f"on {self.model}, not {fps:g}")
+                                    f"on {self.camera.model}, not {fps:g}")
         self._call(lib.dc1394_video_set_framerate(cam, RATES[fps]), f"{fps:g} fps")
         self.fps, self.size, self.coding = fps, fixed_mode_size(mode), fixed_mode_coding(mode)
-        self._what = f"{mode.label} at {fps:g} fps, S{self.iso}"
+        return f"{mode.label} at {fps:g} fps, S{self.iso}"
 
-    def _configure_format7(self, roi, packet_size: int | None, coding) -> None:
+    def _configure_format7(self, roi, packet_size: int | None, coding) -> str:
         lib, cam, mode = self.lib, self._cam, self.mode
         if roi is None:
             w, h = ctypes.c_uint32(), ctypes.c_uint32()
@@ -321,53 +345,50 @@ class Dc1394Source(FrameSource):
         self._call(lib.dc1394_format7_get_packets_per_frame(cam, mode, ctypes.byref(ppf)), "packets per frame")
         self.coding, self.size = B.ColorCoding(code), (w, h)
         self.fps = 8000.0 / ppf.value if ppf.value else 0.0  # one packet per 125 µs bus cycle
-        self._what = f"{mode.label} {w}x{h} {self.coding.name}, {psize}-byte packets, S{self.iso}"
+        return f"{mode.label} {w}x{h} {self.coding.name}, {psize}-byte packets, S{self.iso}"
 
     def _set_features(self) -> None:
         lib, cam = self.lib, self._cam
-        for name, value in self._given.items():
+        for name, value in self.features.given.items():
             feature = self.FEATURES[name]
             lo, hi = self._feature_range(feature, name)
             if not lo <= value <= hi:
-                raise Dc1394ConfigError(f"{self.uri}: {name}={value} is outside {self.model}'s range {lo}..{hi}")
+                raise Dc1394ConfigError(f"{self.uri}: {name}={value} is outside {self.camera.model}'s range {lo}..{hi}")
             self._call(lib.dc1394_feature_set_mode(cam, feature, B.FeatureMode.MANUAL), f"{name} manual")
             self._call(lib.dc1394_feature_set_value(cam, feature, value), f"{name}={value}")
-        if self._white_balance is not None:
+        if self.features.white_balance is not None:
             self._feature_range(B.Feature.WHITE_BALANCE, "white_balance")
             self._call(lib.dc1394_feature_set_mode(cam, B.Feature.WHITE_BALANCE, B.FeatureMode.MANUAL),
                        "white balance manual")
-            self._call(lib.dc1394_feature_whitebalance_set_value(cam, *self._white_balance), "white balance")
+            self._call(lib.dc1394_feature_whitebalance_set_value(cam, *self.features.white_balance), "white balance")
 
     def _feature_range(self, feature: B.Feature, name: str) -> tuple[int, int]:
         present, lo, hi = ctypes.c_int(), ctypes.c_uint32(), ctypes.c_uint32()
         code = self.lib.dc1394_feature_is_present(self._cam, feature, ctypes.byref(present))
         if code != B.SUCCESS or not present.value:
-            raise Dc1394ConfigError(f"{self.uri}: {self.model} has no {name} control")
+            raise Dc1394ConfigError(f"{self.uri}: {self.camera.model} has no {name} control")
         self._call(self.lib.dc1394_feature_get_boundaries(self._cam, feature, ctypes.byref(lo), ctypes.byref(hi)),
                    f"{name} range")
         return lo.value, hi.value
 
-    def _claim_bandwidth(self) -> None:
+    def _claim_bandwidth(self, what: str) -> None:
         units = ctypes.c_uint32()
         self._call(self.lib.dc1394_video_get_bandwidth_usage(self._cam, ctypes.byref(units)), "bandwidth usage")
-        self.bandwidth_units = units.value
+        claim = BandwidthClaim(self.uri, units.value, what)
         fps = None if self.mode.is_format7 else self.fps
-        BUSES.claim(self.bus, id(self), BandwidthClaim(self.uri, units.value, self._what),
-                    _cheaper(units.value, self.iso, fps))
-        self._claimed = True
+        BUSES.claim(self.bus, id(self), claim, _cheaper(units.value, self.iso, fps))
+        self.claim = claim
 
     def _start(self, n_buffers: int) -> None:
         lib, cam = self.lib, self._cam
         code = lib.dc1394_capture_setup(cam, n_buffers, B.CAPTURE_FLAGS_DEFAULT)
         if code == B.NO_BANDWIDTH:
             raise self._refuse(f"capture setup: {lib.error_string(code)}: the bus has fewer than "
-                               f"{self.bandwidth_units} units free ({self._what}; another process's cameras?)")
+                               f"{self.claim.units} units free ({self.claim.what}; another process's cameras?)")
         self._call(code, "capture setup")
-        self._capturing = True
-        self._call(lib.dc1394_video_set_transmission(cam, B.ON), "transmission on")
-        self._fd = lib.dc1394_capture_get_fileno(cam)
         self._poll = select.poll()  # poll, not select.select: no FD_SETSIZE limit on the descriptor
-        self._poll.register(self._fd, select.POLLIN | select.POLLPRI)
+        self._poll.register(lib.dc1394_capture_get_fileno(cam), select.POLLIN | select.POLLPRI)
+        self._call(lib.dc1394_video_set_transmission(cam, B.ON), "transmission on")
 
     # --- frames
     def read(self) -> Frame | None:
@@ -393,7 +414,7 @@ class Dc1394Source(FrameSource):
                 self._enqueue(frame)
             out = Frame(image, self._index, stamp_us / 1e6 if stamp_us else time.time())
             self._index += 1
-            if self._index == self._lock_at:
+            if self._index == self.features.lock_at:
                 self._lock_auto_features()
             return out
 
@@ -440,7 +461,7 @@ class Dc1394Source(FrameSource):
     def _lock_auto_features(self) -> None:
         """After ``settle_frames``, freeze what the camera's auto loops found (a stable image for the background)."""
         for name, feature in {**self.FEATURES, "white_balance": B.Feature.WHITE_BALANCE}.items():
-            if name in self._given or (name == "white_balance" and self._white_balance is not None):
+            if name in self.features.given or (name == "white_balance" and self.features.white_balance is not None):
                 continue
             current = ctypes.c_int()
             if self.lib.dc1394_feature_get_mode(self._cam, feature, ctypes.byref(current)) != B.SUCCESS:
@@ -452,14 +473,14 @@ class Dc1394Source(FrameSource):
 
     def close(self) -> None:
         lib, cam = getattr(self, "lib", None), self._cam
-        if getattr(self, "_claimed", False):
+        if self.claim is not None:
             BUSES.release(self.bus, id(self))
-            self._claimed = False
+            self.claim = None
         if cam is not None:
             lib.dc1394_video_set_transmission(cam, B.OFF)  # errors ignored: the camera may be gone
-            if self._capturing:
+            if self._poll is not None:  # capturing
                 lib.dc1394_capture_stop(cam)
-                self._capturing = False
+                self._poll = None
             lib.dc1394_camera_free(cam)
             self._cam = None
         if self._ctx:

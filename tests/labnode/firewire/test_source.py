@@ -143,7 +143,7 @@ def test_first_camera_and_modes_through_the_scanline(fake):
                        ("FORMAT7_0", {"coding": "MONO8", "bayer": "RGGB"})):
         proc = CameraProcessor()
         with open_source(f"dc1394:?mode={mode}", **opts) as src:
-            assert src.uri == "dc1394:" and src.guid == FAKE_GUID
+            assert src.uri == "dc1394:" and src.camera.guid == FAKE_GUID
             for _ in range(4):
                 frame = src.read()
                 result = proc.process(frame.image, frame.index, frame.timestamp)
