@@ -16,7 +16,7 @@ Pure numpy and compiled loops (numba); no I/O.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -73,6 +73,37 @@ class MetricConfig:
             raise ValueError(f"unknown occlusion model {self.occlusion_model!r}")
 
 
+@dataclass(frozen=True)
+class PairTables:
+    """The moving occluders' tables on the pair lattice, from which `pair_log_factor` gives
+    p_ij / (p_ii p_jj) for a camera pair (the active cameras' rows; M occluders, Lp lattice points)."""
+
+    q: np.ndarray  # (n_active, Lp, M): occluder s blocks camera i at the point
+    keep: np.ndarray  # (n_active, Lp, M): 1 - q
+    relevant: np.ndarray  # (n_active, M) bool: occluder s can block camera i, or covers the target
+    points: np.ndarray  # (Lp, 2): the pair lattice
+    # the exact model's geometry (empty for the paper's model)
+    cover: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (Lp, M): s covers the target there
+    mahalanobis: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (Lp, M)
+    length: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (n_active, Lp): point -> camera
+    sight_angle: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (n_active, Lp)
+    toward: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0)))  # (n_active, Lp, 2): unit, to camera
+
+    @classmethod
+    def build(cls, q: np.ndarray, keep: np.ndarray, relevant: np.ndarray, points: np.ndarray,
+              positions: np.ndarray, occluders: OccluderTables, model: str) -> PairTables:
+        """The tables for `model`; the exact model's geometry from the active cameras' `positions`."""
+        if model != "exact":
+            return cls(q, keep, relevant, points)
+        cover = cover_probability(points, occluders)
+        rel = points[None, :, :] - positions[:, None, :]
+        length = np.sqrt((rel**2).sum(-1))
+        toward = -rel / np.maximum(length, 1e-300)[..., None]  # x -> camera
+        relevant = relevant | (cover > 1e-12).any(axis=0)[None, :]
+        return cls(q, keep, relevant, points, cover, mahalanobis_distance(points, occluders), length,
+                   sight_angles(length, occluders.diameter / 2.0), toward)
+
+
 class Metric:
     """One tick's tables for MSE(S): all that the target and moving-occluder priors decide."""
 
@@ -83,7 +114,6 @@ class Metric:
         self.target = target
         self.occluders = occluders
         self.sigma_x = np.asarray(target.cov, float)
-        self.prior_trace = float(np.trace(self.sigma_x))
         cams = room.cameras
         n = cams.n
         rule = unit_rule(config.quadrature_points, *config.lattices(self.sigma_x, occluders))
@@ -104,8 +134,8 @@ class Metric:
         n_active = len(self.active)
 
         # Moving-occluder factors on the coarse lattice, interpolated (in log) to the fine points.
-        self.m = occluders.m
         vis_factor = np.ones(visible.shape)
+        self._pairs: PairTables | None = None
         if self.m:
             # q only where it can matter: coarse nodes that some fine point camera i sees
             # interpolates from, directly or through the pair lattice (elsewhere p_ii = 0).
@@ -116,20 +146,12 @@ class Metric:
             # p_ii's occluder factor at the fine points; q and 1 - q on the coarser pair
             # lattice, where the pair corrections live; whether s can block camera i at all.
             n_pair = pairs.index.shape[0]
-            self._q, self._keep = np.empty((n_active, n_pair, self.m)), np.empty((n_active, n_pair, self.m))
-            self._relevant = np.zeros((n_active, self.m), np.bool_)
+            q_pair, keep = np.empty((n_active, n_pair, self.m)), np.empty((n_active, n_pair, self.m))
+            relevant = np.zeros((n_active, self.m), np.bool_)
             for_rows(_occluder_tables, n_active, q, visible, fine.index, fine.weight, pairs.index, pairs.weight,
-                     vis_factor, self._q, self._keep, self._relevant)
+                     vis_factor, q_pair, keep, relevant)
             pair_pts = place_pair_points(rule, np.asarray(target.mean, float), self.sigma_x, root)
-            self.pair_points = pair_pts
-            if config.occlusion_model == "exact":
-                self._cover = cover_probability(pair_pts, occluders)  # (Lp, M)
-                self._mahalanobis = mahalanobis_distance(pair_pts, occluders)
-                rel = pair_pts[None, :, :] - pos[:, None, :]
-                self._length = np.sqrt((rel**2).sum(-1))  # (n_active, Lp)
-                self._toward = -rel / np.maximum(self._length, 1e-300)[..., None]  # x -> camera
-                self._sight_angle = sight_angles(self._length, occluders.diameter / 2.0)
-                self._relevant |= (self._cover > 1e-12).any(axis=0)[None, :]
+            self._pairs = PairTables.build(q_pair, keep, relevant, pair_pts, pos, occluders, config.occlusion_model)
 
         a = np.ascontiguousarray(cams.a[self.active])
         # p_ii at the fine points (eq. 6) and the per-camera moments, in one compiled pass:
@@ -152,6 +174,16 @@ class Metric:
     @property
     def n(self) -> int:
         return self.room.n
+
+    @property
+    def m(self) -> int:
+        """The moving occluders' count."""
+        return self.occluders.m
+
+    @property
+    def prior_trace(self) -> float:
+        """Tr(Sigma_x): the MSE with no camera."""
+        return float(np.trace(self.sigma_x))
 
     def visibility_probability(self) -> np.ndarray:
         """E_x[p_ii(x)] for every camera (0 for cameras that cannot see the prior)."""
@@ -218,15 +250,12 @@ class Metric:
 
         Only occluders that can block camera j (or cover the target) change the factor from 1.
         """
-        relevant = np.flatnonzero(self._relevant[j])
+        t = self._pairs
+        relevant = np.flatnonzero(t.relevant[j])
         if len(relevant) == 0:
-            return np.zeros((len(self.active), len(self.pair_points)))
-        if self.config.occlusion_model == "paper":
-            empty2, empty3 = np.zeros((0, 0)), np.zeros((0, 0, 0))
-            return pair_log_factor(j, relevant, self._q, self._keep, empty2, empty2, empty2, empty2, empty3,
-                                   self.pair_points, self.occluders, "paper", skip)
-        return pair_log_factor(j, relevant, self._q, self._keep, self._cover, self._mahalanobis, self._length,
-                               self._sight_angle, self._toward, self.pair_points, self.occluders, "exact", skip)
+            return np.zeros((len(self.active), len(t.points)))
+        return pair_log_factor(j, relevant, t.q, t.keep, t.cover, t.mahalanobis, t.length, t.sight_angle, t.toward,
+                               t.points, self.occluders, self.config.occlusion_model, skip)
 
     def z_covariance(self, idx) -> np.ndarray:
         """Sigma_z for cameras `idx` (global indices): (len(idx), len(idx))."""
