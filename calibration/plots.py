@@ -14,10 +14,10 @@ from camnet.files import atomic_write_bytes
 
 def pyplot():
     """matplotlib.pyplot on the Agg backend (no display needed)."""
-    import matplotlib  # 0.3 s, these two: only a command asked for a plot loads them
+    import matplotlib  # 0.3 s: only a command asked for a plot loads it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     return plt
 

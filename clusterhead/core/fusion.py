@@ -24,9 +24,9 @@ import numpy as np
 from clusterhead.core import localization
 from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observation, bayes_estimate, prepare_first_pass
 from clusterhead.core.geometry import RoomModel
-from clusterhead.core.metric import Metric
+from clusterhead.core.metric import Metric, solve_psd
 from clusterhead.core.occlusion import OccluderTables, stadium_probability
-from camnet.scene import Camera, GaussianPrior
+from camnet.scene import Camera, GaussianPrior, point_in_polygon
 
 LOCALIZERS = ("linear", "visibility", "bayes")
 
@@ -123,8 +123,6 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderTables, cams: Sequence[int
 
 
 def inside_polygon_fn(scene):
-    from camnet.scene import point_in_polygon
-
     boundary = scene.room.boundary
     return lambda points: point_in_polygon(points, boundary)
 
@@ -183,8 +181,6 @@ def linear_batch(metric: Metric, cams: Sequence[int], z: np.ndarray, seen: np.nd
     E z_i = a_iᵀ(μ − c_i) + ρ_i; z in localization.measurement_from_column's convention.
     The error covariance is the metric's (the same for every draw): returns means (T, 2), covs (T, 2, 2).
     """
-    from clusterhead.core.metric import solve_psd
-
     mu = np.asarray(metric.target.mean, float)
     idx = np.asarray(list(cams), int)
     t = len(z)

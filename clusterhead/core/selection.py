@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from itertools import combinations
 
 import numba
 import numpy as np
@@ -353,8 +354,6 @@ def select(method: str, metric: Metric, k: int) -> Selection:
 
 def enumerate_optimum(metric: Metric, k: int) -> Selection:
     """Plain enumeration of every k-subset (reference for tests; exponential)."""
-    from itertools import combinations
-
     t0 = time.perf_counter()
     best = (math.inf, ())
     for subset in combinations(range(metric.n), k):

@@ -16,10 +16,10 @@ from labnode.sources.base import Frame, FrameSource, SourceError, SourceSettings
 def import_aravis():
     """The Aravis 0.8 GObject module; raises ImportError with an install hint if missing."""
     try:
-        import gi
+        import gi  # PyGObject: only an aravis: source opened or listed needs it
 
         gi.require_version("Aravis", "0.8")
-        from gi.repository import Aravis  # noqa: WPS433
+        from gi.repository import Aravis  # after the version is required
     except (ImportError, ValueError) as exc:
         raise ImportError(
             "Aravis 0.8 via PyGObject is not available "
