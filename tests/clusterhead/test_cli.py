@@ -44,3 +44,18 @@ def test_user_errors_are_one_line_exit_2(args, needle):
     assert r.returncode == 2
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_command_loads_only_its_own_engine():
+    """The dispatcher imports the command it runs, never the others: `clusterhead select` (a
+    one-shot, timed by its user) loads neither the live head, zenoh, the keys' cryptography nor
+    Rerun; `--help` still lists every command."""
+    code = ("import sys\nfrom clusterhead.cli import build_parser\nbuild_parser(['select', 'scene.toml'])\n"
+            "print(','.join(m for m in ('clusterhead.live', 'clusterhead.core.experiment', 'zenoh', 'cryptography',"
+            " 'rerun', 'matplotlib') if m in sys.modules))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert loaded.stdout.strip() == ""
+    listing = subprocess.run([sys.executable, "-m", "clusterhead.cli", "--help"], capture_output=True, text=True,
+                             timeout=120, check=True).stdout
+    assert all(name in listing for name in ("select", "evaluate", "simulate", "run", "replay", "demo", "keys",
+                                            "router"))
