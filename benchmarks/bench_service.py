@@ -32,9 +32,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from clusterhead.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
+from clusterhead.offline.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
 from camnet.network import zenoh_config  # noqa: E402
-from clusterhead import live  # noqa: E402
+from clusterhead.live import loop as live  # noqa: E402
 from clusterhead.core.planning import HeadConfig  # noqa: E402
 from recordings.session import load_session  # noqa: E402
 

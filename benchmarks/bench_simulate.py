@@ -14,8 +14,8 @@ import time
 
 from camnet.scene import SELECTION_METHODS as METHODS
 from clusterhead.core.simulation import PRESET_DEFAULTS, SimulationConfig
-from clusterhead.simulate import run_simulation
-from clusterhead.simulate_report import summary_json
+from clusterhead.offline.simulate import run_simulation
+from clusterhead.offline.simulate_report import summary_json
 
 TARGET_S = 60.0
 

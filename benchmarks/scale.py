@@ -180,9 +180,9 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
     import time
 
     from camnet.network import zenoh_config
-    from clusterhead import live
+    from clusterhead.live import loop as live
     from clusterhead.core.planning import HeadConfig
-    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
+    from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes
 
     processes = processes or (2 if cameras <= 32 else 4)
     span = seconds + warmup + 8.0
@@ -258,7 +258,7 @@ def probe_queries(cameras: int, k: int, processes: int = 2, rounds: int = 300, f
     import zenoh
 
     from camnet.network import zenoh_config
-    from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
+    from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes
 
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
     scene = load_scene(scene_path)

@@ -23,7 +23,11 @@ LAYERS = {
     "recordings": "recordings",
     "labnode": "labnode",
     "clusterhead.core": "head-core",
-    "clusterhead": "head-edges",
+    "clusterhead": "head-edges",  # the loose entry points: cli, blas, demo
+    "clusterhead.live": "head-edges",  # the live head: its driver and the link to the nodes
+    "clusterhead.offline": "head-edges",  # replay, simulation study, their reports
+    "clusterhead.views": "head-edges",  # Rerun, the lab view
+    "clusterhead.commands": "head-edges",
     "calibration": "calibration",
 }
 

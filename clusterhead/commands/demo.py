@@ -43,7 +43,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def _selection_only(out: Path) -> int:
     from camnet.files import atomic_write_bytes, atomic_write_text
     from clusterhead.core.simulation import selection_comparison
-    from clusterhead.reports import format_comparison, rms_plot_png
+    from clusterhead.offline.reports import format_comparison, rms_plot_png
 
     result = selection_comparison().as_json()
     print(format_comparison(result))
@@ -68,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from camnet.files import atomic_write_bytes
     from camnet.cli import signals_interrupt
     from clusterhead.commands.replay import flag_errors, replay_options
-    from clusterhead.replay import replay
-    from clusterhead.reports import format_replay_report, rms_plot_png
+    from clusterhead.offline.replay import replay
+    from clusterhead.offline.reports import format_replay_report, rms_plot_png
 
     rrd = out / "replay.rrd"
     js = out / "replay.json"

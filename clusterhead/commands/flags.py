@@ -88,7 +88,7 @@ class LabViewSettings:
 
 
 def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
-    """--lab-view SINK, --lab NAME, --floor-offset X,Y (`clusterhead.labview`)."""
+    """--lab-view SINK, --lab NAME, --floor-offset X,Y (`clusterhead.views.labview`)."""
     parser.add_argument("--lab-view", default=None, metavar="SINK",
                         help="also log this room into the lab-level view (every room's estimates on one floor plan, "
                              "merged with the other heads' by --lab): " + RERUN_SINK_HELP.split(": ", 1)[1])
@@ -101,7 +101,7 @@ def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
 def checked_exposure(sink: str, flag: str, insecure: bool = False) -> None:
     """A Rerun sink checked before anything opens: well formed, and not sent beyond this machine
     in the clear unless `insecure` (then one warning); a refusal names `flag`."""
-    from clusterhead.viz import SinkError, parse_sink, sink_exposure
+    from clusterhead.views.viz import SinkError, parse_sink, sink_exposure
 
     try:
         warning = sink_exposure(parse_sink(sink), insecure)

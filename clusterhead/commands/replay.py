@@ -1,7 +1,7 @@
 """`clusterhead replay SESSION`: the paper's experiment (section 3.2, Fig. 9) on a recorded session,
 through real lab-node processes, with virtual occluders.
 
-The flags become `ReplayOptions` for `clusterhead.replay`; a setting the replay cannot meet
+The flags become `ReplayOptions` for `clusterhead.offline.replay`; a setting the replay cannot meet
 (`ExperimentError`) is refused in one line naming the flag that set it. SIGTERM ends it like Ctrl-C
 (its nodes stopped, its folder removed, "interrupted", exit code 130); a SIGKILL takes its nodes
 with it (a parent-death signal) and the next replay removes the folder it left.
@@ -22,7 +22,7 @@ from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, pa
 from clusterhead.core.experiment import ExperimentError
 
 if TYPE_CHECKING:
-    from clusterhead.replay import ReplayOptions
+    from clusterhead.offline.replay import ReplayOptions
 
 # ReplayOptions field (ExperimentError.setting) -> the flag that sets it
 OPTION_FLAGS = {
@@ -44,7 +44,7 @@ def flag_errors(flags: dict[str, str] = OPTION_FLAGS) -> Iterator[None]:
 
 def replay_options(**settings: Any) -> ReplayOptions:
     """ReplayOptions(**settings), a bad value refused as a UserError naming its flag."""
-    from clusterhead.replay import ReplayOptions
+    from clusterhead.offline.replay import ReplayOptions
 
     with flag_errors():
         return ReplayOptions(**settings)
@@ -122,8 +122,8 @@ def _keys(folder: str | None) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from clusterhead.replay import replay
-    from clusterhead.reports import format_replay_report
+    from clusterhead.offline.replay import replay
+    from clusterhead.offline.reports import format_replay_report
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     options = options_from_args(args)

@@ -1,6 +1,6 @@
 """`clusterhead run`: run the cluster head live (discover nodes, select, query, localize, publish).
 
-The flags become plain values for `clusterhead.live.main`; a library's error is reported as the
+The flags become plain values for `clusterhead.live.loop.main`; a library's error is reported as the
 flag that caused it, in one line (exit code 2). Exit codes (docs/clusterhead.md): 0 the run ended
 (--duration, SIGTERM or SIGINT: the tick finishes, the summary is printed); 2 a bad flag, file,
 key or network setting (one line); 3 the ticks kept failing (one line naming the last error).
@@ -35,7 +35,7 @@ CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  #
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The `run` sub-command and its flags."""
-    from clusterhead.live import DEFAULT_QUERY_TIMEOUT, TICK_MODES
+    from clusterhead.live.loop import DEFAULT_QUERY_TIMEOUT, TICK_MODES
 
     p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")
@@ -138,8 +138,8 @@ def _check_sink(sink: str | None, insecure: bool = False) -> None:
 def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
     """The views `live.main` logs to when the lab view is asked for (the room's own view too, given
     --rerun), or None (then `live.main` opens --rerun's sink itself). Opened before the session."""
-    from clusterhead.labview import LabView, RoomPlacement
-    from clusterhead.viz import FanOut, RoomViz, parse_sink
+    from clusterhead.views.labview import LabView, RoomPlacement
+    from clusterhead.views.viz import FanOut, RoomViz, parse_sink
 
     if lab is None:
         return None
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     """`clusterhead run`: the live head until Ctrl-C/SIGTERM or --duration; prints a one-line summary."""
     from camnet.files import atomic_write_text
     from camnet.scene import load_scene
-    from clusterhead import live
+    from clusterhead.live import loop as live
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scene = load_scene(args.scene)

@@ -2,7 +2,7 @@
 set-up (section 3.2, Fig. 9, simulated) as one command (docs/results.md).
 
 The flags become a `SimulationConfig` (`clusterhead.core.simulation`); the scenes run on worker
-processes (`clusterhead.simulate`); the table, JSON and plot come from `clusterhead.simulate_report`.
+processes (`clusterhead.offline.simulate`); the table, JSON and plot come from `clusterhead.offline.simulate_report`.
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from camnet.files import atomic_write_bytes, atomic_write_text
-    from clusterhead.simulate import run_simulation
-    from clusterhead.simulate_report import format_report, plot_png, summary_json
+    from clusterhead.offline.simulate import run_simulation
+    from clusterhead.offline.simulate_report import format_report, plot_png, summary_json
 
     json_path = _output_path(args.json, "--json", (".json",))
     plot_path = _output_path(args.plot, "--plot", (".png",))

@@ -4,7 +4,7 @@ virtual occluders, the selections per trial and alive set, and the accumulated e
 The paper's experiment puts virtual occluders in front of real footage: fixed virtual static
 occluders, and for each trial random priors for the moving discs, drawn anew at each placement of
 the target. A camera whose view would have been blocked by them had they been real loses its
-measurement; the target is localized with the rest. `clusterhead.replay` runs the nodes and
+measurement; the target is localized with the rest. `clusterhead.offline.replay` runs the nodes and
 collects the measurements; everything here is a function of those measurements and the seed.
 
 Positions are in the scene's units (the paper's room: inches), MSEs in units².

@@ -1,9 +1,9 @@
 """The head's per-tick decisions, free of I/O: which cameras to ask, and the fix from their answers.
 
-One tick (the live loop `clusterhead.live` and the replay `clusterhead.replay` drive it):
+One tick (the live loop `clusterhead.live.loop` and the replay `clusterhead.offline.replay` drive it):
 
 1. the target prior comes from the tracker (the scene's `[target]` prior before the first fix);
-   the moving-occluder priors from the scene, or from another tracker (`clusterhead.link`);
+   the moving-occluder priors from the scene, or from another tracker (`clusterhead.live.link`);
 2. the candidates are the cameras that are alive and in the scene (`Candidates`);
 3. select k of them with the occlusion-aware metric (`plan_tick` -> `TickPlan`);
 4. what the localizer can compute before the answers is prepared (`prepare_fusion`);
@@ -281,6 +281,6 @@ def make_estimate(room: str, tick: int, plan: TickPlan, fix: Fix, timestamp: flo
 
 def adopt_plan(plan: TickPlan, time_s: float, prior: GaussianPrior, localizer: str,
                image_sizes: Mapping[str, tuple[int, int]] | None = None) -> TickPlan:
-    """A selection made for an earlier prior (`clusterhead.selector`, a thread of its own), used for
+    """A selection made for an earlier prior (`clusterhead.live.selector`, a thread of its own), used for
     the tick at `time_s` with this tick's prior, as a reused selection is (`Head._can_reuse`)."""
     return prepare_fusion(replace(plan, time=time_s, tick_prior=prior, reused=True), localizer, image_sizes)

@@ -8,7 +8,7 @@ measurements of eq. (1); localize with the paper's linear estimator and with the
 visibility-aware one; record the MSEs, the MSE the metric predicts, and the chosen subsets.
 
 Scene i is drawn from `SeedSequence(seed).spawn(scenes)[i]` (`scene_tasks`), so the numbers
-depend on the seed only, not on how many processes run the tasks (`clusterhead.simulate`).
+depend on the seed only, not on how many processes run the tasks (`clusterhead.offline.simulate`).
 Positions are in the scene's units, MSEs in units², times in seconds.
 """
 

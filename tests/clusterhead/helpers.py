@@ -1,5 +1,5 @@
 """Scene builders shared by the clusterhead tests, and the Monte-Carlo reference they check the
-metric against (`clusterhead.simulate.empirical_mse`)."""
+metric against (`clusterhead.offline.simulate.empirical_mse`)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The lab-level Rerun view (`clusterhead.labview`): two rooms' heads write their parts of one
+"""The lab-level Rerun view (`clusterhead.views.labview`): two rooms' heads write their parts of one
 recording (the same recording id, entity paths under `lab/<room>`); each file and their merge
 pass `rerun rrd verify`, and the merge holds both rooms' estimates on one floor plan."""
 
@@ -11,8 +11,8 @@ from dataclasses import replace
 import numpy as np
 
 from camnet.scene import load_scene
-from clusterhead.labview import LabView, RoomPlacement, lab_recording_id
-from clusterhead.viz import rerun_cli, verify_rrd
+from clusterhead.views.labview import LabView, RoomPlacement, lab_recording_id
+from clusterhead.views.viz import rerun_cli, verify_rrd
 from tests.e2e.conftest import DEMO
 
 
@@ -54,16 +54,16 @@ def test_two_rooms_write_one_lab_recording_that_merges_and_verifies(tmp_path):
 
 
 def test_the_live_loop_s_calls_fan_out_to_the_room_view_and_the_lab_view(tmp_path):
-    """What `clusterhead run --rerun SINK --lab-view SINK` hands `clusterhead.live.main` as `viz`:
+    """What `clusterhead run --rerun SINK --lab-view SINK` hands `clusterhead.live.loop.main` as `viz`:
     every call of the live loop reaches both views, and closing completes both files even when
     one view fails to close."""
-    from clusterhead.viz import FanOut, RoomViz
+    from clusterhead.views.viz import FanOut, RoomViz
 
     scene = room("B", ("cam09", "cam10"))
     lab_file, room_file = tmp_path / "lab-B.rrd", tmp_path / "room-B.rrd"
     lab = LabView(RoomPlacement(scene, (300.0, 0.0)), f"save:{lab_file}", lab="floor1")
     views = FanOut(RoomViz(scene, f"save:{room_file}"), lab)
-    for tick in range(3):  # the calls of clusterhead.live.LiveLoop._log_viz and _health, in order
+    for tick in range(3):  # the calls of clusterhead.live.loop.LiveLoop._log_viz and _health, in order
         views.set_time(tick, 1.7e9 + tick / 15)
         views.log_priors(scene.target, scene.moving_occluders.priors)
         views.log_selection(["cam09", "cam10"], {"cam09": 0.9, "cam10": 0.4}, seen=["cam09"])

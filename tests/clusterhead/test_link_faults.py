@@ -13,8 +13,8 @@ from camnet import protocol as P
 from camnet.network import zenoh_config
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.health import HealthConfig
-from clusterhead.link import NodeLink
-from clusterhead.monitor import Monitor
+from clusterhead.live.link import NodeLink
+from clusterhead.live.monitor import Monitor
 
 from .fakenode import Behaviour, FakeNode, free_port
 

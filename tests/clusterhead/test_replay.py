@@ -12,7 +12,7 @@ from clusterhead.commands.replay import parse_kill
 from clusterhead.commands.replay import replay_options as ReplayOptions  # the options, bad values named by flag
 from clusterhead.core.experiment import (ExperimentConfig, Selections, draw_virtual, evaluate, results_table,
                                          virtually_blocked, with_static)
-from clusterhead.replay import FrameClock
+from clusterhead.offline.replay import FrameClock
 from camnet import protocol as P
 
 

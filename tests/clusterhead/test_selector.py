@@ -1,4 +1,4 @@
-"""Selection in a thread of its own (`clusterhead.selector`): the same selection as the tick's own
+"""Selection in a thread of its own (`clusterhead.live.selector`): the same selection as the tick's own
 for the same prior, never one made for other candidates or occluders, and a live head that uses it
 keeps localizing the walking target over real measurement-log nodes."""
 
@@ -13,10 +13,10 @@ import numpy as np
 from benchmarks.scale import T0, ellipse_path, make_lab
 from camnet.network import zenoh_config
 from camnet.scene import load_scene
-from clusterhead import live
+from clusterhead.live import loop as live
 from clusterhead.core.planning import Head, HeadConfig
-from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
-from clusterhead.selector import BackgroundSelector
+from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes
+from clusterhead.live.selector import BackgroundSelector
 
 
 def wait_made(selector: BackgroundSelector, made_before: int, timeout: float = 30.0) -> None:

@@ -9,7 +9,7 @@ import pytest
 from clusterhead.core.bayes import CameraModel
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.planning import Head, HeadConfig
-from clusterhead.link import NodeLink
+from clusterhead.live.link import NodeLink
 from camnet import protocol as P
 from camnet.network import zenoh_config
 
@@ -163,7 +163,7 @@ def test_batch_estimators_equal_the_selection_cores_estimators():
 def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
     import zenoh
 
-    from clusterhead.link import OccluderPriorFeed
+    from clusterhead.live.link import OccluderPriorFeed
 
     scene = paper_fig9_scene()
     room = scene.room.name
@@ -246,7 +246,7 @@ def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
 def test_the_frame_lock_is_not_delayed_by_one_late_capture():
     """A node busy when its frame came stamps it late; the next frames come on schedule again,
     so the head should not wait for them as if the whole clock had moved."""
-    from clusterhead.live import FrameLock
+    from clusterhead.live.loop import FrameLock
 
     period = 1 / 15
     lock = FrameLock(period, margin=0.002)

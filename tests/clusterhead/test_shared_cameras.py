@@ -11,8 +11,8 @@ import time
 import pytest
 
 from camnet import protocol as P
-from clusterhead.link import NodeLink
-from clusterhead.monitor import Monitor
+from clusterhead.live.link import NodeLink
+from clusterhead.live.monitor import Monitor
 
 from .fakenode import Behaviour, FakeNode
 from .test_link_faults import head, wait_until  # noqa: F401 - the fixture

@@ -18,8 +18,8 @@ from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.simulation import SimulationConfig, localization_errors, sample_gaussian
 from clusterhead.core.simulation import subset_terms as _subset
-from clusterhead.simulate import run_simulation
-from clusterhead.simulate_report import format_report, plot_png, summary_json
+from clusterhead.offline.simulate import run_simulation
+from clusterhead.offline.simulate_report import format_report, plot_png, summary_json
 from tests.clusterhead.helpers import ring_scene
 
 REPO = Path(__file__).parents[2]

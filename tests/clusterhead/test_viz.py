@@ -10,7 +10,7 @@ import pytest
 
 from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
-from clusterhead.viz import RoomViz, ellipse, parse_sink, verify_rrd
+from clusterhead.views.viz import RoomViz, ellipse, parse_sink, verify_rrd
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 
@@ -120,7 +120,7 @@ def test_serve_listens_on_loopback_only():
 
 
 def test_a_viewer_on_another_machine_is_refused_without_insecure():
-    from clusterhead.viz import sink_exposure
+    from clusterhead.views.viz import sink_exposure
 
     remote = parse_sink("connect:rerun+http://192.0.2.7:9876/proxy")
     with pytest.raises(UserError, match="unencrypted and unauthenticated.*SSH tunnel.*--insecure"):

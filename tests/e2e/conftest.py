@@ -64,7 +64,7 @@ def static_clip(session, camera_ids, placement: int, out_dir: Path, repeat: int 
 
 def start_node(camera_id: str, video: Path, background, room: str, connect: str, workdir: Path,
                fps: float = 15.0) -> subprocess.Popen:
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.offline.nodes import node_toml, with_parent
 
     cfg = workdir / f"node-{camera_id}.toml"
     cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))

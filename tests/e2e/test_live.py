@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from clusterhead.viz import verify_rrd
+from clusterhead.views.viz import verify_rrd
 from camnet import protocol as P
 from camnet.network import zenoh_config
 

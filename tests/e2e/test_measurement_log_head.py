@@ -17,9 +17,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from camnet.network import zenoh_config
-from clusterhead import live
+from clusterhead.live import loop as live
 from clusterhead.core.planning import HeadConfig
-from clusterhead.nodes import NodeProcess, node_toml, start_log_nodes, stop_nodes, with_parent
+from clusterhead.offline.nodes import NodeProcess, node_toml, start_log_nodes, stop_nodes, with_parent
 from recordings.session import load_session
 
 from .conftest import free_port

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from clusterhead.viz import verify_rrd
+from clusterhead.views.viz import verify_rrd
 from camnet import protocol as P
 from camnet.network import zenoh_config
 

@@ -28,8 +28,8 @@ from camnet.access import init_lab_rooms, lab_rooms
 from camnet.keys import Lab
 from camnet.network import Security, zenoh_config
 from camnet.scene import load_scene, save_scene
-from clusterhead.labview import lab_recording_id
-from clusterhead.viz import rerun_cli
+from clusterhead.views.labview import lab_recording_id
+from clusterhead.views.viz import rerun_cli
 
 from .conftest import REPO, free_port
 
@@ -64,7 +64,7 @@ def room_scene(session_path: Path, room: str, cameras, out: Path, shared: dict[s
 
 
 def start_node(room: str, camera: str, session_path: Path, endpoint: str, workdir: Path) -> subprocess.Popen:
-    from clusterhead.nodes import node_toml
+    from clusterhead.offline.nodes import node_toml
 
     cfg = workdir / f"node-{camera}.toml"
     cfg.write_text(node_toml(room, camera, session_path / f"{camera}.avi", session_path / f"{camera}.background.jpg",

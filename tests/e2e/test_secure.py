@@ -84,7 +84,7 @@ def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera
 def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_table, tmp_path):
     """One node's wall clock 0.5 s ahead (libfaketime): the replay measures it within 5 ms, warns,
     and its nearest-frame answers are the frames due: the same table as with no offset."""
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.offline.nodes import node_toml, with_parent
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)
@@ -120,7 +120,7 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
 def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
     import zenoh
 
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.offline.nodes import node_toml, with_parent
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)

@@ -17,7 +17,7 @@ import pytest
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
-from clusterhead.nodes import free_port, node_toml, with_parent
+from clusterhead.offline.nodes import free_port, node_toml, with_parent
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"

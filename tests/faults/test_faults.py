@@ -164,7 +164,7 @@ def _wait_nodes(proc, n=16, timeout=60.0) -> list[int]:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_a_killed_replay_leaves_no_node_and_no_folder(tmp_path, rng, sig):
-    from clusterhead.nodes import clean_stale_workdirs
+    from clusterhead.offline.nodes import clean_stale_workdirs
 
     if not (DEMO / "session.toml").is_file():
         pytest.skip("recordings/demo is not in this checkout")
@@ -204,7 +204,7 @@ def test_a_camera_its_node_reports_blind_is_not_kept(lab):
     import cv2
     import numpy as np
 
-    from clusterhead.nodes import node_toml
+    from clusterhead.offline.nodes import node_toml
 
     black = lab.tmp / "black.avi"
     w = cv2.VideoWriter(str(black), cv2.VideoWriter_fourcc(*"MJPG"), RATE, (320, 240))

@@ -5,11 +5,11 @@ tracker may publish.
 Every payload is `camnet.protocol`'s (docs/protocol.md); a node that does not answer in time, or
 answers with something malformed or too large, counts as not seeing, and is counted in `LinkStats`.
 A shared camera (`camnet.scene.Camera.home_room`) is another room's node: the link waits for its
-token, queries it, asks its info and (`clusterhead.monitor`) its clock under its home room's keys,
+token, queries it, asks its info and (`clusterhead.live.monitor`) its clock under its home room's keys,
 and accepts measurements naming that room. Each asked camera's outcome feeds `CameraHealth`
 (`clusterhead.core.health`): the cameras the head may select are the alive ones that answer
 usefully (`NodeLink.candidates`). The head works on
-its own clock: a node's measured clock offset (`clusterhead.monitor`) converts the head's
+its own clock: a node's measured clock offset (`clusterhead.live.monitor`) converts the head's
 nearest-frame requests into the node's clock and the answers' capture times back. Every warning
 about the network is rate-limited (`RateLimiter`), and what it remembers is bounded. Times are
 `time.time()` seconds.

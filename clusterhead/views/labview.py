@@ -16,8 +16,8 @@ heads on different PCs agree without talking to each other) under its own room:
 A room's scene keeps its own coordinates; `offset` places it on the floor (e.g. room B's origin
 is 300 inches east of room A's). The blueprint shows the floor plan over all the rooms it is told
 of (without any, the viewer fits whatever the heads logged), and the events below it.
-`clusterhead.viz.RoomViz` stays the per-room view of one head. `LabView` takes the live loop's
-calls (`clusterhead.live`: the view a `clusterhead run --lab-view SINK` head passes as `viz=`);
+`clusterhead.views.viz.RoomViz` stays the per-room view of one head. `LabView` takes the live loop's
+calls (`clusterhead.live.loop`: the view a `clusterhead run --lab-view SINK` head passes as `viz=`);
 the error and clock series belong to the per-room view and are not drawn on the floor plan.
 """
 
@@ -33,7 +33,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
-from clusterhead.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
+from clusterhead.views.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
                              WALL, SinkSpec, analytics_off, ellipse, fov_cone, parse_sink, serve_loopback)
 
 ROOT = "lab"

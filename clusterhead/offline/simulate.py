@@ -3,7 +3,7 @@ worker processes, with progress as scenes finish.
 
 Scene i is drawn from `SeedSequence(seed).spawn(scenes)[i]`, so the numbers depend on the seed
 only, not on the number of worker processes. Reporting (table, JSON, plot) is in
-`clusterhead.simulate_report`; the flags in `clusterhead.commands.simulate`.
+`clusterhead.offline.simulate_report`; the flags in `clusterhead.commands.simulate`.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ import time
 
 from camnet import protocol as P
 from clusterhead.core.clock import exchange_sample
-from clusterhead.link import NodeLink
+from clusterhead.live.link import NodeLink
 
 log = logging.getLogger("clusterhead")
 

@@ -287,7 +287,7 @@ class RoomViz:
 
 class FanOut:
     """Several views fed the same calls of the live loop (`clusterhead run --rerun SINK --lab-view
-    SINK`: the room's own view and the lab-level one, `clusterhead.labview.LabView`)."""
+    SINK`: the room's own view and the lab-level one, `clusterhead.views.labview.LabView`)."""
 
     url = None  # each view's own URL is named by whoever made it
 

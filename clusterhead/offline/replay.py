@@ -1,7 +1,7 @@
 """`clusterhead replay SESSION`: the paper's experiment (section 3.2, Fig. 9) on a recorded session,
 through real lab-node processes, with virtual occluders. This module is the orchestration; the
-experiment's math is `clusterhead.core.experiment`, the node processes `clusterhead.nodes`, the
-report `clusterhead.reports`, the flags `clusterhead.commands.replay`.
+experiment's math is `clusterhead.core.experiment`, the node processes `clusterhead.offline.nodes`, the
+report `clusterhead.offline.reports`, the flags `clusterhead.commands.replay`.
 
 1. One real `labnode run` process per camera of the session plays its video (`file:` source,
    paced at the recorded rate times `speed`, looping), all talking zenoh to this head over
@@ -54,14 +54,14 @@ from clusterhead.core.fusion import scaled_column
 from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.selection import METHODS
-from clusterhead.link import NodeLink
-from clusterhead.live import session_error
-from clusterhead.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
-from clusterhead.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming, Reselection,
-                                 VirtualOccludersReport, format_table)
+from clusterhead.live.link import NodeLink
+from clusterhead.live.loop import session_error
+from clusterhead.offline.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
+from clusterhead.offline.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming,
+                                         Reselection, VirtualOccludersReport, format_table)
 from recordings.session import GroundTruth, Session
 
-log = logging.getLogger("clusterhead.replay")
+log = logging.getLogger("clusterhead.offline.replay")
 
 
 OPTION_RANGES = (("trials", 1, 100_000), ("moving_occluders", 0, 1000), ("static_occluders", 0, 1000),
@@ -260,7 +260,7 @@ class _Placements:
                             f"{self.options.start_timeout:.0f} s{tail}", field="replay")
         # Each node's clock offset first (requests and answers are then on this head's clock),
         # then its frame clock from its latest measurement.
-        from clusterhead.monitor import Monitor
+        from clusterhead.live.monitor import Monitor
 
         Monitor(self.link, 1.0 / self.fps).exchange(sorted(alive), 6)
         first = self.link.query({c: P.MeasurementRequest() for c in alive}, timeout=1.0, record=False)
@@ -463,7 +463,7 @@ def write_recording(sink: str, scene: Scene, virtual: Virtual, truth: np.ndarray
                     details: dict[int, dict[str, ShownFix]], report: ReplayReport, show_k: int) -> str | None:
     """The Rerun recording of trial 0 (every method at `show_k`) to `sink`; returns the file
     written for a `save:` sink, else None."""
-    from clusterhead.viz import RoomViz
+    from clusterhead.views.viz import RoomViz
 
     viz = RoomViz(scene, sink)
     for e in report.nodes.lost:

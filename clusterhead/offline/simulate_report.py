@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from clusterhead.simulate import SimulationResult
+from clusterhead.offline.simulate import SimulationResult
 
 
 def _floats(a) -> list[float]:

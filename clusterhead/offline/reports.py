@@ -86,7 +86,7 @@ class ReplayReport:
     nodes: NodesReport
     reselections: list[Reselection]
     asked: list[list[str]]  # per placement, the cameras asked
-    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.link.LinkStats)
+    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.live.link.LinkStats)
     frame_requeries: int
     timing_s: ReplayTiming
     rrd: str | None = field(default=None)  # the Rerun recording written, when one was saved

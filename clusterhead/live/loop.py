@@ -5,7 +5,7 @@
 plain values). One tick:
 
 1. the target prior comes from the tracker, the moving-occluder priors from the scene or from
-   `camnet/<room>/occluders` when another tracker publishes them there (`clusterhead.link`);
+   `camnet/<room>/occluders` when another tracker publishes them there (`clusterhead.live.link`);
 2. the candidates are the cameras alive (liveliness tokens) and in the scene;
 3. the head selects k of them (`clusterhead.core.planning`);
 4. only those nodes are queried, all at once, with a timeout: a node that does not answer in
@@ -38,8 +38,8 @@ from clusterhead.core.framelock import FrameLock, used_frames
 from clusterhead.core.fusion import Fix
 from clusterhead.core.health import RateLimiter
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, adopt_plan, make_estimate
-from clusterhead.link import LinkStats, NodeEvent, NodeLink, OccluderPriorFeed
-from clusterhead.selector import BackgroundSelector
+from clusterhead.live.link import LinkStats, NodeEvent, NodeLink, OccluderPriorFeed
+from clusterhead.live.selector import BackgroundSelector
 
 __all__ = ["FrameLock", "LiveLoop", "LiveSummary", "main"]
 
@@ -145,7 +145,7 @@ def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[
 
 def link_summary(loop: LiveLoop, monitor=None) -> LiveSummary:
     """The summary of a live loop, its link (clock offsets, unavailable cameras, other heads) and
-    its monitor (`clusterhead.monitor.Monitor`: the clock exchanges' count and cost)."""
+    its monitor (`clusterhead.live.monitor.Monitor`: the clock exchanges' count and cost)."""
     link = loop.link
     clocks = link.clock_table()
     return summarize(list(loop.records), link.stats, list(link.events), loop.failed_ticks, loop.head.reused,
@@ -188,7 +188,7 @@ class LiveLoop:
                  viz=None, stop: threading.Event | None = None,
                  on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame",
                  endpoints: Sequence[str] = (), selector: BackgroundSelector | None = None):
-        """`selector`: select in that thread, off the tick's path (`clusterhead.selector`)."""
+        """`selector`: select in that thread, off the tick's path (`clusterhead.live.selector`)."""
         if tick_mode not in TICK_MODES:
             raise ValueError(f"unknown tick mode {tick_mode!r} (expected one of {', '.join(TICK_MODES)})")
         self.head, self.link, self.feed, self.viz = head, link, feed, viz
@@ -492,17 +492,17 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     (or until its ticks keep failing: then the summary's `failure` says why).
 
     rate: ticks per second (the nodes' frame rate); query_timeout, max_age: s; rerun: a Rerun
-    sink (`clusterhead.viz.parse_sink`) or None. tick_mode "frame": each tick is scheduled just
+    sink (`clusterhead.views.viz.parse_sink`) or None. tick_mode "frame": each tick is scheduled just
     after the asked nodes' next frames are due (phase-locked to their capture clocks, learned from
     the answers), so an estimate follows its frames by milliseconds; "timer": a fixed-rate clock.
     endpoints: what `conf` listens on (named when no node shows up); monitor: measure the nodes'
-    clocks and probe unavailable cameras in the background (`clusterhead.monitor`); viz: a
-    view made by the caller (`clusterhead.viz.RoomViz`'s methods; instead of `rerun`), closed here;
-    selection_thread: select in a thread of its own, off the tick's path (`clusterhead.selector`).
+    clocks and probe unavailable cameras in the background (`clusterhead.live.monitor`); viz: a
+    view made by the caller (`clusterhead.views.viz.RoomViz`'s methods; instead of `rerun`), closed here;
+    selection_thread: select in a thread of its own, off the tick's path (`clusterhead.live.selector`).
     Raises SessionError when the session cannot be opened.
     """
-    from clusterhead.monitor import Monitor
-    from clusterhead.viz import RoomViz
+    from clusterhead.live.monitor import Monitor
+    from clusterhead.views.viz import RoomViz
 
     head = Head(scene, config)
     if viz is None and rerun:
