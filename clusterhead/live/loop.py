@@ -518,7 +518,7 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     t_start = time.monotonic()
     with open_session(conf) as session:
         link = NodeLink(session, scene.room.name, scene.camera_ids, on_event, homes=scene.shared_cameras)
-        feed = OccluderPriorFeed(session, scene.room.name, link)
+        feed = OccluderPriorFeed(session, scene.room.name, link.reporter)
         selector = BackgroundSelector(head, 1.0 / rate) if selection_thread else None
         loop = LiveLoop(head, link, feed, rate=rate, query_timeout=query_timeout, max_age=max_age, viz=viz,
                         stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints, selector=selector)

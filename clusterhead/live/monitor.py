@@ -22,6 +22,8 @@ import math
 import threading
 import time
 
+import zenoh
+
 from camnet import protocol as P
 from clusterhead.core.clock import exchange_sample
 from clusterhead.live.link import NodeLink
@@ -48,7 +50,6 @@ class Monitor:
         self._measured: dict[str, float] = {}  # camera -> time.monotonic() of its last round
         self._info_at: dict[str, float] = {}  # camera -> time.monotonic() its info was last asked
         self._silent: set[str] = set()  # cameras whose node never answered a clock exchange
-        self._warned_offset: dict[str, float] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="clusterhead-monitor", daemon=True)
 
@@ -134,7 +135,7 @@ class Monitor:
             try:
                 r = P.ClockReply.from_bytes(reply.ok.payload)
             except P.ProtocolError as exc:
-                self.link._drop(f"clock reply from {cid}", exc)
+                self.link.reporter.drop(f"clock reply from {cid}", exc)
                 return
             self.link.add_clock_sample(cid, exchange_sample(t0, r.receive_time, r.send_time, t3))
             with lock:
@@ -147,8 +148,6 @@ class Monitor:
                 if pending["n"] <= 0:
                     done.set()
 
-        import zenoh
-
         for cid in cams:
             t0 = time.time()
             handler = zenoh.handlers.Callback(lambda reply, cid=cid, t0=t0: on_reply(reply, cid, t0), on_done)
@@ -158,15 +157,10 @@ class Monitor:
 
     def _check(self, cid: str) -> None:
         """Warn (once per camera, again if it moves by a frame period) about an offset beyond half a frame."""
-        best = self.link.clock_table().get(cid)
-        if best is None or abs(best.offset) <= self.frame_period / 2:
-            return
-        last = self._warned_offset.get(cid)
-        if last is not None and abs(best.offset - last) < self.frame_period:
-            return
-        self._warned_offset[cid] = best.offset
-        log.warning("node %s's clock is %+.1f ms off this head's (more than half a frame period, %.1f ms): the head "
-                    "corrects its requests, but %s", cid, best.offset * 1e3, self.frame_period * 500, CHRONY)
+        best = self.link.clocks.off_by(cid, self.frame_period)
+        if best is not None:
+            log.warning("node %s's clock is %+.1f ms off this head's (more than half a frame period, %.1f ms): the "
+                        "head corrects its requests, but %s", cid, best.offset * 1e3, self.frame_period * 500, CHRONY)
 
     def probe(self) -> None:
         """Ask each unavailable camera for its latest measurement: a useful answer makes it available."""

@@ -199,7 +199,7 @@ def test_flapping_and_junk_tokens_warn_rate_limited_and_keep_memory_bounded(head
     lines = [r.getMessage() for r in caplog.records]
     assert sum("cam01 lost" in m for m in lines) <= 2
     assert sum("cam01 appeared again" in m for m in lines) <= 2
-    assert len(link._warn) <= link._warn.max_keys
+    assert len(link.reporter.limiter) <= link.reporter.limiter.max_keys
     assert len(link.events) <= link.events.maxlen
     assert link.stats.by_reason["node not in scene"] >= 60
     link.close()

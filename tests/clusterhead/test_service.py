@@ -170,7 +170,7 @@ def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
     ep = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(zenoh_config(listen=[ep])) as head_s, zenoh.open(zenoh_config(connect=[ep])) as other:
         link = NodeLink(head_s, room, scene.camera_ids)
-        feed = OccluderPriorFeed(head_s, room, link)
+        feed = OccluderPriorFeed(head_s, room, link.reporter)
         time.sleep(0.3)
         key = P.occluders_key(room)
         other.put(key, P.OccluderPriors(room, time.time(), ((50.0, 60.0),), (((90.0, 0.0), (0.0, 40.0)),)).to_bytes())
