@@ -35,7 +35,7 @@ CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  #
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The `run` sub-command and its flags."""
-    from clusterhead.live.loop import DEFAULT_QUERY_TIMEOUT, TICK_MODES
+    from clusterhead.core.tick import DEFAULT_QUERY_TIMEOUT, TICK_MODES
 
     p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")

@@ -8,17 +8,18 @@ node clock ahead, one bad answer): it is refused and counted, never learnt, so o
 cannot hold the schedule; a past one ages out of the horizon. The tick waits for the latest of
 the asked cameras' next frames plus a margin for the node's scan-line, which adapts: an answer
 that turns out to be the previous frame (we asked too early) widens it, answers on time narrow it
-slowly. All times in seconds on the head's clock (`time.time()`, node clocks already corrected).
+slowly. All times in seconds on the head's clock (`time.time()`, node clocks already corrected),
+given by the caller: the frame lock reads no clock (`clusterhead.core.tick` drives it).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter, deque
 from typing import Mapping, Sequence
 
 from camnet import protocol as P
+from clusterhead.core.tolerances import SCHEDULE_FUTURE_TOLERANCE
 
 
 class FrameLock:
@@ -26,7 +27,7 @@ class FrameLock:
 
     HISTORY = 8
     HORIZON = 2.0  # s
-    FUTURE_TOLERANCE = 0.005  # s: a capture time later than now by more than this is refused
+    FUTURE_TOLERANCE = SCHEDULE_FUTURE_TOLERANCE  # s: a capture time later than now by more than this is refused
 
     def __init__(self, period: float, margin: float = 0.004, max_margin: float = 0.025):
         self.period = period
@@ -52,11 +53,10 @@ class FrameLock:
         self.margin = min(self.max_margin, self.margin * 1.5 + 0.001)
 
     def observe(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None], late: bool = False,
-                now: float | None = None) -> list[str]:
+                *, now: float) -> list[str]:
         """Learn the cameras' clocks from the answers; `late`: some answer was an older frame
         than the one due when asked (see `stale`), so the margin widens. Returns the cameras
-        whose capture time was refused (later than `now`, default time.time())."""
-        now = time.time() if now is None else now
+        whose capture time was refused (later than `now`, s)."""
         refused = []
         for cid in asked:
             m = answers.get(cid)
@@ -118,12 +118,6 @@ class FrameLock:
         if not due:
             return None
         return min(max(due) + self.margin, now + 1.5 * self.period)
-
-    def next_tick(self, asked: Sequence[str], answers: Mapping[str, P.Measurement | None],
-                  late: bool = False, since: float | None = None) -> float | None:
-        """Learn from this tick's answers (asked at `since`); when the asked cameras' next frames are there."""
-        self.observe(asked, answers, late)
-        return self.due(asked, time.time(), used_frames(answers), since)
 
 
 def used_frames(answers: Mapping[str, P.Measurement | None]) -> dict[str, float]:

@@ -55,7 +55,7 @@ from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.selection import METHODS
 from clusterhead.live.link import NodeLink
-from clusterhead.live.loop import session_error
+from clusterhead.live.session import session_error
 from clusterhead.offline.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
 from clusterhead.offline.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming,
                                          Reselection, VirtualOccludersReport, format_table)

@@ -77,10 +77,11 @@ def test_a_port_in_use_and_an_address_this_machine_lacks_are_one_line_exit_2(sce
 def test_ticks_that_keep_failing_end_the_run_with_the_reason(monkeypatch, caplog):
     """Every tick raising: logged rate-limited with its reason, counted, and the run gives up."""
     from camnet.network import zenoh_config
-    from clusterhead.live import loop as live
+    from clusterhead.core import tick
     from clusterhead.core.planning import Head, HeadConfig
+    from clusterhead.live import loop as live
 
-    monkeypatch.setattr(live, "GIVE_UP_AFTER", 0.5)
+    monkeypatch.setattr(tick, "GIVE_UP_AFTER", 0.5)
 
     def broken(self, *a, **k):
         raise ValueError("the truth value of an array with more than one element is ambiguous")

@@ -246,7 +246,7 @@ def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
 def test_the_frame_lock_is_not_delayed_by_one_late_capture():
     """A node busy when its frame came stamps it late; the next frames come on schedule again,
     so the head should not wait for them as if the whole clock had moved."""
-    from clusterhead.live.loop import FrameLock
+    from clusterhead.core.framelock import FrameLock
 
     period = 1 / 15
     lock = FrameLock(period, margin=0.002)
@@ -256,7 +256,7 @@ def test_the_frame_lock_is_not_delayed_by_one_late_capture():
         ts = t0 + n * period + late
         m = P.Measurement(room="r", camera_id="cam01", frame_index=n, timestamp=ts, seen=False, center_col=None,
                           width_px=0.0, image_width=640)
-        lock.observe(["cam01"], {"cam01": m})
+        lock.observe(["cam01"], {"cam01": m}, now=ts + 0.004)
     now = t0 + 4 * period + 0.02
     due = lock.due(["cam01"], now)
     assert due == pytest.approx(t0 + 5 * period + lock.margin, abs=1e-9)
