@@ -33,7 +33,7 @@ def limit_blas_threads() -> int:
     for variable in _VARIABLES:
         os.environ.setdefault(variable, threads)
     if "numpy" in sys.modules:
-        from threadpoolctl import threadpool_limits
+        from threadpoolctl import threadpool_limits  # only once numpy is loaded (else the variables do it)
 
         threadpool_limits(int(threads), user_api="blas")
     try:
@@ -47,7 +47,7 @@ def limit_blas_threads() -> int:
 def set_selection_threads(value: str | None = None) -> int:
     """The metric's thread count from `value` (default: CAMNET_SELECTION_THREADS, else 1): a
     positive integer or `auto`; returns the count in force (at most the CPUs available)."""
-    from clusterhead.core import parallel
+    from clusterhead.core import parallel  # imports numpy: not before the BLAS variables are set
 
     text = (os.environ.get(SELECTION_THREADS, "1") if value is None else value).strip().lower()
     if text == "auto":

@@ -12,6 +12,7 @@ from types import ModuleType
 
 from camnet.cli import OneLineParser
 from camnet.errors import run_cli
+from clusterhead.blas import limit_blas_threads
 from clusterhead.commands import demo, evaluate, keys, replay, router, run, select, simulate
 
 COMMANDS: tuple[ModuleType, ...] = (select, evaluate, simulate, run, replay, demo, keys, router)
@@ -32,8 +33,6 @@ def _main(argv: list[str] | None = None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The `clusterhead` entry point: the BLAS limit of the head's entry points, then the command."""
-    from clusterhead.blas import limit_blas_threads
-
     limit_blas_threads()
     return run_cli(_main, argv)
 

@@ -41,8 +41,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from camnet import protocol as P
+from camnet.files import atomic_write_text
 from camnet.errors import UserError
 from camnet.keys import HEAD
 from camnet.network import Security, zenoh_config
@@ -55,11 +57,12 @@ from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.selection import METHODS
 from clusterhead.live.link import NodeLink
+from clusterhead.live.monitor import Monitor
 from clusterhead.live.session import session_error
 from clusterhead.offline.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
 from clusterhead.offline.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming,
                                          Reselection, VirtualOccludersReport, format_table)
-from recordings.session import GroundTruth, Session
+from recordings.session import GroundTruth, Session, load_session
 
 log = logging.getLogger("clusterhead.offline.replay")
 
@@ -188,8 +191,6 @@ def _check_options(session: Session, options: ReplayOptions) -> None:
 
 
 def _set_up(session_path: str | os.PathLike, options: ReplayOptions) -> _Setup:
-    from recordings.session import load_session
-
     session = load_session(session_path)
     scene0 = session.scene
     gt = session.ground_truth
@@ -260,8 +261,6 @@ class _Placements:
                             f"{self.options.start_timeout:.0f} s{tail}", field="replay")
         # Each node's clock offset first (requests and answers are then on this head's clock),
         # then its frame clock from its latest measurement.
-        from clusterhead.live.monitor import Monitor
-
         Monitor(self.link, 1.0 / self.fps).exchange(sorted(alive), 6)
         first = self.link.query({c: P.MeasurementRequest() for c in alive}, timeout=1.0, record=False)
         for m in first.values():
@@ -349,8 +348,6 @@ class _Placements:
 
 def _collect(setup: _Setup, options: ReplayOptions, selections: Selections) -> _Collected:
     """Start the nodes, query them at every placement, stop them."""
-    import zenoh
-
     scheme = "tls" if options.keys is not None else "tcp"
     listen = options.listen or f"{scheme}/127.0.0.1:{free_port()}"
     security = None if options.keys is None else Security(Path(options.keys), HEAD)
@@ -427,8 +424,6 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> ReplayRep
         report = replace(report, rrd=write_recording(options.rerun, scene, virtual, setup.truth, details, report,
                                                      setup.show_k))
     if options.json_path:
-        from camnet.files import atomic_write_text
-
         atomic_write_text(options.json_path, json.dumps(report.as_json(), indent=1) + "\n")
     return report
 
@@ -453,7 +448,7 @@ def _progress(total: int, enabled: bool):
     if not enabled:
         return None
     try:
-        from tqdm import tqdm
+        from tqdm import tqdm  # optional: no progress bar without it
     except ImportError:
         return None
     return tqdm(total=total, desc="placements", unit="pl", file=sys.stderr, disable=not sys.stderr.isatty())
@@ -463,7 +458,7 @@ def write_recording(sink: str, scene: Scene, virtual: Virtual, truth: np.ndarray
                     details: dict[int, dict[str, ShownFix]], report: ReplayReport, show_k: int) -> str | None:
     """The Rerun recording of trial 0 (every method at `show_k`) to `sink`; returns the file
     written for a `save:` sink, else None."""
-    from clusterhead.views.viz import RoomViz
+    from clusterhead.views.viz import RoomViz  # imports rerun (~0.5 s): only for --rerun
 
     viz = RoomViz(scene, sink)
     for e in report.nodes.lost:

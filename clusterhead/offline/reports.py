@@ -4,6 +4,7 @@ text tables. RMS errors in the scene's units, times in seconds."""
 
 from __future__ import annotations
 
+import io
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -154,9 +155,7 @@ def format_comparison(result: Mapping[str, Any]) -> str:
 def rms_plot_png(report: Mapping[str, Any]) -> bytes:
     """RMS vs k per method (solid: measured, dashed: predicted), like the paper's Fig. 9, of a
     replay's JSON report or a selection comparison's."""
-    import io
-
-    import matplotlib
+    import matplotlib  # ~0.3 s to import: only when a plot is asked for
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -8,6 +8,7 @@ only, not on the number of worker processes. Reporting (table, JSON, plot) is in
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import time
@@ -52,8 +53,6 @@ def _single_threaded_children() -> Iterator[None]:
 def _run_pool(todo: list[SceneTask], workers: int, results: list[SceneResult | None],
               progress: Callable[[int], None] | None) -> None:
     """Run the tasks on `workers` spawned processes, filling `results` by scene index."""
-    import multiprocessing
-
     with _single_threaded_children():
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_worker_init)

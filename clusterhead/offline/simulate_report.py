@@ -149,7 +149,7 @@ MARKERS = {"greedy": "o", "optimal": "s", "closest": "^", "uniform": "v"}
 def plot_png(summary: dict[str, Any]) -> bytes:
     """Fig. 6-style PNG: RMS vs k per method with error bars over scenes (and the metric's
     prediction dotted); beside it each method's per-scene RMS excess over the optimum."""
-    import matplotlib
+    import matplotlib  # ~0.3 s to import: only when a plot is asked for
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

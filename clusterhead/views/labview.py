@@ -23,6 +23,7 @@ the error and clock series belong to the per-room view and are not drawn on the 
 
 from __future__ import annotations
 
+import os
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,8 +161,6 @@ class LabView:
 
     def close(self) -> None:
         """Flush and close; a saved recording appears at its path only now, complete."""
-        import os
-
         if self._closed:
             return
         self._closed = True

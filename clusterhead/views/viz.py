@@ -29,10 +29,14 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
+import subprocess
+import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Mapping, Sequence
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
@@ -82,9 +86,7 @@ def serve_loopback(rec: rr.RecordingStream, port: int | None, blueprint) -> str:
 def sink_exposure(spec: SinkSpec, insecure: bool = False) -> str | None:
     """A `connect:URL` to another machine sends the recording unencrypted and unauthenticated:
     SinkError unless `insecure` (then the warning to log). None when the sink stays on this machine."""
-    from urllib.parse import urlsplit
-
-    from camnet.network import is_loopback
+    from camnet.network import is_loopback  # imports zenoh: only for a connect: sink
 
     if spec.kind != "connect" or not spec.target:
         return None
@@ -337,9 +339,6 @@ class FanOut:
 
 def rerun_cli() -> str:
     """The `rerun` command of this environment (the rerun-sdk package installs it)."""
-    import shutil
-    import sys
-
     exe = Path(sys.executable).with_name("rerun")
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
 
@@ -348,8 +347,6 @@ def rerun_cli() -> str:
 def analytics_off() -> bool:
     """Switch Rerun's usage analytics off, once per process. Rerun reads the switch from its
     config file, not from the environment, so this runs `rerun analytics disable` (idempotent)."""
-    import subprocess
-
     try:
         proc = subprocess.run([rerun_cli(), "analytics", "disable"], capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.SubprocessError):
@@ -359,8 +356,6 @@ def analytics_off() -> bool:
 
 def verify_rrd(path: str | Path, rerun_exe: str | None = None) -> tuple[bool, str]:
     """Run `rerun rrd verify FILE`; (ok, output)."""
-    import subprocess
-
     analytics_off()
     proc = subprocess.run([rerun_exe or rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True,
                           timeout=120)
