@@ -291,3 +291,62 @@ def test_the_estimate_is_stamped_with_the_newest_capture_and_ticks_count(head):
     assert pub.estimate.room == "lab"
     nobody = pol.publish(plan, fix, {a: None, b: None, c: None}, clock.advance(0.1))
     assert nobody.tick == 1 and nobody.capture_ts is None and nobody.estimate.timestamp == pytest.approx(T0 + 0.1)
+
+
+# --- many ticks on the fake clock: the frame lock follows the frames one for one
+
+
+def run_ticks(pol: TickPolicy, clock: FakeClock, cams: dict[str, float], n_ticks: int, processing: float = 0.002,
+              select_s: float = 0.004, late_wake: float = 0.0005) -> list[dict[str, int]]:
+    """Drive the policy as `LiveLoop` does, against cameras capturing at T0 + phase + n * PERIOD
+    whose answer is their newest frame processed `processing` s after capture (a sleep ends
+    `late_wake` s late); returns the frame index each camera gave, per tick."""
+
+    def newest(cid: str, at: float) -> P.Measurement:
+        n = int((at - processing - T0 - cams[cid]) // PERIOD)
+        return m(cid, T0 + cams[cid] + n * PERIOD, n)
+
+    used, plan = [], plan_of(*cams)
+    clock.advance(0.1)  # the cameras have been capturing for a while
+    for _ in range(n_ticks):
+        now = clock.now()
+        pol.begin(now, set(cams))
+        choice = pol.choose(now, set(cams), ())
+        if choice.ahead is None:
+            now = clock.advance(select_s)  # the tick selects itself
+        ask = pol.ask(plan, now, select_s)
+        if ask.send_at is not None:
+            clock.advance(ask.send_at - clock.now().wall + late_wake)
+        query_ts = clock.now().wall
+        answers = {c: newest(c, query_ts) for c in ask.cameras}
+        retry = pol.retry(plan, answers, query_ts)
+        if retry is not None:
+            clock.advance(retry.after + late_wake)
+            answers = newer_answers(answers, {c: newest(c, clock.now().wall) for c in retry.cameras})
+        now = clock.advance(0.002)  # fused and published
+        assert pol.finished(now) == ()
+        used.append({c: a.frame_index for c, a in answers.items()})
+        wake = pol.schedule(plan, Asked(answers, retry.cameras if retry else (), query_ts, now.wall), now)
+        delay = wake.delay
+        if wake.ahead_for is not None:
+            delay = pol.planned_ahead(AheadPlan(plan, set(cams), ()), wake, clock.advance(select_s))
+        clock.advance(max(delay, 0.0))
+    return used
+
+
+@pytest.mark.parametrize("processing", [0.001, 0.002, 0.006])
+def test_the_ticks_follow_the_frames_one_for_one(processing):
+    """Whatever the nodes' scan-line time: asked too early, a camera gives its previous frame, is
+    asked again and the margin widens; so no frame is skipped and none is used twice."""
+    pol, clock = policy()
+    used = run_ticks(pol, clock, {"a": 0.0, "b": 0.011}, 120, processing=processing)
+    steady = used[10:]
+    for before, after in zip(steady, steady[1:]):
+        assert after["a"] == before["a"] + 1 and after["b"] == before["b"] + 1  # never skipped, never twice
+
+
+def test_ticks_that_select_in_a_thread_follow_the_frames_too():
+    pol, clock = policy(select_ahead=False)
+    used = run_ticks(pol, clock, {"a": 0.0, "b": 0.02}, 120)
+    steady = used[5:]
+    assert all(after["a"] == before["a"] + 1 for before, after in zip(steady, steady[1:]))
