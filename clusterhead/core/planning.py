@@ -185,10 +185,11 @@ def fuse(plan: TickPlan, answers: Mapping[str, P.Measurement | None], localizer:
     ans = []
     for cid in plan.camera_ids:
         m = answers.get(cid)
-        col = None
+        col = row = None
         if m is not None and m.seen:
             col = scaled_column(room.scene.cameras[index[cid]], m.center_col, m.image_width)
-        ans.append(Answer(index[cid], col))
+            row = getattr(m, "center_row", None)  # px; None from nodes (and protocol versions) without it
+        ans.append(Answer(index[cid], col) if row is None else Answer(index[cid], col, row=row))
     return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
                     first_pass=first)
 
