@@ -36,10 +36,10 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.scale import bench_scale, print_scale  # noqa: E402
 from camnet.keys import HEAD, Lab, init_lab  # noqa: E402
 from camnet.network import Security, zenoh_config  # noqa: E402
-from clusterhead import live  # noqa: E402
+from clusterhead.live import loop as live  # noqa: E402
 from clusterhead.blas import limit_blas_threads  # noqa: E402
 from clusterhead.core.planning import HeadConfig  # noqa: E402
-from clusterhead.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
+from clusterhead.offline.nodes import free_port, start_nodes, stop_nodes  # noqa: E402
 from recordings.build import demo_recipe  # noqa: E402
 from recordings.session import load_session  # noqa: E402
 from recordings.synth import render_session, trajectory_plan  # noqa: E402

@@ -35,9 +35,9 @@ from camnet import protocol as P  # noqa: E402
 from camnet.camera import PinholeCamera  # noqa: E402
 from camnet.network import zenoh_config  # noqa: E402
 from camnet.scene import Scene, SelectionConfig, load_scene, save_scene  # noqa: E402
-from clusterhead import live  # noqa: E402
+from clusterhead.live import loop as live  # noqa: E402
 from clusterhead.core.planning import Head, HeadConfig  # noqa: E402
-from clusterhead.nodes import free_port, start_log_nodes, stop_nodes  # noqa: E402
+from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes  # noqa: E402
 from labnode.mlog import MeasurementLogWriter, log_path, read_log  # noqa: E402
 
 DEMO_SCENE = ROOT / "recordings" / "demo" / "scene.toml"

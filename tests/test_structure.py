@@ -21,12 +21,10 @@ MAX_FUNCTION_LEVEL_IMPORTS = 60
 # The live head's loose modules (clusterhead/live.py, link.py, ...) are being split and moved into
 # folders for issue 21; until that lands their classes and imports are counted here instead.
 # TODO(issue 21): empty these four once clusterhead/live.py and its neighbours have moved.
-PENDING_MODULES = {f"clusterhead/{name}.py" for name in (
-    "live", "link", "monitor", "selector", "replay", "simulate", "simulate_report", "reports", "viz", "labview",
-    "nodes", "blas", "demo")}
-PENDING_CLASSES = {"LiveLoop", "NodeLink", "ReplayReport"}  # split with the live head
-PENDING_NAMES = {"SessionError"}  # clusterhead/live.py's becomes ZenohSessionError (recordings' stays)
-PENDING_IMPORTS = 29  # the loose modules' function-level imports today (none outside them: 17)
+PENDING_MODULES: set[str] = set()
+PENDING_CLASSES = {"ReplayReport"}  # 23 attributes: one record of a replay's figures, to be grouped
+PENDING_NAMES: set[str] = set()
+PENDING_IMPORTS = 0
 
 
 def source_files(*, pending: bool = True) -> list[Path]:

@@ -24,8 +24,8 @@ from camnet.files import atomic_write_bytes, atomic_write_text
 from clusterhead.blas import limit_blas_threads
 from clusterhead.commands.replay import flag_errors, replay_options
 from clusterhead.core.simulation import selection_comparison
-from clusterhead.replay import replay
-from clusterhead.reports import format_comparison, format_replay_report, rms_plot_png
+from clusterhead.offline.replay import replay
+from clusterhead.offline.reports import format_comparison, format_replay_report, rms_plot_png
 
 DEMO_SESSION = Path(__file__).resolve().parents[2] / "recordings" / "demo"
 

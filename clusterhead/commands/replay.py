@@ -1,7 +1,7 @@
 """`clusterhead replay SESSION`: the paper's experiment (section 3.2, Fig. 9) on a recorded session,
 through real lab-node processes, with virtual occluders.
 
-The flags become `ReplayOptions` for `clusterhead.replay`; a setting the replay cannot meet
+The flags become `ReplayOptions` for `clusterhead.offline.replay`; a setting the replay cannot meet
 (`ExperimentError`) is refused in one line naming the flag that set it. SIGTERM ends it like Ctrl-C
 (its nodes stopped, its folder removed, "interrupted", exit code 130); a SIGKILL takes its nodes
 with it (a parent-death signal) and the next replay removes the folder it left.
@@ -21,8 +21,8 @@ from camnet.keys import HEAD, KeysError, load_identity
 from camnet.scene import SELECTION_METHODS
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, parse_ks, parse_methods, rerun_sink
 from clusterhead.core.experiment import ExperimentError
-from clusterhead.replay import ReplayOptions, replay
-from clusterhead.reports import format_replay_report
+from clusterhead.offline.replay import ReplayOptions, replay
+from clusterhead.offline.reports import format_replay_report
 
 # ReplayOptions field (ExperimentError.setting) -> the flag that sets it
 OPTION_FLAGS = {

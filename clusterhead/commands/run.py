@@ -1,6 +1,6 @@
 """`clusterhead run`: run the cluster head live (discover nodes, select, query, localize, publish).
 
-The flags become plain values for `clusterhead.live.main`; a library's error is reported as the
+The flags become plain values for `clusterhead.live.loop.main`; a library's error is reported as the
 flag that caused it, in one line (exit code 2). Exit codes (docs/clusterhead.md): 0 the run ended
 (--duration, SIGTERM or SIGINT: the tick finishes, the summary is printed); 2 a bad flag, file,
 key or network setting (one line); 3 the ticks kept failing (one line naming the last error).
@@ -24,7 +24,8 @@ from camnet.flags import NetworkSettings, add_network_arguments, network_setting
 from camnet.keys import HEAD
 from camnet.network import check_exposure, session_config
 from camnet.scene import SELECTION_METHODS, Scene, load_scene
-from clusterhead import live
+from clusterhead.core.tick import DEFAULT_QUERY_TIMEOUT, TICK_MODES
+from clusterhead.live import loop as live
 from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments, checked_exposure,
                                        lab_view_settings, rerun_sink)
 from clusterhead.core.fusion import LOCALIZERS
@@ -51,9 +52,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_network_arguments(p, listen_example="tcp/0.0.0.0:7447")
     p.add_argument("--rate", type=float, default=15.0,
                    help="ticks per second: the nodes' frame rate (default 15; 0.1 to 1000)")
-    p.add_argument("--tick", choices=live.TICK_MODES, default="frame",
+    p.add_argument("--tick", choices=TICK_MODES, default="frame",
                    help="frame: tick just after the asked nodes' frames are captured (default); timer: fixed rate")
-    p.add_argument("--timeout-ms", type=float, default=live.DEFAULT_QUERY_TIMEOUT * 1e3,
+    p.add_argument("--timeout-ms", type=float, default=DEFAULT_QUERY_TIMEOUT * 1e3,
                    help="query timeout per tick (default 30 ms; 1 to 10000)")
     add_rerun_arguments(p)
     add_lab_view_arguments(p)
@@ -133,8 +134,8 @@ def _check_sink(sink: str | None, insecure: bool = False) -> None:
 def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
     """The views `live.main` logs to when the lab view is asked for (the room's own view too, given
     --rerun), or None (then `live.main` opens --rerun's sink itself). Opened before the session."""
-    from clusterhead.labview import LabView, RoomPlacement  # these two load rerun: only for a head with a view
-    from clusterhead.viz import FanOut, RoomViz, parse_sink
+    from clusterhead.views.labview import LabView, RoomPlacement  # these two load rerun: only for a head with a view
+    from clusterhead.views.viz import FanOut, RoomViz, parse_sink
 
     if lab is None:
         return None
@@ -174,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
         summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3,
                             rerun=None if viz else sink, viz=viz, duration=duration, stop=stop, tick_mode=args.tick,
                             endpoints=net.listen, selection_thread=args.selection_thread)
-    except live.SessionError as exc:
+    except live.ZenohSessionError as exc:
         if viz is not None:
             viz.close()  # main closes its views once the session is open; this one never opened
         raise UserError(exc.reason, field="--listen/--connect") from None

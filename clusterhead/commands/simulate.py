@@ -2,7 +2,7 @@
 set-up (section 3.2, Fig. 9, simulated) as one command (docs/results.md).
 
 The flags become a `SimulationConfig` (`clusterhead.core.simulation`); the scenes run on worker
-processes (`clusterhead.simulate`); the table, JSON and plot come from `clusterhead.simulate_report`.
+processes (`clusterhead.offline.simulate`); the table, JSON and plot come from `clusterhead.offline.simulate_report`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from clusterhead.commands.flags import add_metric_arguments, check_quadrature_po
 from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.simulation import PRESET_DEFAULTS, SCENE_FILE_DROPS, SimulationConfig
-from clusterhead.simulate import run_simulation
-from clusterhead.simulate_report import format_report, plot_png, summary_json
+from clusterhead.offline.simulate import run_simulation
+from clusterhead.offline.simulate_report import format_report, plot_png, summary_json
 
 
 def _positive(value: int | None, flag: str) -> None:

@@ -9,7 +9,7 @@ import pytest
 from clusterhead.core.bayes import CameraModel
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.planning import Head, HeadConfig
-from clusterhead.link import NodeLink
+from clusterhead.live.link import NodeLink
 from camnet import protocol as P
 from camnet.network import zenoh_config
 
@@ -163,14 +163,14 @@ def test_batch_estimators_equal_the_selection_cores_estimators():
 def test_occluder_priors_from_another_tracker_are_used_and_bad_ones_dropped():
     import zenoh
 
-    from clusterhead.link import OccluderPriorFeed
+    from clusterhead.live.link import OccluderPriorFeed
 
     scene = paper_fig9_scene()
     room = scene.room.name
     ep = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(zenoh_config(listen=[ep])) as head_s, zenoh.open(zenoh_config(connect=[ep])) as other:
         link = NodeLink(head_s, room, scene.camera_ids)
-        feed = OccluderPriorFeed(head_s, room, link)
+        feed = OccluderPriorFeed(head_s, room, link.reporter)
         time.sleep(0.3)
         key = P.occluders_key(room)
         other.put(key, P.OccluderPriors(room, time.time(), ((50.0, 60.0),), (((90.0, 0.0), (0.0, 40.0)),)).to_bytes())
@@ -246,7 +246,7 @@ def test_a_node_streaming_at_half_the_calibrated_resolution_is_rescaled():
 def test_the_frame_lock_is_not_delayed_by_one_late_capture():
     """A node busy when its frame came stamps it late; the next frames come on schedule again,
     so the head should not wait for them as if the whole clock had moved."""
-    from clusterhead.live import FrameLock
+    from clusterhead.core.framelock import FrameLock
 
     period = 1 / 15
     lock = FrameLock(period, margin=0.002)
@@ -256,7 +256,7 @@ def test_the_frame_lock_is_not_delayed_by_one_late_capture():
         ts = t0 + n * period + late
         m = P.Measurement(room="r", camera_id="cam01", frame_index=n, timestamp=ts, seen=False, center_col=None,
                           width_px=0.0, image_width=640)
-        lock.observe(["cam01"], {"cam01": m})
+        lock.observe(["cam01"], {"cam01": m}, now=ts + 0.004)
     now = t0 + 4 * period + 0.02
     due = lock.due(["cam01"], now)
     assert due == pytest.approx(t0 + 5 * period + lock.margin, abs=1e-9)

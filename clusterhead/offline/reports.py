@@ -4,6 +4,7 @@ text tables. RMS errors in the scene's units, times in seconds."""
 
 from __future__ import annotations
 
+import io
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -86,7 +87,7 @@ class ReplayReport:
     nodes: NodesReport
     reselections: list[Reselection]
     asked: list[list[str]]  # per placement, the cameras asked
-    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.link.LinkStats)
+    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.live.link.LinkStats)
     frame_requeries: int
     timing_s: ReplayTiming
     rrd: str | None = field(default=None)  # the Rerun recording written, when one was saved
@@ -154,12 +155,10 @@ def format_comparison(result: Mapping[str, Any]) -> str:
 def rms_plot_png(report: Mapping[str, Any]) -> bytes:
     """RMS vs k per method (solid: measured, dashed: predicted), like the paper's Fig. 9, of a
     replay's JSON report or a selection comparison's."""
-    import io
-
-    import matplotlib
+    import matplotlib  # ~0.3 s to import: only when a plot is asked for
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
     ks = report["k"]

@@ -3,11 +3,12 @@ worker processes, with progress as scenes finish.
 
 Scene i is drawn from `SeedSequence(seed).spawn(scenes)[i]`, so the numbers depend on the seed
 only, not on the number of worker processes. Reporting (table, JSON, plot) is in
-`clusterhead.simulate_report`; the flags in `clusterhead.commands.simulate`.
+`clusterhead.offline.simulate_report`; the flags in `clusterhead.commands.simulate`.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import time
@@ -52,8 +53,6 @@ def _single_threaded_children() -> Iterator[None]:
 def _run_pool(todo: list[SceneTask], workers: int, results: list[SceneResult | None],
               progress: Callable[[int], None] | None) -> None:
     """Run the tasks on `workers` spawned processes, filling `results` by scene index."""
-    import multiprocessing
-
     with _single_threaded_children():
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_worker_init)
