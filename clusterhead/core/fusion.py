@@ -51,6 +51,7 @@ class Fix:
     cov: np.ndarray
     seen: tuple[int, ...]  # camera indices whose column was used
     localizer: str
+    notes: tuple[str, ...] = ()  # what the head should tell a person (a node's row it could not use)
 
     @property
     def informative(self) -> bool:

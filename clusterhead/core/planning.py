@@ -21,6 +21,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from camnet import protocol as P
+from camnet.camera import BeyondHorizonError
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.core.bayes import CameraModel, FirstPass
 from clusterhead.core.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
@@ -191,8 +192,16 @@ def fuse(plan: TickPlan, answers: Mapping[str, P.Measurement | None], localizer:
             if m.center_row is not None:  # same scale as the columns: a node streams at the calibrated aspect
                 row = scaled_column(room.scene.cameras[index[cid]], m.center_row, m.image_width)
         ans.append(Answer(index[cid], col, row=row))
-    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
-                    first_pass=first)
+    try:
+        return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
+                        first_pass=first)
+    except BeyondHorizonError as exc:  # a node's row past the horizon: its column still counts, read at our row
+        rows = ", ".join(f"{cid} row {a.row:.0f}" for cid, a in zip(plan.camera_ids, ans) if a.row is not None)
+        fix = localize(localizer, room, plan.metric, [replace(a, row=None) for a in ans], models,
+                       target_height=target_height, prior=plan.prior, first_pass=first)
+        note = (f"reported rows ({rows}) not used: {exc}; check those cameras' tilt and roll_deg and the "
+                "scene's [target] height")
+        return replace(fix, notes=fix.notes + (note,))
 
 
 def same_priors(a: Sequence[GaussianPrior], b: Sequence[GaussianPrior]) -> bool:

@@ -176,6 +176,8 @@ class LiveLoop:
         t1, c1 = time.perf_counter(), time.thread_time()
         with self._tracker_lock:
             fix = self.head.finish(plan, asked.answers, self.link.image_sizes())
+        for note in fix.notes:  # once per cause and WARN_EVERY s, not once a tick
+            self.link.reporter.warn(("fix-note", plan.camera_ids), "%s", note)
         self._publish(now, plan, fix, asked, t_plan + time.perf_counter() - t1, c_plan + time.thread_time() - c1)
         return plan, asked
 

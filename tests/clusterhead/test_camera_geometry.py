@@ -179,6 +179,33 @@ def test_the_head_uses_the_rows_the_nodes_send(width):
     np.testing.assert_allclose(head.finish(plan, answers).mean, TRUTH, rtol=0, atol=1e-9)
 
 
+def test_a_node_row_past_the_horizon_is_read_at_the_head_row_and_said_once():
+    """A node that sends a row above the horizon (a wrong tilt or [target] height) does not fail the
+    tick: its columns are read at the rows the head derives, and the fix says why in a note that
+    names the camera and what to check."""
+    import time
+
+    from camnet import protocol as P
+    from clusterhead.core.planning import Head, HeadConfig
+
+    scene = tilted_scene()
+    head = Head(scene, HeadConfig(k=4, localizer="linear", track=False))
+    plan = head.plan(0.0, scene.camera_ids)
+    pix = dict(zip(scene.camera_ids, pixels(scene, TRUTH)))
+    bad = "tilted20"  # 20° down, 160 above the target's plane: its top rows look up
+    assert bad in plan.camera_ids
+
+    def sent(cid):
+        u, v = pix[cid]
+        return P.Measurement(room=scene.room.name, camera_id=cid, frame_index=1, timestamp=time.time(), seen=True,
+                             center_col=u, width_px=6.0, image_width=640, center_row=2.0 if cid == bad else v)
+
+    fix = head.finish(plan, {cid: sent(cid) for cid in plan.camera_ids})
+    assert len(fix.notes) == 1 and f"{bad} row 2" in fix.notes[0] and "[target] height" in fix.notes[0]
+    assert len(fix.seen) == len(plan.camera_ids)
+    np.testing.assert_allclose(fix.mean, TRUTH, atol=1.0)  # scene units: the rows derived from the estimate
+
+
 def test_relinearized_solves_the_frozen_depth_fixed_point_and_keeps_the_last_good_point():
     """An estimator linear in z, measurements affine in the linearization point: one step lands on
     the point that is its own linearization; a step that `measure` refuses keeps the previous one."""
