@@ -1,15 +1,17 @@
 """The paper's noise model sigma_v^2 = sigma_o^2 + zeta * d^2, fitted to measurement residuals.
 
 The measurement z_i of the paper is in length units: the target's lateral offset a_i . (x - c_i)
-read from the image, i.e. depth * tan(bearing) with the depth along the optical axis, the tan
-being the head's `PinholeCamera.column_tangent` (`calibration.pose.column_tangents`) at the row
-where the target appears. Its residual against the known floor point is v_i; d is the distance
-from the camera to the point.
+read from the image, as the cluster head reads it (`clusterhead.core.localization.column_measurement`,
+`camnet.camera.PinholeCamera.lateral_offset`: the column's line on the target's plane, roll and
+lens included; for a level camera depth * tan(bearing)), undistorted at the row where the target
+appears. Its residual against the known floor point is v_i; d is the distance from the camera
+to the point.
 
 The fit is maximum likelihood for Gaussian v with a variance linear in (sigma_o^2, zeta); its
-score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, so it is
-solved by iterating non-negative weighted least squares. The 95 % intervals come from a seeded
-bootstrap that resamples placements (frames of one placement share their error).
+score equations are those of least squares of r^2 on [1, d^2] weighted by 1/sigma_v^4, which
+starts the fit; Newton steps on the likelihood finish it (`calibration.variance`). The 95 %
+intervals come from a seeded bootstrap that resamples placements (frames of one placement share
+their error); a resample is a count per measurement (`ml_variance_fit_weighted`).
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.pose import column_tangents, expected_rows, project_columns
-from calibration.variance import ml_variance_fit
+from calibration.pose import expected_rows, project_columns
+from calibration.variance import ml_variance_fit, ml_variance_fit_weighted
 from camnet.errors import UserError
 from camnet.scene import Camera, Intrinsics
+from clusterhead.core.localization import column_measurement
 
 MIN_NOISE_POINTS = 8
 """Distinct floor points a camera must see to fit two noise parameters with a usable interval."""
@@ -33,18 +36,22 @@ thing, a half-occluded marker), not the Gaussian noise the model describes; they
 
 
 def lateral_residuals(points: np.ndarray, columns: np.ndarray, cam: Camera, intr: Intrinsics,
-                      rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      rows: np.ndarray | None = None,
+                      target_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(residual z_measured - a.(p - c), distance d) per measurement, both in length units.
 
-    `rows` (pixels): where the target's centre appears, for undistorting its column; None: where
-    the camera sees a target at its own height at these points (`expected_rows`).
+    z is the cluster head's measurement of the column (`clusterhead.core.localization.column_measurement`:
+    on the plane `target_height` above the floor, None: the camera's height; roll and lens
+    included), linearized at the known point p, and a is the camera's a_i, so the noise fitted is
+    that of what the localizers take. `rows` (pixels): where the target's centre appears, for
+    undistorting its column; None: where the camera sees a target at its own height at these
+    points (`expected_rows`).
     """
     points = np.asarray(points, float)
     rel = points - cam.position
-    depth = rel @ cam.axis
     if rows is None:
-        rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None)
-    z = depth * column_tangents(columns, intr, cam.tilt, rows)
+        rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, None, cam.roll)
+    z, _ = column_measurement(cam, columns, points, target_height, rows, intr)
     return z - rel @ cam.a, np.linalg.norm(rel, axis=1)
 
 
@@ -84,15 +91,15 @@ def camera_residuals(camera_id: str, points: np.ndarray, columns: np.ndarray, gr
     `edge_sigmas` sigma_v (from a first fit) of the edge are left out.
     """
     points = np.asarray(points, float)
-    rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
-    r, d = lateral_residuals(points, columns, cam, intr, rows)
+    rows = expected_rows(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height, cam.roll)
+    r, d = lateral_residuals(points, columns, cam, intr, rows, target_height)
     keep = np.ones(len(r), bool)
     groups = np.asarray(groups)
     if edge_sigmas > 0 and len(r) >= 2:
         s2, zeta = robust_variance_fit(r, d)
         depth = np.maximum((points - cam.position) @ cam.axis, 1e-9)
         margin = edge_sigmas * intr.fx * np.sqrt(s2 + zeta * d ** 2) / depth
-        cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height)
+        cols = project_columns(points, cam.position, cam.theta, intr, cam.tilt, cam.height, target_height, cam.roll)
         keep = np.isfinite(cols) & (cols - margin >= 0) & (cols + margin <= intr.width - 1)
         if len(np.unique(groups[keep])) < MIN_NOISE_POINTS:
             keep[:] = True  # too few left: better slightly low than nothing (the count is reported)
@@ -140,15 +147,15 @@ def fit_noise(label: str, r: np.ndarray, d: np.ndarray, groups: np.ndarray, *, b
         n_clipped = int((~keep).sum())
         if n_clipped:
             r, d, groups = r[keep], d[keep], groups[keep]
+    r2, d2 = r ** 2, d ** 2
     s, zeta = ml_variance_fit(r, d)
     uniq, inverse = np.unique(groups, return_inverse=True)
     rng = np.random.default_rng(seed)
-    members = [np.flatnonzero(inverse == g) for g in range(len(uniq))]
     boot = []
-    for _ in range(bootstrap):
+    for _ in range(bootstrap):  # a resample of the groups is a count per measurement
         pick = rng.integers(0, len(uniq), len(uniq))
-        idx = np.concatenate([members[g] for g in pick])
-        boot.append(ml_variance_fit(r[idx], d[idx]))
+        counts = np.bincount(pick, minlength=len(uniq))[inverse]
+        boot.append(ml_variance_fit_weighted(r2, d2, counts, (s, zeta)))
     if boot:
         b = np.array(boot)
         so_ci = tuple(float(x) for x in np.sqrt(np.percentile(b[:, 0], [2.5, 97.5])))
