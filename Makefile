@@ -1,4 +1,4 @@
-# camnet: two commands for a new user, `make demo` and `make test`.
+# camnet: two commands for a new user, `make demo` and `make test` (and `make test-fast` while editing).
 # Each creates .venv and installs what it needs when it is missing.
 PYTHON ?= python3
 VENV   := .venv
@@ -8,7 +8,7 @@ OUT    ?= out
 
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: demo test lint bench venv clean recordings check-recordings
+.PHONY: demo test test-fast lint bench venv clean recordings check-recordings
 
 venv: $(STAMP)
 
@@ -31,10 +31,17 @@ demo: $(STAMP)
 	@$(ANALYTICS_OFF)
 	$(PY) -m clusterhead.demo --out $(OUT)
 
+# Every test (what CI runs, ~10 min); test-fast only the tier that starts no process and opens no
+# socket, in under a minute (tests/support/tiers.py says which test is in which).
 test: $(STAMP)
 	@$(ANALYTICS_OFF)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	@$(ANALYTICS_OFF)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q -m "not process and not slow"
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

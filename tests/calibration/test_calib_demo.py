@@ -34,6 +34,7 @@ def calib_demo(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow  # calibrates the bundled demo session
 def test_pose_and_noise_recover_the_truth(calib_demo, tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     shutil.copy(calib_demo / "scene.toml", scene)  # the nominal scene: theta off by up to 2 deg

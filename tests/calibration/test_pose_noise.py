@@ -140,6 +140,7 @@ def test_variance_fit_is_maximum_likelihood():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.slow  # 6000 points per case
 def test_sigma_o_and_zeta_within_20_percent_from_6000_points(seed):
     """6000 placements, 2 frames each (about 3300 placements seen per camera): sigma_o and zeta
     of every camera within 20 %, the pooled fit within 10 %, and the 95 % intervals hold the truth."""

@@ -60,6 +60,7 @@ def lab(recorded, tmp_path):
     return mine, session, truth
 
 
+@pytest.mark.slow  # scans every frame of the videos
 def test_pose_recovers_theta_from_the_videos(lab, capsys):
     scene, session, truth = lab
     rc = main(["pose", str(session), "--scene", str(scene), "--json", "--plot", str(scene.parent / "pose.png")])
@@ -77,6 +78,7 @@ def test_pose_recovers_theta_from_the_videos(lab, capsys):
     assert rep["points"] > 30 and rep["rms_deg"] < 2.0 and rep["missed"] <= 2
 
 
+@pytest.mark.slow  # scans every frame of the videos
 def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
     """Frames where the marker was hidden (as if someone stood in front of it) are reported."""
     from recordings.session import SessionWriter, iter_frames, load_session
@@ -107,6 +109,7 @@ def test_pose_flags_points_the_camera_should_have_seen(lab, tmp_path, capsys):
     assert len(expected_missed) >= 1
 
 
+@pytest.mark.slow  # scans every frame of the videos
 def test_noise_fits_sigma_o_and_zeta_from_the_videos(lab, capsys):
     scene, session, truth = lab
     assert main(["pose", str(session), "--scene", str(scene)]) == 0
@@ -277,6 +280,7 @@ def test_node_config_scanline_settings_are_used(lab, tmp_path, capsys):
     assert bytes_of(scene) == before
 
 
+@pytest.mark.slow  # records and calibrates a session
 def test_live_recording_with_a_placements_csv(recorded, tmp_path, capsys):
     """A live recording: cameras at their own frame rates (frames do not line up), no
     [ground_truth]; the lab writes down where the target stood and when (x,y,t_start,t_end)."""

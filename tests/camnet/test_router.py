@@ -6,11 +6,8 @@ in its own room, an observer sees every room."""
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -24,26 +21,14 @@ from camnet.access import (LabError, LabRooms, RoomMembers, init_lab_rooms, lab_
                            read_lab_rooms, rooms_from_json)
 from camnet.keys import KeysError, Lab, list_identities
 from camnet.network import NetworkSettings, Security, router_config, zenoh_config
+from tests.support.net import free_port
+from tests.support.processes import popen_module
+from tests.support.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = lab_rooms([Lab("A", ("cam01", "cam02"), ("viewer",)), Lab("B", ("cam03", "cam04"))],
                 shared={"B": ["cam02"]}, routers=["router"], name="floor1")
 SETTLE = 1.0  # s for declarations to cross the router
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return bool(predicate())
 
 
 @pytest.fixture(scope="module")
@@ -196,9 +181,7 @@ def test_a_foreign_identity_is_refused_by_the_router(keys, router, tmp_path):
 
 
 def cli(*args, **kw) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "router", *map(str, args)], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return popen_module("clusterhead.cli", "router", *args, **kw)
 
 
 @pytest.mark.parametrize("args, says", [

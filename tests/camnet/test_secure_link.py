@@ -7,7 +7,6 @@ import datetime as dt
 import json
 from dataclasses import replace
 import shutil
-import socket
 import time
 
 import pytest
@@ -17,15 +16,11 @@ from camnet import protocol as P
 from camnet.flags import NETWORK_FLAGS
 from camnet.keys import Lab, add_identity, init_lab
 from camnet.network import NetworkError, NetworkSettings, Security, check_exposure, zenoh_config
+from tests.support.net import free_port
+from tests.support.wait import wait_until
 
 LAB = Lab("lab", ("cam01", "cam02"), ("viewer",))
 SETTLE = 1.0  # s for links and declarations to propagate
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -33,15 +28,6 @@ def keys(tmp_path_factory):
     folder = tmp_path_factory.mktemp("keys") / "lab-keys"
     init_lab(folder, LAB)
     return folder
-
-
-def wait_until(predicate, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
 
 
 class Head:

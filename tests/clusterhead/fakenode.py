@@ -3,18 +3,11 @@ with the faults a test asks for: a skewed clock, silence, blindness, oversized a
 
 from __future__ import annotations
 
-import socket
 import time
 from dataclasses import dataclass
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from tests.support.processes import run_module
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", *args], capture_output=True, text=True, timeout=120)
+    return run_module("clusterhead.cli", *args, timeout=120)
 
 
 @pytest.mark.parametrize("method", ["greedy", "optimal", "closest", "uniform"])

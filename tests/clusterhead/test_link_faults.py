@@ -16,7 +16,10 @@ from clusterhead.core.health import HealthConfig
 from clusterhead.link import NodeLink
 from clusterhead.monitor import Monitor
 
-from .fakenode import Behaviour, FakeNode, free_port
+from tests.support.net import free_port
+from tests.support.wait import wait_until
+
+from .fakenode import Behaviour, FakeNode
 
 ROOM = paper_fig9_scene().room.name
 SCENE_IDS = paper_fig9_scene().camera_ids
@@ -30,13 +33,6 @@ def head():
     ep = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(zenoh_config(listen=[ep])) as s:
         yield s, ep
-
-
-def wait_until(cond, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return cond()
 
 
 def test_a_frozen_camera_leaves_the_candidates_and_comes_back_when_it_answers(head, caplog):

@@ -72,11 +72,13 @@ def _relative_errors(make, model, seeds, drops=30_000):
 
 
 @pytest.mark.parametrize("make", [paper_fig6_scene, paper_fig9_scene], ids=["fig6-D2", "fig9-D12"])
+@pytest.mark.slow  # a Monte-Carlo reference
 def test_exact_model_predicts_the_real_mse_within_3_percent(make):
     errors = np.array(_relative_errors(make, "exact", seeds=tuple(range(300, 306))))
     assert np.abs(errors).mean() < 0.03, errors
 
 
+@pytest.mark.slow  # a Monte-Carlo reference
 def test_paper_model_is_accurate_for_small_discs_only():
     small = np.array(_relative_errors(paper_fig6_scene, "paper", seeds=tuple(range(310, 314))))
     assert np.abs(small).mean() < 0.03, small

@@ -59,6 +59,7 @@ def test_far_occluders_contribute_nothing():
 
 
 @pytest.mark.parametrize("phi_deg,length", [(20.0, 50.0), (30.0, 40.0), (60.0, 50.0), (120.0, 50.0), (179.0, 40.0)])
+@pytest.mark.slow  # numerical integration per case
 def test_lens_area_closed_form(phi_deg, length):
     r = 6.0
     phi = math.radians(phi_deg)

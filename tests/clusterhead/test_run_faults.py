@@ -4,8 +4,6 @@ endpoints, ticks that keep failing."""
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 import threading
 
 import pytest
@@ -13,7 +11,10 @@ import pytest
 from camnet.presets import paper_fig9_scene
 from camnet.scene import save_scene
 
-from .fakenode import FakeNode, free_port
+from tests.support.net import free_port
+from tests.support.processes import run_module
+
+from .fakenode import FakeNode
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +25,7 @@ def scene_file(tmp_path_factory):
 
 
 def cli(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return run_module("clusterhead.cli", *args, timeout=timeout)
 
 
 @pytest.mark.parametrize("args, flag", [

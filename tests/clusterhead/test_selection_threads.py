@@ -65,6 +65,7 @@ def _tables(metric: Metric) -> dict[str, np.ndarray]:
 
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(180, 260), model=st.sampled_from(["exact", "paper"]))
+@pytest.mark.slow  # whole tables, once per thread count
 def test_threads_give_the_same_tables_and_selection_bit_for_bit(seed, n, model):
     """1, 2 and 3 threads (3: more parts than this machine may have CPUs, set past the cap) build the
     same tables and greedy picks the same cameras in the same order with the same MSE, exactly."""
@@ -182,6 +183,7 @@ def test_a_busy_helper_thread_only_leaves_the_caller_more_chunks():
     assert len(seen) >= len(parts) - 1  # the caller did every chunk but the one (or none) the helper took
 
 
+@pytest.mark.process  # os.fork
 def test_a_forked_child_splits_its_rows_too():
     """A child forked after the pool was made (it has none of the pool's threads) selects the same,
     instead of waiting for helpers that do not exist."""

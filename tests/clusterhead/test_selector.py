@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from benchmarks.scale import T0, ellipse_path, make_lab
 from camnet.network import zenoh_config
@@ -50,6 +51,7 @@ def test_the_thread_selects_what_the_tick_would_and_only_for_its_candidates(tmp_
     assert not selector._thread.is_alive()
 
 
+@pytest.mark.process  # node processes (clusterhead.nodes.start_log_nodes)
 def test_a_live_head_selecting_in_its_thread_tracks_the_walk(tmp_path):
     fps = 30.0
     scene_path, logs = make_lab(tmp_path / "lab", 16, fps, 14.0)

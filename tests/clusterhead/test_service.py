@@ -1,6 +1,5 @@
 """The head's tick: selection among alive cameras, fusion, and the zenoh edge with bad nodes."""
 
-import socket
 import time
 
 import numpy as np
@@ -12,12 +11,7 @@ from clusterhead.core.planning import Head, HeadConfig
 from clusterhead.link import NodeLink
 from camnet import protocol as P
 from camnet.network import zenoh_config
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.support.net import free_port
 
 
 def measurement(scene, cid, truth, rng=None, width=640):

@@ -14,8 +14,10 @@ from camnet import protocol as P
 from clusterhead.link import NodeLink
 from clusterhead.monitor import Monitor
 
+from tests.support.wait import wait_until
+
 from .fakenode import Behaviour, FakeNode
-from .test_link_faults import head, wait_until  # noqa: F401 - the fixture
+from .test_link_faults import head  # noqa: F401 - the fixture
 
 SHARED = {"cam02": "A"}  # room B's scene: cam02 lives in room A
 

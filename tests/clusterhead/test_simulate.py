@@ -79,6 +79,7 @@ def test_seeing_only_the_visible_cameras_does_not_hurt(small_run):
         assert np.mean(m["rms_visibility_aware"]) <= np.mean(m["rms"]) * 1.01, name
 
 
+@pytest.mark.process  # spawned worker processes
 def test_same_seed_same_numbers_with_one_or_two_workers():
     config = small_config("paper-fig9", seed=7)
     one = summary_json(run_simulation(config, workers=1))

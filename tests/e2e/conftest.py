@@ -1,12 +1,13 @@
 """End-to-end fixtures: a recorded session with ground truth, replayed through real node processes."""
 
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests.support.processes import popen_module, run_module
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"
@@ -24,22 +25,14 @@ def session_path(tmp_path_factory) -> Path:
     return out
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run_cli(*args, timeout=240) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=REPO)
+    """`clusterhead ARGS...` to its end."""
+    return run_module("clusterhead.cli", *args, timeout=timeout)
 
 
 def popen_cli(*args) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "clusterhead.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    """`clusterhead ARGS...` started, text pipes."""
+    return popen_module("clusterhead.cli", *args)
 
 
 def static_clip(session, camera_ids, placement: int, out_dir: Path, repeat: int = 45) -> dict:

@@ -10,7 +10,9 @@ from clusterhead.viz import verify_rrd
 from camnet import protocol as P
 from camnet.network import zenoh_config
 
-from .conftest import free_port, popen_cli, start_node, static_clip
+from tests.support.net import free_port
+
+from .conftest import popen_cli, start_node, static_clip
 
 
 

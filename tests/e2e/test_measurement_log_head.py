@@ -22,7 +22,7 @@ from clusterhead.core.planning import HeadConfig
 from clusterhead.nodes import NodeProcess, node_toml, start_log_nodes, stop_nodes, with_parent
 from recordings.session import load_session
 
-from .conftest import free_port
+from tests.support.net import free_port
 
 CAMERAS = ("cam01", "cam05", "cam09", "cam13")
 SECONDS = 5.0

@@ -10,7 +10,9 @@ from clusterhead.viz import verify_rrd
 from camnet import protocol as P
 from camnet.network import zenoh_config
 
-from .conftest import free_port, popen_cli, run_cli
+from tests.support.net import free_port
+
+from .conftest import popen_cli, run_cli
 
 METHODS = ["greedy", "optimal", "closest", "uniform"]
 KS = [2, 3, 4, 5, 6, 7]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -31,7 +30,11 @@ from camnet.scene import load_scene, save_scene
 from clusterhead.labview import lab_recording_id
 from clusterhead.viz import rerun_cli
 
-from .conftest import REPO, free_port
+from tests.support.net import free_port
+from tests.support.processes import reap
+from tests.support.wait import wait_until
+
+from .conftest import REPO
 
 ROOMS = {"A": ("cam01", "cam02"), "B": ("cam09", "cam10")}
 SHARED = "cam02"  # room A's camera that room B also queries
@@ -96,27 +99,6 @@ class Estimates:
         return {c for e in self.asking(room) for c in e.cameras_asked}
 
 
-def wait_for(predicate, timeout: float, procs=()) -> bool:
-    """Poll `predicate` until `timeout` s, or until one of `procs` exits."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and all(p.poll() is None for p in procs):
-        if predicate():
-            return True
-        time.sleep(0.1)
-    return bool(predicate())
-
-
-def stop_all(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-
-
 def test_two_rooms_one_router_each_head_its_room_and_both_recover_from_a_killed_router(session_path, tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start_router(endpoint, tmp_path)
@@ -133,8 +115,8 @@ def test_two_rooms_one_router_each_head_its_room_and_both_recover_from_a_killed_
                   for cam in cams]
         with zenoh.open(zenoh_config(connect=[endpoint], mode="client")) as observer:
             seen = Estimates(observer)
-            assert wait_for(lambda: all(len(seen.asking(r)) >= 10 and SHARED in seen.asked(r) for r in ROOMS), 90,
-                            procs), _logs(tmp_path)
+            wait_until(lambda: all(len(seen.asking(r)) >= 10 and SHARED in seen.asked(r) for r in ROOMS), 90, 0.1,
+                       lambda: _logs(tmp_path), procs)
             # Each head asks only its own room's cameras, and room B's head room A's shared one too.
             assert seen.asked("A") <= ASKS["A"] and seen.asked("B") <= ASKS["B"]
             # The shared camera answers room B's side too, through the router, under its home room's keys.
@@ -149,8 +131,8 @@ def test_two_rooms_one_router_each_head_its_room_and_both_recover_from_a_killed_
             assert not [e for t, _, e in seen.got if t >= quiet], "estimates flowed without the router"
             router = start_router(endpoint, tmp_path)
             back = time.monotonic()
-            assert wait_for(lambda: all(len(seen.asking(r, back)) >= 10 for r in ROOMS), 90, procs), _logs(tmp_path)
-        stop_all(procs)
+            wait_until(lambda: all(len(seen.asking(r, back)) >= 10 for r in ROOMS), 90, 0.1, lambda: _logs(tmp_path), procs)
+        reap(procs, 20)
         for room, head in heads.items():
             assert head.returncode == 0, _logs(tmp_path)
             summary = json.loads((tmp_path / f"summary-{room}.json").read_text())
@@ -163,7 +145,7 @@ def test_two_rooms_one_router_each_head_its_room_and_both_recover_from_a_killed_
             assert "lost" in log and log.rfind("appeared") > log.find("lost")
         check_lab_view(tmp_path)
     finally:
-        stop_all([*procs, router])
+        reap([*procs, router], 20)
 
 
 def rrd(*args) -> str:
@@ -238,12 +220,12 @@ def test_with_keys_room_b_queries_the_shared_camera_and_a_camera_of_room_a_canno
             for _ in range(20):
                 intruder.put(P.measurement_key("B", "cam09"), fake.to_bytes())
                 time.sleep(0.1)
-            assert wait_for(lambda: "node cam10 appeared" in (tmp_path / "head-B.log").read_text() and len(asked) >= 5,
-                            60, [head]), _logs(tmp_path)
+            wait_until(lambda: "node cam10 appeared" in (tmp_path / "head-B.log").read_text() and len(asked) >= 5,
+                       60, 0.1, lambda: _logs(tmp_path), [head])
             time.sleep(2.0)
             for handle in (*forged, token, *door):
                 handle.undeclare()
-        stop_all([head])
+        reap([head], 20)
         assert head.returncode == 0, _logs(tmp_path)
         summary = json.loads((tmp_path / "summary-B.json").read_text())
         assert {e["camera"] for e in summary["node_events"]} <= {"cam10", SHARED}
@@ -252,7 +234,7 @@ def test_with_keys_room_b_queries_the_shared_camera_and_a_camera_of_room_a_canno
         log = (tmp_path / "head-B.log").read_text()
         assert "cam09" not in log and "alive in room 'B'" not in log  # no forged token arrived
     finally:
-        stop_all([head, router])
+        reap([head, router], 20)
 
 
 def _logs(workdir: Path) -> str:

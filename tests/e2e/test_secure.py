@@ -17,7 +17,9 @@ from camnet import protocol as P
 from camnet.keys import Lab, init_lab
 from camnet.network import Security, zenoh_config
 
-from .conftest import REPO, free_port, run_cli
+from tests.support.net import free_port
+
+from .conftest import REPO, run_cli
 
 NODE_HAS_KEYS = "session_config" in "".join(p.read_text() for p in (REPO / "labnode").rglob("*.py"))
 pytestmark = pytest.mark.skipif(not NODE_HAS_KEYS, reason="labnode does not open secured links yet")

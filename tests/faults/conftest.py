@@ -17,39 +17,14 @@ import pytest
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
-from clusterhead.nodes import free_port, node_toml, with_parent
+from clusterhead.nodes import node_toml, with_parent
+from tests.support.net import free_port
+from tests.support.processes import labnode_pids, reap
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"
 RATE = 15.0  # the demo's frame rate, ticks/s
 CAMERAS = ("cam01", "cam05", "cam09")
-
-
-def labnode_pids() -> list[int]:
-    """Every running `labnode` process of this user (none may be left after a case)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if b"labnode" in cmd and b"run" in cmd and d.stat().st_uid == os.getuid():
-                out.append(int(d.name))
-    return out
-
-
-def children_of(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d.name))
-    return out
 
 
 class Lab:
@@ -145,19 +120,7 @@ class Lab:
         return p.wait(timeout)
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                try:
-                    os.kill(p.pid, signal.SIGCONT)
-                except ProcessLookupError:
-                    pass
-                p.send_signal(signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        reap(self.procs)
         self._sub.undeclare()
         self._client.close()
 

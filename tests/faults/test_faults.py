@@ -17,7 +17,9 @@ import pytest
 
 from camnet import protocol as P
 
-from .conftest import CAMERAS, DEMO, RATE, REPO, children_of, labnode_pids, node_has
+from tests.support.processes import children_of, labnode_pids
+
+from .conftest import CAMERAS, DEMO, RATE, REPO, node_has
 
 MIN_RATE = 0.6 * RATE  # estimates/s a loaded 2-core machine must still deliver
 

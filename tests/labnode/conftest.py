@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.labnode.helpers import DATA, NodeProcess, free_port
+from tests.labnode.helpers import DATA
+from tests.support.net import free_port
+from tests.support.processes import LabnodeProcess
 
 
 @pytest.fixture
@@ -37,10 +39,10 @@ def data_dir() -> Path:
 
 @pytest.fixture
 def start_node(tmp_path):
-    nodes: list[NodeProcess] = []
+    nodes: list[LabnodeProcess] = []
 
-    def start(*args: str) -> NodeProcess:
-        n = NodeProcess(list(args), tmp_path)
+    def start(*args: str) -> LabnodeProcess:
+        n = LabnodeProcess(list(args), tmp_path)
         nodes.append(n)
         return n
 

@@ -14,7 +14,9 @@ import pytest
 from camnet import protocol as P
 from labnode.blind import BlindDetector
 from labnode.images import ImageError, image_size, read_image
-from tests.labnode.helpers import alive_cameras, endpoint, free_port, get_one, wait_for
+from tests.labnode.helpers import alive_cameras, get_one
+from tests.support.net import endpoint, free_port
+from tests.support.wait import wait_until
 
 
 def _capped_video(path, n: int = 150) -> None:
@@ -37,13 +39,13 @@ def test_a_capped_camera_is_blind_in_its_measurements_and_its_health_line(tmp_pa
     from camnet.network import zenoh_config
 
     with zenoh.open(zenoh_config(connect=[endpoint(port)])) as s:
-        wait_for(lambda: "c1" in alive_cameras(s, "cap"), timeout=30, what="node up")
-        first = P.Measurement.from_bytes(wait_for(lambda: get_one(s, P.query_key("cap", "c1"))[0]))
+        wait_until(lambda: "c1" in alive_cameras(s, "cap"), timeout=30, what="node up")
+        first = P.Measurement.from_bytes(wait_until(lambda: get_one(s, P.query_key("cap", "c1"))[0]))
         assert not first.blind  # a single dark frame is not blindness
-        blind = wait_for(lambda: (m := get_one(s, P.query_key("cap", "c1"))[0]) and P.Measurement.from_bytes(m).blind,
+        blind = wait_until(lambda: (m := get_one(s, P.query_key("cap", "c1"))[0]) and P.Measurement.from_bytes(m).blind,
                          timeout=30, what="blind = true after 2 s of dark frames")
         assert blind
-    wait_for(lambda: "BLIND (flat or dark frames)" in node.log(), timeout=15, what="the health line")
+    wait_until(lambda: "BLIND (flat or dark frames)" in node.log(), timeout=15, what="the health line")
     assert "camera c1: BLIND: its frames have stayed flat or dark" in node.log()
 
 
@@ -97,6 +99,7 @@ def test_a_background_over_the_budget_is_one_line_exit_2(tmp_path):
     assert len(lines) == 1 and "bomb.png declares 30000x30000 pixels (900 Mpx) is over the decoding budget" in lines[0]
 
 
+@pytest.mark.slow  # streams Aravis's fake camera in real time
 def test_aravis_frames_carry_the_buffer_capture_time(aravis):
     """Aravis's fake camera gives system timestamps in ns on the time.time() clock: the frame's
     timestamp is its capture, before the frame is returned (not the decode time after it)."""

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from camnet.errors import UserError
 from labnode.config import load_node_config
-from tests.labnode.helpers import REPO, endpoint, free_port
+from tests.labnode.helpers import REPO
+from tests.support.net import endpoint, free_port
 
 # (dotted key, where it lives) for every numeric or boolean field a user writes
 TOP = ["ring_size", "backoff_s", "backoff_max_s", "multicast_scouting", "insecure"]
@@ -104,6 +105,7 @@ def check(path: Path, where: str, name: str, value) -> str:
 @given(field=st.sampled_from([("top", n) for n in TOP] + [("scanline", n) for n in SCAN]
                              + [("camera.scanline", n) for n in SCAN] + [("options", n) for n in OPTIONS]),
        value=values)
+@pytest.mark.slow  # a sweep of every value
 def test_every_node_toml_value_is_accepted_as_written_or_refused_in_one_line(tmp_path, field, value):
     where, name = field
     check(tmp_path / "node.toml", where, name, value)

@@ -11,7 +11,10 @@ from pathlib import Path
 import pytest
 
 from labnode import synthetic as S
-from tests.labnode.helpers import REPO, endpoint, free_port, wait_for
+from tests.labnode.helpers import REPO
+from tests.support.net import endpoint, free_port
+from tests.support.processes import run_module
+from tests.support.wait import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -22,8 +25,7 @@ def video(tmp_path_factory) -> Path:
 
 
 def _labnode(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "labnode", *args], capture_output=True, text=True, cwd=REPO,
-                          timeout=timeout)
+    return run_module("labnode", *args, timeout=timeout)
 
 
 def _one_error_line(run: subprocess.CompletedProcess) -> str:
@@ -40,7 +42,7 @@ def test_record_ends_the_same_on_sigterm_and_sigint(video, tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "labnode", "record", "--camera", "c1",
                              "--source", f"file:{video}?loop=true", "--out", str(out)],
                             cwd=REPO, stderr=subprocess.PIPE, text=True)
-    wait_for(lambda: (out / "session.toml").exists() or any(out.glob("*.avi")), timeout=30, what="recording")
+    wait_until(lambda: (out / "session.toml").exists() or any(out.glob("*.avi")), timeout=30, what="recording")
     time.sleep(0.5)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)

@@ -19,7 +19,9 @@ from camnet.network import zenoh_config
 from labnode import synthetic as S
 from labnode.mlog import LogError, MeasurementLogWriter, read_log
 from labnode.replay import splice_timestamp
-from tests.labnode.helpers import REPO, alive_cameras, endpoint, free_port, get_one, wait_for
+from tests.labnode.helpers import REPO, alive_cameras, get_one
+from tests.support.net import endpoint, free_port
+from tests.support.wait import wait_until
 
 ROOM = "logs"
 
@@ -83,8 +85,8 @@ def _collect(port: int, proc: subprocess.Popen, rooms: str = ROOM) -> tuple[list
                 got.append(sample.payload.to_bytes())
 
         sub = s.declare_subscriber(P.measurement_wildcard(rooms), on_sample)
-        wait_for(lambda: alive_cameras(s, rooms) == {"c1", "c2"}, timeout=30, what="both replayed tokens")
-        wait_for(lambda: len(got) >= 10, timeout=30, what="replayed measurements")
+        wait_until(lambda: alive_cameras(s, rooms) == {"c1", "c2"}, timeout=30, what="both replayed tokens")
+        wait_until(lambda: len(got) >= 10, timeout=30, what="replayed measurements")
         answers["latest"] = get_one(s, P.query_key(rooms, "c1"))[0]
         answers["info"] = get_one(s, P.info_key(rooms, "c1"))[0]
         answers["clock"] = get_one(s, P.clock_key(rooms, "c1"))[0]
@@ -97,7 +99,7 @@ def _collect(port: int, proc: subprocess.Popen, rooms: str = ROOM) -> tuple[list
         answers["too_far"] = get_one(s, P.query_key(rooms, "c1"),
                                      payload=P.MeasurementRequest(timestamp=1.0, max_dt=0.01).to_bytes())[1]
         assert proc.wait(60) == 0
-        wait_for(lambda: alive_cameras(s, rooms) == set(), timeout=15, what="tokens withdrawn at the end")
+        wait_until(lambda: alive_cameras(s, rooms) == set(), timeout=15, what="tokens withdrawn at the end")
         sub.undeclare()
     return got, answers
 

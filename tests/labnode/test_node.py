@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.labnode.helpers import REPO, alive_cameras, endpoint, free_port, get_one, wait_for
+from tests.labnode.helpers import REPO, alive_cameras, get_one
+from tests.support.net import endpoint, free_port
+from tests.support.wait import wait_until
 from camnet import protocol as P
 from labnode import synthetic as S
 from labnode.node import CameraSpec, MeasurementRing, Node, NodeConfig, load_node_config
@@ -54,8 +56,8 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
     with Node(cfg) as node:
         s = client_session([endpoint(port)])
         sub, got = _subscribe(s, P.measurement_wildcard("testlab"))
-        wait_for(lambda: alive_cameras(s, "testlab") == {"camA", "camB"}, what="both liveliness tokens")
-        wait_for(lambda: len({m.camera_id for m in got if m.frame_index > 20}) == 2, what="measurements of both")
+        wait_until(lambda: alive_cameras(s, "testlab") == {"camA", "camB"}, what="both liveliness tokens")
+        wait_until(lambda: len({m.camera_id for m in got if m.frame_index > 20}) == 2, what="measurements of both")
 
         # The measurement matches the known target column of that frame.
         m = next(m for m in list(got) if m.frame_index >= 20)
@@ -96,9 +98,9 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
         assert stats["camA"]["malformed_queries"] == 5
         assert stats["camB"]["malformed_queries"] == 0
         n_before = stats["camA"]["frames"]
-        wait_for(lambda: node.stats()["camA"]["frames"] > n_before + 5, what="frames after bad queries")
+        wait_until(lambda: node.stats()["camA"]["frames"] > n_before + 5, what="frames after bad queries")
         sub.undeclare()
-    wait_for(lambda: alive_cameras(s, "testlab") == set(), what="tokens gone after stop")
+    wait_until(lambda: alive_cameras(s, "testlab") == set(), what="tokens gone after stop")
 
 
 def test_node_shares_a_given_session(video, client_session):
@@ -111,7 +113,7 @@ def test_node_shares_a_given_session(video, client_session):
     try:
         assert node.wait(timeout=20), "a non-looping file ends"
         assert node.stats()["c1"]["frames"] == 60
-        ok = wait_for(lambda: get_one(client, P.query_key("lab2", "c1"))[0], what="a reply via the shared session")
+        ok = wait_until(lambda: get_one(client, P.query_key("lab2", "c1"))[0], what="a reply via the shared session")
         assert P.Measurement.from_bytes(ok).frame_index == 59  # the last frame stays queryable
     finally:
         node.stop()
@@ -170,7 +172,7 @@ def test_file_source_node_process_answers_queries_from_this_process(video, start
     node = start_node("run", "--camera", "cam7", "--source", f"file:{path}", "--loop", "--room", "e2e",
                       "--listen", endpoint(port))
     s = client_session([endpoint(port)])
-    wait_for(lambda: "cam7" in alive_cameras(s, "e2e") or not node.alive(), what="node process up")
+    wait_until(lambda: "cam7" in alive_cameras(s, "e2e") or not node.alive(), what="node process up")
     assert node.alive(), node.log()
 
     def seen_measurement():
@@ -178,7 +180,7 @@ def test_file_source_node_process_answers_queries_from_this_process(video, start
         m = P.Measurement.from_bytes(ok) if ok else None
         return m if m is not None and m.seen else None
 
-    m = wait_for(seen_measurement, what="a measurement with the target seen")
+    m = wait_until(seen_measurement, what="a measurement with the target seen")
     assert abs(m.center_col - cols[m.frame_index]) <= 1.0
     assert abs(m.timestamp - time.time()) < 5.0
     ok, _ = get_one(s, P.info_key("e2e", "cam7"))
@@ -188,7 +190,7 @@ def test_file_source_node_process_answers_queries_from_this_process(video, start
     # SIGTERM: clean shutdown, exit code 0, liveliness withdrawn
     node.proc.send_signal(signal.SIGTERM)
     assert node.proc.wait(15) == 0, node.log()
-    wait_for(lambda: "cam7" not in alive_cameras(s, "e2e"), what="liveliness withdrawn")
+    wait_until(lambda: "cam7" not in alive_cameras(s, "e2e"), what="liveliness withdrawn")
     assert "Traceback" not in node.log()
 
 
@@ -198,7 +200,7 @@ def test_aravis_fake_camera_node_to_subscriber_in_another_process(aravis, start_
                       "--room", "arv", "--listen", endpoint(port))
     s = client_session([endpoint(port)])
     sub, got = _subscribe(s, P.measurement_key("arv", "gige1"))
-    wait_for(lambda: len(got) >= 10 or not node.alive(), timeout=30, what="10 measurements from the fake camera")
+    wait_until(lambda: len(got) >= 10 or not node.alive(), timeout=30, what="10 measurements from the fake camera")
     assert node.alive(), node.log()
     ms = list(got)
     assert all(m.camera_id == "gige1" and m.image_width == 320 and m.room == "arv" for m in ms)
@@ -221,16 +223,16 @@ def test_node_process_survives_its_file_dying_and_recovers(video, tmp_path, star
     node = start_node("run", "--camera", "c1", "--source", f"file:{live}", "--loop", "--room", "die",
                       "--listen", endpoint(port))
     s = client_session([endpoint(port)])
-    wait_for(lambda: "c1" in alive_cameras(s, "die"), what="node up")
+    wait_until(lambda: "c1" in alive_cameras(s, "die"), what="node up")
     live.write_bytes(path.read_bytes()[:5000])  # truncated under the running node
-    wait_for(lambda: "c1" not in alive_cameras(s, "die"), what="liveliness withdrawn on failure")
+    wait_until(lambda: "c1" not in alive_cameras(s, "die"), what="liveliness withdrawn on failure")
     assert node.alive()
     ok, _ = get_one(s, P.info_key("die", "c1"))
     assert P.NodeInfo.from_bytes(ok).camera_id == "c1"  # still answering
     shutil.copy(path, live)
-    wait_for(lambda: "c1" in alive_cameras(s, "die"), timeout=30, what="liveliness back after recovery")
+    wait_until(lambda: "c1" in alive_cameras(s, "die"), timeout=30, what="liveliness back after recovery")
     sub, got = _subscribe(s, P.measurement_key("die", "c1"))
-    wait_for(lambda: len(got) >= 3, what="measurements after recovery")
+    wait_until(lambda: len(got) >= 3, what="measurements after recovery")
     sub.undeclare()
     assert node.stop() == 0
     log = node.log()
@@ -342,7 +344,7 @@ def test_port_in_use_is_a_one_line_error(video, start_node, client_session):
     first = start_node("run", "--camera", "c1", "--source", f"file:{path}", "--loop", "--room", "busy",
                        "--listen", endpoint(port))
     s = client_session([endpoint(port)])
-    wait_for(lambda: "c1" in alive_cameras(s, "busy"), what="first node up")
+    wait_until(lambda: "c1" in alive_cameras(s, "busy"), what="first node up")
     run = subprocess.run([sys.executable, "-m", "labnode", "run", "--camera", "c2", "--source", f"file:{path}",
                           "--listen", endpoint(port)], capture_output=True, text=True, cwd=REPO, timeout=60)
     assert run.returncode == 2

@@ -18,7 +18,10 @@ from camnet import protocol as P
 from camnet.keys import Lab, init_lab
 from camnet.network import Security, zenoh_config
 from labnode import synthetic as S
-from tests.labnode.helpers import REPO, alive_cameras, free_port, get_one, wait_for
+from tests.labnode.helpers import REPO, alive_cameras, get_one
+from tests.support.net import free_port
+from tests.support.processes import run_module
+from tests.support.wait import wait_until
 
 ROOM = "lab"
 LAB = Lab(ROOM, ("cam01", "cam02"), ("viewer",))
@@ -40,8 +43,7 @@ def video(tmp_path_factory) -> Path:
 
 
 def _run(*args: str, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "labnode", *args], capture_output=True, text=True, cwd=REPO,
-                          timeout=timeout, env=env)
+    return run_module("labnode", *args, timeout=timeout, env=env)
 
 
 def _one_line(run: subprocess.CompletedProcess) -> str:
@@ -57,12 +59,12 @@ def test_a_node_with_keys_serves_its_camera_to_the_head(keys, video, start_node)
     with __import__("zenoh").open(zenoh_config(listen=[endpoint], security=Security(keys, "head"))) as head:
         node = start_node("run", "--camera", "cam01", "--source", f"file:{video}", "--loop", "--room", ROOM,
                           "--connect", endpoint, "--keys", str(keys))
-        wait_for(lambda: "cam01" in alive_cameras(head, ROOM), timeout=30, what="cam01's token over TLS")
-        ok = wait_for(lambda: get_one(head, P.query_key(ROOM, "cam01"))[0], timeout=20, what="a measurement")
+        wait_until(lambda: "cam01" in alive_cameras(head, ROOM), timeout=30, what="cam01's token over TLS")
+        ok = wait_until(lambda: get_one(head, P.query_key(ROOM, "cam01"))[0], timeout=20, what="a measurement")
         assert P.Measurement.from_bytes(ok).camera_id == "cam01"
-        info = wait_for(lambda: get_one(head, P.info_key(ROOM, "cam01"))[0], timeout=20, what="info")
+        info = wait_until(lambda: get_one(head, P.info_key(ROOM, "cam01"))[0], timeout=20, what="info")
         assert P.NodeInfo.from_bytes(info).camera_id == "cam01"
-        clock = wait_for(lambda: get_one(head, P.clock_key(ROOM, "cam01"))[0], timeout=20, what="clock")
+        clock = wait_until(lambda: get_one(head, P.clock_key(ROOM, "cam01"))[0], timeout=20, what="clock")
         reply = P.ClockReply.from_bytes(clock)
         assert abs(reply.receive_time - time.time()) < 2.0
         assert node.alive()
@@ -99,7 +101,7 @@ def test_an_exposed_listen_without_keys_exits_2_and_with_insecure_runs_and_warns
     node = start_node("run", "--camera", "c1", "--source", f"file:{video}", "--loop", "--room", "open",
                       "--listen", f"tcp/0.0.0.0:{port}", "--insecure", "--report-every", "1")
     with __import__("zenoh").open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
-        wait_for(lambda: "c1" in alive_cameras(s, "open"), timeout=30, what="the insecure node up")
+        wait_until(lambda: "c1" in alive_cameras(s, "open"), timeout=30, what="the insecure node up")
     time.sleep(1.5)  # a health line or two later, the warning has still been given once
     assert node.alive()
     assert node.log().count("INSECURE") == 1, node.log()
@@ -139,7 +141,7 @@ def test_the_clock_queryable_answers_with_the_nodes_faked_clock(video, start_nod
                             cwd=REPO, env=env, stderr=log, stdout=subprocess.DEVNULL)
     try:
         with __import__("zenoh").open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
-            wait_for(lambda: "c1" in alive_cameras(s, "skew"), timeout=40, what="the skewed node up")
+            wait_until(lambda: "c1" in alive_cameras(s, "skew"), timeout=40, what="the skewed node up")
             offsets = []
             for _ in range(8):
                 t0 = time.time()
@@ -152,7 +154,7 @@ def test_the_clock_queryable_answers_with_the_nodes_faked_clock(video, start_nod
             assert len(offsets) >= 4
             _, offset = min(offsets)  # the exchange with the lowest round trip, as the head keeps
             assert abs(offset - 0.5) < 0.05, offsets
-            m = P.Measurement.from_bytes(wait_for(lambda: get_one(s, P.query_key("skew", "c1"))[0]))
+            m = P.Measurement.from_bytes(wait_until(lambda: get_one(s, P.query_key("skew", "c1"))[0]))
             assert 0.3 < m.timestamp - time.time() < 0.7  # frames stamped on the node's clock
             err = get_one(s, P.clock_key("skew", "c1"), payload=b"junk")[1]
             assert P.ErrorReply.from_bytes(err).code == "bad_request"

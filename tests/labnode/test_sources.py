@@ -149,6 +149,7 @@ def test_resilient_source_reports_a_clean_end(video):
 # --------------------------------------------------------------------------- Aravis
 
 
+@pytest.mark.slow  # streams Aravis's fake camera in real time
 def test_aravis_fake_camera_frames(aravis):
     with open_source("aravis:Fake_1", width=320, height=240, fps=50.0) as src:
         assert src.size == (320, 240)
@@ -159,12 +160,14 @@ def test_aravis_fake_camera_frames(aravis):
     assert not np.array_equal(frames[0].image, frames[-1].image)  # the fake pattern moves
 
 
+@pytest.mark.slow  # streams Aravis's fake camera in real time
 def test_aravis_mono_and_bayer_formats_become_bgr(aravis):
     for fmt in ("Mono8", "BayerRG8"):
         with open_source(f"aravis:Fake_1?pixel_format={fmt}", width=64, height=48) as src:
             assert src.read().image.shape == (48, 64, 3)
 
 
+@pytest.mark.slow  # Aravis's device scan
 def test_aravis_unknown_device_is_a_source_error(aravis):
     with pytest.raises(SourceError):
         open_source("aravis:NoSuchCamera_42")
@@ -238,6 +241,7 @@ def test_aravis_gate_fails_in_ci_and_skips_elsewhere(required, expected_rc, word
     assert any(w in last for w in words) and "passed" not in last
 
 
+@pytest.mark.slow  # streams Aravis's fake camera in real time
 def test_aravis_serves_the_newest_frame_when_processing_lags(aravis):
     """After a stall longer than the buffer pool, read() skips the queued frames (the camera's
     frame counter jumps) and the following read is fresh again."""

@@ -77,6 +77,7 @@ def test_calib_demo_has_a_nominal_scene_and_the_truth_beside_it():
 
 
 @pytest.mark.parametrize("folder", [DEMO, CALIB], ids=["demo", "calib-demo"])
+@pytest.mark.slow  # scans every frame of a bundled session
 def test_a_lab_nodes_scanline_finds_the_target(folder):
     """The lab node's default scan-line sees the target in >= 95% of the frames where it is in view
     and unoccluded, within 1 px (median) of where it was drawn."""
@@ -106,6 +107,7 @@ def test_a_lab_nodes_scanline_finds_the_target(folder):
 
 @pytest.mark.parametrize("recipe,folder,camera", [(demo_recipe, DEMO, "cam05"), (calib_recipe, CALIB, "cam13")],
                          ids=["demo", "calib-demo"])
+@pytest.mark.slow  # renders a whole bundled session
 def test_the_recipe_regenerates_the_bundle_bit_for_bit(tmp_path, recipe, folder, camera):
     """One camera of each bundled session, regenerated from its recipe, is byte-identical (the random
     streams are per camera, so one camera stands for all: `python -m recordings.build all --check`

@@ -115,6 +115,7 @@ def path_value(folder: Path, path: tuple):
 
 @settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(field=st.sampled_from(FIELDS), value=VALUES)
+@pytest.mark.slow  # a sweep of every value
 def test_every_mutated_session_is_accepted_as_written_or_refused_in_one_line(good, work, field, value):
     path, read, key = field
     text = mutate((good / "session.toml").read_text(), path, value)

@@ -32,6 +32,7 @@ def tiny_plan():
     return placement_plan(np.array([[150.0, 100.0], [170.0, 125.0]]), 2, 2)
 
 
+@pytest.mark.slow  # renders sessions
 def test_a_seed_gives_the_same_bytes_and_another_seed_does_not(tmp_path):
     scene = small_scene(2)
     a = render_session(tmp_path / "a", scene, tiny_plan(), seed=11, people=1, opts=TINY, progress=False)
@@ -41,6 +42,7 @@ def test_a_seed_gives_the_same_bytes_and_another_seed_does_not(tmp_path):
     assert "cam01.avi" in compare_folders(a.path, c.path)
 
 
+@pytest.mark.slow  # renders sessions
 def test_rendering_one_camera_gives_that_camera_of_the_full_session(tmp_path):
     scene = small_scene(3)
     opts = replace(TINY, noise_sigma_o=1.0, noise_zeta=0.001)
@@ -53,6 +55,7 @@ def test_rendering_one_camera_gives_that_camera_of_the_full_session(tmp_path):
     np.testing.assert_array_equal(one.ground_truth.offsets[:, 0], full.ground_truth.offsets[:, 1])
 
 
+@pytest.mark.slow  # renders a session
 def test_the_pixels_agree_with_target_views(rendered):
     """Where target_views says visible, the green marker is drawn there; where it is out of view, not."""
     tv = target_views(rendered)
@@ -73,6 +76,7 @@ def test_the_pixels_agree_with_target_views(rendered):
     assert checked >= 10
 
 
+@pytest.mark.slow  # renders a session
 def test_a_real_box_hides_the_target_and_target_views_knows(tmp_path):
     scene = small_scene(4)  # cam01 (bottom wall), cam06 (right wall), cam11 (top wall), cam14 (left wall)
     tall = StaticOccluder(np.array([[95.0, 150.0], [125.0, 150.0], [125.0, 165.0], [95.0, 165.0]]), 70.0)
@@ -97,6 +101,7 @@ def test_a_real_box_hides_the_target_and_target_views_knows(tmp_path):
     assert target_views(virtual).visible[1:, j11].all()
 
 
+@pytest.mark.slow  # renders a session
 def test_injected_noise_follows_the_paper_model(tmp_path):
     scene = small_scene(3)
     pts = np.array([[60.0 + 30 * (k % 6), 50.0 + 25 * (k // 6)] for k in range(24)])

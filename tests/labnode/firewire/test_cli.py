@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -16,12 +15,13 @@ import pytest
 
 from camnet import protocol as P
 from tests.labnode.firewire.conftest import FAKE_GUID
-from tests.labnode.helpers import endpoint, free_port, wait_for
+from tests.support.net import endpoint, free_port
+from tests.support.processes import run_module
+from tests.support.wait import wait_until
 
 
 def _labnode(*args: str, cwd: Path, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "labnode", *args], capture_output=True, text=True, cwd=cwd,
-                          env=env, timeout=timeout)
+    return run_module("labnode", *args, timeout=timeout, env=env, cwd=cwd)
 
 
 def _no_firewire_here() -> bool:
@@ -108,12 +108,12 @@ def test_node_serves_the_fake_camera_and_survives_an_unplug(fake, start_node, cl
                       "--room", "fwlab", "--listen", endpoint(port))
     s = client_session([endpoint(port)])
     watch = _Watcher(s, "fwlab")
-    wait_for(lambda: "put" in watch.kinds() or not node.alive(), what="the camera's token")
+    wait_until(lambda: "put" in watch.kinds() or not node.alive(), what="the camera's token")
     assert node.alive(), node.log()
-    wait_for(lambda: watch.kinds()[-1:] == ["delete"], timeout=20, what="token withdrawn on unplug")
+    wait_until(lambda: watch.kinds()[-1:] == ["delete"], timeout=20, what="token withdrawn on unplug")
     n_before = len(watch.measurements)
-    wait_for(lambda: watch.kinds()[-1:] == ["put"], timeout=30, what="token back after the camera returns")
-    wait_for(lambda: len(watch.measurements) > n_before + 5, what="measurements after recovery")
+    wait_until(lambda: watch.kinds()[-1:] == ["put"], timeout=30, what="token back after the camera returns")
+    wait_until(lambda: len(watch.measurements) > n_before + 5, what="measurements after recovery")
     assert watch.kinds()[:3] == ["put", "delete", "put"]
     ms = list(watch.measurements)
     assert all(m.camera_id == "fw1" and m.image_width == 640 for m in ms)
