@@ -42,9 +42,15 @@ def _process_side(value: Any) -> bool:
     return isinstance(name, str) and name.split(".")[0] in PROCESS_MODULES
 
 
+def _imports(code: CodeType, module: str) -> bool:
+    """Whether `code` imports `module` itself (`import zenoh` inside a function), not just names an attribute."""
+    return any(i.opname == "IMPORT_NAME" and i.argval.split(".")[0] == module for i in dis.get_instructions(code))
+
+
 class Reach:
-    """Memoised walk over the test-side code a test can call: the globals each function loads (not
-    attribute names: `sock.socket` is not the socket module) and the modules it imports inside."""
+    """Memoised walk over the test-side code a test can call. A name counts by what it is bound to in
+    the function's module (so `sock.socket`, an attribute, is not the socket module, and `import
+    subprocess as sp` is), or, for a module imported inside the function, by the import."""
 
     def __init__(self) -> None:
         self._known: dict[int, bool] = {}
@@ -56,18 +62,15 @@ class Reach:
         key = id(fn.__code__)
         if key not in self._known:
             self._known[key] = False  # a recursion back here adds nothing
-            self._known[key] = any(self._reaches(fn.__globals__, i) for code in _codes(fn.__code__)
-                                   for i in dis.get_instructions(code))
+            self._known[key] = any(self._reaches(fn.__globals__, code, name) for code in _codes(fn.__code__)
+                                   for name in code.co_names)
         return self._known[key]
 
-    def _reaches(self, namespace: dict, instruction: dis.Instruction) -> bool:
-        if instruction.opname == "IMPORT_NAME":
-            return instruction.argval.split(".")[0] in PROCESS_MODULES
-        if instruction.opname not in ("LOAD_GLOBAL", "LOAD_NAME"):
-            return False
-        value = namespace.get(instruction.argval)
+    def _reaches(self, namespace: dict, code: CodeType, name: str) -> bool:
+        value = namespace.get(name)
         if value is None:
-            return False
+            root = name.split(".")[0]
+            return root in PROCESS_MODULES and _imports(code, root)
         if _process_side(value):
             return True
         if not _test_side(value):
