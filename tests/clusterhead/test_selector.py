@@ -18,13 +18,11 @@ from clusterhead import live
 from clusterhead.core.planning import Head, HeadConfig
 from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
 from clusterhead.selector import BackgroundSelector
+from tests.support.wait import wait_until
 
 
 def wait_made(selector: BackgroundSelector, made_before: int, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while selector.made <= made_before and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert selector.made > made_before, "the selector thread made nothing"
+    wait_until(lambda: selector.made > made_before, timeout, 0.01, "the selector thread to make a selection")
 
 
 def test_the_thread_selects_what_the_tick_would_and_only_for_its_candidates(tmp_path):

@@ -18,6 +18,7 @@ from camnet.keys import Lab, init_lab
 from camnet.network import Security, zenoh_config
 
 from tests.support.net import free_port
+from tests.support.wait import wait_until
 
 from .conftest import REPO, run_cli
 
@@ -73,12 +74,9 @@ def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera
     session's frames (a node started from a fresh clone, with no bytecode cache, starts slowly)."""
     import zenoh
 
-    deadline = time.monotonic() + 90
     with zenoh.open(zenoh_config(listen=[endpoint])) as probe:  # the node connects here until the replay listens
-        while not list(probe.liveliness().get(P.liveliness_key(room, camera), timeout=1.0)):
-            assert node.poll() is None, "the skewed node exited"
-            assert time.monotonic() < deadline, "the skewed node never served its camera"
-            time.sleep(0.2)
+        wait_until(lambda: list(probe.liveliness().get(P.liveliness_key(room, camera), timeout=1.0)), 90, 0.2,
+                   "the skewed node to serve its camera", [node])
     time.sleep(warm_s)
 
 

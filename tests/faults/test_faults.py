@@ -18,6 +18,7 @@ import pytest
 from camnet import protocol as P
 
 from tests.support.processes import children_of, labnode_pids
+from tests.support.wait import wait_until
 
 from .conftest import CAMERAS, DEMO, RATE, REPO, node_has
 
@@ -155,13 +156,11 @@ def _replay(tmp, *extra):
 
 
 def _wait_nodes(proc, n=16, timeout=60.0) -> list[int]:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def started() -> list[int] | None:
         kids = [k for k in children_of(proc.pid) if k in set(labnode_pids())]
-        if len(kids) >= n:
-            return kids
-        time.sleep(0.1)
-    raise AssertionError("the replay's nodes did not start")
+        return kids if len(kids) >= n else None
+
+    return wait_until(started, timeout, 0.1, f"the replay's {n} nodes to start")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])

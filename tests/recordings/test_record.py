@@ -17,6 +17,7 @@ import pytest
 from camnet.scene import save_scene
 from recordings.session import SessionWriter, iter_frames, load_session
 
+from tests.support.wait import wait_until
 from .conftest import REPO, run_py, small_scene
 
 W, H = 96, 64
@@ -73,11 +74,7 @@ def committed(out: Path) -> int:
 
 def start_and_wait(cmd: list[str], out: Path, frames: int, **kw) -> subprocess.Popen:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
-    deadline = time.monotonic() + 60
-    while committed(out) < frames:
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "recording did not start"
-        time.sleep(0.05)
+    wait_until(lambda: committed(out) >= frames, 60, 0.05, "the recording to start", [proc])
     return proc
 
 

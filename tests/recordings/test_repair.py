@@ -17,6 +17,7 @@ import pytest
 from recordings.avi import scan_avi
 from recordings.session import SessionError, SessionWriter, load_session, repair_session
 
+from tests.support.wait import wait_until
 from .conftest import REPO, run_py
 from .test_record import W, H, coded_frame, decode_index, record_cmd, source_video  # noqa: F401 (fixture)
 
@@ -71,11 +72,8 @@ def committed_counts(out: Path) -> dict[str, int]:
 
 def kill_when(proc: subprocess.Popen, out: Path, frames: int, extra_s: float) -> None:
     """SIGKILL once `frames` whole frames are on disk, plus `extra_s` seconds."""
-    deadline = time.monotonic() + 90
-    while frames_on_disk(out) < frames or frames_on_disk(out, "cam06") < frames:
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "recording did not start"
-        time.sleep(0.02)
+    wait_until(lambda: frames_on_disk(out) >= frames and frames_on_disk(out, "cam06") >= frames, 90, 0.02,
+               "the recording to start", [proc])
     time.sleep(extra_s)
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=30)
