@@ -1,5 +1,5 @@
 """The fast tier's guarantee, enforced: a test that is not marked `process` may not open a socket,
-start a process or open a zenoh session. The guard is on for every unmarked test in every run
+start a process or open a zenoh session (nor serve Rerun, nor start a worker pool). The guard is on for every unmarked test in every run
 (`make test` and `make test-fast` alike), so a new test that starts a node or a peer fails loudly the
 first time it runs unmarked, in CI too, instead of slowing the fast tier down or hanging it."""
 
@@ -10,9 +10,9 @@ import socket
 import subprocess
 import threading
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
-MARK = "process"  # the marker of the slow tier; the fast tier is `-m "not process"`
+MARK = "process"  # the tier that may start processes and open sockets (`make test` only)
 HOW_TO_MARK = (f"mark the test `@pytest.mark.{MARK}` (or its module `pytestmark = pytest.mark.{MARK}`) "
                "so that it runs in `make test` only (tests/support/tiers.py)")
 
@@ -38,7 +38,7 @@ class Guard:
         me = threading.current_thread()
         if me is not threading.main_thread() and id(me) in self._threads_before:
             return
-        message = f"{what} in a test of the fast tier: {HOW_TO_MARK}"
+        message = f"{what} in a test not marked `{MARK}`: {HOW_TO_MARK}"
         self._tripped.append(message)
         raise UnmarkedProcessError(message)
 
@@ -114,9 +114,3 @@ class Guard:
 
 GUARD = Guard()
 
-
-def call_refused(fn: Callable[[], Any]) -> list[str]:
-    """Call `fn` under the armed guard's expectation that it trips; the messages it produced."""
-    with GUARD.expect_trip() as seen:
-        fn()
-    return seen
