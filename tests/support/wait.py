@@ -11,7 +11,7 @@ import pytest
 T = TypeVar("T")
 
 
-def wait_until(predicate: Callable[[], T], timeout: float = 15.0, interval: float = 0.05,
+def wait_until(predicate: Callable[[], T], timeout: float = 15.0, interval: float = 0.02,
                what: str | Callable[[], str] = "the condition", procs: Iterable[subprocess.Popen] = ()) -> T:
     """Poll `predicate` until it returns something truthy, and return that; fail the test after
     `timeout` s, or as soon as one of `procs` has exited (it will not make the condition true; the
