@@ -48,15 +48,16 @@ ATTEMPTS = 3  # a live replay on a busy machine may lose an answer to its query 
 
 
 def complete_replay(js: Path, *args, min_answered: float = 1.0) -> tuple[dict, subprocess.CompletedProcess]:
-    """A replay in which every query was answered (the table is a function of the answers, so two
-    complete replays give the same table); retried when the machine dropped an answer."""
+    """A replay in which every query (or `min_answered` of them) was answered (the table is a function
+    of the answers, so two complete replays give the same table); retried when the machine dropped one."""
     for _ in range(ATTEMPTS):
         proc = run_cli("replay", *args, "--json", js)
         assert proc.returncode == 0, proc.stderr[-3000:]
         report = json.loads(js.read_text())
-        if report["answered_fraction"] == 1.0:
+        if report["answered_fraction"] >= min_answered:
             return report, proc
-    pytest.fail(f"no replay of {ATTEMPTS} answered every query (last: {report['answered_fraction']})")
+    pytest.fail(f"no replay of {ATTEMPTS} answered {min_answered:.0%} of its queries "
+                f"(last: {report['answered_fraction']})")
 
 
 @pytest.fixture(scope="module")
