@@ -126,3 +126,27 @@ def test_library_code_is_not_followed():
             nodes.node_toml
     """)
     assert not Reach().function(ns["test_calls_the_library"])  # the guard catches these; they are marked by hand
+
+
+def test_the_shared_helpers_put_a_test_in_its_tier():
+    ns = _compiled("""
+        from tests.support.net import free_port
+        from tests.support.processes import LabnodeProcess, run_module
+        from tests.support.wait import wait_until
+
+        def test_a_port():
+            free_port()
+
+        def test_a_node(tmp_path):
+            LabnodeProcess(["run"], tmp_path)
+
+        def test_a_command():
+            run_module("labnode", "--help")
+
+        def test_waits_for_a_thread(thread):
+            wait_until(lambda: not thread.is_alive())
+    """)
+    reach = Reach()
+    assert reach.function(ns["test_a_port"]) and reach.function(ns["test_a_node"])
+    assert reach.function(ns["test_a_command"])
+    assert not reach.function(ns["test_waits_for_a_thread"])  # waiting starts nothing

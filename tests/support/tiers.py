@@ -21,7 +21,9 @@ import pytest
 from tests.support.isolation import MARK
 
 PROCESS_MODULES = frozenset({"subprocess", "socket", "zenoh", "multiprocessing"})
-NOT_FOLLOWED = ("tests.support.isolation", "tests.support.tiers")  # the guard names sockets to refuse them
+# Not followed: the guard names sockets to refuse them, and waiting starts nothing (it reads what an
+# exited process wrote, so it names subprocess).
+NOT_FOLLOWED = ("tests.support.isolation", "tests.support.tiers", "tests.support.wait")
 
 
 def _test_side(obj: Any) -> bool:
