@@ -1,13 +1,15 @@
-"""Which tier a test is in, decided at collection: a test is in the `process` tier (real processes,
-sockets, zenoh peers; `make test` only) when it is marked so, or when its code reaches a process or
-a socket through the tests' own code: the test function, the fixtures it uses, and the test-side
-functions and classes they call (tests/support's helpers, a module's `_run` or `Head`), followed
-transitively, use `subprocess`, `socket`, `zenoh` or `multiprocessing` (or import from them). Everything else is the fast
-tier (`make test-fast`, `-m "not process"`).
+"""Which tier a test is in. Three, by two markers (pyproject.toml registers them):
+
+- `process`: the test starts a process or opens a socket (node and head processes, zenoh peers,
+  gcc). Set here, at collection, when the test function, a fixture it uses, or a test-side function
+  or class they call (tests/support's helpers, a module's `_run` or `Head`; followed transitively)
+  uses `subprocess`, `socket`, `zenoh` or `multiprocessing`, or imports from them; by hand otherwise.
+- `slow`: neither, but over a second (a Monte-Carlo reference, a rendered session); by hand.
+- neither: the fast tier, `make test-fast` (`-m "not process and not slow"`).
 
 Library code is not followed (clusterhead/nodes.py names subprocess for its launcher, not for every
 caller): a test that starts processes through the library alone is caught by the guard
-(tests/support/isolation.py) and then marked `@pytest.mark.process` by hand."""
+(tests/support/isolation.py), in every run, and then marked `@pytest.mark.process` by hand."""
 
 from __future__ import annotations
 
