@@ -11,6 +11,7 @@ import pytest
 from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
 from clusterhead.viz import RoomViz, ellipse, parse_sink, verify_rrd
+from tests.support.net import free_port
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 
@@ -71,9 +72,7 @@ def test_ellipse_is_the_two_sigma_contour():
 def test_serve_sink_serves_on_the_given_port():
     import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     viz = RoomViz(paper_fig9_scene(), f"serve:{port}")
     try:
         assert viz.url is not None and f":{port}" in viz.url
@@ -107,11 +106,7 @@ def listening_addresses(port: int) -> set[str]:
 def test_serve_listens_on_loopback_only():
     """Rerun's gRPC server has no authentication and no encryption: it must not listen beyond this
     machine (RecordingStream.serve_grpc binds every interface)."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     viz = RoomViz(paper_fig9_scene(), f"serve:{port}")
     try:
         assert listening_addresses(port) == {"127.0.0.1"}

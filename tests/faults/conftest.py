@@ -20,6 +20,7 @@ from camnet.network import zenoh_config
 from clusterhead.nodes import node_toml, with_parent
 from tests.support.net import free_port
 from tests.support.processes import labnode_pids, reap
+from tests.support.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"
@@ -86,23 +87,13 @@ class Lab:
         return (self.tmp / f"{name}.log").read_text(errors="replace")
 
     def wait_log(self, pattern: str, name: str = "head", timeout: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            m = re.search(pattern, self.log(name))
-            if m:
-                return m[0]
-            time.sleep(0.1)
-        raise AssertionError(f"no {pattern!r} in {name}'s log within {timeout} s:\n{self.log(name)[-3000:]}")
+        return wait_until(lambda: re.search(pattern, self.log(name)), timeout, 0.1,
+                          lambda: f"{pattern!r} in {name}'s log:\n{self.log(name)[-3000:]}")[0]
 
     def wait_estimates(self, n: int, timeout: float = 60.0, seen: bool = True) -> None:
-        deadline = time.monotonic() + timeout
         start = len(self.estimates)
-        while time.monotonic() < deadline:
-            got = [e for _, e in self.estimates[start:] if e.cameras_seen or not seen]
-            if len(got) >= n:
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"fewer than {n} estimates in {timeout} s:\n{self.log()[-3000:]}")
+        wait_until(lambda: len([e for _, e in self.estimates[start:] if e.cameras_seen or not seen]) >= n, timeout,
+                   0.05, lambda: f"{n} estimates:\n{self.log()[-3000:]}")
 
     def rate(self, seconds: float = 2.0) -> float:
         """Estimates per second a real subscriber receives over the next `seconds`."""
