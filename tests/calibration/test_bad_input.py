@@ -126,6 +126,7 @@ def test_the_same_image_six_times_is_one_distinct_view(scene_copy, tmp_path, cap
         calibrate(views, SIZE)
 
 
+@pytest.mark.slow  # decodes a video
 def test_a_video_of_a_still_board_is_refused_with_the_distinct_count(scene_copy, tmp_path, capsys):
     video = tmp_path / "still.avi"
     w = MjpegAviWriter(video, *SIZE, 15.0)

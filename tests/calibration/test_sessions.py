@@ -181,6 +181,7 @@ def test_inconsistent_units(lab, tmp_path, capsys):
     assert bytes_of(metric) == before
 
 
+@pytest.mark.slow  # renders and scans a session
 def test_camera_that_never_sees_the_target(recorded, tmp_path, capsys):
     scene_src, _, truth = recorded
     scene = tmp_path / "lab.toml"
@@ -267,6 +268,7 @@ def test_session_without_ground_truth_and_wrong_resolution(recorded, tmp_path, c
     assert bytes_of(scene) == before
 
 
+@pytest.mark.slow  # scans every frame of the videos
 def test_node_config_scanline_settings_are_used(lab, tmp_path, capsys):
     """With the lab node's own node.toml, calibration runs the scan-line the node runs: here
     cam05's node looks for a blue marker, so it never sees the green one."""

@@ -9,6 +9,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -60,6 +61,7 @@ def _key_of(path) -> str:
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(path=st.sampled_from(LEAVES), value=junk)
+@pytest.mark.slow  # a sweep of 300 mutated scenes
 def test_a_mutated_scene_is_accepted_or_refused_in_one_line(path, value):
     doc = copy.deepcopy(BASE)
     _set(doc, path, value)
