@@ -1,13 +1,11 @@
 """End-to-end fixtures: a recorded session with ground truth, replayed through real node processes."""
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.support.processes import popen_module, run_module
+from tests.support.processes import popen_module, run_module, start_logged
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"
@@ -57,11 +55,9 @@ def static_clip(session, camera_ids, placement: int, out_dir: Path, repeat: int 
 
 def start_node(camera_id: str, video: Path, background, room: str, connect: str, workdir: Path,
                fps: float = 15.0) -> subprocess.Popen:
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.nodes import node_toml
 
     cfg = workdir / f"node-{camera_id}.toml"
     cfg.write_text(node_toml(room, camera_id, video, background, connect, fps, 64))
-    env = {**os.environ}
-    with open(workdir / f"node-{camera_id}.log", "wb") as log:  # the child keeps its own copy of the handle
-        argv = [sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
-        return subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT, env=env)  # dies with pytest
+    return start_logged("labnode", "--log-level", "warning", "run", "--config", cfg,
+                        log=workdir / f"node-{camera_id}.log", tied=True)

@@ -19,20 +19,17 @@ from pathlib import Path
 from camnet.network import zenoh_config
 from clusterhead import live
 from clusterhead.core.planning import HeadConfig
-from clusterhead.nodes import NodeProcess, node_toml, start_log_nodes, stop_nodes, with_parent
+from clusterhead.nodes import NodeProcess, node_toml, start_log_nodes, stop_nodes
 from recordings.session import load_session
 
 from tests.support.net import free_port
+from tests.support.processes import start_logged
 
 CAMERAS = ("cam01", "cam05", "cam09", "cam13")
 SECONDS = 5.0
 
 
 def start_logging_nodes(session, room: str, endpoint: str, workdir: Path, logs: Path) -> dict[str, NodeProcess]:
-    import os
-    import subprocess
-    import sys
-
     nodes = {}
     for cid in CAMERAS:
         cam = session.camera(cid)
@@ -40,10 +37,7 @@ def start_logging_nodes(session, room: str, endpoint: str, workdir: Path, logs: 
         cfg.write_text(node_toml(room, cid, cam.video, cam.background, endpoint, session.fps, 64,
                                  log_measurements=logs))
         log_path = workdir / f"node-{cid}.log"
-        with open(log_path, "wb") as out:
-            proc = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "--log-level", "warning", "run",
-                                                 "--config", str(cfg)]), stdout=out, stderr=subprocess.STDOUT,
-                                    env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        proc = start_logged("labnode", "--log-level", "warning", "run", "--config", cfg, log=log_path, tied=True)
         nodes[cid] = NodeProcess(cid, proc, log_path, cfg)
     return nodes
 

@@ -12,10 +12,8 @@ Heads and nodes run in zenoh client mode behind the router (`--client`; docs/dep
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -31,7 +29,7 @@ from clusterhead.labview import lab_recording_id
 from clusterhead.viz import rerun_cli
 
 from tests.support.net import free_port
-from tests.support.processes import reap
+from tests.support.processes import reap, start_logged
 from tests.support.wait import wait_until
 
 from .conftest import REPO
@@ -42,17 +40,12 @@ ASKS = {"A": set(ROOMS["A"]), "B": {*ROOMS["B"], SHARED}}  # what each room's he
 
 
 def spawn(module: str, *args, log: Path) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    with open(log, "wb") as out:  # the child keeps its own copy of the handle
-        return subprocess.Popen([sys.executable, "-m", module, *map(str, args), "--client"], cwd=REPO, env=env,
-                                stdout=out, stderr=subprocess.STDOUT)
+    return start_logged(module, *args, "--client", log=log)
 
 
 def start_router(endpoint: str, workdir: Path, *extra, name: str = "router") -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    with open(workdir / f"{name}.log", "ab") as out:
-        return subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "router", "--listen", endpoint, *extra],
-                                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
+    return start_logged("clusterhead.cli", "router", "--listen", endpoint, *extra, log=workdir / f"{name}.log",
+                        append=True)
 
 
 def room_scene(session_path: Path, room: str, cameras, out: Path, shared: dict[str, str] | None = None) -> Path:

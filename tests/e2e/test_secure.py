@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from camnet.keys import Lab, init_lab
 from camnet.network import Security, zenoh_config
 
 from tests.support.net import free_port
+from tests.support.processes import start_logged
 from tests.support.wait import wait_until
 
 from .conftest import REPO, run_cli
@@ -85,7 +85,7 @@ def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera
 def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_table, tmp_path):
     """One node's wall clock 0.5 s ahead (libfaketime): the replay measures it within 5 ms, warns,
     and its nearest-frame answers are the frames due: the same table as with no offset."""
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.nodes import node_toml
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)
@@ -95,9 +95,7 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
     ring = max(256, 2 * max(c.n_frames for c in session.cameras) + 64)
     cfg.write_text(node_toml(session.scene.room.name, "cam05", cam.video, cam.background, ep, session.fps * SPEED, ring))
     env = {**os.environ, "LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME": "+0.5s", "DONT_FAKE_MONOTONIC": "1"}
-    with open(tmp_path / "node.log", "wb") as fh:
-        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
-                                stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    node = start_logged("labnode", "run", "--config", cfg, log=tmp_path / "node.log", env=env, tied=True)
     try:
         warm_s = max(c.n_frames for c in session.cameras) / session.fps / SPEED + 1.0
         _wait_until_serving(node, ep, session.scene.room.name, "cam05", warm_s)
@@ -121,7 +119,7 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
 def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
     import zenoh
 
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.nodes import node_toml
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)
@@ -129,16 +127,12 @@ def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(se
     a, b = "cam01", "cam05"
     ep = f"tls/127.0.0.1:{free_port()}"
     head_log = tmp_path / "head.log"
-    with open(head_log, "wb") as fh:
-        head = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", session.scene.source,
-                                 "--k", "2", "--listen", ep, "--keys", str(lab_keys), "--duration", "12"],
-                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    head = start_logged("clusterhead.cli", "run", "--scene", session.scene.source, "--k", "2", "--listen", ep,
+                        "--keys", lab_keys, "--duration", "12", log=head_log)
     cam = session.camera(a)
     cfg = tmp_path / "node-a.toml"
     cfg.write_text(node_toml(room, a, cam.video, cam.background, ep, session.fps, 64, keys=lab_keys))
-    with open(tmp_path / "node-a.log", "wb") as fh:
-        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
-                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO)
+    node = start_logged("labnode", "run", "--config", cfg, log=tmp_path / "node-a.log", tied=True)
     estimates: list[P.Estimate] = []
     forged = P.Measurement(room=room, camera_id=b, frame_index=1, timestamp=time.time(), seen=True, center_col=12.0,
                            width_px=5.0, image_width=320)

@@ -4,12 +4,10 @@ the checks every case ends with (estimates at the expected rate, the log line, n
 
 from __future__ import annotations
 
-import os
 import random
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,9 +15,9 @@ import pytest
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
-from clusterhead.nodes import node_toml, with_parent
+from clusterhead.nodes import node_toml
 from tests.support.net import free_port
-from tests.support.processes import labnode_pids, reap
+from tests.support.processes import labnode_pids, reap, start_logged
 from tests.support.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
@@ -56,12 +54,8 @@ class Lab:
 
     def head(self, *args, name: str = "head", listen: bool = True, env: dict | None = None) -> subprocess.Popen:
         net = ["--listen", self.endpoint] if listen else ["--connect", self.endpoint]
-        log = open(self.tmp / f"{name}.log", "wb")
-        p = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(self.scene), "--k", "2",
-                              "--summary-json", str(self.tmp / f"{name}.json"), *net, *map(str, args)],
-                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1",
-                                                                       **(env or {})}, cwd=REPO)
-        log.close()
+        p = start_logged("clusterhead.cli", "run", "--scene", self.scene, "--k", "2",
+                         "--summary-json", self.tmp / f"{name}.json", *net, *args, log=self.tmp / f"{name}.log", env=env)
         self.heads.append(p)
         self.procs.append(p)
         return p
@@ -74,11 +68,8 @@ class Lab:
         if config is None:
             cfg.write_text(node_toml(self.room, camera_id, DEMO / f"{camera_id}.avi",
                                      DEMO / f"{camera_id}.background.jpg", self.endpoint, RATE, 64))
-        log = open(self.tmp / f"node-{name}.log", "wb")
-        argv = [*prefix, sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
-        p = subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT,
-                             env={**os.environ, **(env or {})}, cwd=REPO)
-        log.close()
+        p = start_logged("labnode", "--log-level", "warning", "run", "--config", cfg, log=self.tmp / f"node-{name}.log",
+                         env=env, prefix=prefix, tied=True)
         self.nodes[name] = p
         self.procs.append(p)
         return p

@@ -10,7 +10,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
+
+from clusterhead.nodes import with_parent
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -35,6 +37,18 @@ def popen_module(module: str, *args, env: dict | None = None, cwd: Path = REPO, 
         kw.setdefault("text", True)
     return subprocess.Popen([sys.executable, "-m", module, *map(str, args)],
                             env=python_env() if env is None else env, cwd=cwd, **kw)
+
+
+def start_logged(module: str, *args, log: Path, env: dict | None = None, prefix: Sequence[str] = (),
+                 tied: bool = False, append: bool = False) -> subprocess.Popen:
+    """`python -m module args...` (after `prefix`, a wrapper command), stdout and stderr to the file
+    `log` (appended to with `append`), environment `python_env(env)`. `tied`: through the head's
+    launcher (clusterhead.nodes.with_parent), so the process dies with the test run even if the test
+    never gets to reap it."""
+    argv = [*prefix, sys.executable, "-m", module, *map(str, args)]
+    with open(log, "ab" if append else "wb") as out:  # the child keeps its own copy of the handle
+        return subprocess.Popen(with_parent(argv) if tied else argv, stdout=out, stderr=subprocess.STDOUT,
+                                env=python_env(env), cwd=REPO)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 15.0) -> int:
