@@ -24,9 +24,10 @@ def python_env(extra: dict | None = None) -> dict:
 
 def run_module(module: str, *args, timeout: float = 120, env: dict | None = None, cwd: Path = REPO,
                **kw) -> subprocess.CompletedProcess:
-    """`python -m module args...` to its end; text stdout and stderr captured."""
+    """`python -m module args...` to its end; text stdout and stderr captured; `env` is added to
+    this process's environment, as for every function here."""
     return subprocess.run([sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=python_env() if env is None else env, cwd=cwd, **kw)
+                          timeout=timeout, env=python_env(env), cwd=cwd, **kw)
 
 
 def popen_module(module: str, *args, env: dict | None = None, cwd: Path = REPO, **kw) -> subprocess.Popen:
@@ -35,8 +36,7 @@ def popen_module(module: str, *args, env: dict | None = None, cwd: Path = REPO, 
     kw.setdefault("stderr", subprocess.PIPE)
     if kw["stdout"] is subprocess.PIPE or kw["stderr"] is subprocess.PIPE:
         kw.setdefault("text", True)
-    return subprocess.Popen([sys.executable, "-m", module, *map(str, args)],
-                            env=python_env() if env is None else env, cwd=cwd, **kw)
+    return subprocess.Popen([sys.executable, "-m", module, *map(str, args)], env=python_env(env), cwd=cwd, **kw)
 
 
 def start_logged(module: str, *args, log: Path, env: dict | None = None, prefix: Sequence[str] = (),
