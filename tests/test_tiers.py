@@ -120,7 +120,7 @@ def test_a_test_that_reaches_a_process_through_test_side_helpers_is_classified_p
 
 def test_library_code_is_not_followed():
     ns = _compiled("""
-        from clusterhead import nodes
+        from clusterhead.offline import nodes
 
         def test_calls_the_library():
             nodes.node_toml

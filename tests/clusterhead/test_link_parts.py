@@ -22,7 +22,8 @@ from clusterhead.live.occluders import OccluderPriorFeed
 from clusterhead.live.queries import CameraQuerier, QueryPath
 from clusterhead.live.stats import MAX_EVENTS, LinkReporter
 
-from .fakenode import free_port
+from tests.support.net import free_port
+from tests.support.wait import wait_until
 
 
 def _measurement(cid: str, ts: float, room: str = "lab") -> P.Measurement:
@@ -79,13 +80,6 @@ def session():
         yield s, ep
 
 
-def wait_until(cond, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return cond()
-
-
 def test_a_querier_per_camera_asks_under_its_home_room(session):
     s, _ = session
     path = QueryPath(s, "B", {"cam02": "A"}, ClockBook(), LinkReporter(), HealthConfig())
@@ -115,10 +109,10 @@ def test_discovery_sees_tokens_names_the_wrong_room_and_other_heads(session, cap
         tokens = [peer.liveliness().declare_token(P.liveliness_key("lab", "cam01")),
                   peer.liveliness().declare_token(P.liveliness_key("other", "cam02")),
                   peer.liveliness().declare_token(P.head_key("lab", "that-head"))]
-        assert wait_until(lambda: disc.alive() == {"cam01"} and disc.other_heads == {"that-head"})
+        wait_until(lambda: disc.alive() == {"cam01"} and disc.other_heads == {"that-head"}, timeout=5.0, what="cam01's token and the other head")
         assert rep.stats.by_reason["node in another room"] >= 1
         tokens[0].undeclare()
-        assert wait_until(lambda: disc.alive() == set())
+        wait_until(lambda: disc.alive() == set(), timeout=5.0, what="cam01's token gone")
         for t in tokens[1:]:
             t.undeclare()
     lines = " ".join(r.getMessage() for r in caplog.records)
@@ -137,7 +131,7 @@ def test_the_occluder_feed_keeps_the_newest_and_counts_a_malformed_one(session):
         time.sleep(0.3)
         pub.put(b"{not json")
         pub.put(P.OccluderPriors(room="lab", timestamp=1.0, means=((1.0, 2.0),), covs=(((1.0, 0.0), (0.0, 1.0)),)).to_bytes())
-        assert wait_until(lambda: feed.priors is not None)
+        wait_until(lambda: feed.priors is not None, timeout=5.0, what="the occluder priors")
     assert feed.received == 1 and rep.stats.by_reason["malformed occluder priors"] == 1
     np.testing.assert_allclose(feed.priors[0].mean, [1.0, 2.0])
     feed.close()
