@@ -15,9 +15,11 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from camnet.camera import distort, floor_normal
 from camnet.errors import UserError, read_user_text
 from camnet.fields import FieldReader
-from camnet.files import toml_float, toml_value
+from camnet.files import atomic_write_text, toml_float, toml_value
+from camnet.protocol import ProtocolError, validate_name
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
 _DIGITS = 10  # decimals a scene file keeps (its values are measured to far less)
@@ -91,8 +93,6 @@ class Camera:
     def a(self) -> np.ndarray:
         """The paper's a_i: the image's leftward direction on the floor, [-sin(theta), cos(theta)]
         without roll (`camnet.camera.floor_normal`; docs/math.md, "One camera geometry")."""
-        from camnet.camera import floor_normal
-
         return floor_normal(self.theta, self.tilt, self.roll)
 
 
@@ -352,8 +352,6 @@ def _read_room(r: _Reader, data: Any) -> Room:
 
 def _key_name(r: _Reader, value: Any, key: str, what: str) -> str:
     """Room names and camera ids name zenoh keys: the wire contract's rule decides what is valid."""
-    from camnet.protocol import ProtocolError, validate_name
-
     name = r.string(value, key)
     try:
         return validate_name(name, what)
@@ -425,8 +423,6 @@ def _lens_problem(fx: float, fy: float, cx: float, cy: float, width: int, height
 
     A real lens maps the undistorted radius to the distorted one monotonically across the image;
     coefficients that fold it (or flip its sign) give two scene directions for one pixel."""
-    from camnet.camera import distort
-
     if not any(distortion):
         return None
     corner = max(math.hypot(max(cx, width - cx) / fx, max(cy, height - cy) / fy), 1e-6)
@@ -559,8 +555,6 @@ def _toml_value(v: Any) -> str:
 
 
 def save_scene(scene: Scene, path: str | Path, header: str = "") -> None:
-    from camnet.files import atomic_write_text
-
     atomic_write_text(path, scene_to_toml(scene, header))
 
 
@@ -571,9 +565,7 @@ def update_cameras(path: str | Path, updates: Mapping[str, Mapping[str, Any]]) -
     "intrinsics" dict replaces that sub-table). The result is validated before it replaces the
     file, atomically; on any error the file is untouched.
     """
-    import tomlkit
-
-    from camnet.files import atomic_write_text
+    import tomlkit  # 9 ms: only the calibration's in-place edit needs it, never a command that reads a scene
 
     path = Path(path)
     load_scene(path)  # the file must be valid before we touch it

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from calibration.commands.common import emit_json, print_table, writing
 from calibration.dataset_fit import feet_check
+from calibration.wildtrack import wildtrack
 from camnet.cli import number
 from camnet.errors import UserError
 from recordings.dataset import DATASET_FILE, Dataset, write_dataset
@@ -108,8 +109,6 @@ def _print(report: DatasetReport) -> None:
 
 
 def run(args) -> int:
-    from calibration.wildtrack import wildtrack
-
     out = Path(args.output)
     _check_output(out)
     d = wildtrack(args.dir, args.intrinsics, args.frames)

@@ -18,11 +18,14 @@ import numpy as np
 from calibration.commands.common import (SessionInputs, emit_json, print_table, scene_camera, seen_frames,
                                          session_inputs, write_scene, writing, written_line)
 from calibration.commands.flags import MAX_BOOTSTRAP, MAX_CLIP, add_session_arguments, id_list
+from calibration.dataset_fit import box_residuals
+from calibration.plots import plot_noise
 from calibration.noise import (DEFAULT_BOOTSTRAP, DEFAULT_CLIP, MIN_NOISE_POINTS, CameraResiduals, NoiseFit,
                                camera_residuals, fit_noise)
 from camnet.cli import number
 from camnet.errors import UserError
 from camnet.scene import Scene, load_scene
+from recordings.dataset import DATASET_FILE, load_dataset
 
 
 @dataclass(frozen=True)
@@ -113,9 +116,6 @@ def _session(args) -> _Inputs:
 
 def _dataset(args) -> _Inputs:
     """A dataset: its boxes' centre columns against its ground truth's, through the scene's cameras."""
-    from calibration.dataset_fit import box_residuals
-    from recordings.dataset import load_dataset
-
     for flag, value in (("--placements", args.placements), ("--marker-height", args.marker_height),
                         ("--node-config", args.node_config)):
         if value is not None:
@@ -134,8 +134,6 @@ def _dataset(args) -> _Inputs:
 
 
 def run(args) -> int:
-    from recordings.dataset import DATASET_FILE
-
     inputs = _dataset(args) if (Path(args.session) / DATASET_FILE).is_file() else _session(args)
     source = inputs.source
     residuals, fits = [], []
@@ -151,8 +149,6 @@ def run(args) -> int:
                        bootstrap=args.bootstrap, seed=args.seed, source=source, clip=args.clip)
     updates = _updates(fits, pooled, inputs.camera_ids, args.pooled, source)
     if args.plot:
-        from calibration.plots import plot_noise
-
         data = {cr.camera_id: (cr.residuals, cr.distances) for cr in residuals}
         writing(args.plot, lambda: plot_noise(fits + [pooled], data, args.plot, inputs.scene.units, args.clip))
     written = write_scene(inputs.scene_path, updates, args.dry_run)

@@ -11,7 +11,8 @@ import sys
 from dataclasses import dataclass
 
 from camnet.errors import UserError
-from camnet.scene import SELECTION_METHODS
+from camnet.fields import check_number
+from camnet.scene import MIN_QUADRATURE_POINTS, OCCLUSION_MODELS, SELECTION_METHODS
 
 RERUN_SINK_HELP = "Rerun output: save:FILE.rrd | serve[:PORT] | connect[:URL]"
 
@@ -88,7 +89,7 @@ class LabViewSettings:
 
 
 def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
-    """--lab-view SINK, --lab NAME, --floor-offset X,Y (`clusterhead.labview`)."""
+    """--lab-view SINK, --lab NAME, --floor-offset X,Y (`clusterhead.views.labview`)."""
     parser.add_argument("--lab-view", default=None, metavar="SINK",
                         help="also log this room into the lab-level view (every room's estimates on one floor plan, "
                              "merged with the other heads' by --lab): " + RERUN_SINK_HELP.split(": ", 1)[1])
@@ -101,7 +102,7 @@ def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
 def checked_exposure(sink: str, flag: str, insecure: bool = False) -> None:
     """A Rerun sink checked before anything opens: well formed, and not sent beyond this machine
     in the clear unless `insecure` (then one warning); a refusal names `flag`."""
-    from clusterhead.viz import SinkError, parse_sink, sink_exposure
+    from clusterhead.views.viz import SinkError, parse_sink, sink_exposure  # loads rerun: only when a sink is given
 
     try:
         warning = sink_exposure(parse_sink(sink), insecure)
@@ -138,8 +139,6 @@ def parse_offset(text: str, flag: str = "--floor-offset") -> tuple[float, float]
 
 def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
     """--occlusion-model and --quadrature-points: the metric's settings, overriding the scene's [selection]."""
-    from camnet.scene import OCCLUSION_MODELS
-
     parser.add_argument("--occlusion-model", choices=OCCLUSION_MODELS, default=None,
                         help="the metric's moving-occluder model (default: the scene's [selection], else exact)")
     parser.add_argument("--quadrature-points", type=int, default=None,
@@ -148,8 +147,4 @@ def add_metric_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_quadrature_points(points: int | None, flag: str = "--quadrature-points") -> int | None:
     """None (the default) or a quadrature size the metric accepts, else one line naming the flag."""
-    from camnet.scene import MIN_QUADRATURE_POINTS
-
-    if points is not None and points < MIN_QUADRATURE_POINTS:
-        raise UserError(f"must be >= {MIN_QUADRATURE_POINTS}, got {points}", field=flag)
-    return points
+    return None if points is None else check_number(points, field=flag, integer=True, minimum=MIN_QUADRATURE_POINTS)

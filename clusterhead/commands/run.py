@@ -1,6 +1,6 @@
 """`clusterhead run`: run the cluster head live (discover nodes, select, query, localize, publish).
 
-The flags become plain values for `clusterhead.live.main`; a library's error is reported as the
+The flags become plain values for `clusterhead.live.loop.main`; a library's error is reported as the
 flag that caused it, in one line (exit code 2). Exit codes (docs/clusterhead.md): 0 the run ended
 (--duration, SIGTERM or SIGINT: the tick finishes, the summary is printed); 2 a bad flag, file,
 key or network setting (one line); 3 the ticks kept failing (one line naming the last error).
@@ -16,10 +16,17 @@ import signal
 import sys
 import threading
 
+from camnet import protocol as P
 from camnet.errors import UserError
-from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float, positive_float
-from camnet.scene import SELECTION_METHODS, Scene
-from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments,
+from camnet.fields import check_number
+from camnet.files import atomic_write_text
+from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float
+from camnet.keys import HEAD
+from camnet.network import check_exposure, session_config
+from camnet.scene import SELECTION_METHODS, Scene, load_scene
+from clusterhead.core.tick import DEFAULT_QUERY_TIMEOUT, TICK_MODES
+from clusterhead.live import loop as live
+from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments, checked_exposure,
                                        lab_view_settings, rerun_sink)
 from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.planning import HeadConfig, HeadConfigError
@@ -35,8 +42,6 @@ CONFIG_FLAGS = {"k": "--k", "method": "--method", "localizer": "--localizer"}  #
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The `run` sub-command and its flags."""
-    from clusterhead.live import DEFAULT_QUERY_TIMEOUT, TICK_MODES
-
     p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")
     p.add_argument("--k", type=int, default=None,
@@ -94,10 +99,6 @@ def _zenoh_config(net: NetworkSettings, room: str | None = None):
     """The zenoh configuration of the network flags, as the lab's `head` identity with --keys;
     a malformed endpoint names the flags; an open link beyond loopback is refused (or, with
     --insecure, warned about once) before anything is opened."""
-    from camnet import protocol as P
-    from camnet.keys import HEAD
-    from camnet.network import check_exposure, session_config
-
     warning = check_exposure(net)
     if warning:
         logging.getLogger("clusterhead").warning(warning)
@@ -107,21 +108,18 @@ def _zenoh_config(net: NetworkSettings, room: str | None = None):
         raise UserError(str(exc), field="--connect/--listen") from None
 
 
-def in_range(value: float | None, flag: str, low: float, high: float) -> float:
-    """A finite number within [low, high] from a flag, or one line naming the flag and the range."""
-    value = positive_float(value, flag)
-    if not low <= value <= high:
-        raise UserError(f"must be between {low:g} and {high:g}, got {value:g}", field=flag)
-    return value
+def in_range(value: float | None, flag: str, low: float, high: float, unit: str = "") -> float:
+    """A finite number within [low, high] from a flag, or one line naming the flag and the bound."""
+    return float(check_number(value, field=flag, minimum=low, maximum=high, unit=unit))
 
 
 def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
     """--rate (ticks/s), --timeout-ms and --duration (s), each finite and within its range."""
-    rate = in_range(args.rate, "--rate", *RATE_RANGE)
-    timeout_ms = in_range(args.timeout_ms, "--timeout-ms", *TIMEOUT_MS_RANGE)
+    rate = in_range(args.rate, "--rate", *RATE_RANGE, unit="ticks/s")
+    timeout_ms = in_range(args.timeout_ms, "--timeout-ms", *TIMEOUT_MS_RANGE, unit="ms")
     duration = None
     if args.duration is not None:
-        duration = in_range(args.duration, "--duration", 1e-3, MAX_DURATION)
+        duration = in_range(args.duration, "--duration", 1e-3, MAX_DURATION, unit="s")
     if timeout_ms / 1e3 > 1.0 / rate:
         raise UserError(f"a query timeout of {timeout_ms:g} ms is longer than a tick at --rate {rate:g} "
                         f"({1e3 / rate:g} ms)", field="--timeout-ms")
@@ -129,8 +127,6 @@ def _timing(args: argparse.Namespace) -> tuple[float, float, float | None]:
 
 
 def _check_sink(sink: str | None, insecure: bool = False) -> None:
-    from clusterhead.commands.flags import checked_exposure
-
     if sink:
         checked_exposure(sink, "--rerun", insecure)
 
@@ -138,8 +134,8 @@ def _check_sink(sink: str | None, insecure: bool = False) -> None:
 def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
     """The views `live.main` logs to when the lab view is asked for (the room's own view too, given
     --rerun), or None (then `live.main` opens --rerun's sink itself). Opened before the session."""
-    from clusterhead.labview import LabView, RoomPlacement
-    from clusterhead.viz import FanOut, RoomViz, parse_sink
+    from clusterhead.views.labview import LabView, RoomPlacement  # these two load rerun: only for a head with a view
+    from clusterhead.views.viz import FanOut, RoomViz, parse_sink
 
     if lab is None:
         return None
@@ -161,10 +157,6 @@ def _views(scene: Scene, sink: str | None, lab: LabViewSettings | None):
 
 def run(args: argparse.Namespace) -> int:
     """`clusterhead run`: the live head until Ctrl-C/SIGTERM or --duration; prints a one-line summary."""
-    from camnet.files import atomic_write_text
-    from camnet.scene import load_scene
-    from clusterhead import live
-
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scene = load_scene(args.scene)
     net = _network(args)
@@ -183,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
         summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3,
                             rerun=None if viz else sink, viz=viz, duration=duration, stop=stop, tick_mode=args.tick,
                             endpoints=net.listen, selection_thread=args.selection_thread)
-    except live.SessionError as exc:
+    except live.ZenohSessionError as exc:
         if viz is not None:
             viz.close()  # main closes its views once the session is open; this one never opened
         raise UserError(exc.reason, field="--listen/--connect") from None

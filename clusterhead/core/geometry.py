@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from camnet.camera import floor_normal
 from camnet.scene import Scene
 
 DEFAULT_BEARING_RESOLUTION = math.radians(0.02)
@@ -46,8 +47,6 @@ class CameraArray:
         direction the localizers' z_i measure along (docs/math.md, "One camera geometry")."""
         a = np.column_stack([-np.sin(self.theta), np.cos(self.theta)])
         if self.roll is not None and np.any(self.roll != 0.0):
-            from camnet.camera import floor_normal
-
             for i in np.flatnonzero(self.roll != 0.0):
                 a[i] = floor_normal(float(self.theta[i]), float(self.tilt[i]), float(self.roll[i]))
         return a

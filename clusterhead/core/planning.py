@@ -1,9 +1,9 @@
 """The head's per-tick decisions, free of I/O: which cameras to ask, and the fix from their answers.
 
-One tick (the live loop `clusterhead.live` and the replay `clusterhead.replay` drive it):
+One tick (the live loop `clusterhead.live.loop` and the replay `clusterhead.offline.replay` drive it):
 
 1. the target prior comes from the tracker (the scene's `[target]` prior before the first fix);
-   the moving-occluder priors from the scene, or from another tracker (`clusterhead.link`);
+   the moving-occluder priors from the scene, or from another tracker (`clusterhead.live.link`);
 2. the candidates are the cameras that are alive and in the scene (`Candidates`);
 3. select k of them with the occlusion-aware metric (`plan_tick` -> `TickPlan`);
 4. what the localizer can compute before the answers is prepared (`prepare_fusion`);
@@ -21,6 +21,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from camnet import protocol as P
+from camnet.camera import BeyondHorizonError
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.core.bayes import CameraModel, FirstPass
 from clusterhead.core.fusion import LOCALIZERS, Answer, Fix, camera_models, localize, prepare_bayes, scaled_column
@@ -191,8 +192,16 @@ def fuse(plan: TickPlan, answers: Mapping[str, P.Measurement | None], localizer:
             if m.center_row is not None:  # same scale as the columns: a node streams at the calibrated aspect
                 row = scaled_column(room.scene.cameras[index[cid]], m.center_row, m.image_width)
         ans.append(Answer(index[cid], col, row=row))
-    return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
-                    first_pass=first)
+    try:
+        return localize(localizer, room, plan.metric, ans, models, target_height=target_height, prior=plan.prior,
+                        first_pass=first)
+    except BeyondHorizonError as exc:  # a node's row past the horizon: its column still counts, read at our row
+        rows = ", ".join(f"{cid} row {a.row:.0f}" for cid, a in zip(plan.camera_ids, ans) if a.row is not None)
+        fix = localize(localizer, room, plan.metric, [replace(a, row=None) for a in ans], models,
+                       target_height=target_height, prior=plan.prior, first_pass=first)
+        note = (f"reported rows ({rows}) not used: {exc}; check those cameras' tilt and roll_deg and the "
+                "scene's [target] height")
+        return replace(fix, notes=fix.notes + (note,))
 
 
 def same_priors(a: Sequence[GaussianPrior], b: Sequence[GaussianPrior]) -> bool:
@@ -283,6 +292,6 @@ def make_estimate(room: str, tick: int, plan: TickPlan, fix: Fix, timestamp: flo
 
 def adopt_plan(plan: TickPlan, time_s: float, prior: GaussianPrior, localizer: str,
                image_sizes: Mapping[str, tuple[int, int]] | None = None) -> TickPlan:
-    """A selection made for an earlier prior (`clusterhead.selector`, a thread of its own), used for
+    """A selection made for an earlier prior (`clusterhead.live.selector`, a thread of its own), used for
     the tick at `time_s` with this tick's prior, as a reused selection is (`Head._can_reuse`)."""
     return prepare_fusion(replace(plan, time=time_s, tick_prior=prior, reused=True), localizer, image_sizes)

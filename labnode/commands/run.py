@@ -20,11 +20,17 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
+
 from camnet import protocol as P
 from camnet.cli import nonnegative_float, on_stop_signals, positive_float
-from camnet.errors import UserError
+from camnet.errors import PermanentError, UserError
+from camnet.fields import check_number
 from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
 from camnet.network import SETTINGS, NetworkError
+from labnode.config import NETWORK_WORDS
+from labnode.node import CameraSpec, Node, NodeConfig, load_node_config
+from labnode.sources import check_source_uri
 
 log = logging.getLogger("labnode")
 
@@ -80,9 +86,7 @@ def _overrides(args) -> dict:
         out["client"] = True
     if args.ring_size is not None:
         lo, hi = RING_FLAG_RANGE
-        if not lo <= args.ring_size <= hi:
-            raise UserError(f"must be in {lo}..{hi}, got {args.ring_size}", field="--ring-size")
-        out["ring_size"] = args.ring_size
+        out["ring_size"] = check_number(args.ring_size, field="--ring-size", integer=True, minimum=lo, maximum=hi)
     if args.log_measurements:
         out["log_measurements"] = Path(args.log_measurements)
     return out
@@ -106,9 +110,6 @@ def _file_options(args) -> dict:
 
 def node_config_from_args(args):
     """The NodeConfig the flags describe, or one line naming the bad flag."""
-    from labnode.node import CameraSpec, NodeConfig, load_node_config
-    from labnode.sources import check_source_uri
-
     check_numbers(args)
     overrides, file_opts = {**_overrides(args), "network_words": network_words(args)}, _file_options(args)
     if args.config:
@@ -144,8 +145,6 @@ def network_words(args) -> dict[str, str]:
     (labnode.config.NETWORK_WORDS) unless a flag overrode it."""
     if not args.config:
         return dict(NETWORK_FLAGS)
-    from labnode.config import NETWORK_WORDS
-
     flags = _overrides(args)
     return {s: NETWORK_FLAGS[s] if s in flags else NETWORK_WORDS.get(s, s) for s in SETTINGS}
 
@@ -161,7 +160,7 @@ def _start(node, args) -> None:
         raise
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
-    except ValueError as exc:  # a camera's own settings, e.g. an unreadable background image
+    except PermanentError as exc:  # a camera's own settings, e.g. an unreadable background image
         raise UserError(str(exc)) from None
     except Exception as exc:  # zenoh cannot bind/listen: port in use, bad address
         raise UserError(f"cannot open the zenoh session: {_zenoh_reason(exc)}", field="--connect/--listen") from None
@@ -183,10 +182,6 @@ def _serve(node, stop: threading.Event, duration: float | None, report_every: fl
 
 
 def run(args) -> int:
-    import cv2
-
-    from labnode.node import Node
-
     cfg = node_config_from_args(args)
     if not cfg.connect and not cfg.listen:
         raise UserError("no zenoh endpoint: give --listen (e.g. tcp/0.0.0.0:7447) and/or --connect "

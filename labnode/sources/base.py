@@ -4,16 +4,23 @@ anything is opened)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import cv2
 import numpy as np
 
+from camnet.errors import PermanentError
+from camnet.fields import number_problem
+
 
 class SourceError(RuntimeError):
     """The source failed (cannot open, device gone, read error); it may work after a reopen."""
+
+
+class SourceSettingsError(PermanentError, ValueError):
+    """A URI, option or setting the source refuses (an unknown option, a pixel format the camera
+    lacks): never retried, the node stops that camera. A ValueError too: it is a bad value."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +63,7 @@ def parse_bool(value: object, name: str) -> bool:
         return True
     if text in ("0", "false", "no", "off"):
         return False
-    raise ValueError(f"option {name}={value!r} is not a boolean")
+    raise SourceSettingsError(f"option {name}={value!r} is not a boolean")
 
 
 OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
@@ -76,25 +83,23 @@ it is a configuration error (negative or NaN frame rates must not become a defau
 
 
 def check_option_range(name: str, value: object) -> None:
-    """A numeric option must be finite and, when `OPTION_RANGES` names it, in its range."""
+    """A numeric option must be finite and, when `OPTION_RANGES` names it, in its range (in
+    `camnet.fields.number_problem`'s words, as every file and flag)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return
-    if not math.isfinite(value):
-        raise ValueError("must be finite")
-    if name in OPTION_RANGES:
-        low, high, open_low = OPTION_RANGES[name]
-        if value < low or (open_low and value == low) or value > high:
-            lo = f"> {low:g}" if open_low else f">= {low:g}"
-            raise ValueError(f"must be {lo} and <= {high:g}")
+    low, high, open_low = OPTION_RANGES.get(name, (None, None, False))
+    reason = number_problem(value, minimum=None if open_low else low, above=low if open_low else None, maximum=high)
+    if reason:
+        raise ValueError(reason)
 
 
 def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], scheme: str) -> dict:
     """`opts` converted by the source class's `OPTIONS`, numbers in their documented range
-    (`OPTION_RANGES`); ValueError naming an unknown or bad option."""
+    (`OPTION_RANGES`); SourceSettingsError naming an unknown or bad option."""
     unknown = set(opts) - set(spec)
     if unknown:
-        raise ValueError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
-                         f"(known: {', '.join(sorted(spec))})")
+        raise SourceSettingsError(f"unknown option(s) for {scheme}: {', '.join(sorted(unknown))} "
+                                  f"(known: {', '.join(sorted(spec))})")
     out = {}
     for name, value in opts.items():
         kind = spec[name]
@@ -107,7 +112,7 @@ def coerce_options(opts: dict, spec: dict[str, Callable[[object], object]], sche
                 out[name] = kind(value)
             check_option_range(name, out[name])
         except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"option {name}={value!r} for {scheme} {exc}") from exc
+            raise SourceSettingsError(f"option {name}={value!r} for {scheme} {exc}") from exc
     return out
 
 

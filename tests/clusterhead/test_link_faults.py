@@ -13,10 +13,13 @@ from camnet import protocol as P
 from camnet.network import zenoh_config
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.health import HealthConfig
-from clusterhead.link import NodeLink
-from clusterhead.monitor import Monitor
+from clusterhead.live.link import NodeLink
+from clusterhead.live.monitor import Monitor
 
-from .fakenode import Behaviour, FakeNode, free_port
+from tests.support.net import free_port
+from tests.support.wait import wait_until
+
+from .fakenode import Behaviour, FakeNode
 
 ROOM = paper_fig9_scene().room.name
 SCENE_IDS = paper_fig9_scene().camera_ids
@@ -30,13 +33,6 @@ def head():
     ep = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(zenoh_config(listen=[ep])) as s:
         yield s, ep
-
-
-def wait_until(cond, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return cond()
 
 
 def test_a_frozen_camera_leaves_the_candidates_and_comes_back_when_it_answers(head, caplog):
@@ -199,7 +195,7 @@ def test_flapping_and_junk_tokens_warn_rate_limited_and_keep_memory_bounded(head
     lines = [r.getMessage() for r in caplog.records]
     assert sum("cam01 lost" in m for m in lines) <= 2
     assert sum("cam01 appeared again" in m for m in lines) <= 2
-    assert len(link._warn) <= link._warn.max_keys
+    assert len(link.reporter.limiter) <= link.reporter.limiter.max_keys
     assert len(link.events) <= link.events.maxlen
     assert link.stats.by_reason["node not in scene"] >= 60
     link.close()

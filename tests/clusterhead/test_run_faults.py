@@ -4,8 +4,6 @@ endpoints, ticks that keep failing."""
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 import threading
 
 import pytest
@@ -13,7 +11,10 @@ import pytest
 from camnet.presets import paper_fig9_scene
 from camnet.scene import save_scene
 
-from .fakenode import FakeNode, free_port
+from tests.support.net import free_port
+from tests.support.processes import run_module
+
+from .fakenode import FakeNode
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +25,7 @@ def scene_file(tmp_path_factory):
 
 
 def cli(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return run_module("clusterhead.cli", *args, timeout=timeout)
 
 
 @pytest.mark.parametrize("args, flag", [
@@ -77,10 +77,11 @@ def test_a_port_in_use_and_an_address_this_machine_lacks_are_one_line_exit_2(sce
 def test_ticks_that_keep_failing_end_the_run_with_the_reason(monkeypatch, caplog):
     """Every tick raising: logged rate-limited with its reason, counted, and the run gives up."""
     from camnet.network import zenoh_config
-    from clusterhead import live
+    from clusterhead.core import tick
     from clusterhead.core.planning import Head, HeadConfig
+    from clusterhead.live import loop as live
 
-    monkeypatch.setattr(live, "GIVE_UP_AFTER", 0.5)
+    monkeypatch.setattr(tick, "GIVE_UP_AFTER", 0.5)
 
     def broken(self, *a, **k):
         raise ValueError("the truth value of an array with more than one element is ambiguous")

@@ -82,6 +82,7 @@ def test_the_table_and_every_localizer(tiny):
     assert "3 targets" in done.stdout
 
 
+@pytest.mark.process  # two spawned workers, through the library (not seen by tests/support/tiers)
 def test_workers_give_the_same_numbers(tiny):
     from camnet.scene import load_scene
     from clusterhead.core.scoring import Protocol

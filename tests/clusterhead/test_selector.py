@@ -1,4 +1,4 @@
-"""Selection in a thread of its own (`clusterhead.selector`): the same selection as the tick's own
+"""Selection in a thread of its own (`clusterhead.live.selector`): the same selection as the tick's own
 for the same prior, never one made for other candidates or occluders, and a live head that uses it
 keeps localizing the walking target over real measurement-log nodes."""
 
@@ -9,21 +9,20 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from benchmarks.scale import T0, ellipse_path, make_lab
 from camnet.network import zenoh_config
 from camnet.scene import load_scene
-from clusterhead import live
+from clusterhead.live import loop as live
 from clusterhead.core.planning import Head, HeadConfig
-from clusterhead.nodes import free_port, start_log_nodes, stop_nodes
-from clusterhead.selector import BackgroundSelector
+from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes
+from clusterhead.live.selector import BackgroundSelector
+from tests.support.wait import wait_until
 
 
 def wait_made(selector: BackgroundSelector, made_before: int, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while selector.made <= made_before and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert selector.made > made_before, "the selector thread made nothing"
+    wait_until(lambda: selector.made > made_before, timeout, 0.01, "the selector thread to make a selection")
 
 
 def test_the_thread_selects_what_the_tick_would_and_only_for_its_candidates(tmp_path):
@@ -50,6 +49,7 @@ def test_the_thread_selects_what_the_tick_would_and_only_for_its_candidates(tmp_
     assert not selector._thread.is_alive()
 
 
+@pytest.mark.process  # node processes (clusterhead.offline.nodes.start_log_nodes)
 def test_a_live_head_selecting_in_its_thread_tracks_the_walk(tmp_path):
     fps = 30.0
     scene_path, logs = make_lab(tmp_path / "lab", 16, fps, 14.0)

@@ -18,8 +18,8 @@ from clusterhead.core.metric import MetricConfig, information_form_mse, prepare_
 from camnet.presets import paper_fig9_scene
 from clusterhead.core.simulation import SimulationConfig, localization_errors, sample_gaussian
 from clusterhead.core.simulation import subset_terms as _subset
-from clusterhead.simulate import run_simulation
-from clusterhead.simulate_report import format_report, plot_png, summary_json
+from clusterhead.offline.simulate import run_simulation
+from clusterhead.offline.simulate_report import format_report, plot_png, summary_json
 from tests.clusterhead.helpers import ring_scene
 
 REPO = Path(__file__).parents[2]
@@ -79,6 +79,7 @@ def test_seeing_only_the_visible_cameras_does_not_hurt(small_run):
         assert np.mean(m["rms_visibility_aware"]) <= np.mean(m["rms"]) * 1.01, name
 
 
+@pytest.mark.process  # spawned worker processes
 def test_same_seed_same_numbers_with_one_or_two_workers():
     config = small_config("paper-fig9", seed=7)
     one = summary_json(run_simulation(config, workers=1))

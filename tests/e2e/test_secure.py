@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,7 +16,11 @@ from camnet import protocol as P
 from camnet.keys import Lab, init_lab
 from camnet.network import Security, zenoh_config
 
-from .conftest import REPO, free_port, run_cli
+from tests.support.net import free_port
+from tests.support.processes import start_logged
+from tests.support.wait import wait_until
+
+from .conftest import REPO, run_cli
 
 NODE_HAS_KEYS = "session_config" in "".join(p.read_text() for p in (REPO / "labnode").rglob("*.py"))
 pytestmark = pytest.mark.skipif(not NODE_HAS_KEYS, reason="labnode does not open secured links yet")
@@ -45,15 +48,16 @@ ATTEMPTS = 3  # a live replay on a busy machine may lose an answer to its query 
 
 
 def complete_replay(js: Path, *args, min_answered: float = 1.0) -> tuple[dict, subprocess.CompletedProcess]:
-    """A replay in which every query was answered (the table is a function of the answers, so two
-    complete replays give the same table); retried when the machine dropped an answer."""
+    """A replay in which every query (or `min_answered` of them) was answered (the table is a function
+    of the answers, so two complete replays give the same table); retried when the machine dropped one."""
     for _ in range(ATTEMPTS):
         proc = run_cli("replay", *args, "--json", js)
         assert proc.returncode == 0, proc.stderr[-3000:]
         report = json.loads(js.read_text())
-        if report["answered_fraction"] == 1.0:
+        if report["answered_fraction"] >= min_answered:
             return report, proc
-    pytest.fail(f"no replay of {ATTEMPTS} answered every query (last: {report['answered_fraction']})")
+    pytest.fail(f"no replay of {ATTEMPTS} answered {min_answered:.0%} of its queries "
+                f"(last: {report['answered_fraction']})")
 
 
 @pytest.fixture(scope="module")
@@ -71,12 +75,9 @@ def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera
     session's frames (a node started from a fresh clone, with no bytecode cache, starts slowly)."""
     import zenoh
 
-    deadline = time.monotonic() + 90
     with zenoh.open(zenoh_config(listen=[endpoint])) as probe:  # the node connects here until the replay listens
-        while not list(probe.liveliness().get(P.liveliness_key(room, camera), timeout=1.0)):
-            assert node.poll() is None, "the skewed node exited"
-            assert time.monotonic() < deadline, "the skewed node never served its camera"
-            time.sleep(0.2)
+        wait_until(lambda: list(probe.liveliness().get(P.liveliness_key(room, camera), timeout=1.0)), 90, 0.2,
+                   "the skewed node to serve its camera", [node])
     time.sleep(warm_s)
 
 
@@ -84,7 +85,7 @@ def _wait_until_serving(node: subprocess.Popen, endpoint: str, room: str, camera
 def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_table, tmp_path):
     """One node's wall clock 0.5 s ahead (libfaketime): the replay measures it within 5 ms, warns,
     and its nearest-frame answers are the frames due: the same table as with no offset."""
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.offline.nodes import node_toml
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)
@@ -94,9 +95,7 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
     ring = max(256, 2 * max(c.n_frames for c in session.cameras) + 64)
     cfg.write_text(node_toml(session.scene.room.name, "cam05", cam.video, cam.background, ep, session.fps * SPEED, ring))
     env = {**os.environ, "LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME": "+0.5s", "DONT_FAKE_MONOTONIC": "1"}
-    with open(tmp_path / "node.log", "wb") as fh:
-        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
-                                stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    node = start_logged("labnode", "run", "--config", cfg, log=tmp_path / "node.log", env=env, tied=True)
     try:
         warm_s = max(c.n_frames for c in session.cameras) / session.fps / SPEED + 1.0
         _wait_until_serving(node, ep, session.scene.room.name, "cam05", warm_s)
@@ -120,7 +119,7 @@ def test_a_node_half_a_second_ahead_gives_the_frames_due(session_path, plain_tab
 def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(session_path, lab_keys, tmp_path):
     import zenoh
 
-    from clusterhead.nodes import node_toml, with_parent
+    from clusterhead.offline.nodes import node_toml
     from recordings.session import load_session
 
     session = load_session(session_path, check_videos=False)
@@ -128,16 +127,12 @@ def test_camera_a_certificate_cannot_make_camera_b_appear_or_forge_its_centre(se
     a, b = "cam01", "cam05"
     ep = f"tls/127.0.0.1:{free_port()}"
     head_log = tmp_path / "head.log"
-    with open(head_log, "wb") as fh:
-        head = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", session.scene.source,
-                                 "--k", "2", "--listen", ep, "--keys", str(lab_keys), "--duration", "12"],
-                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    head = start_logged("clusterhead.cli", "run", "--scene", session.scene.source, "--k", "2", "--listen", ep,
+                        "--keys", lab_keys, "--duration", "12", log=head_log)
     cam = session.camera(a)
     cfg = tmp_path / "node-a.toml"
     cfg.write_text(node_toml(room, a, cam.video, cam.background, ep, session.fps, 64, keys=lab_keys))
-    with open(tmp_path / "node-a.log", "wb") as fh:
-        node = subprocess.Popen(with_parent([sys.executable, "-m", "labnode", "run", "--config", str(cfg)]),
-                                stdout=fh, stderr=subprocess.STDOUT, cwd=REPO)
+    node = start_logged("labnode", "run", "--config", cfg, log=tmp_path / "node-a.log", tied=True)
     estimates: list[P.Estimate] = []
     forged = P.Measurement(room=room, camera_id=b, frame_index=1, timestamp=time.time(), seen=True, center_col=12.0,
                            width_px=5.0, image_width=320)

@@ -4,12 +4,10 @@ the checks every case ends with (estimates at the expected rate, the log line, n
 
 from __future__ import annotations
 
-import os
 import random
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,39 +15,15 @@ import pytest
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
-from clusterhead.nodes import free_port, node_toml, with_parent
+from clusterhead.offline.nodes import node_toml
+from tests.support.net import free_port
+from tests.support.processes import labnode_pids, reap, start_logged
+from tests.support.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "recordings" / "demo"
 RATE = 15.0  # the demo's frame rate, ticks/s
 CAMERAS = ("cam01", "cam05", "cam09")
-
-
-def labnode_pids() -> list[int]:
-    """Every running `labnode` process of this user (none may be left after a case)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if b"labnode" in cmd and b"run" in cmd and d.stat().st_uid == os.getuid():
-                out.append(int(d.name))
-    return out
-
-
-def children_of(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d.name))
-    return out
 
 
 class Lab:
@@ -80,12 +54,8 @@ class Lab:
 
     def head(self, *args, name: str = "head", listen: bool = True, env: dict | None = None) -> subprocess.Popen:
         net = ["--listen", self.endpoint] if listen else ["--connect", self.endpoint]
-        log = open(self.tmp / f"{name}.log", "wb")
-        p = subprocess.Popen([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(self.scene), "--k", "2",
-                              "--summary-json", str(self.tmp / f"{name}.json"), *net, *map(str, args)],
-                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1",
-                                                                       **(env or {})}, cwd=REPO)
-        log.close()
+        p = start_logged("clusterhead.cli", "run", "--scene", self.scene, "--k", "2",
+                         "--summary-json", self.tmp / f"{name}.json", *net, *args, log=self.tmp / f"{name}.log", env=env)
         self.heads.append(p)
         self.procs.append(p)
         return p
@@ -98,11 +68,8 @@ class Lab:
         if config is None:
             cfg.write_text(node_toml(self.room, camera_id, DEMO / f"{camera_id}.avi",
                                      DEMO / f"{camera_id}.background.jpg", self.endpoint, RATE, 64))
-        log = open(self.tmp / f"node-{name}.log", "wb")
-        argv = [*prefix, sys.executable, "-m", "labnode", "--log-level", "warning", "run", "--config", str(cfg)]
-        p = subprocess.Popen(with_parent(argv), stdout=log, stderr=subprocess.STDOUT,
-                             env={**os.environ, **(env or {})}, cwd=REPO)
-        log.close()
+        p = start_logged("labnode", "--log-level", "warning", "run", "--config", cfg, log=self.tmp / f"node-{name}.log",
+                         env=env, prefix=prefix, tied=True)
         self.nodes[name] = p
         self.procs.append(p)
         return p
@@ -111,23 +78,13 @@ class Lab:
         return (self.tmp / f"{name}.log").read_text(errors="replace")
 
     def wait_log(self, pattern: str, name: str = "head", timeout: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            m = re.search(pattern, self.log(name))
-            if m:
-                return m[0]
-            time.sleep(0.1)
-        raise AssertionError(f"no {pattern!r} in {name}'s log within {timeout} s:\n{self.log(name)[-3000:]}")
+        return wait_until(lambda: re.search(pattern, self.log(name)), timeout, 0.1,
+                          lambda: f"{pattern!r} in {name}'s log:\n{self.log(name)[-3000:]}")[0]
 
     def wait_estimates(self, n: int, timeout: float = 60.0, seen: bool = True) -> None:
-        deadline = time.monotonic() + timeout
         start = len(self.estimates)
-        while time.monotonic() < deadline:
-            got = [e for _, e in self.estimates[start:] if e.cameras_seen or not seen]
-            if len(got) >= n:
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"fewer than {n} estimates in {timeout} s:\n{self.log()[-3000:]}")
+        wait_until(lambda: len([e for _, e in self.estimates[start:] if e.cameras_seen or not seen]) >= n, timeout,
+                   0.05, lambda: f"{n} estimates:\n{self.log()[-3000:]}")
 
     def rate(self, seconds: float = 2.0) -> float:
         """Estimates per second a real subscriber receives over the next `seconds`."""
@@ -145,19 +102,7 @@ class Lab:
         return p.wait(timeout)
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                try:
-                    os.kill(p.pid, signal.SIGCONT)
-                except ProcessLookupError:
-                    pass
-                p.send_signal(signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        reap(self.procs)
         self._sub.undeclare()
         self._client.close()
 

@@ -17,7 +17,10 @@ import pytest
 
 from camnet import protocol as P
 
-from .conftest import CAMERAS, DEMO, RATE, REPO, children_of, labnode_pids, node_has
+from tests.support.processes import children_of, labnode_pids
+from tests.support.wait import wait_until
+
+from .conftest import CAMERAS, DEMO, RATE, REPO, node_has
 
 MIN_RATE = 0.6 * RATE  # estimates/s a loaded 2-core machine must still deliver
 
@@ -153,18 +156,16 @@ def _replay(tmp, *extra):
 
 
 def _wait_nodes(proc, n=16, timeout=60.0) -> list[int]:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def started() -> list[int] | None:
         kids = [k for k in children_of(proc.pid) if k in set(labnode_pids())]
-        if len(kids) >= n:
-            return kids
-        time.sleep(0.1)
-    raise AssertionError("the replay's nodes did not start")
+        return kids if len(kids) >= n else None
+
+    return wait_until(started, timeout, 0.1, f"the replay's {n} nodes to start")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_a_killed_replay_leaves_no_node_and_no_folder(tmp_path, rng, sig):
-    from clusterhead.nodes import clean_stale_workdirs
+    from clusterhead.offline.nodes import clean_stale_workdirs
 
     if not (DEMO / "session.toml").is_file():
         pytest.skip("recordings/demo is not in this checkout")
@@ -204,7 +205,7 @@ def test_a_camera_its_node_reports_blind_is_not_kept(lab):
     import cv2
     import numpy as np
 
-    from clusterhead.nodes import node_toml
+    from clusterhead.offline.nodes import node_toml
 
     black = lab.tmp / "black.avi"
     w = cv2.VideoWriter(str(black), cv2.VideoWriter_fourcc(*"MJPG"), RATE, (320, 240))
