@@ -144,14 +144,15 @@ def _run_pool(scene: Scene, protocol: Protocol, tasks: list[FrameTask], workers:
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_worker_init, initargs=(scene, protocol))
         try:
-            pending: set[Future] = {pool.submit(_score_task, task) for task in tasks}
+            futures = [pool.submit(_score_task, task) for task in tasks]
+            pending: set[Future] = set(futures)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    part, n = fut.result()
-                    tally.merge(part)
                     if progress:
-                        progress(n)
+                        progress(fut.result()[1])
+            for fut in futures:  # in frame order, whatever finished first: the same sums, bit for bit
+                tally.merge(fut.result()[0])
         except BaseException:  # Ctrl-C or a failed frame: stop now, not after the running ones
             alive = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)

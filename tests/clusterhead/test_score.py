@@ -90,11 +90,11 @@ def test_workers_give_the_same_numbers(tiny):
 
     dataset, scene = load_inputs(tiny, None)
     assert load_scene(tiny / "scene.toml").camera_ids == scene.camera_ids
-    frames = frame_people(dataset, scene)
+    frames = frame_people(dataset, scene) * 5  # several tasks, finishing in any order
     protocol = Protocol(S, 30.0, 50.0, ks=(1, 2), localizers=("linear", "visibility"))
     one, two = (summary_json(run_score(scene, frames, protocol, w)) for w in (1, 2))
     strip = [[{k: v for k, v in r.items() if k != "select_ms"} for r in s["rows"]] for s in (one, two)]
-    assert strip[0] == strip[1] and one["targets"] == two["targets"] == 3
+    assert strip[0] == strip[1] and one["targets"] == two["targets"] == 15  # bit for bit
 
 
 @pytest.mark.parametrize("args, words", [
