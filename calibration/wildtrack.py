@@ -223,7 +223,8 @@ def wildtrack(folder: str | Path, intrinsics: str = "zero", max_frames: int | No
     """WILDTRACK's folder as a Dataset with its scene (cm; `scene_file` "scene.toml").
 
     The scene's `[target] height` is the median height of the box centres on the people (the
-    point whose row `clusterhead score` reports), measured through the calibration.
+    point whose row `clusterhead score` reports), measured through the calibration, and its
+    `height_sd` their robust spread (people's heights, loose boxes), so rows inform the Bayes fix.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -232,12 +233,16 @@ def wildtrack(folder: str | Path, intrinsics: str = "zero", max_frames: int | No
     frames = read_frames(folder, max_frames)
     cameras = scene_cameras(cams)
     heights = centre_heights(cameras, frames)
-    target_height = float(np.nanmedian(heights)) if np.isfinite(heights).any() else None
+    target_height = height_sd = None
+    if np.isfinite(heights).any():  # the median and a robust spread (1.4826 MAD: loose boxes do not inflate it)
+        target_height = float(np.nanmedian(heights))
+        height_sd = max(1.4826 * float(np.nanmedian(np.abs(heights - target_height))), 0.1)
     x0, y0, x1, y1 = ANNOTATED_AREA
     prior = GaussianPrior(np.array([(x0 + x1) / 2, (y0 + y1) / 2]), np.diag([((x1 - x0) / 4) ** 2,
                                                                               ((y1 - y0) / 4) ** 2]))
     scene = Scene(UNITS, _room(cams), cameras, (), prior, MovingOccluders(OCCLUDER_DIAMETER), source="scene.toml",
-                  target_height=None if target_height is None else round(target_height, 1))
+                  target_height=None if target_height is None else round(target_height, 1),
+                  target_height_sd=None if height_sd is None else round(height_sd, 1))
     scene = parse_scene(scene_to_toml(scene), "scene.toml")  # checked as a user's, at the file's precision
     meta = {"source": "WILDTRACK (EPFL CVLab, Idiap, ETH Zurich), its own layout", "intrinsics": intrinsics,
             "citation": "Chavdarova et al., WILDTRACK: A Multi-camera HD Dataset for Dense Unscripted Pedestrian "

@@ -151,6 +151,7 @@ class Scene:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     source: str = "<scene>"
     target_height: float | None = None  # [target] height as given (scene units); see `target_centre_height`
+    target_height_sd: float | None = None  # [target] height_sd (scene units): rows inform the Bayes fix when given
 
     @property
     def target_centre_height(self) -> float | None:
@@ -313,10 +314,10 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
         static.append(StaticOccluder(poly, h))
 
     target_data = r.table(r.require(data, "", "target"), "target")
-    r.keys(target_data, "target", ("mean", "cov", "height"))
-    target = r.gaussian({k: v for k, v in target_data.items() if k != "height"}, "target")
-    target_height = (r.number(target_data["height"], "target.height", positive=True)
-                     if "height" in target_data else None)
+    r.keys(target_data, "target", ("mean", "cov", "height", "height_sd"))
+    target = r.gaussian({k: v for k, v in target_data.items() if k not in ("height", "height_sd")}, "target")
+    target_height, height_sd = (r.number(target_data[k], f"target.{k}", positive=True) if k in target_data else None
+                                for k in ("height", "height_sd"))
     if not room.contains(np.asarray(target.mean, float)[None, :])[0]:
         raise r.fail("target.mean", f"{np.asarray(target.mean).tolist()} is outside the room: the target is in it")
 
@@ -334,7 +335,7 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
 
     selection = _read_selection(r, data.get("selection", {}), len(cameras))
     return Scene(units, room, cameras, tuple(static), target, MovingOccluders(diameter, priors),
-                 selection, source, target_height)
+                 selection, source, target_height, target_height_sd=height_sd)
 
 
 def _read_room(r: _Reader, data: Any) -> Room:
@@ -534,8 +535,8 @@ def scene_to_toml(scene: Scene, header: str = "") -> str:
         if occ.height is not None:
             out.append(f"height = {_fmt(occ.height)}")
     out += ["", "[target]", f"mean = {_vec(scene.target.mean)}", f"cov = {_mat(scene.target.cov)}"]
-    if scene.target_height is not None:
-        out.append(f"height = {_fmt(scene.target_height)}")
+    out += [f"{k} = {_fmt(v)}" for k, v in (("height", scene.target_height), ("height_sd", scene.target_height_sd))
+            if v is not None]
     out += ["", "[moving_occluders]", f"diameter = {_fmt(scene.moving_occluders.diameter)}"]
     for p in scene.moving_occluders.priors:
         out += ["", "[[moving_occluders.priors]]", f"mean = {_vec(p.mean)}", f"cov = {_mat(p.cov)}"]

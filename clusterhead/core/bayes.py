@@ -92,6 +92,23 @@ class CameraModel:
             xn, _ = cam_model.distort(xn, yn, intr.distortion)
         return float(intr.fx) * xn + float(intr.cx), depth, sigma
 
+    def project_rows(self, points: np.ndarray, target_height: float | None, height_sd: float):
+        """(v, σ_v) of floor points: the image row (pixels) at which the camera sees each point on
+        the target's plane, and the row's noise: the noise model's σ_v(x) and the target height's
+        spread `height_sd` (scene units) seen through ∂y/∂Z, at the point's depth (the lens's own
+        slope left out: it is within a few per cent of 1 inside the image)."""
+        pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
+        cam_h = 0.0 if self.height is None else float(self.height)
+        dz = (cam_h if target_height is None or self.height is None else float(target_height)) - cam_h
+        intr, rot = self.intrinsics, self._rotation
+        xn, yn, depth, sigma = _floor_geometry(pts, float(self.position[0]), float(self.position[1]), rot, dz,
+                                               float(intr.fy), float(self.sigma_o) ** 2, float(self.zeta), True)
+        slope = (rot[1, 2] - yn * rot[2, 2]) / np.maximum(depth, 1e-9)  # ∂(y/z)/∂Z: normalized rows per unit up
+        if self._distorted:
+            _, yn = cam_model.distort(xn, yn, intr.distortion)
+        row_sigma = np.sqrt(sigma * sigma + (float(intr.fy) * height_sd * slope) ** 2)
+        return float(intr.fy) * yn + float(intr.cy), row_sigma
+
     def column_sigma(self, points: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """σ_u(x) in pixels: the noise model's lateral σ_v(x) seen at depth(x)."""
         pts = np.atleast_2d(points)
@@ -131,6 +148,7 @@ class Observation:
 
     camera: CameraModel
     column: float | None
+    row: float | None = None  # pixels; weighed only with the target height's spread (`bayes_estimate`)
 
     @property
     def seen(self) -> bool:
@@ -225,23 +243,28 @@ def _projection(obs: Observation, points: np.ndarray, target_height: float | Non
 
 
 def _answers_log_posterior(prior_log: np.ndarray, observations: Sequence[Observation], p_seen: np.ndarray,
-                           config: BayesConfig, projections: Sequence) -> np.ndarray:
-    """prior_log + Σ_j log p(answer_j | x): one compiled pass over the grid."""
+                           config: BayesConfig, projections: Sequence, row_projections: Sequence = ()) -> np.ndarray:
+    """prior_log + Σ_j log p(answer_j | x): one compiled pass over the grid. `row_projections[j]`:
+    (v, σ_v) of the grid for an answer whose row is weighed, else None."""
     n = len(prior_log)
-    stack = np.ones((3, len(observations), n))  # u, depth, σ_u of the seen ones (1s elsewhere)
+    stack = np.ones((5, len(observations), n))  # u, depth, σ_u, v, σ_v of the seen ones (1s elsewhere)
     for j, o in enumerate(observations):
         if o.seen:
-            stack[:, j] = projections[j]
+            stack[:3, j] = projections[j]
+            if j < len(row_projections) and row_projections[j] is not None:
+                stack[3:, j] = row_projections[j]
     columns = np.array([o.column if o.seen else 0.0 for o in observations], float)
+    rows = np.array([o.row if j < len(row_projections) and row_projections[j] is not None else np.nan
+                     for j, o in enumerate(observations)], float)
     seen = np.array([o.seen for o in observations], np.bool_)
     return _log_posterior_kernel(np.ascontiguousarray(prior_log, float), np.ascontiguousarray(p_seen, float),
-                                 stack, columns, seen, float(config.miss), float(config.false_seen))
+                                 stack, columns, rows, seen, float(config.miss), float(config.false_seen))
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def _log_posterior_kernel(prior_log, p_seen, stack, columns, seen, miss, false_seen):
+def _log_posterior_kernel(prior_log, p_seen, stack, columns, rows, seen, miss, false_seen):
     """A camera that saw: P(seen | x) times the Gaussian likelihood of its column (−inf behind
-    it); one that did not: P(not seen | x)."""
+    it), and of its row where one is weighed (`rows` not NaN); one that did not: P(not seen | x)."""
     n = prior_log.shape[0]
     out = np.empty(n)
     half_log_2pi = 0.5 * math.log(2 * math.pi)
@@ -258,6 +281,10 @@ def _log_posterior_kernel(prior_log, p_seen, stack, columns, seen, miss, false_s
                 sig = stack[2, j, g]
                 r = (columns[j] - stack[0, j, g]) / sig
                 lp += math.log(max(ps, false_seen)) - 0.5 * r * r - math.log(sig) - half_log_2pi
+                if rows[j] == rows[j]:  # not NaN
+                    sig_v = stack[4, j, g]
+                    r = (rows[j] - stack[3, j, g]) / sig_v
+                    lp += -0.5 * r * r - math.log(sig_v) - half_log_2pi
             else:
                 lp += math.log(max(1.0 - ps, 1e-300))
         out[g] = lp
@@ -372,8 +399,11 @@ def _seen_probability(g: _Grid, visibility: VisibilityFn, smooth_visibility: Vis
 def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], visibility: VisibilityFn,
                    config: BayesConfig | None = None, inside_room: Callable[[np.ndarray], np.ndarray] | None = None,
                    target_height: float | None = None, smooth_visibility: VisibilityFn | None = None,
-                   first_pass: FirstPass | None = None) -> BayesResult:
+                   first_pass: FirstPass | None = None, height_sd: float | None = None) -> BayesResult:
     """Posterior mean and covariance of the target position (scene units).
+
+    `height_sd` (scene units, the scene's `[target] height_sd`): given, an observation's `row` is
+    weighed too (`CameraModel.project_rows`: a tilted camera's row is a range); None: rows unused.
 
     `visibility` is evaluated at every grid point (sharp: FOV edges, static occluders);
     `smooth_visibility`, when given, multiplies it but is evaluated on a coarse lattice
@@ -410,7 +440,9 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
             return prior_log
         if projections is None:
             projections = [_projection(o, points, target_height) if o.seen else None for o in observations]
-        return _answers_log_posterior(prior_log, observations, p_seen[keep], cfg, projections)
+        row_proj = [o.camera.project_rows(points, target_height, height_sd)
+                    if height_sd is not None and o.seen and o.row is not None else None for o in observations]
+        return _answers_log_posterior(prior_log, observations, p_seen[keep], cfg, projections, row_proj)
 
     first = _posterior(pts, log_post(pts, first_pass.prior_log, first_pass.p_seen, first_proj), step)
     if first is None:

@@ -231,11 +231,12 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
             est = estimate(measurements_z(room, prior, answers, models, target_height))
         return Fix(est.mean, est.cov, est.cameras_used, localizer)
     if localizer == "bayes":
-        obs = [Observation(models[a.camera], a.column) for a in answers]
+        obs = [Observation(models[a.camera], a.column, a.row) for a in answers]
         res = bayes_estimate(prior, obs, static_visibility_fn(room, idx), bayes_config,
                              inside_room=inside_polygon_fn(room.scene), target_height=target_height,
                              smooth_visibility=unoccluded_fn(room, metric.occluders, idx,
-                                                             metric.config.occlusion_model), first_pass=first_pass)
+                                                             metric.config.occlusion_model), first_pass=first_pass,
+                             height_sd=room.scene.target_height_sd)
         used = tuple(i for j, (i, s) in enumerate(zip(idx, seen_mask)) if s and j not in res.rejected)
         return Fix(res.mean, res.cov, used, "bayes")
     raise ValueError(f"unknown localizer {localizer!r} (expected one of {', '.join(LOCALIZERS)})")

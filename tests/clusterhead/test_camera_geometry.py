@@ -229,3 +229,34 @@ def test_relinearized_solves_the_frozen_depth_fixed_point_and_keeps_the_last_goo
 
     kept = localization.relinearized(estimate, refusing, np.zeros(2))
     np.testing.assert_allclose(kept.mean, gain @ offset)  # the start's estimate, not a refused point's
+
+
+@pytest.mark.parametrize("camera", [0, 1, 2], ids=["35° down, rolled", "20° down", "25° down"])
+def test_with_the_target_height_spread_one_tilted_camera_ranges_the_point_by_its_row(camera):
+    """[target] height_sd given: the Bayes localizer weighs the row too, so one tilted camera's
+    (column, row) places the point in 2-D (a range along its column's line); without it the row
+    is unused and the fix stays spread along that line (the prior's extent)."""
+    scene = replace(tilted_scene(sigma_o=0.5), target=GaussianPrior(TRUTH + np.array([30.0, -25.0]),
+                                                                     np.diag([60.0**2, 60.0**2])))
+    u, v = pixels(scene, TRUTH)[camera]
+    fixes = {}
+    for sd in (None, 2.0):
+        s = replace(scene, target_height_sd=sd)
+        room, metric, models = _setup(s)
+        fixes[sd] = localize("bayes", room, metric, [Answer(camera, u, row=v)], models)
+    ranged, line_only = fixes[2.0], fixes[None]
+    assert np.linalg.norm(ranged.mean - TRUTH) < 8.0  # cm, from a 60 cm prior 39 cm off
+    assert np.sqrt(np.linalg.eigvalsh(ranged.cov).max()) < 10.0
+    assert np.sqrt(np.linalg.eigvalsh(line_only.cov).max()) > 30.0  # along the line: the prior's spread
+
+
+def test_the_row_noise_grows_with_the_height_spread_and_is_the_column_noise_without_it():
+    scene = tilted_scene(sigma_o=0.5)
+    model = camera_models(RoomModel(scene))[1]
+    pts = np.array([TRUTH, TRUTH + [100.0, -50.0]])
+    v0, s0 = model.project_rows(pts, TARGET_HEIGHT, 1e-12)
+    v1, s1 = model.project_rows(pts, TARGET_HEIGHT, 10.0)
+    uv, depth = localization.pinhole(scene.cameras[1]).project(np.c_[pts, [TARGET_HEIGHT] * 2])
+    np.testing.assert_allclose(v0, uv[:, 1], atol=1e-9)  # the camera model's row, lens included
+    np.testing.assert_allclose(s0, LENS.fy * 0.5 / depth, rtol=1e-9)
+    assert (s1 > 3 * s0).all()
