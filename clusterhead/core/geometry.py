@@ -45,10 +45,15 @@ class CameraArray:
         """The paper's a_i (N, 2): [-sin θ_i, cos θ_i] for a camera without roll; a rolled camera's
         is `camnet.camera.PinholeCamera.floor_normal` (its image's leftward axis on the floor), the
         direction the localizers' z_i measure along (docs/math.md, "One camera geometry")."""
+        cached = self.__dict__.get("_a")
+        if cached is not None:  # asked for on every localization: made once (read-only, so never changed in place)
+            return cached
         a = np.column_stack([-np.sin(self.theta), np.cos(self.theta)])
         if self.roll is not None and np.any(self.roll != 0.0):
             for i in np.flatnonzero(self.roll != 0.0):
                 a[i] = floor_normal(float(self.theta[i]), float(self.tilt[i]), float(self.roll[i]))
+        a.flags.writeable = False
+        object.__setattr__(self, "_a", a)
         return a
 
     def noise_variance(self, point: np.ndarray) -> np.ndarray:
