@@ -245,37 +245,74 @@ def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, th
               f"{last.bookkeeping_cpu_p50 / max(rows[0].bookkeeping_cpu_p50, 1e-9):.2f} (flat: about 1)")
 
 
+PROBE_MODES = ("get", "querier", "room-wildcard")
+
+
 def probe_queries(cameras: int, k: int, processes: int = 2, rounds: int = 300, fps: float = 30.0,
-                  out: Path = ROOT / "out" / "bench-scale") -> dict[str, np.ndarray]:
-    """Bare zenoh gets (no head): k random cameras' latest measurements asked at once, `rounds`
-    times at `fps`, from `processes` log-replay processes; the time to issue them and to have every
-    answer, ms."""
+                  out: Path = ROOT / "out" / "bench-scale") -> dict[str, dict[str, np.ndarray]]:
+    """Bare zenoh queries (no head): k random cameras' latest measurements asked at once, `rounds`
+    times at `fps`, from `processes` log-replay processes, three ways interleaved round by round
+    (so the machine's load falls on all alike): "get", one `Session.get` per camera per round (the
+    head before issue 22); "querier", one `Session.declare_querier` per camera, declared once and
+    reused (the head now); "room-wildcard", one get on the room's `node/*/query`, the only single
+    key expression over several cameras zenoh's key expressions can write (no alternation), which
+    reaches every camera of the room and keeps the k asked. Per mode: the time to issue and to have
+    every asked camera's answer, ms."""
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
     scene = load_scene(scene_path)
+    room = scene.room.name
     ep = f"tcp/127.0.0.1:{free_port()}"
     shift = int(math.ceil(time.time() + 3.0 - T0))
-    issue, total = [], []
+    times = {m: ([], []) for m in PROBE_MODES}
     with tempfile.TemporaryDirectory() as tmp:
         nodes = start_log_nodes(sorted(logs.glob("*.jsonl")), ep, Path(tmp), processes=processes, shift=shift)
         try:
             with zenoh.open(zenoh_config(listen=[ep])) as session:
                 time.sleep(8.0)  # every node connected and publishing
+                queriers = {c: session.declare_querier(P.query_key(room, c), timeout=0.1) for c in scene.camera_ids}
+                wildcard = f"{P.KEY_PREFIX}/{room}/node/*/query"
                 rng = np.random.default_rng(0)
                 request = P.MeasurementRequest().to_bytes()
-                for _ in range(rounds):
-                    cams = rng.choice(scene.camera_ids, min(k, cameras), replace=False)
+                for i in range(rounds):
+                    cams = [str(c) for c in rng.choice(scene.camera_ids, min(k, cameras), replace=False)]
+                    mode = PROBE_MODES[i % len(PROBE_MODES)]
                     t0 = time.perf_counter()
-                    handles = [session.get(P.query_key(scene.room.name, c), payload=request, timeout=0.1)
-                               for c in cams]
+                    if mode == "get":
+                        handles = [session.get(P.query_key(room, c), payload=request, timeout=0.1) for c in cams]
+                    elif mode == "querier":
+                        handles = [queriers[c].get(payload=request) for c in cams]
+                    else:
+                        handles = [session.get(wildcard, payload=request, timeout=0.1)]
                     t1 = time.perf_counter()
-                    for h in handles:
-                        list(h)
-                    issue.append(t1 - t0)
-                    total.append(time.perf_counter() - t0)
+                    if mode == "room-wildcard":
+                        wanted = {P.query_key(room, c) for c in cams}
+                        for reply in handles[0]:  # every camera answers; the asked ones are kept
+                            if reply.ok is not None and str(reply.ok.key_expr) in wanted:
+                                wanted.discard(str(reply.ok.key_expr))
+                                if not wanted:
+                                    break
+                    else:
+                        for h in handles:
+                            list(h)
+                    times[mode][0].append(t1 - t0)
+                    times[mode][1].append(time.perf_counter() - t0)
                     time.sleep(1 / fps)
+                for q in queriers.values():
+                    q.undeclare()
         finally:
             stop_nodes(nodes)
-    return {"issue": np.array(issue) * 1e3, "total": np.array(total) * 1e3}
+    return {m: {"issue": np.array(a) * 1e3, "total": np.array(b) * 1e3} for m, (a, b) in times.items()}
+
+
+def print_probe(cameras: int, k: int, r: dict[str, dict[str, np.ndarray]]) -> None:
+    """Each mode's percentiles, and its medians as ratios to the per-camera gets of the same run."""
+    base = {name: np.median(a) for name, a in r["get"].items()}
+    for mode, arrays in r.items():
+        pct = {name: np.percentile(a, [50, 90, 99]) for name, a in arrays.items()}
+        print(f"{cameras} cameras, {k} asked, {mode:>13}: issued in {pct['issue'][0]:.2f} ms (p50, ratio "
+              f"{pct['issue'][0] / base['issue']:.2f}), every answer in {pct['total'][0]:.2f} / "
+              f"{pct['total'][1]:.2f} / {pct['total'][2]:.2f} ms (p50 / p90 / p99; p50 ratio to get "
+              f"{pct['total'][0] / base['total']:.2f})")
 
 
 def selection_lag(cameras: int, lag: int, ticks: int = 300, k: int = 9, fps: float = 30.0,
@@ -309,7 +346,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench-scale")
     p.add_argument("--probe-queries", type=int, default=None, metavar="K",
-                   help="instead: time bare zenoh gets of K cameras at once against the lab's log-replay nodes")
+                   help="instead: time bare zenoh queries of K cameras at once (gets, queriers, one room-wide "
+                        "get) against the lab's log-replay nodes")
     p.add_argument("--selection-lag", type=int, default=None, metavar="T",
                    help="instead: the predicted-MSE cost of selections 1..T ticks old along the walk")
     args = p.parse_args(argv)
@@ -321,11 +359,7 @@ def main(argv=None) -> int:
         return 0
     if args.probe_queries:
         for k in sorted({1, args.probe_queries}):
-            r = probe_queries(args.cameras, k, fps=args.fps)
-            pct = {name: np.percentile(a, [50, 90, 99]) for name, a in r.items()}
-            print(f"{args.cameras} cameras in 2 replay processes, {k} gets at once: issued in "
-                  f"{pct['issue'][0]:.2f} ms (p50), every answer in {pct['total'][0]:.2f} / {pct['total'][1]:.2f} / "
-                  f"{pct['total'][2]:.2f} ms (p50 / p90 / p99)")
+            print_probe(args.cameras, k, probe_queries(args.cameras, k, fps=args.fps))
         return 0
     scene_path, logs = make_lab(args.out / str(args.cameras), args.cameras, args.fps, args.seconds, args.seed)
     print(f"scene {scene_path}, logs {logs} ({args.cameras} cameras, {args.fps:g} fps, {args.seconds:g} s)")

@@ -24,17 +24,27 @@ MAX_QUERIERS = 1024  # cameras with a querier kept (junk ids cannot grow the boo
 
 
 class CameraQuerier:
-    """One camera's query: its key, made once. (Where a zenoh querier declared once per camera
-    would go: `get` is all the query path asks of it.)"""
+    """One camera's zenoh querier, declared once on the camera's exact query key (its home room's
+    for a shared camera) and reused by every tick: a `Session.get` per camera per tick resolved the
+    key and its routes anew each time (docs/performance.md, "One querier per camera"). The key names
+    one camera of one room, so access control stays exact: a query never reaches another camera.
+    zenoh fixes a querier's timeout when it is declared, so the path keeps one per (camera, timeout)."""
 
-    def __init__(self, session, room: str, camera_id: str):
-        self.session = session
+    def __init__(self, session, room: str, camera_id: str, timeout: float):
         self.camera_id = camera_id
         self.key = P.query_key(room, camera_id)
+        self.timeout = timeout
+        self._querier = session.declare_querier(self.key, timeout=timeout)
 
-    def get(self, request: P.MeasurementRequest, timeout: float):
-        """Send the request; the replies come through the returned handle, by `timeout` s."""
-        return self.session.get(self.key, payload=request.to_bytes(), timeout=timeout)
+    def get(self, request: P.MeasurementRequest):
+        """Send the request; the replies come through the returned handle, by the querier's timeout."""
+        return self._querier.get(payload=request.to_bytes())
+
+    def close(self) -> None:
+        try:
+            self._querier.undeclare()
+        except Exception:  # noqa: BLE001 - session already closed
+            pass
 
 
 class QueryPath:
@@ -45,16 +55,31 @@ class QueryPath:
         self.session, self.room, self.homes = session, room, dict(homes)
         self.clocks, self.reporter, self.stats = clocks, reporter, reporter.stats
         self.health = CameraHealth(health or HealthConfig())
-        self._queriers: dict[str, CameraQuerier] = {}
+        self._queriers: dict[tuple[str, float], CameraQuerier] = {}
         self._lock = threading.Lock()  # the health: the loop's queries and the monitor's probes
 
-    def querier(self, cid: str) -> CameraQuerier:
-        q = self._queriers.get(cid)
+    def querier(self, cid: str, timeout: float) -> CameraQuerier:
+        """Camera `cid`'s querier with this `timeout` (s), declared on first use."""
+        q = self._queriers.get((cid, timeout))
         if q is None:
-            if len(self._queriers) >= MAX_QUERIERS:
-                self._queriers.clear()
-            q = self._queriers[cid] = CameraQuerier(self.session, self.homes.get(cid, self.room), cid)
+            with self._lock:  # the loop's queries and the monitor's probes
+                q = self._queriers.get((cid, timeout))
+                if q is None:
+                    if len(self._queriers) >= MAX_QUERIERS:
+                        self._close_queriers()
+                    q = CameraQuerier(self.session, self.homes.get(cid, self.room), cid, timeout)
+                    self._queriers[(cid, timeout)] = q
         return q
+
+    def _close_queriers(self) -> None:
+        for q in self._queriers.values():
+            q.close()
+        self._queriers.clear()
+
+    def close(self) -> None:
+        """Undeclare every querier (before the session closes)."""
+        with self._lock:
+            self._close_queriers()
 
     def query(self, requests: Mapping[str, P.MeasurementRequest], timeout: float,
               max_age: float | None = None, *, record: bool | str = True) -> dict[str, P.Measurement | None]:
@@ -64,11 +89,11 @@ class QueryPath:
         handles = {}
         for cid, req in requests.items():
             self.stats.queries += 1
-            handles[cid] = self.querier(cid).get(self.clocks.to_node(cid, req), timeout)
+            handles[cid] = self.querier(cid, timeout).get(self.clocks.to_node(cid, req))
         out: dict[str, P.Measurement | None] = {}
         outcomes: dict[str, str] = {}
         for cid, replies in handles.items():
-            # Every get carries the same zenoh timeout, issued together: iterating ends by the deadline.
+            # Every querier of the call has the same zenoh timeout, issued together: iterating ends by the deadline.
             out[cid], outcomes[cid] = self._collect(cid, replies, max_age)
         if record:
             self.record(outcomes, probe=record == "probe")

@@ -89,10 +89,36 @@ def wait_until(cond, timeout=5.0):
 def test_a_querier_per_camera_asks_under_its_home_room(session):
     s, _ = session
     path = QueryPath(s, "B", {"cam02": "A"}, ClockBook(), LinkReporter(), HealthConfig())
-    assert path.querier("cam02").key == P.query_key("A", "cam02")  # shared from room A
-    assert path.querier("cam09").key == P.query_key("B", "cam09")
-    assert path.querier("cam09") is path.querier("cam09")  # made once, reused every tick
-    assert isinstance(path.querier("cam09"), CameraQuerier)
+    assert path.querier("cam02", 0.5).key == P.query_key("A", "cam02")  # shared from room A
+    assert path.querier("cam09", 0.5).key == P.query_key("B", "cam09")
+    assert path.querier("cam09", 0.5) is path.querier("cam09", 0.5)  # declared once, reused every tick
+    assert path.querier("cam09", 0.2) is not path.querier("cam09", 0.5)  # zenoh fixes a querier's timeout
+    assert isinstance(path.querier("cam09", 0.5), CameraQuerier)
+    path.close()
+
+
+def test_a_reused_querier_reaches_its_camera_and_no_other(session):
+    """Each tick's query goes through the camera's one querier, answered by that camera's node only:
+    a queryable of another camera, or of the same camera id in another room, never sees it."""
+    s, _ = session
+    heard: list[str] = []
+
+    def node(room, cid):
+        def answer(query):
+            heard.append(f"{room}/{cid}")
+            query.reply(query.key_expr, P.Measurement(room, cid, 1, time.time(), True, 10.0, 4.0, 320).to_bytes())
+        return s.declare_queryable(P.query_key(room, cid), answer)
+
+    nodes = [node("B", "cam09"), node("B", "cam08"), node("A", "cam09")]
+    path = QueryPath(s, "B", {}, ClockBook(), LinkReporter(), HealthConfig())
+    for _ in range(3):
+        out = path.query({"cam09": P.MeasurementRequest()}, 1.0)
+        assert out["cam09"] is not None and out["cam09"].room == "B" and out["cam09"].seen
+    assert heard == ["B/cam09"] * 3
+    assert len(path._queriers) == 1  # one querier served the three ticks
+    path.close()
+    for n in nodes:
+        n.undeclare()
 
 
 def test_an_unanswered_query_is_a_timeout_and_three_make_the_camera_unavailable(session):
