@@ -3,6 +3,7 @@
     python benchmarks/bench_service.py [--seconds 20] [--localizer bayes] [--session tracking|demo] [--reuse-kl 0]
                                        [--keys]
     python benchmarks/bench_service.py --cameras 16,32,64,128 --fps 30 [--k 9] [--processes P]
+                                       [--queries queriers|gets|both]
 
 Prints, from a frame's capture timestamp to the published estimate, the p50 and p99 latency
 (target p99 <= 20 ms on loopback), and the head's selection + localization time per tick
@@ -33,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.scale import bench_scale, print_scale  # noqa: E402
+from benchmarks.scale import bench_scale, print_query_ratios, print_scale  # noqa: E402
 from camnet.keys import HEAD, Lab, init_lab  # noqa: E402
 from camnet.network import Security, zenoh_config  # noqa: E402
 from clusterhead.live import loop as live  # noqa: E402
@@ -125,6 +126,9 @@ def main(argv=None) -> int:
     p.add_argument("--processes", type=int, default=None, help="with --cameras: replay processes (default 2-4)")
     p.add_argument("--selection-thread", choices=("off", "on", "both"), default="both",
                    help="with --cameras: select in the loop (off), in a thread of its own (on), or each in turn")
+    p.add_argument("--queries", choices=("queriers", "gets", "both"), default="queriers",
+                   help="with --cameras: the head's queriers, the old per-tick gets (benchmarks.scale.GetPerTick), "
+                        "or both, N by N in turn, with the ratios")
     args = p.parse_args(argv)
     if args.cameras:
         return scale_main(args)
@@ -165,14 +169,21 @@ def scale_main(args) -> int:
     ns = [int(n) for n in args.cameras.split(",")]
     k = args.k or 9
     modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.selection_thread]
+    paths = ("gets", "queriers") if args.queries == "both" else (args.queries,)
     for thread in modes:
-        rows = []
+        rows: dict[str, list] = {q: [] for q in paths}
         for n in ns:
-            print(f"bench_service: N = {n}, selection thread {'on' if thread else 'off'} ...", file=sys.stderr)
-            rows.append(bench_scale(n, fps=args.fps, seconds=args.seconds, warmup=args.warmup, k=k,
-                                    processes=args.processes, localizer=args.localizer, reuse_kl=args.reuse_kl,
-                                    selection_thread=thread, node_nice=args.node_nice))
-        print_scale(rows, args.fps, k, args.localizer, thread)
+            for q in paths:  # N by N in turn, so the machine's load falls on both alike
+                print(f"bench_service: N = {n}, selection thread {'on' if thread else 'off'}, {q} ...",
+                      file=sys.stderr)
+                rows[q].append(bench_scale(n, fps=args.fps, seconds=args.seconds, warmup=args.warmup, k=k,
+                                           processes=args.processes, localizer=args.localizer,
+                                           reuse_kl=args.reuse_kl, selection_thread=thread,
+                                           node_nice=args.node_nice, queries=q))
+        for q in paths:
+            print_scale(rows[q], args.fps, k, args.localizer, thread, q)
+        if len(paths) == 2:
+            print_query_ratios(rows["queriers"], rows["gets"])
     return 0
 
 

@@ -16,6 +16,7 @@ at `fps` with its own phase, as free-running cameras do. Deterministic for a see
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import tempfile
@@ -36,6 +37,7 @@ from camnet.camera import PinholeCamera  # noqa: E402
 from camnet.network import zenoh_config  # noqa: E402
 from camnet.scene import Scene, SelectionConfig, load_scene, save_scene  # noqa: E402
 from clusterhead.live import loop as live  # noqa: E402
+from clusterhead.live import queries as live_queries  # noqa: E402
 from clusterhead.core.planning import Head, HeadConfig  # noqa: E402
 from clusterhead.offline.nodes import free_port, start_log_nodes, stop_nodes  # noqa: E402
 from labnode.mlog import MeasurementLogWriter, log_path, read_log  # noqa: E402
@@ -173,15 +175,45 @@ class ScaleFigures:
     breakdown_p99: tuple[float, float, float] = (0.0, 0.0, 0.0)  # capture->query, query->answers, answers->published
 
 
+class GetPerTick:
+    """The query path before issue 22, kept here to measure against: one `Session.get` per camera
+    per tick on its exact key (the same interface as `clusterhead.live.queries.CameraQuerier`)."""
+
+    def __init__(self, session, room: str, camera_id: str, timeout: float):
+        self.session, self.camera_id, self.timeout = session, camera_id, timeout
+        self.key = P.query_key(room, camera_id)
+
+    def get(self, request: P.MeasurementRequest):
+        return self.session.get(self.key, payload=request.to_bytes(), timeout=self.timeout)
+
+    def close(self) -> None:
+        pass
+
+
+QUERY_PATHS = {"queriers": None, "gets": GetPerTick}  # None: the head's own (CameraQuerier)
+
+
+@contextlib.contextmanager
+def query_path(name: str):
+    """The head's per-camera queries made the `name` way (QUERY_PATHS) while the block runs."""
+    own = live_queries.CameraQuerier
+    live_queries.CameraQuerier = QUERY_PATHS[name] or own
+    try:
+        yield
+    finally:
+        live_queries.CameraQuerier = own
+
+
 def _pct(a, q: float) -> float:
     return float(np.percentile(a, q)) if len(a) else float("nan")
 
 
 def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmup: float = 6.0, k: int = 9,
                 processes: int | None = None, localizer: str = "bayes", reuse_kl: float = 0.05,
-                selection_thread: bool = False, node_nice: int = 0,
+                selection_thread: bool = False, node_nice: int = 0, queries: str = "queriers",
                 out: Path = ROOT / "out" / "bench-scale") -> ScaleFigures:
-    """The head (in this process) over `cameras` measurement-log nodes at `fps`, k-greedy."""
+    """The head (in this process) over `cameras` measurement-log nodes at `fps`, k-greedy; `queries`:
+    how it asks the cameras (QUERY_PATHS: its queriers, or the old path's gets to compare)."""
     processes = processes or (2 if cameras <= 32 else 4)
     span = seconds + warmup + 8.0
     scene_path, logs = make_lab(out / str(cameras), cameras, fps, span)
@@ -201,9 +233,10 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
                                 nice=node_nice)
         try:
             config = HeadConfig(k=min(k, cameras), method="greedy", localizer=localizer, reuse_kl=reuse_kl)
-            summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=fps, duration=seconds + warmup,
-                                stop=threading.Event(), tick_mode="frame", on_tick=on_tick,
-                                selection_thread=selection_thread)
+            with query_path(queries):
+                summary = live.main(zenoh_config(listen=[ep]), scene, config, rate=fps, duration=seconds + warmup,
+                                    stop=threading.Event(), tick_mode="frame", on_tick=on_tick,
+                                    selection_thread=selection_thread)
             cpu_end = time.process_time()
         finally:
             stop_nodes(nodes)
@@ -224,9 +257,10 @@ def bench_scale(cameras: int, *, fps: float = 30.0, seconds: float = 20.0, warmu
                             [r.published_ts - r.answers_ts for r in steady])))
 
 
-def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, thread: bool = False) -> None:
+def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, thread: bool = False,
+                queries: str = "queriers") -> None:
     print(f"bench_service --cameras: measurement-log nodes at {fps:g} fps, k = {k} greedy, {localizer} localizer, "
-          f"frame ticks, selection {'in a thread of its own' if thread else 'in the loop'} "
+          f"frame ticks, selection {'in a thread of its own' if thread else 'in the loop'}, queries by {queries} "
           "(ms; CPU per published tick)")
     print(f"{'N':>4} {'procs':>5} {'ticks/s':>7} {'lat p50':>8} {'lat p99':>8} {'tick CPU p50/p99':>17} "
           f"{'sel+loc p50':>11} {'rest p50/p99':>13} {'process/tick':>12} {'timeouts':>8} {'reused':>11} "
@@ -243,6 +277,18 @@ def print_scale(rows: list[ScaleFigures], fps: float, k: int, localizer: str, th
         print(f"  goal: p99 <= 20 ms at N = {last.cameras}: ratio {last.latency_p99 / 20.0:.2f}; bookkeeping per "
               f"tick at N = {last.cameras} vs N = {rows[0].cameras}: ratio "
               f"{last.bookkeeping_cpu_p50 / max(rows[0].bookkeeping_cpu_p50, 1e-9):.2f} (flat: about 1)")
+
+
+def print_query_ratios(new: list[ScaleFigures], old: list[ScaleFigures]) -> None:
+    """The queriers' figures as ratios to the per-tick gets' of the same run, N by N."""
+    print("  queriers / gets, same run (below 1: better; ticks/s above 1: better):")
+    for a, b in zip(new, old):
+        ratio = lambda x, y: x / y if y else float("nan")  # noqa: E731
+        print(f"  N = {a.cameras:>4}: ticks/s {ratio(a.rate_hz, b.rate_hz):.2f}, latency p50 "
+              f"{ratio(a.latency_p50, b.latency_p50):.2f} p99 {ratio(a.latency_p99, b.latency_p99):.2f}, query -> "
+              f"answers p99 {ratio(a.breakdown_p99[1], b.breakdown_p99[1]):.2f}, rest CPU p50 "
+              f"{ratio(a.bookkeeping_cpu_p50, b.bookkeeping_cpu_p50):.2f}, process CPU per tick "
+              f"{ratio(a.process_cpu_per_tick, b.process_cpu_per_tick):.2f}")
 
 
 PROBE_MODES = ("get", "querier", "room-wildcard")
@@ -338,6 +384,32 @@ def selection_lag(cameras: int, lag: int, ticks: int = 300, k: int = 9, fps: flo
     return np.array(ratios)
 
 
+def tick_budget(cameras: int, ticks: int = 300, k: int = 9, fps: float = 30.0, reuse_kl: float = 0.05,
+                out: Path = ROOT / "out" / "bench-scale") -> dict[str, np.ndarray]:
+    """The head's per-tick compute alone (no network), on the logged walk: `Head.plan` (the tracker's
+    prior, the selection or its reuse, the localizer's preparation) and `Head.finish` (the Bayes
+    localizer on the k answers, the tracker's update), thread CPU per tick after 30 ticks, ms."""
+    scene_path, logs = make_lab(out / str(cameras), cameras, fps, 40.0)
+    scene = load_scene(scene_path)
+    by_camera = {p.stem: read_log(p) for p in sorted(logs.glob("*.jsonl"))}
+    head = Head(scene, HeadConfig(k=k, method="greedy", localizer="bayes", reuse_kl=reuse_kl))
+    alive = set(by_camera)
+    sizes = {c: (lg.info.resolution if lg.info else (320, 240)) for c, lg in by_camera.items()}
+    plan_ms, finish_ms, fresh = [], [], []
+    for i in range(ticks):
+        t0 = time.thread_time()
+        plan = head.plan(T0 + i / fps, alive, sizes)
+        t1 = time.thread_time()
+        head.finish(plan, {c: by_camera[c].measurements[i] for c in plan.camera_ids}, sizes)
+        t2 = time.thread_time()
+        if i >= 30:
+            plan_ms.append((t1 - t0) * 1e3)
+            finish_ms.append((t2 - t1) * 1e3)
+            fresh.append(not plan.reused)
+    fresh_a = np.array(fresh)
+    return {"plan": np.array(plan_ms), "finish": np.array(finish_ms), "fresh": fresh_a}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cameras", type=int, default=128)
@@ -350,7 +422,18 @@ def main(argv=None) -> int:
                         "get) against the lab's log-replay nodes")
     p.add_argument("--selection-lag", type=int, default=None, metavar="T",
                    help="instead: the predicted-MSE cost of selections 1..T ticks old along the walk")
+    p.add_argument("--tick-budget", action="store_true",
+                   help="instead: the head's per-tick compute alone (plan, Bayes localizer) on the logged walk")
     args = p.parse_args(argv)
+    if args.tick_budget:
+        for reuse in (0.0, 0.05):
+            r = tick_budget(args.cameras, fps=args.fps, reuse_kl=reuse)
+            f = r["fresh"]
+            print(f"{args.cameras} cameras, k = 9, reuse_kl {reuse:g} ({int(f.sum())} of {len(f)} ticks selected "
+                  f"afresh): plan p50 {np.median(r['plan']):.2f} ms (fresh {np.median(r['plan'][f]):.2f}), finish "
+                  f"(Bayes localizer + tracker) p50 {np.median(r['finish']):.2f} ms, p99 "
+                  f"{np.percentile(r['finish'], 99):.2f} ms (thread CPU)")
+        return 0
     if args.selection_lag:
         for lag in range(1, args.selection_lag + 1):
             r = selection_lag(args.cameras, lag, fps=args.fps)
