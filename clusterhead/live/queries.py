@@ -25,8 +25,9 @@ MAX_QUERIERS = 1024  # cameras with a querier kept (junk ids cannot grow the boo
 
 class CameraQuerier:
     """One camera's zenoh querier, declared once on the camera's exact query key (its home room's
-    for a shared camera) and reused by every tick: a `Session.get` per camera per tick resolved the
-    key and its routes anew each time (docs/performance.md, "One querier per camera"). The key names
+    for a shared camera) and reused by every tick: a `Session.get` per camera per tick parsed and
+    checked the key and set up the query's options anew each time, a querier does it once
+    (docs/performance.md, "One querier per camera": 0.6 of the gets' time to issue). The key names
     one camera of one room, so access control stays exact: a query never reaches another camera.
     zenoh fixes a querier's timeout when it is declared, so the path keeps one per (camera, timeout)."""
 
@@ -56,7 +57,7 @@ class QueryPath:
         self.clocks, self.reporter, self.stats = clocks, reporter, reporter.stats
         self.health = CameraHealth(health or HealthConfig())
         self._queriers: dict[tuple[str, float], CameraQuerier] = {}
-        self._lock = threading.Lock()  # the health: the loop's queries and the monitor's probes
+        self._lock = threading.Lock()  # the health and the queriers: the loop's queries and the monitor's probes
 
     def querier(self, cid: str, timeout: float) -> CameraQuerier:
         """Camera `cid`'s querier with this `timeout` (s), declared on first use."""
@@ -66,20 +67,19 @@ class QueryPath:
                 q = self._queriers.get((cid, timeout))
                 if q is None:
                     if len(self._queriers) >= MAX_QUERIERS:
-                        self._close_queriers()
+                        # Dropped, not undeclared: a query another thread is making through one of
+                        # them finishes; zenoh undeclares each querier when its last reference goes.
+                        self._queriers.clear()
                     q = CameraQuerier(self.session, self.homes.get(cid, self.room), cid, timeout)
                     self._queriers[(cid, timeout)] = q
         return q
 
-    def _close_queriers(self) -> None:
-        for q in self._queriers.values():
-            q.close()
-        self._queriers.clear()
-
     def close(self) -> None:
         """Undeclare every querier (before the session closes)."""
         with self._lock:
-            self._close_queriers()
+            for q in self._queriers.values():
+                q.close()
+            self._queriers.clear()
 
     def query(self, requests: Mapping[str, P.MeasurementRequest], timeout: float,
               max_age: float | None = None, *, record: bool | str = True) -> dict[str, P.Measurement | None]:
