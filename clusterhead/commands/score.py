@@ -11,13 +11,18 @@ import json
 import sys
 from pathlib import Path
 
+from tqdm import tqdm
+
 from camnet.cli import number, signals_interrupt
 from camnet.errors import UserError
+from camnet.files import atomic_write_bytes
 from camnet.scene import METRES_PER_UNIT
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points, parse_ks
 from clusterhead.core.fusion import LOCALIZERS
 from clusterhead.core.metric import MetricConfig
+from clusterhead.core.quadrature import DEFAULT_POINTS
 from clusterhead.core.scoring import SEEN_MODES, SELECTORS, Protocol, ScoreInputError
+from clusterhead.offline.score import format_table, frame_people, load_inputs, plot_png, run_score, summary_json
 
 DEFAULT_KS = (2, 3, 4)
 
@@ -39,8 +44,6 @@ def parse_names(text: str, allowed: tuple[str, ...], flag: str) -> tuple[str, ..
 
 def protocol_from_args(args: argparse.Namespace, scene) -> Protocol:
     """The flags as a `Protocol` in the scene's units (UserError: one line naming the flag)."""
-    from clusterhead.core.quadrature import DEFAULT_POINTS
-
     to_scene = 0.01 / METRES_PER_UNIT[scene.units]  # cm -> scene units
     check_quadrature_points(args.quadrature_points)
     n = len(scene.cameras)
@@ -76,10 +79,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from camnet.files import atomic_write_bytes
-    from clusterhead.offline.score import format_table, frame_people, load_inputs, plot_png, run_score, summary_json
 
     plot_path = _plot_path(args.plot)
     dataset, scene = load_inputs(args.dataset, args.scene)

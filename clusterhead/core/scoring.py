@@ -41,7 +41,7 @@ Box = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax (pixels)
 
 
 @dataclass(frozen=True)
-class Person:
+class AnnotatedPerson:
     """One annotated person of one frame: the ground truth and the boxes of the views that have one."""
 
     id: int
@@ -102,7 +102,8 @@ def occluder_priors(others: np.ndarray, sd: float) -> tuple[GaussianPrior, ...]:
     return tuple(GaussianPrior(np.asarray(p, float).copy(), np.eye(2) * sd * sd) for p in np.asarray(others, float))
 
 
-def reporting(person: Person, others: np.ndarray, room: RoomModel, seen: str, diameter: float) -> dict[int, tuple]:
+def reporting(person: AnnotatedPerson, others: np.ndarray, room: RoomModel, seen: str,
+              diameter: float) -> dict[int, tuple]:
     """Camera index -> (column, row) of every camera that would report the person.
 
     A camera reports when the annotation has the person's box in its view; with `seen="geometric"`
@@ -160,7 +161,7 @@ class Outcome:
     select_s: float
 
 
-def score_target(room: RoomModel, person: Person, others: np.ndarray, protocol: Protocol,
+def score_target(room: RoomModel, person: AnnotatedPerson, others: np.ndarray, protocol: Protocol,
                  rng: np.random.Generator, models: Mapping[int, CameraModel] | None = None) -> list[Outcome]:
     """Every selector, k and localizer on one target (`others`: (M, 2) the frame's other people;
     `models`: `camera_models(room)`, when the caller has them)."""
@@ -205,7 +206,7 @@ class ScoreInputError(ValueError):
     have made); the message names the frame and the person."""
 
 
-def score_frame(room: RoomModel, people: Sequence[Person], frame: int, protocol: Protocol) -> list[Outcome]:
+def score_frame(room: RoomModel, people: Sequence[AnnotatedPerson], frame: int, protocol: Protocol) -> list[Outcome]:
     """Every annotated person of one frame as the target, the others as its occluders."""
     positions = np.array([p.position for p in people], float).reshape(-1, 2)
     models = camera_models(room)

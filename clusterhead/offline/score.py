@@ -9,20 +9,19 @@ from __future__ import annotations
 
 import io
 import os
-import signal
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from camnet.errors import UserError
-from camnet.scene import METRES_PER_UNIT, Scene
+from camnet.scene import METRES_PER_UNIT, Scene, load_scene
 from clusterhead.core.geometry import RoomModel
-from clusterhead.core.scoring import ALL, Person, Protocol, Tally, score_frame, summarize
+from clusterhead.core.scoring import ALL, AnnotatedPerson, Protocol, Tally, score_frame, summarize
+from clusterhead.offline.workers import map_in_pool
+from recordings.dataset import DATASET_FILE, load_dataset
 
 CHUNK_FRAMES = 4  # frames per task: small enough for a smooth progress bar, large enough to amortize
 
@@ -36,7 +35,7 @@ def cm_per_unit(units: str) -> float:
 class FrameTask:
     """Frames to score: (frame number, its people) each."""
 
-    frames: tuple[tuple[int, tuple[Person, ...]], ...]
+    frames: tuple[tuple[int, tuple[AnnotatedPerson, ...]], ...]
 
 
 @dataclass(frozen=True)
@@ -54,9 +53,6 @@ class ScoreResult:
 
 def load_inputs(dataset_dir: str | Path, scene_path: str | Path | None) -> tuple[Any, Scene]:
     """The dataset and its scene (default: the one its dataset.toml names), or one line saying why not."""
-    from camnet.scene import load_scene
-    from recordings.dataset import DATASET_FILE, load_dataset
-
     dataset = load_dataset(dataset_dir, with_scene=scene_path is None)
     if scene_path is not None:
         return dataset, load_scene(scene_path)
@@ -66,7 +62,7 @@ def load_inputs(dataset_dir: str | Path, scene_path: str | Path | None) -> tuple
     return dataset, dataset.scene
 
 
-def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[Person, ...]]]:
+def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[AnnotatedPerson, ...]]]:
     """The dataset's frames as the scorer's people: boxes by scene camera index, positions in the
     scene's units. A dataset camera the scene does not have is an error (its boxes would be lost)."""
     index = {c.id: i for i, c in enumerate(scene.cameras)}
@@ -89,7 +85,8 @@ def frame_people(dataset, scene: Scene) -> list[tuple[int, tuple[Person, ...]]]:
         for r in range(rows.start, rows.stop):
             boxes = {cams[c]: tuple(float(v) for v in dataset.boxes[r, c])
                      for c in range(len(cams)) if not np.isnan(dataset.boxes[r, c, 0])}
-            people.append(Person(int(dataset.person[r]), np.asarray(dataset.positions[r], float) * to_scene, boxes))
+            position = np.asarray(dataset.positions[r], float) * to_scene
+            people.append(AnnotatedPerson(int(dataset.person[r]), position, boxes))
         out.append((int(number), tuple(people)))
     return out
 
@@ -101,7 +98,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(scene: Scene, protocol: Protocol) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     _WORKER["room"] = RoomModel.from_scene(scene)
     _WORKER["protocol"] = protocol
 
@@ -117,7 +113,7 @@ def _score_frames(room: RoomModel, protocol: Protocol, task: FrameTask) -> Tally
     return tally
 
 
-def run_score(scene: Scene, frames: Sequence[tuple[int, tuple[Person, ...]]], protocol: Protocol,
+def run_score(scene: Scene, frames: Sequence[tuple[int, tuple[AnnotatedPerson, ...]]], protocol: Protocol,
               workers: int | None = None, progress: Callable[[int], None] | None = None) -> ScoreResult:
     """Score every frame on `workers` processes (default: all cores; 1: in this process);
     `progress(n)` is called as frames finish. Spawned workers: a script needs the main guard."""
@@ -138,44 +134,14 @@ def run_score(scene: Scene, frames: Sequence[tuple[int, tuple[Person, ...]]], pr
 
 def _run_pool(scene: Scene, protocol: Protocol, tasks: list[FrameTask], workers: int, tally: Tally,
               progress: Callable[[int], None] | None) -> None:
-    import multiprocessing
+    def done(result: tuple[Tally, int]) -> None:
+        if progress:
+            progress(result[1])
 
-    with _single_threaded_children():
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_worker_init, initargs=(scene, protocol))
-        try:
-            futures = [pool.submit(_score_task, task) for task in tasks]
-            pending: set[Future] = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    if progress:
-                        progress(fut.result()[1])
-            for fut in futures:  # in frame order, whatever finished first: the same sums, bit for bit
-                tally.merge(fut.result()[0])
-        except BaseException:  # Ctrl-C or a failed frame: stop now, not after the running ones
-            alive = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in alive:
-                proc.terminate()
-            raise
-        pool.shutdown(wait=True)
-
-
-@contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Workers inherit one BLAS/OpenMP/numba thread each: the pool itself fills the cores."""
-    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-    saved = {n: os.environ.get(n) for n in names}
-    os.environ.update({n: "1" for n in names})
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            if v is None:
-                os.environ.pop(n, None)
-            else:
-                os.environ[n] = v
+    results = map_in_pool(_score_task, tasks, workers, initializer=_worker_init, initargs=(scene, protocol),
+                          on_done=done)
+    for part, _ in results:  # in frame order, whatever finished first: the same sums, bit for bit
+        tally.merge(part)
 
 
 # ============================================================================ reports
@@ -226,10 +192,10 @@ MARKERS = {"greedy": "o", "optimal": "s", "closest": "^", "uniform": "v"}
 def plot_png(summary: dict[str, Any], title: str = "") -> bytes:
     """RMS against k per selector (as docs/results-fig9.png), one panel per localizer; `all`
     cameras a dashed line."""
-    import matplotlib
+    import matplotlib  # ~0.3 s to import: only when a plot is asked for
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     rows = summary["rows"]
     localizers = list(dict.fromkeys(r["localizer"] for r in rows))

@@ -8,16 +8,13 @@ only, not on the number of worker processes. Reporting (table, JSON, plot) is in
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-import signal
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable, Iterator
+from typing import Callable
 
 from clusterhead.core.simulation import SceneResult, SceneTask, SimulationConfig, run_task, scene_tasks
+from clusterhead.offline.workers import map_in_pool
 
 
 @dataclass(frozen=True)
@@ -30,48 +27,15 @@ class SimulationResult:
     workers: int
 
 
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-
-
-@contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Workers inherit one BLAS/OpenMP thread each: the pool itself fills the cores."""
-    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {n: os.environ.get(n) for n in names}
-    os.environ.update({n: "1" for n in names})
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            if v is None:
-                os.environ.pop(n, None)
-            else:
-                os.environ[n] = v
-
-
 def _run_pool(todo: list[SceneTask], workers: int, results: list[SceneResult | None],
               progress: Callable[[int], None] | None) -> None:
     """Run the tasks on `workers` spawned processes, filling `results` by scene index."""
-    with _single_threaded_children():
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_worker_init)
-        try:
-            pending: set[Future] = {pool.submit(run_task, task) for task in todo}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    r = fut.result()
-                    results[r.index] = r
-                    if progress:
-                        progress(1)
-        except BaseException:  # Ctrl-C or a failed scene: stop now, not after the running scenes
-            workers_alive = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in workers_alive:
-                proc.terminate()
-            raise
-        pool.shutdown(wait=True)
+    def done(r: SceneResult) -> None:
+        results[r.index] = r
+        if progress:
+            progress(1)
+
+    map_in_pool(run_task, todo, workers, on_done=done)
 
 
 def run_simulation(config: SimulationConfig, workers: int | None = None,

@@ -22,7 +22,7 @@ from clusterhead.core.geometry import RoomModel
 from clusterhead.core.scoring import (
     ALL,
     Outcome,
-    Person,
+    AnnotatedPerson,
     Protocol,
     Tally,
     box_centre,
@@ -72,7 +72,7 @@ def test_prior_and_occluders_follow_the_protocol():
 def test_two_orthogonal_cameras_shrink_the_prior_error_by_the_hand_computed_factor():
     room = RoomModel(two_camera_scene())
     protocol = Protocol(S, 30.0, 50.0, selectors=("greedy", ALL), ks=(2,), localizers=("linear", "visibility"))
-    person = Person(7, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX})
+    person = AnnotatedPerson(7, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX})
     tally = Tally()
     tally.add(score_frame(room, [person], 5, protocol), 1)
     rows = rows_by_key(summarize(tally, protocol, 1.0))
@@ -91,8 +91,8 @@ def test_a_person_between_camera_and_target_blocks_it_only_when_geometric():
     fixes x only: the error is (e_x σ²/(s²+σ²), e_y). The second person, never seen, keeps the
     prior mean: error |e|. Two targets, so the RMS is over both."""
     room = RoomModel(two_camera_scene())
-    first = Person(1, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX})
-    second = Person(2, np.array([500.0, 0.0]), {})
+    first = AnnotatedPerson(1, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX})
+    second = AnnotatedPerson(2, np.array([500.0, 0.0]), {})
     shrink = SIGMA**2 / (S**2 + SIGMA**2)
     e1, e2 = offset(0, 1), offset(0, 2)
     for seen, err1 in (("boxes", np.linalg.norm(e1) * shrink), ("geometric", math.hypot(e1[0] * shrink, e1[1]))):
@@ -110,7 +110,7 @@ def test_a_person_between_camera_and_target_blocks_it_only_when_geometric():
 def test_tallies_merge_to_the_same_rows_as_one():
     room = RoomModel(two_camera_scene())
     protocol = Protocol(S, 30.0, 50.0, ks=(1, 2))
-    people = [Person(1, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX}), Person(2, np.array([500.0, 0.0]), {0: CENTRE_BOX})]
+    people = [AnnotatedPerson(1, TRUTH, {0: CENTRE_BOX, 1: CENTRE_BOX}), AnnotatedPerson(2, np.array([500.0, 0.0]), {0: CENTRE_BOX})]
     one, a, b = Tally(), Tally(), Tally()
     for f in (0, 1):
         out = score_frame(room, people, f, protocol)
