@@ -18,18 +18,10 @@ MAX_ATTRIBUTES = 20  # instance attributes: dataclass fields and every self.x a 
 MAX_LINES = 600
 MAX_FUNCTION_LEVEL_IMPORTS = 60
 
-# The live head's loose modules (clusterhead/live.py, link.py, ...) are being split and moved into
-# folders for issue 21; until that lands their classes and imports are counted here instead.
-# TODO(issue 21): empty these four once clusterhead/live.py and its neighbours have moved.
-PENDING_MODULES: set[str] = set()
-PENDING_CLASSES = {"ReplayReport"}  # 23 attributes: one record of a replay's figures, to be grouped
-PENDING_NAMES: set[str] = set()
-PENDING_IMPORTS = 0
 
 
-def source_files(*, pending: bool = True) -> list[Path]:
-    files = sorted(p for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py") if "__pycache__" not in p.parts)
-    return [p for p in files if pending or rel(p) not in PENDING_MODULES]
+def source_files() -> list[Path]:
+    return sorted(p for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py") if "__pycache__" not in p.parts)
 
 
 def rel(path: Path) -> str:
@@ -92,10 +84,10 @@ def comments(text: str) -> dict[int, str]:
 
 def test_no_class_has_more_than_20_methods_or_instance_attributes():
     too_big = []
-    for path in source_files(pending=False):
+    for path in source_files():
         for cls in (n for n in ast.walk(parsed(path)) if isinstance(n, ast.ClassDef)):
             n_methods, attrs = methods_and_attributes(cls)
-            if cls.name not in PENDING_CLASSES and (n_methods > MAX_METHODS or len(attrs) > MAX_ATTRIBUTES):
+            if n_methods > MAX_METHODS or len(attrs) > MAX_ATTRIBUTES:
                 too_big.append(f"{rel(path)}:{cls.lineno} {cls.name}: {n_methods} methods, {len(attrs)} attributes")
     assert not too_big, "group what belongs together:\n" + "\n".join(too_big)
 
@@ -119,7 +111,7 @@ def test_no_two_public_classes_share_a_name():
         for cls in (n for n in ast.walk(parsed(path)) if isinstance(n, ast.ClassDef)):
             if not cls.name.startswith("_"):
                 where[cls.name].append(f"{rel(path)}:{cls.lineno}")
-    shared = {name: places for name, places in where.items() if len(places) > 1 and name not in PENDING_NAMES}
+    shared = {name: places for name, places in where.items() if len(places) > 1}
     assert not shared, "\n".join(f"{name}: {', '.join(places)}" for name, places in sorted(shared.items()))
 
 
@@ -127,14 +119,14 @@ def test_imports_stand_at_the_top_unless_one_says_why_not():
     """At most 60 function-level imports outside tests; each run of them carries a comment with its
     reason (numba, rerun, cv2, gi, matplotlib or cryptography on a path that does not need it, ...)."""
     count, silent = 0, []
-    for path in source_files(pending=False):
+    for path in source_files():
         text = path.read_text(encoding="utf-8")
         said = comments(text)
         for group in function_level_import_groups(parsed(path)):
             count += len(group)
             if not any(line in said for line in range(group[0].lineno, group[-1].end_lineno + 1)):
                 silent.append(f"{rel(path)}:{group[0].lineno}: {ast.unparse(group[0])}")
-    assert count + PENDING_IMPORTS <= MAX_FUNCTION_LEVEL_IMPORTS, f"{count} function-level imports"
+    assert count <= MAX_FUNCTION_LEVEL_IMPORTS, f"{count} function-level imports"
     assert not silent, "move these to the top of the module, or say in a comment why not:\n" + "\n".join(silent)
 
 

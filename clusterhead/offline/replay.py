@@ -60,8 +60,8 @@ from clusterhead.live.link import NodeLink
 from clusterhead.live.monitor import Monitor
 from clusterhead.live.session import session_error
 from clusterhead.offline.nodes import NodeProcess, free_port, last_log_line, make_workdir, start_nodes, stop_nodes
-from clusterhead.offline.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayReport, ReplayTiming,
-                                         Reselection, VirtualOccludersReport, format_table)
+from clusterhead.offline.reports import (NodeEventRecord, NodeLoss, NodesReport, ReplayAnswers, ReplayReport,
+                                         ReplayTiming, Reselection, VirtualOccludersReport, format_table)
 from recordings.session import GroundTruth, Session, load_session
 
 log = logging.getLogger("clusterhead.offline.replay")
@@ -413,13 +413,13 @@ def replay(session_path: str | os.PathLike, options: ReplayOptions) -> ReplayRep
         virtual_occluders=VirtualOccludersReport([p.tolist() for p in virtual.static], options.moving_occluders,
                                                  virtual.diameter),
         seed=options.seed,
-        answered_fraction=float(got.answered.sum() / max(sum(len(a) for a in got.asked), 1)),
-        seen_fraction=float((~np.isnan(z)).sum() / max(got.answered.sum(), 1)),
         nodes=NodesReport(got.started, list(options.external), got.events, got.lost),
-        reselections=got.reselections, asked=got.asked, dropped=got.dropped, frame_requeries=got.frame_requeries,
+        reselections=got.reselections,
+        answers=ReplayAnswers(float(got.answered.sum() / max(sum(len(a) for a in got.asked), 1)),
+                              float((~np.isnan(z)).sum() / max(got.answered.sum(), 1)), got.asked, got.dropped,
+                              got.frame_requeries, got.clock_offsets_ms),
         timing_s=ReplayTiming(round(time.monotonic() - t_wall, 2), round(selections.elapsed_s, 2),
-                              selections.count, round(eval_s, 2)),
-        clock_offsets_ms=got.clock_offsets_ms)
+                              selections.count, round(eval_s, 2)))
     if options.rerun:
         report = replace(report, rrd=write_recording(options.rerun, scene, virtual, setup.truth, details, report,
                                                      setup.show_k))

@@ -66,8 +66,26 @@ class ReplayTiming:
 
 
 @dataclass(frozen=True)
+class ReplayAnswers:
+    """What the nodes answered over the replay (the link's side of the report)."""
+
+    answered_fraction: float
+    seen_fraction: float
+    asked: list[list[str]]  # per placement, the cameras asked
+    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.live.link.LinkStats)
+    frame_requeries: int
+    clock_offsets_ms: dict[str, float] = field(default_factory=dict)  # camera -> node clock minus head clock
+
+
+REPORT_KEYS = ("session", "scene", "units", "fps", "speed", "placements", "trials", "k", "localizer", "bayes_trials",
+               "methods", "virtual_occluders", "seed", "answered_fraction", "seen_fraction", "nodes", "reselections",
+               "asked", "dropped", "frame_requeries", "timing_s", "rrd", "clock_offsets_ms")
+"""`clusterhead replay --json`'s keys, in order (one flat object, `answers` spread into it)."""
+
+
+@dataclass(frozen=True)
 class ReplayReport:
-    """What `clusterhead replay` measured. Field order is the JSON's key order."""
+    """What `clusterhead replay` measured (its JSON: `as_json`, keys in REPORT_KEYS' order)."""
 
     session: str
     scene: str | None
@@ -82,23 +100,17 @@ class ReplayReport:
     methods: dict[str, dict[str, list[float | None]]]
     virtual_occluders: VirtualOccludersReport
     seed: int
-    answered_fraction: float
-    seen_fraction: float
     nodes: NodesReport
     reselections: list[Reselection]
-    asked: list[list[str]]  # per placement, the cameras asked
-    dropped: dict[str, Any]  # the link's counts of dropped answers (clusterhead.live.link.LinkStats)
-    frame_requeries: int
+    answers: ReplayAnswers
     timing_s: ReplayTiming
     rrd: str | None = field(default=None)  # the Rerun recording written, when one was saved
-    clock_offsets_ms: dict[str, float] = field(default_factory=dict)  # camera -> node clock minus head clock
 
     def as_json(self) -> dict[str, Any]:
         """The report as plain JSON types (`rrd` only when a recording was saved)."""
-        out = asdict(self)
-        if self.rrd is None:
-            del out["rrd"]
-        return out
+        flat = asdict(self)
+        flat.update(flat.pop("answers"))
+        return {k: flat[k] for k in REPORT_KEYS if k != "rrd" or self.rrd is not None}
 
 
 def format_table(methods: MethodsTable, ks: Sequence[int], units: str, key: str = "rms", title: str = "") -> str:
@@ -131,7 +143,7 @@ def format_replay_report(report: ReplayReport) -> str:
     for e in report.nodes.lost:
         parts.append(f"node {e.camera} lost at t = {e.time_s:.1f} s (from placement {e.noticed_at_placement} on, "
                      "the head selected among the rest)")
-    d = report.dropped
+    d = report.answers.dropped
     if d["malformed"]:
         parts.append(f"dropped {d['malformed']} malformed/unexpected answers: {d['malformed_by_reason']}")
     if report.rrd:
