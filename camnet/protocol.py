@@ -17,10 +17,11 @@ field bumps ``v``, and a receiver drops payloads of any other ``v``.
 from __future__ import annotations
 
 import json
-import math
 import re
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, ClassVar
+
+from camnet.wirefields import ProtocolError, _bool, _finite, _int, _name_list, _set, _str, validate_name
 
 PROTOCOL_VERSION = 1
 """Major version of the wire format; see the versioning rule in the module docstring."""
@@ -33,25 +34,8 @@ MAX_MEASUREMENT_BYTES = 64 << 10
 """A measurement larger than this is refused before parsing (64 KiB: 1024 occluder runs fit)."""
 MAX_OCCLUDER_RUNS = 1024
 """A measurement carries at most this many occluder runs (a 640-column scan-line has at most 320)."""
-
-
-class ProtocolError(ValueError):
-    """A payload or key expression that does not follow the contract."""
-
-
-# --------------------------------------------------------------------------- names and keys
-
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
-
-
-def validate_name(name: object, what: str = "name") -> str:
-    """Room and camera ids become key-expression chunks: 1-64 chars of [A-Za-z0-9_.-], no wildcards."""
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise ProtocolError(
-            f"{what} {name!r} must be 1-64 characters of letters, digits, '_', '.', '-' "
-            "and start with a letter or digit"
-        )
-    return name
+MAX_RUNS = 1024
+"""A measurement carries at most this many foreground runs in ``runs`` (the same bound)."""
 
 
 def _node_key(room: str, camera_id: str, leaf: str) -> str:
@@ -163,52 +147,6 @@ def room_from_key(key: object) -> str:
     return parse_key(key)[0]
 
 
-# --------------------------------------------------------------------------- field checks
-
-
-def _finite(value: object, what: str, *, minimum: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ProtocolError(f"{what} must be a number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ProtocolError(f"{what} must be finite, got {value!r}")
-    if minimum is not None and v < minimum:
-        raise ProtocolError(f"{what} must be >= {minimum}, got {value!r}")
-    return v
-
-
-def _int(value: object, what: str, *, minimum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ProtocolError(f"{what} must be an integer, got {type(value).__name__}")
-    if minimum is not None and value < minimum:
-        raise ProtocolError(f"{what} must be >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _str(value: object, what: str, *, max_len: int = 1024) -> str:
-    if not isinstance(value, str):
-        raise ProtocolError(f"{what} must be a string, got {type(value).__name__}")
-    if len(value) > max_len:
-        raise ProtocolError(f"{what} is longer than {max_len} characters")
-    return value
-
-
-def _bool(value: object, what: str) -> bool:
-    if not isinstance(value, bool):
-        raise ProtocolError(f"{what} must be true or false, got {value!r}")
-    return value
-
-
-def _name_list(value: object, what: str) -> tuple[str, ...]:
-    if not isinstance(value, (list, tuple)):
-        raise ProtocolError(f"{what} must be a list of camera ids")
-    return tuple(validate_name(v, f"{what} entry") for v in value)
-
-
-def _set(obj: object, name: str, value: object) -> None:
-    object.__setattr__(obj, name, value)
-
-
 # --------------------------------------------------------------------------- payload base
 
 
@@ -287,6 +225,62 @@ def _reject_constant(name: str):
 
 
 @dataclass(frozen=True)
+class ForegroundRun:
+    """One foreground run of a scan-line: columns ``[start, end)`` (px, end exclusive) and
+    ``bottom_row`` (px, full-resolution image row, same pixel convention as ``center_row``): the
+    lowest scanned row in which the run's columns are foreground, where a person's feet are;
+    ``None`` when unknown (the node's scan rows do not reach the image's bottom). On the wire
+    ``[start, end]`` or ``[start, end, bottom_row]``."""
+
+    start: float
+    end: float
+    bottom_row: float | None = None
+
+    def to_list(self) -> list[float]:
+        out = [self.start, self.end]
+        if self.bottom_row is not None:
+            out.append(self.bottom_row)
+        return out
+
+
+def _occluder_runs(value: object, width: int) -> tuple[tuple[float, float], ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ProtocolError("occluder_runs must be a list of [start, end] pairs")
+    if len(value) > MAX_OCCLUDER_RUNS:
+        raise ProtocolError(f"{len(value)} occluder runs exceed {MAX_OCCLUDER_RUNS}")
+    runs = []
+    for run in value:
+        if not isinstance(run, (list, tuple)) or len(run) != 2:
+            raise ProtocolError(f"occluder run {run!r} must be a [start, end] pair")
+        a = _finite(run[0], "occluder run start")
+        b = _finite(run[1], "occluder run end")
+        if not 0 <= a < b <= width:
+            raise ProtocolError(f"occluder run {run!r} must satisfy 0 <= start < end <= image_width")
+        runs.append((a, b))
+    return tuple(runs)
+
+
+def _foreground_runs(value: object, width: int) -> tuple[ForegroundRun, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ProtocolError("runs must be a list of [start, end] or [start, end, bottom_row] entries")
+    if len(value) > MAX_RUNS:
+        raise ProtocolError(f"{len(value)} runs exceed {MAX_RUNS}")
+    out = []
+    for run in value:
+        if isinstance(run, ForegroundRun):
+            run = run.to_list() if run.bottom_row is not None else [run.start, run.end]
+        if not isinstance(run, (list, tuple)) or len(run) not in (2, 3):
+            raise ProtocolError(f"run {run!r} must be [start, end] or [start, end, bottom_row]")
+        a = _finite(run[0], "run start")
+        b = _finite(run[1], "run end")
+        if not 0 <= a < b <= width:
+            raise ProtocolError(f"run {list(run)!r} must satisfy 0 <= start < end <= image_width")
+        bottom = None if len(run) == 2 or run[2] is None else _finite(run[2], "run bottom_row", minimum=-0.5)
+        out.append(ForegroundRun(a, b, bottom))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class Measurement(_Payload):
     """One camera's scan-line result for one frame (published every frame; answer to a query).
 
@@ -313,11 +307,14 @@ class Measurement(_Payload):
     node_version: str = ""
     blind: bool = False  # the node knows this camera cannot see now (ROI outside the image, a covered lens)
     center_row: float | None = None  # px, the target centre's image row when known; None: unknown
+    runs: tuple[ForegroundRun, ...] | None = None  # every foreground run; None: the node does not send them
 
     def __post_init__(self):
         validate_name(self.room, "room")
         validate_name(self.camera_id, "camera id")
         _int(self.frame_index, "frame_index", minimum=0)
+        if self.runs is not None:
+            _set(self, "runs", _foreground_runs(self.runs, _int(self.image_width, "image_width", minimum=1)))
         if self.center_row is not None:
             if not self.seen:
                 raise ProtocolError("center_row must be null when seen is false")
@@ -335,21 +332,8 @@ class Measurement(_Payload):
         elif self.center_col is not None:
             raise ProtocolError("center_col must be null when seen is false")
         _set(self, "width_px", _finite(self.width_px, "width_px", minimum=0.0))
-        if not isinstance(self.occluder_runs, (list, tuple)):
-            raise ProtocolError("occluder_runs must be a list of [start, end] pairs")
-        if len(self.occluder_runs) > MAX_OCCLUDER_RUNS:
-            raise ProtocolError(f"{len(self.occluder_runs)} occluder runs exceed {MAX_OCCLUDER_RUNS}")
+        _set(self, "occluder_runs", _occluder_runs(self.occluder_runs, width))
         _bool(self.blind, "blind")
-        runs = []
-        for run in self.occluder_runs:
-            if not isinstance(run, (list, tuple)) or len(run) != 2:
-                raise ProtocolError(f"occluder run {run!r} must be a [start, end] pair")
-            a = _finite(run[0], "occluder run start")
-            b = _finite(run[1], "occluder run end")
-            if not 0 <= a < b <= width:
-                raise ProtocolError(f"occluder run {run!r} must satisfy 0 <= start < end <= image_width")
-            runs.append((a, b))
-        _set(self, "occluder_runs", tuple(runs))
         _set(self, "node_version", _str(self.node_version, "node_version", max_len=64))
         _set(self, "timestamp", float(self.timestamp))
 
@@ -358,6 +342,10 @@ class Measurement(_Payload):
         d["occluder_runs"] = [list(r) for r in self.occluder_runs]
         if d["center_row"] is None:
             del d["center_row"]  # unknown: the v1 payload of a node that measures no row
+        if self.runs is None:
+            del d["runs"]  # not sent: the v1 payload of a node that only sends occluder_runs
+        else:
+            d["runs"] = [r.to_list() for r in self.runs]
         return d
 
 
@@ -375,6 +363,7 @@ class NodeInfo(_Payload):
     version: str  # labnode version
     hostname: str
     scanline: dict[str, Any] = field(default_factory=dict)  # ScanlineConfig in effect (informative)
+    foot_rows: bool | None = None  # do the scan rows reach the image's bottom (runs' bottom rows known)? None: not said
 
     def __post_init__(self):
         validate_name(self.room, "room")
@@ -390,10 +379,14 @@ class NodeInfo(_Payload):
         _str(self.hostname, "hostname", max_len=255)
         if not isinstance(self.scanline, dict):
             raise ProtocolError("scanline must be an object")
+        if self.foot_rows is not None:
+            _bool(self.foot_rows, "foot_rows")
 
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
         d["resolution"] = list(self.resolution)
+        if d["foot_rows"] is None:
+            del d["foot_rows"]  # not said: the v1 payload of an older node
         return d
 
 

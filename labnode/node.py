@@ -42,7 +42,7 @@ from labnode.blind import BlindDetector
 from labnode.config import CameraSpec, NodeConfig, load_node_config
 from labnode.images import ImageError, read_image
 from labnode.mlog import MeasurementLogWriter
-from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult, sample_rows
+from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult, reaches_bottom, sample_rows
 from labnode.serving import CameraEndpoint, MeasurementRing, RateLimitedLog
 from labnode.sources import ResilientSource, SourceStatus, open_source
 
@@ -184,6 +184,7 @@ class CameraWorker:
             room=self.room, camera_id=self.spec.camera_id, frame_index=r.frame_index, timestamp=r.timestamp,
             seen=r.seen, center_col=r.center_col, width_px=r.width_px, image_width=r.image_width,
             occluder_runs=r.occluder_runs, node_version=__version__, blind=blind, center_row=r.center_row,
+            runs=None if r.runs is None else tuple(P.ForegroundRun(*run) for run in r.runs),
         )
         payload = m.to_bytes()
         self.stats.frames += 1
@@ -201,6 +202,7 @@ class CameraWorker:
             room=self.room, camera_id=self.spec.camera_id, resolution=tuple(size), source=self.spec.source,
             fps=float(self.source.fps or 0.0), version=__version__, hostname=socket.gethostname(),
             scanline=_jsonable(self.spec.scanline.to_dict()),
+            foot_rows=reaches_bottom(self.spec.scanline, int(size[1])),
         )
 
     def stop(self) -> None:

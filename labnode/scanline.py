@@ -90,6 +90,7 @@ _RANGES: dict[str, dict] = {  # camnet.fields.number_problem's bounds of every n
 }
 
 Run = tuple[float, float]
+FootRun = tuple[float, float, "float | None"]  # (start, end, bottom_row px or None: unknown)
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,7 @@ class ScanResult:
     background_ready: bool  # False while the initial background is being learned (no occluders yet)
     target_pixels: int = 0  # matching scanned pixels in the target run (a confidence hint)
     center_row: float | None = None  # px, full-resolution image row of the target run's centre (None: not seen)
+    runs: tuple[FootRun, ...] | None = None  # every foreground run (the target's too), bottom row; None: learning
 
 
 # --------------------------------------------------------------------------- pure stages
@@ -242,21 +244,53 @@ def refine_center(rows_bgr: np.ndarray, tmask: np.ndarray, start: int, end: int,
     return float(np.dot(np.arange(a, b, dtype=np.float64), weights) / total)
 
 
+def foreground_runs(fg_cols: np.ndarray, scanned_rows: int, config: ScanlineConfig) -> list[tuple[int, int]]:
+    """Every foreground run: columns with enough foreground rows, grouped (the target's too)."""
+    min_count = max(1, int(np.ceil(config.occluder_min_fraction * scanned_rows)))
+    starts, ends = _run_bounds(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
 def occluder_runs(fg_cols: np.ndarray, scanned_rows: int, config: ScanlineConfig,
-                  target_run: tuple[float, float] | None = None) -> tuple[Run, ...]:
-    """Foreground runs that are not the target: columns with enough foreground rows, grouped.
+                  target_run: tuple[float, float] | None = None,
+                  runs: list[tuple[int, int]] | None = None) -> tuple[Run, ...]:
+    """Foreground runs that are not the target (``runs``: :func:`foreground_runs`, when known).
 
     A run lying within the target's own run (the tripod and marker themselves when they
     were not in the background) is not an occluder."""
-    min_count = max(1, int(np.ceil(config.occluder_min_fraction * scanned_rows)))
-    starts, ends = _run_bounds(fg_cols >= min_count, config.merge_gap_px, config.min_run_px)
+    if runs is None:
+        runs = foreground_runs(fg_cols, scanned_rows, config)
     out = []
-    for s, e in zip(starts.tolist(), ends.tolist()):
+    for s, e in runs:
         if (target_run is not None and s >= target_run[0] - config.merge_gap_px
                 and e <= target_run[1] + config.merge_gap_px):
             continue
         out.append((float(s), float(e)))
     return tuple(out)
+
+
+def reaches_bottom(config: ScanlineConfig, image_height: int) -> bool:
+    """Do the scanned rows reach the image's bottom (within one ``row_step``)? Only then is a run's
+    lowest foreground row where the person's feet are, not where the scan stops."""
+    bottom = image_height if config.roi_rows is None else min(config.roi_rows[1], image_height)
+    top = 0 if config.roi_rows is None else config.roi_rows[0]
+    last = top + ((bottom - 1 - top) // config.row_step) * config.row_step  # the last scanned image row
+    return bottom >= image_height and last >= image_height - config.row_step
+
+
+def bottom_rows(fg_mask: np.ndarray, runs: list[tuple[int, int]], config: ScanlineConfig) -> list[float]:
+    """Per run, the full-resolution image row of the lowest scanned row in which the run is foreground
+    (at least ``occluder_min_fraction`` of its columns, and one): where that person's feet are. It reads
+    the foreground mask the scan already made (scanned rows only), not the image."""
+    top = config.roi_rows[0] if config.roi_rows is not None else 0
+    out = []
+    for s, e in runs:
+        counts = cv2.reduce(fg_mask[:, s:e], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() // 255
+        need = max(1, int(np.ceil(config.occluder_min_fraction * (e - s))))
+        hit = np.flatnonzero(counts >= need)
+        last = int(hit[-1]) if hit.size else counts.size - 1
+        out.append(float(top + config.row_step * last))
+    return out
 
 
 # --------------------------------------------------------------------------- background
@@ -362,14 +396,22 @@ class CameraProcessor:
             target_run = (float(start), float(end))
 
         occluders: tuple[Run, ...] = ()
+        runs: tuple[FootRun, ...] | None = None
         if not bg_ok:
             bg.learn(rows)
         else:
             fg = foreground_mask(rows, bg.image, cfg.diff_threshold)
-            occluders = occluder_runs(column_sums(fg), rows.shape[0], cfg, target_run)
+            fg_cols = column_sums(fg)
+            found = foreground_runs(fg_cols, rows.shape[0], cfg)
+            occluders = occluder_runs(fg_cols, rows.shape[0], cfg, target_run, found)
+            if reaches_bottom(cfg, image.shape[0]):
+                runs = tuple((float(s), float(e), b) for (s, e), b in zip(found, bottom_rows(fg, found, cfg)))
+            else:
+                runs = tuple((float(s), float(e), None) for s, e in found)
             bg.update(rows, fg)
 
         if located is None:
-            return ScanResult(frame_index, float(timestamp), False, None, 0.0, occluders, width, bg.ready, 0)
+            return ScanResult(frame_index, float(timestamp), False, None, 0.0, occluders, width, bg.ready, 0,
+                              runs=runs)
         return ScanResult(frame_index, float(timestamp), True, center, run_width, occluders, width, bg.ready, pixels,
-                          target_row(tmask, start, end, cfg))
+                          target_row(tmask, start, end, cfg), runs)

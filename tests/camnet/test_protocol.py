@@ -184,3 +184,30 @@ def test_center_row_is_optional_and_old_payloads_still_decode():
                         (dict(center_row=-3.0), ">= -0.5")):
         with pytest.raises(P.ProtocolError, match=reason):
             measurement(**bad)
+
+
+def test_runs_with_feet_rows_are_optional_and_old_payloads_still_decode():
+    old = measurement().to_bytes()
+    assert "runs" not in json.loads(old)  # a node that does not send them speaks v1 as before
+    assert P.Measurement.from_bytes(old).runs is None
+    m = measurement(runs=((10.0, 20.0, 300.0), [30.0, 40.0], P.ForegroundRun(50.0, 60.0, None)))
+    d = json.loads(m.to_bytes())
+    assert d["v"] == 1 and d["runs"] == [[10.0, 20.0, 300.0], [30.0, 40.0], [50.0, 60.0]]
+    back = P.Measurement.from_bytes(m.to_bytes())
+    assert back == m and back.runs[0] == P.ForegroundRun(10.0, 20.0, 300.0) and back.runs[1].bottom_row is None
+    assert json.loads(measurement(runs=()).to_bytes())["runs"] == []  # known: no foreground at all
+    for bad, reason in (([[5.0, 3.0]], "0 <= start < end"), ([[0.0, 1e9]], "image_width"),
+                        ([[1.0, 2.0, float("nan")]], "finite"), ([[1.0]], r"\[start, end\]"),
+                        ("x", "list"), ([[1.0, 2.0, -3.0]], ">= -0.5")):
+        with pytest.raises(P.ProtocolError, match=reason):
+            measurement(runs=bad)
+
+
+def test_node_info_says_whether_its_scan_reaches_the_floor():
+    info = P.NodeInfo(room="lab", camera_id="c1", resolution=(640, 480), source="x", fps=30.0, version="1",
+                      hostname="h")
+    assert "foot_rows" not in json.loads(info.to_bytes())  # an older node: not said
+    said = P.NodeInfo(**{**info.__dict__, "foot_rows": False})
+    assert json.loads(said.to_bytes())["foot_rows"] is False and P.NodeInfo.from_bytes(said.to_bytes()) == said
+    with pytest.raises(P.ProtocolError, match="true or false"):
+        P.NodeInfo(**{**info.__dict__, "foot_rows": "no"})

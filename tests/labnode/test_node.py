@@ -62,6 +62,8 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
         assert m.seen and abs(m.center_col - cols[m.frame_index]) <= 1.0  # MJPEG-compressed, so 1 px
         assert abs(m.center_row - 200.0) <= 3.0  # the blob's centre row (labnode.synthetic draws it at 200), to the row step
         assert m.image_width == 640 and m.node_version
+        target_runs = [r for r in m.runs if r.start <= m.center_col <= r.end]  # every run travels, the target's too
+        assert len(target_runs) == 1 and target_runs[0].bottom_row >= 470  # the tripod stands on the image's bottom
 
         ok, err = get_one(s, P.query_key("testlab", "camA"))
         latest = P.Measurement.from_bytes(ok)
@@ -83,6 +85,7 @@ def test_in_process_node_publishes_answers_and_counts_bad_queries(video, client_
         info = P.NodeInfo.from_bytes(ok)
         assert info.resolution == (640, 480) and info.fps == pytest.approx(30.0)
         assert info.source == f"file:{path}" and info.scanline["row_step"] == 4
+        assert info.foot_rows is True  # the scan reaches the image's bottom: runs carry their feet rows
 
         replies = list(s.get(P.query_wildcard("testlab"), timeout=2.0))
         assert sorted(P.Measurement.from_bytes(r.ok.payload.to_bytes()).camera_id for r in replies) == ["camA", "camB"]

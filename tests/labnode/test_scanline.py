@@ -13,6 +13,7 @@ from labnode.scanline import (
     find_runs,
     foreground_mask,
     sample_rows,
+    reaches_bottom,
     target_mask,
 )
 
@@ -222,3 +223,39 @@ def test_the_target_centre_row_is_reported(true_row, row_step, roi):
     assert abs(r.center_row - true_row) <= 0.5 + row_step / 2
     missing = p.process(S.render(BASE, None, seed=5), 21, 21.0)
     assert not missing.seen and missing.center_row is None
+
+
+def _person(img: np.ndarray, left: int, right: int, top: int, feet: int) -> np.ndarray:
+    """A person-like block of columns [left, right) from row ``top`` down to row ``feet`` (inclusive)."""
+    out = img.copy()
+    out[top:feet + 1, left:right] = (70, 60, 150)
+    return out
+
+
+@pytest.mark.parametrize("row_step", [1, 4])
+def test_every_run_carries_its_feet_row(row_step):
+    """Each foreground run, the target's too, carries the lowest scanned row where it is foreground:
+    where that person stands, to the row step (the far person's feet are higher in the image)."""
+    p = _learned(ScanlineConfig(row_step=row_step))
+    frame = _person(_person(S.render(BASE, 500.0, seed=6), 100, 160, 90, 420), 250, 300, 150, 330)
+    r = p.process(frame, 20, 20.0)
+    assert r.runs is not None and len(r.runs) == 3  # two people and the target's tripod
+    (a0, a1, near), (b0, b1, far) = r.runs[0], r.runs[1]
+    assert (a0, a1) == (100.0, 160.0) and (b0, b1) == (250.0, 300.0)
+    assert 420 - row_step < near <= 420 and 330 - row_step < far <= 330
+    assert r.runs[2][0] <= 500 <= r.runs[2][1]  # the target's run is in ``runs``, not in occluder_runs
+    assert r.occluder_runs == ((100.0, 160.0), (250.0, 300.0))
+
+
+def test_runs_have_no_feet_row_when_the_scan_stops_above_the_floor():
+    config = ScanlineConfig(roi_rows=(40, 300))
+    p = _learned(config)
+    r = p.process(_person(S.render(BASE, None, seed=6), 100, 160, 90, 420), 20, 20.0)
+    assert r.runs == ((100.0, 160.0, None),)
+    assert not reaches_bottom(config, 480) and reaches_bottom(ScanlineConfig(row_step=4), 480)
+    assert reaches_bottom(ScanlineConfig(roi_rows=(100, 480), row_step=3), 480)
+    assert _learned().process(S.render(BASE, None, seed=1), 0, 0.0).runs == ()  # learned: known, none
+
+
+def test_no_runs_are_claimed_while_the_background_is_learned():
+    assert CameraProcessor().process(S.render(BASE, None, seed=2), 0, 0.0).runs is None
