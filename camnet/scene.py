@@ -18,6 +18,7 @@ import numpy as np
 from camnet.camera import distort, floor_normal
 from camnet.errors import UserError, read_user_text
 from camnet.fields import FieldReader
+from camnet.scene_people import PeopleModel, default_people, people_lines, read_people
 from camnet.files import atomic_write_text, toml_float, toml_value
 from camnet.protocol import ProtocolError, validate_name
 
@@ -151,6 +152,12 @@ class Scene:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     source: str = "<scene>"
     target_height: float | None = None  # [target] height as given (scene units); see `target_centre_height`
+    people_given: PeopleModel | None = None  # [people] as given; see `people`
+
+    @property
+    def people(self) -> PeopleModel:
+        """The people's body model and tracker settings: `[people]`, else its defaults in these units."""
+        return self.people_given or default_people(METRES_PER_UNIT[self.units])
 
     @property
     def target_centre_height(self) -> float | None:
@@ -269,7 +276,7 @@ class _Reader(FieldReader):
         return GaussianPrior(mean, 0.5 * (cov + cov.T))
 
 
-_TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection")
+_TOP_KEYS = ("units", "room", "cameras", "static_occluders", "target", "moving_occluders", "selection", "people")
 _CAMERA_KEYS = ("id", "position", "theta_deg", "fov_deg", "sigma_o", "zeta", "height", "tilt_deg", "roll_deg",
                 "intrinsics", "room")
 _INTRINSICS_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion")
@@ -333,8 +340,9 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
         raise r.fail("moving_occluders.diameter", f"must be > 0 when priors are given, got {diameter:g}")
 
     selection = _read_selection(r, data.get("selection", {}), len(cameras))
+    people = read_people(r, data["people"], METRES_PER_UNIT[units]) if "people" in data else None
     return Scene(units, room, cameras, tuple(static), target, MovingOccluders(diameter, priors),
-                 selection, source, target_height)
+                 selection, source, target_height, people)
 
 
 def _read_room(r: _Reader, data: Any) -> Room:
@@ -547,6 +555,7 @@ def scene_to_toml(scene: Scene, header: str = "") -> str:
     out.append(f'occlusion_model = "{sel.occlusion_model}"')
     if sel.quadrature_points is not None:
         out.append(f"quadrature_points = {sel.quadrature_points}")
+    out += people_lines(scene.people_given, _fmt)
     return "\n".join(out) + "\n"
 
 
