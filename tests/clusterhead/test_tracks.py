@@ -1,0 +1,68 @@
+"""The multi-person tracker on scripted detections: ids survive crossings and misses; births and deaths."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from camnet.scene_people import default_people
+from clusterhead.core.tracks import Detection, MultiTracker
+
+MODEL = default_people(0.01)  # cm: radius 26, gate 100, birth after 2 hits, death after 3 misses
+COV = np.eye(2) * 25.0
+
+
+def det(x: float, y: float) -> Detection:
+    return Detection(np.array([x, y], float), COV)
+
+
+def test_crossing_paths_keep_their_ids():
+    """Two walkers cross at 1.2 m/s, 60 cm apart at closest, detected every 0.5 s with 5 cm noise."""
+    rng = np.random.default_rng(1)
+    tracker = MultiTracker(MODEL)
+    ids = []
+    for k in range(20):
+        t = 0.5 * k
+        a = (100 + 120 * t, 500 + 30)
+        b = (1300 - 120 * t, 500 - 30)
+        dets = [det(*(np.array(p) + rng.normal(0, 5, 2))) for p in (a, b)]
+        out = tracker.step(t, dets[::-1] if k % 2 else dets)  # their order in the list means nothing
+        ids.append({tr.id: tuple(tr.position) for tr in out})
+    first = ids[2]
+    assert len(first) == 2
+    left_id = min(first, key=lambda i: first[i][0])  # the walker going right starts on the left
+    for k, frame in enumerate(ids[2:], start=2):
+        assert set(frame) == set(first), k
+        assert abs(frame[left_id][0] - (100 + 60 * k)) < 30, (k, frame)
+
+
+def test_a_miss_does_not_kill_a_track_and_n_misses_do():
+    tracker = MultiTracker(MODEL)
+    for k in range(3):
+        out = tracker.step(float(k), [det(100 + 50 * k, 200)])
+    assert [t.id for t in out] == [1]
+    assert tracker.step(3.0, []) == []  # missed: not reported, still held
+    assert [t.id for t in tracker.step(4.0, [det(300, 200)])] == [1]  # the same id where it walked to
+    for k in range(5, 5 + MODEL.death_misses):
+        tracker.step(float(k), [])
+    assert tracker.tracks == []  # three misses in a row: gone
+    assert [t.id for t in tracker.step(20.0, [det(300, 200)])] == []  # a newcomer is tentative first
+
+
+def test_birth_after_m_hits_and_a_one_frame_ghost_never_shows():
+    tracker = MultiTracker(MODEL)
+    assert tracker.step(0.0, [det(100, 100), det(800, 800)]) == []  # tentative
+    out = tracker.step(1.0, [det(105, 100)])  # the ghost at (800, 800) is not seen again
+    assert [t.id for t in out] == [1]
+    assert [t.id for t in tracker.tracks] == [1]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 2000), st.floats(0, 2000)), min_size=0, max_size=12, unique=True))
+def test_every_detection_is_either_claimed_or_starts_a_track(points):
+    """Law: after one step there are exactly as many tracks as detections, and ids are unique."""
+    tracker = MultiTracker(MODEL)
+    tracker.step(0.0, [det(x, y) for x, y in points])
+    assert len(tracker.tracks) == len(points)
+    assert len({t.id for t in tracker.tracks}) == len(points)
