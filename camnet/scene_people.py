@@ -13,8 +13,8 @@ from typing import Any, Mapping
 
 from camnet.fields import FieldReader
 
-DEFAULTS_M = {"radius": 0.26, "height": 1.83, "gate": 1.0, "accel_sigma": 1.5}
-"""Default lengths in metres (`accel_sigma` in m/s²)."""
+DEFAULTS_M = {"radius": 0.26, "height": 1.83, "gate": 1.0, "accel_sigma": 0.3, "speed_sigma": 1.0}
+"""Default lengths in metres (`accel_sigma` in m/s², `speed_sigma` in m/s)."""
 DEFAULT_COUNTS = {"birth_hits": 2, "death_misses": 3}
 
 
@@ -24,7 +24,8 @@ class PeopleModel:
     Tracks are born after `birth_hits` detections in a row and die after `death_misses` frames
     without one; a detection farther than `gate` (scene units) from a track's prediction (a
     Mahalanobis gate of that size) is never that track's; `accel_sigma` (scene units/s²) is the
-    constant-velocity model's white acceleration."""
+    constant-velocity model's white acceleration; `speed_sigma` (scene units/s) a new track's speed
+    spread per axis (a walker's)."""
 
     radius: float
     height: float
@@ -32,6 +33,7 @@ class PeopleModel:
     death_misses: int
     gate: float
     accel_sigma: float
+    speed_sigma: float
 
 
 def default_people(metres_per_unit: float) -> PeopleModel:

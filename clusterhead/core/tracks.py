@@ -124,10 +124,10 @@ class MultiTracker:
 
     def _birth(self, d: Detection) -> PersonTrack:
         """A new tentative track at a detection nobody claimed, at rest with a walker's speed spread
-        (`accel_sigma` times one second, per axis)."""
+        (`speed_sigma`, per axis)."""
         cov = np.zeros((4, 4))
         cov[:2, :2] = d.cov
-        cov[2, 2] = cov[3, 3] = self.model.accel_sigma ** 2
+        cov[2, 2] = cov[3, 3] = self.model.speed_sigma ** 2
         track = PersonTrack(self.next_id, np.concatenate([d.mean, [0.0, 0.0]]), cov)
         track.confirmed = self.model.birth_hits <= 1
         self.next_id += 1
