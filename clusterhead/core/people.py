@@ -129,21 +129,40 @@ class PeopleDetector:
         views = [_View.of(self._grids[c], rs, cfg, self.scene.cameras[c].id) for c, rs in runs.items()]
         cams = list(runs)
         gains = self._gains(views)
-        alive = gains < -0.5 * cfg.min_gain  # gains only shrink as people are added (docs/math.md)
+        cand = np.flatnonzero(gains < -0.5 * cfg.min_gain)  # gains only shrink as people are added (docs/math.md)
+        stale = gains[cand]  # each candidate's gain when last computed: a lower bound of its gain now
         people: list[DetectedPerson] = []
-        cand = np.flatnonzero(alive)
         min_d2 = (cfg.separation * self.radius) ** 2
         while cand.size:
-            g = self._gains(views, cand)
-            best = int(np.argmin(g))
-            if g[best] > -cfg.min_gain:
+            pick = self._lazy_best(views, cand, stale)
+            if pick is None:
                 break
+            best, gain = pick
             cell = int(cand[best])
             explained = tuple(cams[k] for k, v in enumerate(views) if v.add(cell))
-            people.append(DetectedPerson(self.cells[cell].copy(), self._cov(), float(-g[best]), explained))
+            people.append(DetectedPerson(self.cells[cell].copy(), self._cov(), float(-gain), explained))
             d2 = ((self.cells[cand] - self.cells[cell]) ** 2).sum(axis=1)
-            cand = cand[(d2 >= min_d2) & (g < -0.5 * cfg.min_gain)]
+            keep = (d2 >= min_d2) & (stale < -0.5 * cfg.min_gain)
+            cand, stale = cand[keep], stale[keep]
         return people
+
+    def _lazy_best(self, views: list[_View], cand: np.ndarray, stale: np.ndarray,
+                   batch: int = 1024) -> tuple[int, float] | None:
+        """The candidate of least gain now, by lazy evaluation: refresh the `batch` best stale
+        gains; the best refreshed one wins when no stale gain left is below it (stale gains are
+        lower bounds). None when the best gain no longer pays (above −min_gain). Updates `stale`."""
+        while True:
+            if stale.size > batch:
+                top = np.argpartition(stale, batch)[:batch]
+                rest = np.ones(stale.size, bool)
+                rest[top] = False
+                floor = float(stale[rest].min())
+            else:
+                top, floor = np.arange(stale.size), np.inf
+            stale[top] = self._gains(views, cand[top])
+            j = int(top[np.argmin(stale[top])])
+            if stale[j] <= floor:
+                return (j, float(stale[j])) if stale[j] <= -self.config.min_gain else None
 
     def _cov(self) -> np.ndarray:
         """A detection's covariance: the grid's quantization plus a fraction of the radius (the
