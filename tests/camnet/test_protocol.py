@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from camnet import protocol as P
 
@@ -211,3 +213,16 @@ def test_node_info_says_whether_its_scan_reaches_the_floor():
     assert json.loads(said.to_bytes())["foot_rows"] is False and P.NodeInfo.from_bytes(said.to_bytes()) == said
     with pytest.raises(P.ProtocolError, match="true or false"):
         P.NodeInfo(**{**info.__dict__, "foot_rows": "no"})
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 639, allow_nan=False), st.floats(0.5, 100, allow_nan=False),
+                          st.one_of(st.none(), st.floats(-0.5, 2000, allow_nan=False))), max_size=40))
+def test_any_valid_runs_survive_the_wire(spans):
+    """Law: every run list a node may send decodes to the very same runs, feet rows and unknowns alike."""
+    runs = tuple((a, min(a + w, 640.0), b) for a, w, b in spans if a < min(a + w, 640.0))
+    m = measurement(image_width=640, runs=runs)
+    back = P.Measurement.from_bytes(m.to_bytes())
+    assert back == m
+    assert [(r.start, r.end, r.bottom_row) for r in back.runs] == [tuple(float(v) if v is not None else None
+                                                                        for v in r) for r in runs]
