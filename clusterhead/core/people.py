@@ -42,7 +42,7 @@ class DetectorConfig:
     foot_cost: float = 1.0
     foot_tolerance: float = 0.01
     foot_cap: float = 4.0
-    min_gain: float = 1.0
+    min_gain: float = 1.5
     grid_step: float = 0.4
     column_bin_px: float = 4.0
     separation: float = 1.6  # minimum distance of two people, in radii

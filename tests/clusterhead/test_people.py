@@ -50,6 +50,7 @@ cy = 240
 mean = [500, 500]
 cov = [[100, 0], [0, 100]]
 """
+PEOPLE = "[people]\nradius = 26\n"  # the cylinder the hand-made runs are drawn with
 
 
 def true_runs(scene, camera: int, people: list[tuple[float, float]], with_rows: bool = True):
@@ -79,7 +80,7 @@ def true_runs(scene, camera: int, people: list[tuple[float, float]], with_rows: 
 
 @pytest.fixture(scope="module")
 def scene():
-    return parse_scene(SCENE)
+    return parse_scene(SCENE + PEOPLE)
 
 
 @pytest.fixture(scope="module")
@@ -124,10 +125,11 @@ def test_a_run_outside_the_image_is_a_one_line_error(detector):
         detector.detect({0: [(600.0, 700.0, 300.0)]})
 
 
-def test_the_people_section_is_read_and_written(scene):
+def test_the_people_section_is_read_and_written():
     from camnet.scene import scene_to_toml
 
-    assert scene.people.radius == pytest.approx(26.0) and scene.people.birth_hits == 2  # defaults, in cm
+    defaults = parse_scene(SCENE).people
+    assert defaults.radius == pytest.approx(18.0) and defaults.birth_hits == 2  # 0.18 m, in cm
     given = parse_scene(SCENE + "[people]\nradius = 30\nbirth_hits = 3\n")
     assert given.people.radius == 30 and given.people.birth_hits == 3 and given.people.height == pytest.approx(183)
     assert parse_scene(scene_to_toml(given)).people == given.people

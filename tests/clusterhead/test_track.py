@@ -41,7 +41,7 @@ def test_track_json_and_tracks_file_on_three_real_frames(dataset, tmp_path):
     s = json.loads(r.stdout)  # exactly one JSON document
     assert set(s) == KEYS
     assert s["units"] == "cm" and s["frames"] == 3 and s["cameras"] == "all" and s["selector"] == "greedy"
-    assert s["MODA"] >= 0.75 and s["precision"] >= 0.95 and s["MODP_cm"] <= 15.0  # measured 0.84, 0.99, 11.2
+    assert s["MODA"] >= 0.75 and s["precision"] >= 0.95 and s["MODP_cm"] <= 15.0  # measured 0.87, 0.99, 7.3
     assert s["ms_per_frame"] > 0
     frames = _lines(out)
     assert [f["frame"] for f in frames] == sorted(HAND_COUNT)
