@@ -38,9 +38,10 @@ def main(argv: list[str] | None = None) -> int:
             s = run_tracking(d, d.scene, k, selector, "boxes").summary
             print(json.dumps(s), flush=True)
             curves.setdefault(selector, []).append(s["MODA"])
-    import matplotlib
+    import matplotlib  # the plot only, after minutes of tracking: keep the start fast
+
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after choosing the headless backend
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for selector, moda in curves.items():
