@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from camnet import protocol as P
 
@@ -184,3 +186,43 @@ def test_center_row_is_optional_and_old_payloads_still_decode():
                         (dict(center_row=-3.0), ">= -0.5")):
         with pytest.raises(P.ProtocolError, match=reason):
             measurement(**bad)
+
+
+def test_runs_with_feet_rows_are_optional_and_old_payloads_still_decode():
+    old = measurement().to_bytes()
+    assert "runs" not in json.loads(old)  # a node that does not send them speaks v1 as before
+    assert P.Measurement.from_bytes(old).runs is None
+    m = measurement(runs=((10.0, 20.0, 300.0), [30.0, 40.0], P.ForegroundRun(50.0, 60.0, None)))
+    d = json.loads(m.to_bytes())
+    assert d["v"] == 1 and d["runs"] == [[10.0, 20.0, 300.0], [30.0, 40.0], [50.0, 60.0]]
+    back = P.Measurement.from_bytes(m.to_bytes())
+    assert back == m and back.runs[0] == P.ForegroundRun(10.0, 20.0, 300.0) and back.runs[1].bottom_row is None
+    assert json.loads(measurement(runs=()).to_bytes())["runs"] == []  # known: no foreground at all
+    for bad, reason in (([[5.0, 3.0]], "0 <= start < end"), ([[0.0, 1e9]], "image_width"),
+                        ([[1.0, 2.0, float("nan")]], "finite"), ([[1.0]], r"\[start, end\]"),
+                        ("x", "list"), ([[1.0, 2.0, -3.0]], ">= -0.5")):
+        with pytest.raises(P.ProtocolError, match=reason):
+            measurement(runs=bad)
+
+
+def test_node_info_says_whether_its_scan_reaches_the_floor():
+    info = P.NodeInfo(room="lab", camera_id="c1", resolution=(640, 480), source="x", fps=30.0, version="1",
+                      hostname="h")
+    assert "foot_rows" not in json.loads(info.to_bytes())  # an older node: not said
+    said = P.NodeInfo(**{**info.__dict__, "foot_rows": False})
+    assert json.loads(said.to_bytes())["foot_rows"] is False and P.NodeInfo.from_bytes(said.to_bytes()) == said
+    with pytest.raises(P.ProtocolError, match="true or false"):
+        P.NodeInfo(**{**info.__dict__, "foot_rows": "no"})
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 639, allow_nan=False), st.floats(0.5, 100, allow_nan=False),
+                          st.one_of(st.none(), st.floats(-0.5, 2000, allow_nan=False))), max_size=40))
+def test_any_valid_runs_survive_the_wire(spans):
+    """Law: every run list a node may send decodes to the very same runs, feet rows and unknowns alike."""
+    runs = tuple((a, min(a + w, 640.0), b) for a, w, b in spans if a < min(a + w, 640.0))
+    m = measurement(image_width=640, runs=runs)
+    back = P.Measurement.from_bytes(m.to_bytes())
+    assert back == m
+    assert [(r.start, r.end, r.bottom_row) for r in back.runs] == [tuple(float(v) if v is not None else None
+                                                                        for v in r) for r in runs]
