@@ -16,7 +16,8 @@ from camnet.errors import run_cli
 from clusterhead.blas import limit_blas_threads
 
 COMMANDS: dict[str, str] = {name: f"clusterhead.commands.{name}" for name in
-                            ("select", "evaluate", "simulate", "run", "replay", "demo", "keys", "router", "score")}
+                            ("select", "evaluate", "simulate", "run", "replay", "demo", "keys", "router", "score",
+                             "place")}
 """Command name -> its module, in the order `clusterhead --help` lists them."""
 
 

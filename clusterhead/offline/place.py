@@ -1,0 +1,222 @@
+"""`clusterhead place`'s driver: the candidate mounts from a file, the search of
+`clusterhead.core.placement`, the report on the scene's own metric settings, the plan's plot and
+Rerun view."""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from camnet.errors import UserError
+from camnet.files import atomic_write_bytes
+from camnet.scene import Scene, point_in_polygon, save_scene
+from clusterhead.core import placement as pl
+from clusterhead.core.geometry import DEFAULT_BEARING_RESOLUTION
+from clusterhead.core.metric import MetricConfig
+from clusterhead.core.quadrature import DEFAULT_POINTS
+
+TARGET_SAMPLES = 48  # M: the expectation's sample (its standard error is printed beside it)
+HEAT_MAP_CELLS = 28  # along the room's longer side
+
+
+@dataclass(frozen=True)
+class PlaceSettings:
+    n: int
+    k: int | None  # None: all n cameras report
+    mounts: np.ndarray | None  # candidate mount points (C, 2); None: anywhere on the boundary
+    model: pl.CameraModel
+    seed: int = 0
+    restarts: int = 3
+    samples: int = TARGET_SAMPLES
+
+
+@dataclass(frozen=True)
+class PlaceResult:
+    scene: Scene  # the input scene with the plan's cameras
+    plan: pl.Plan
+    expected_mse: float
+    expected_mse_se: float
+    baselines: dict[str, float | None]
+    samples: np.ndarray
+
+    def as_json(self, elapsed_s: float) -> dict[str, Any]:
+        return {"units": self.scene.units, "n": self.plan.n, "k": self.k,
+                "expected_mse": self.expected_mse, "expected_mse_se": self.expected_mse_se,
+                "expected_rms": math.sqrt(self.expected_mse), "baselines": self.baselines,
+                "cameras": [{"id": c.id, "position": [float(v) for v in c.position],
+                             "theta_deg": math.degrees(c.theta)} for c in self.scene.cameras],
+                "target_samples": len(self.samples), "elapsed_s": elapsed_s}
+
+    @property
+    def k(self) -> int:
+        return self.scene.selection.k or self.plan.n
+
+
+def default_camera_model(scene: Scene, fov: float | None, height: float | None, tilt: float | None) -> pl.CameraModel:
+    """The flags' lens and mount, else the scene's first camera's (the paper's camera without one)."""
+    first = scene.cameras[0] if scene.cameras else None
+    return pl.CameraModel(
+        fov if fov is not None else (first.fov if first else math.radians(47.0)),
+        first.sigma_o if first else 1.0, first.zeta if first else 0.0012,
+        height if height is not None else (first.height if first else None),
+        tilt if tilt is not None else (first.tilt if first else 0.0))
+
+
+def read_mounts(path: str | Path, scene: Scene) -> np.ndarray:
+    """A file of candidate mounts: one `x, y` (scene units) a line; blank lines and # comments
+    skipped. A bad row or a mount outside the room is refused in one line naming it."""
+    source = str(path)
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"cannot read: {exc.strerror if isinstance(exc, OSError) else exc}", source=source) from None
+    points = []
+    for number, line in enumerate(lines, 1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        parts = text.replace(",", " ").split()
+        try:
+            xy = [float(v) for v in parts]
+        except ValueError:
+            xy = []
+        if len(xy) != 2 or not all(math.isfinite(v) for v in xy):
+            raise UserError(f"expected two numbers x, y (scene units), got {text!r}", source=source,
+                            field=f"line {number}")
+        if not scene.room.contains(np.array([xy]))[0]:
+            raise UserError(f"mount {xy} is outside the room", source=source, field=f"line {number}")
+        points.append(xy)
+    if not points:
+        raise UserError("no mounts in the file (one x, y a line)", source=source)
+    return np.array(points, float)
+
+
+def _planning_config(scene: Scene) -> MetricConfig:
+    return MetricConfig(scene.selection.occlusion_model, pl.PLANNING_QUADRATURE_POINTS)
+
+
+def _report_objective(scene: Scene, model: pl.CameraModel, samples: np.ndarray, k: int | None) -> pl.Objective:
+    config = MetricConfig(scene.selection.occlusion_model, scene.selection.quadrature_points or DEFAULT_POINTS)
+    return pl.Objective(scene, model, samples, k, config, DEFAULT_BEARING_RESOLUTION)
+
+
+def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | None = None) -> PlaceResult:
+    """Plan `settings.n` cameras for `scene`; the expected MSE of the plan and of the baselines on
+    one target sample, on the scene's own metric settings."""
+    k = None if settings.k is None or settings.k >= settings.n else settings.k
+    rng = np.random.default_rng(settings.seed)
+    samples = pl.sample_targets(scene, settings.samples, rng)
+    objective = pl.Objective(scene, settings.model, samples, k, _planning_config(scene))
+    boundary = pl.Boundary(scene.room.boundary)
+    mounts = pl.Mounts(boundary, settings.mounts)
+    even = pl.even_boundary_plan(scene, settings.n)
+    starts = [even] if settings.mounts is None else []
+    try:
+        found = pl.search(objective, mounts, settings.n, settings.restarts, rng, np.asarray(scene.target.mean, float),
+                          starts, progress=progress)
+    except pl.PlacementError as exc:
+        raise UserError(str(exc), field="-n") from None
+    report = _report_objective(scene, settings.model, samples, k)
+    scored = [(plan, *pl.mean_and_se(report.per_sample(plan))) for plan, _ in found]
+    plan, mse, se = min(scored, key=lambda r: r[1])
+    baselines: dict[str, float | None] = {"even_boundary": report(even), "scene": None}
+    if len(scene.cameras) == settings.n:
+        baselines["scene"] = report.mean_of_cameras(scene.cameras)
+    out = pl.scene_with_plan(scene, plan, settings.model)
+    if k is not None:
+        out = replace(out, selection=replace(out.selection, k=k))
+    return PlaceResult(out, plan, mse, se, baselines, samples)
+
+
+def heat_map(result: PlaceResult, model: pl.CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Expected RMS (units) over a grid of the floor: at each cell the MSE with the prior re-centred
+    there (planning settings); NaN outside the room and inside static occluders."""
+    scene = result.scene
+    lo, hi = scene.room.boundary.min(0), scene.room.boundary.max(0)
+    step = float((hi - lo).max()) / HEAT_MAP_CELLS
+    xs = np.arange(lo[0] + step / 2, hi[0], step)
+    ys = np.arange(lo[1] + step / 2, hi[1], step)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    inside = point_in_polygon(pts, scene.room.boundary)
+    for occ in scene.static_occluders:
+        inside &= ~point_in_polygon(pts, occ.polygon)
+    objective = pl.Objective(scene, model, pts[inside], scene.selection.k if scene.selection.k != result.plan.n
+                             else None, _planning_config(scene))
+    values = np.full(len(pts), np.nan)
+    values[inside] = np.sqrt(objective.per_sample(result.plan))
+    return xs, ys, values.reshape(gx.shape)
+
+
+def write_outputs(result: PlaceResult, model: pl.CameraModel, out: Path, rerun_sink: str | None) -> Path:
+    """OUT.toml (atomically), OUT.png beside it, and the Rerun view when asked; returns the PNG's path."""
+    save_scene(result.scene, out, header=f"Cameras planned by `clusterhead place`: expected RMS "
+                                         f"{math.sqrt(result.expected_mse):.4g} {result.scene.units}.")
+    grid = heat_map(result, model)
+    png = out.with_suffix(".png")
+    atomic_write_bytes(png, plan_png(result, grid))
+    if rerun_sink is not None:
+        log_plan(result, grid, rerun_sink)
+    return png
+
+
+def plan_png(result: PlaceResult, grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> bytes:
+    """The room, its occluders, the cameras with their FOVs and the expected RMS as a heat map."""
+    import matplotlib  # ~0.3 s to import: only when a plot is written
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # after the backend is chosen
+
+    scene = result.scene
+    xs, ys, rms = grid
+    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
+    mesh = ax.pcolormesh(xs, ys, rms, shading="nearest", cmap="magma_r")
+    fig.colorbar(mesh, ax=ax, label=f"expected RMS error ({scene.units})")
+    walls = np.vstack([scene.room.boundary, scene.room.boundary[:1]])
+    ax.plot(walls[:, 0], walls[:, 1], "k-", lw=1.5)
+    for occ in scene.static_occluders:
+        ax.fill(occ.polygon[:, 0], occ.polygon[:, 1], color="0.35")
+    reach = 0.25 * float(np.ptp(scene.room.boundary, axis=0).max())
+    for cam in scene.cameras:
+        cone = [cam.position + reach * np.array([math.cos(a), math.sin(a)])
+                for a in np.linspace(cam.theta - cam.fov / 2, cam.theta + cam.fov / 2, 12)]
+        cone = np.vstack([cam.position, *cone, cam.position])
+        ax.plot(cone[:, 0], cone[:, 1], "-", color="tab:blue", lw=0.8)
+        ax.plot(*cam.position, "o", color="tab:blue")
+        ax.annotate(cam.id, cam.position, fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_aspect("equal")
+    ax.set_title(f"{scene.room.name}: {result.plan.n} cameras, k = {result.k}, expected RMS "
+                 f"{math.sqrt(result.expected_mse):.3g} {scene.units}")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def log_plan(result: PlaceResult, grid: tuple[np.ndarray, np.ndarray, np.ndarray], sink: str) -> None:
+    """The plan in Rerun: the room view of `clusterhead.views` and the heat map as coloured points."""
+    import rerun as rr  # ~0.5 s to import: only for --rerun
+
+    from clusterhead.views.viz import RoomViz  # imports rerun: only for --rerun
+
+    xs, ys, rms = grid
+    gx, gy = np.meshgrid(xs, ys)
+    ok = np.isfinite(rms)
+    scaled = (rms[ok] - np.nanmin(rms)) / max(float(np.nanmax(rms) - np.nanmin(rms)), 1e-12)
+    colours = np.column_stack([255 * scaled, 80 * (1 - scaled), 255 * (1 - scaled)]).astype(np.uint8)
+    viz = RoomViz(result.scene, sink)
+    try:
+        viz.log_priors(result.scene.target, result.scene.moving_occluders.priors)
+        viz.rec.log("map/room/expected_rms", rr.Points2D(np.column_stack([gx[ok], gy[ok]]), colors=colours,
+                                                         radii=[float(xs[1] - xs[0]) / 2 if len(xs) > 1 else 1.0],
+                                                         draw_order=0.2), static=True)
+        viz.log_event(f"expected RMS {math.sqrt(result.expected_mse):.4g} {result.scene.units} "
+                      f"(even boundary {math.sqrt(result.baselines['even_boundary']):.4g})")
+    finally:
+        viz.close()
