@@ -25,6 +25,7 @@ from clusterhead.core.selection import greedy
 
 PLANNING_BEARING_RESOLUTION = math.radians(0.2)  # the depth maps while optimizing (the report: the default)
 PLANNING_QUADRATURE_POINTS = 128  # within ~1 % of the converged rule on the paper's room
+EVALUATIONS_PER_PARAMETER = 30  # each local search's budget of objective evaluations, per parameter
 COARSE_SAMPLES = 16  # target samples the coarse search scores a plan on
 MIN_BOUNDARY_CANDIDATES = 24  # mounts the coarse search tries along the boundary (at least 3 per camera)
 
@@ -66,6 +67,10 @@ def plan_cameras(plan: Plan, model: CameraModel) -> tuple[Camera, ...]:
                  for cid, p, t in zip(camera_ids(plan.n), plan.positions, plan.theta))
 
 
+def plan_of_cameras(cameras: Sequence[Camera]) -> Plan:
+    return Plan(np.array([c.position for c in cameras], float).reshape(-1, 2), np.array([c.theta for c in cameras]))
+
+
 def scene_with_plan(scene: Scene, plan: Plan, model: CameraModel) -> Scene:
     """The scene with its cameras replaced by the plan's (ids cam01..; [selection] k dropped if too big)."""
     sel = scene.selection
@@ -101,6 +106,19 @@ class Boundary:
         end = np.roll(self.vertices, -1, axis=0)[edge]
         length = np.maximum(cum[edge + 1] - cum[edge], 1e-300)
         return start + (end - start) * ((s - cum[edge]) / length)[:, None]
+
+    def arc_of(self, points: np.ndarray) -> np.ndarray:
+        """The arc length of each point's nearest point on the boundary."""
+        cum = self.cumulative
+        start = self.vertices
+        edge = np.roll(self.vertices, -1, axis=0) - start
+        length2 = np.maximum((edge**2).sum(1), 1e-300)
+        rel = np.asarray(points, float)[:, None, :] - start[None]
+        t = np.clip((rel * edge[None]).sum(-1) / length2, 0.0, 1.0)  # (P, K)
+        dist2 = ((rel - t[..., None] * edge[None]) ** 2).sum(-1)
+        best = np.argmin(dist2, axis=1)
+        rows = np.arange(len(best))
+        return cum[best] + t[rows, best] * np.sqrt(length2[best])
 
 
 def facing(positions: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -228,12 +246,8 @@ def coarse_plan(objective: Objective, mounts: Mounts, n: int, aim: np.ndarray,
 def _encode(plan: Plan, mounts: Mounts) -> np.ndarray:
     if mounts.points is not None:
         return plan.theta.copy()
-    if plan.arc is not None:
-        return np.concatenate([plan.arc, plan.theta])
-    b = mounts.boundary
-    dense = b.point(np.linspace(0.0, b.perimeter, 4096, endpoint=False))
-    s = np.array([np.argmin(((dense - p) ** 2).sum(1)) for p in plan.positions]) * b.perimeter / 4096
-    return np.concatenate([s, plan.theta])
+    arc = plan.arc if plan.arc is not None else mounts.boundary.arc_of(plan.positions)
+    return np.concatenate([arc, plan.theta])
 
 
 def _decode(x: np.ndarray, positions: np.ndarray, mounts: Mounts) -> Plan:
@@ -279,7 +293,7 @@ def search(objective: Objective, mounts: Mounts, n: int, restarts: int, rng: np.
     seeds = [coarse, *starts][:max(1, restarts)]
     while len(seeds) < restarts:
         seeds.append(_perturbed(coarse, mounts, rng))
-    budget = max_evaluations or 30 * (n if mounts.points is not None else 2 * n)
+    budget = max_evaluations or EVALUATIONS_PER_PARAMETER * (n if mounts.points is not None else 2 * n)
     results = []
     for seed in seeds:
         results.append(refine(objective, seed, mounts, budget))

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from camnet.errors import UserError
+from camnet.errors import UserError, read_user_text
 from camnet.files import atomic_write_bytes
 from camnet.scene import Scene, point_in_polygon, save_scene
 from clusterhead.core import placement as pl
@@ -32,7 +32,7 @@ class PlaceSettings:
     model: pl.CameraModel
     seed: int = 0
     restarts: int = 3
-    samples: int = TARGET_SAMPLES
+    samples: int | None = None  # None: TARGET_SAMPLES
 
 
 @dataclass(frozen=True)
@@ -71,10 +71,7 @@ def read_mounts(path: str | Path, scene: Scene) -> np.ndarray:
     """A file of candidate mounts: one `x, y` (scene units) a line; blank lines and # comments
     skipped. A bad row or a mount outside the room is refused in one line naming it."""
     source = str(path)
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read: {exc.strerror if isinstance(exc, OSError) else exc}", source=source) from None
+    lines = read_user_text(path).splitlines()
     points = []
     for number, line in enumerate(lines, 1):
         text = line.split("#", 1)[0].strip()
@@ -110,12 +107,16 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
     one target sample, on the scene's own metric settings."""
     k = None if settings.k is None or settings.k >= settings.n else settings.k
     rng = np.random.default_rng(settings.seed)
-    samples = pl.sample_targets(scene, settings.samples, rng)
+    samples = pl.sample_targets(scene, settings.samples or TARGET_SAMPLES, rng)
     objective = pl.Objective(scene, settings.model, samples, k, _planning_config(scene))
     boundary = pl.Boundary(scene.room.boundary)
     mounts = pl.Mounts(boundary, settings.mounts)
     even = pl.even_boundary_plan(scene, settings.n)
-    starts = [even] if settings.mounts is None else []
+    starts = []
+    if settings.mounts is None:  # the baselines as starts: a plan is never worse than they are where it started
+        starts.append(even)
+        if len(scene.cameras) == settings.n:
+            starts.append(pl.plan_of_cameras(scene.cameras))
     try:
         found = pl.search(objective, mounts, settings.n, settings.restarts, rng, np.asarray(scene.target.mean, float),
                           starts, progress=progress)
@@ -189,6 +190,10 @@ def plan_png(result: PlaceResult, grid: tuple[np.ndarray, np.ndarray, np.ndarray
         ax.plot(cone[:, 0], cone[:, 1], "-", color="tab:blue", lw=0.8)
         ax.plot(*cam.position, "o", color="tab:blue")
         ax.annotate(cam.id, cam.position, fontsize=7, xytext=(3, 3), textcoords="offset points")
+    lo, hi = scene.room.boundary.min(0), scene.room.boundary.max(0)
+    margin = 0.04 * float((hi - lo).max())
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(lo[1] - margin, hi[1] + margin)
     ax.set_aspect("equal")
     ax.set_title(f"{scene.room.name}: {result.plan.n} cameras, k = {result.k}, expected RMS "
                  f"{math.sqrt(result.expected_mse):.3g} {scene.units}")
