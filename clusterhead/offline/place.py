@@ -123,7 +123,9 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
     except pl.PlacementError as exc:
         raise UserError(str(exc), field="-n") from None
     report = _report_objective(scene, settings.model, samples, k)
-    scored = [(plan, *pl.mean_and_se(report.per_sample(plan))) for plan, _ in found]
+    # The local searches' results and the baselines they started from, judged on the report's metric
+    # (the searches ran on a coarser one), so the plan is never worse than a baseline it started at.
+    scored = [(plan, *pl.mean_and_se(report.per_sample(plan))) for plan in [p for p, _ in found] + starts]
     plan, mse, se = min(scored, key=lambda r: r[1])
     baselines: dict[str, float | None] = {"even_boundary": report(even), "scene": None}
     if len(scene.cameras) == settings.n:
