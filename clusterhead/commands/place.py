@@ -16,7 +16,8 @@ from camnet.cli import number
 from camnet.errors import UserError
 from camnet.scene import MIN_FOV_DEG, load_scene
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, rerun_sink
-from clusterhead.offline.place import PlaceSettings, default_camera_model, place, read_mounts, write_outputs
+from clusterhead.offline.place import (PlaceSettings, default_camera_model, evaluate, place, read_mounts,
+                                       write_outputs)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -24,8 +25,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                               description="Minimize the expected localization MSE over the scene's target prior "
                                           "(its occluders and priors) for the k cameras the head would choose "
                                           "(docs/math.md, \"Placing the cameras\").")
-    p.add_argument("scene", help="scene file (TOML): the room, occluders and priors; its cameras are a baseline")
-    p.add_argument("-n", type=number(minimum=1, integer=True), required=True, help="number of cameras to place")
+    p.add_argument("scene", nargs="?", default=None,
+                   help="scene file (TOML): the room, occluders and priors; its cameras are a baseline")
+    p.add_argument("--evaluate", default=None, metavar="OUT.toml",
+                   help="instead: score a plan's cameras as they are over a fresh target sample (the same JSON)")
+    p.add_argument("-n", type=number(minimum=1, integer=True), default=None, help="number of cameras to place")
     p.add_argument("-k", type=number(minimum=1, integer=True), default=None,
                    help="cameras the head selects (greedy) at each target position (default: all n)")
     p.add_argument("--mount", default="boundary", metavar="boundary|FILE",
@@ -40,7 +44,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="seed of the target sample and the restarts (default 0)")
     p.add_argument("--restarts", type=number(minimum=1, integer=True), default=3,
                    help="local searches: from the coarse plan, evenly spaced cameras, then perturbations (default 3)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.toml",
+    p.add_argument("-o", "--output", default=None, metavar="OUT.toml",
                    help="the scene with the planned cameras (OUT.png beside it: the plan and its error map)")
     add_rerun_arguments(p)
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
@@ -67,7 +71,39 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, desc="placing", unit="step", file=sys.stderr)
 
 
+def _check_mode(args: argparse.Namespace) -> None:
+    if args.evaluate is not None:
+        for given, flag in ((args.scene, "SCENE"), (args.n, "-n"), (args.output, "--output")):
+            if given is not None:
+                raise UserError("--evaluate OUT.toml scores a plan's own cameras: give it alone", field=flag)
+        return
+    for given, flag in ((args.scene, "SCENE"), (args.n, "-n"), (args.output, "-o")):
+        if given is None:
+            raise UserError(f"missing: give {flag} (clusterhead place SCENE -n N -o OUT.toml)", field=flag)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    scene = load_scene(args.evaluate)
+    k = args.k if args.k is not None else scene.selection.k
+    if k is not None and k > len(scene.cameras):
+        raise UserError(f"k = {k} is larger than the {len(scene.cameras)} cameras of {scene.source}", field="-k")
+    t0 = time.perf_counter()
+    report = evaluate(scene, k, args.seed).as_json(time.perf_counter() - t0)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{report['n']} cameras of {scene.source} (k = {report['k']}), {report['target_samples']} fresh "
+              f"target samples")
+        print(f"  expected MSE    {report['expected_mse']:.4g} ± {report['expected_mse_se']:.2g} {scene.units}^2"
+              f"   (RMS {report['expected_rms']:.4g} {scene.units})")
+        print(f"  even_boundary   MSE {report['baselines']['even_boundary']:.4g} {scene.units}^2")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_mode(args)
+    if args.evaluate is not None:
+        return run_evaluate(args)
     scene = load_scene(args.scene)
     if args.k is not None and args.k > args.n:
         raise UserError(f"k = {args.k} is larger than n = {args.n} (the cameras placed)", field="-k")

@@ -43,6 +43,7 @@ class PlaceResult:
     expected_mse_se: float
     baselines: dict[str, float | None]
     samples: np.ndarray
+    k: int  # the cameras selected at each sample (n: all)
 
     def as_json(self, elapsed_s: float) -> dict[str, Any]:
         return {"units": self.scene.units, "n": self.plan.n, "k": self.k,
@@ -51,10 +52,6 @@ class PlaceResult:
                 "cameras": [{"id": c.id, "position": [float(v) for v in c.position],
                              "theta_deg": math.degrees(c.theta)} for c in self.scene.cameras],
                 "target_samples": len(self.samples), "elapsed_s": elapsed_s}
-
-    @property
-    def k(self) -> int:
-        return self.scene.selection.k or self.plan.n
 
 
 def default_camera_model(scene: Scene, fov: float | None, height: float | None, tilt: float | None) -> pl.CameraModel:
@@ -133,7 +130,20 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
     out = pl.scene_with_plan(scene, plan, settings.model)
     if k is not None:
         out = replace(out, selection=replace(out.selection, k=k))
-    return PlaceResult(out, plan, mse, se, baselines, samples)
+    return PlaceResult(out, plan, mse, se, baselines, samples, k or settings.n)
+
+
+def evaluate(scene: Scene, k: int | None, seed: int = 0, samples: int | None = None) -> PlaceResult:
+    """A scene's own cameras scored as `place` scores a plan, on a fresh target sample (another
+    stream of the seed than the plan's): what the printed expected MSE is checked against."""
+    n = len(scene.cameras)
+    k = None if k is None or k >= n else k
+    points = pl.sample_targets(scene, samples or TARGET_SAMPLES, np.random.default_rng([seed, 1]))
+    model = default_camera_model(scene, None, None, None)
+    report = _report_objective(scene, model, points, k)
+    mse, se = pl.mean_and_se(report.per_sample_cameras(scene.cameras))
+    baselines: dict[str, float | None] = {"even_boundary": report(pl.even_boundary_plan(scene, n)), "scene": mse}
+    return PlaceResult(scene, pl.plan_of_cameras(scene.cameras), mse, se, baselines, points, k or n)
 
 
 def heat_map(result: PlaceResult, model: pl.CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -149,8 +159,7 @@ def heat_map(result: PlaceResult, model: pl.CameraModel) -> tuple[np.ndarray, np
     inside = point_in_polygon(pts, scene.room.boundary)
     for occ in scene.static_occluders:
         inside &= ~point_in_polygon(pts, occ.polygon)
-    objective = pl.Objective(scene, model, pts[inside], scene.selection.k if scene.selection.k != result.plan.n
-                             else None, _planning_config(scene))
+    objective = pl.Objective(scene, model, pts[inside], result.k, _planning_config(scene))
     values = np.full(len(pts), np.nan)
     values[inside] = np.sqrt(objective.per_sample(result.plan))
     return xs, ys, values.reshape(gx.shape)

@@ -117,3 +117,21 @@ def test_more_cameras_than_mounts_is_refused(tmp_path, capsys):
     mounts.write_text("0, 114\n")
     code, _, err = _place(capsys, FIG9, "-n", 2, "--mount", mounts, "-o", tmp_path / "x.toml")
     assert code == 2 and "--mount" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_evaluate_scores_a_plan_on_a_fresh_sample_with_the_same_json(quick, four_camera_lab, capsys):
+    code, stdout, err = _place(capsys, "--evaluate", four_camera_lab, "--json")
+    assert code == 0, err
+    report = json.loads(stdout)
+    assert set(report) == JSON_KEYS
+    assert (report["n"], report["k"]) == (4, 2)  # the scene's [selection] k
+    assert report["baselines"]["scene"] == report["expected_mse"]
+    assert report["expected_mse"] < float(np.trace(load_scene(four_camera_lab).target.cov))
+
+
+def test_evaluate_is_given_alone(four_camera_lab, tmp_path, capsys):
+    code, _, err = _place(capsys, "--evaluate", four_camera_lab, "-n", 3)
+    assert code == 2 and "-n" in err and err.count("\n") == 1
+    code, _, err = _place(capsys, FIG9, "-o", tmp_path / "x.toml")
+    assert code == 2 and "-n" in err and err.count("\n") == 1
