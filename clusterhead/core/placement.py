@@ -35,7 +35,7 @@ class PlacementError(ValueError):
 
 
 @dataclass(frozen=True)
-class CameraModel:
+class PlannedLens:
     """What every planned camera shares (radians, scene units)."""
 
     fov: float
@@ -61,7 +61,7 @@ def camera_ids(n: int) -> list[str]:
     return [f"cam{i + 1:0{width}d}" for i in range(n)]
 
 
-def plan_cameras(plan: Plan, model: CameraModel) -> tuple[Camera, ...]:
+def plan_cameras(plan: Plan, model: PlannedLens) -> tuple[Camera, ...]:
     return tuple(Camera(cid, np.array(p, float), float(wrap_angle(np.array(t))), model.fov, model.sigma_o, model.zeta,
                         model.height, model.tilt)
                  for cid, p, t in zip(camera_ids(plan.n), plan.positions, plan.theta))
@@ -71,7 +71,7 @@ def plan_of_cameras(cameras: Sequence[Camera]) -> Plan:
     return Plan(np.array([c.position for c in cameras], float).reshape(-1, 2), np.array([c.theta for c in cameras]))
 
 
-def scene_with_plan(scene: Scene, plan: Plan, model: CameraModel) -> Scene:
+def scene_with_plan(scene: Scene, plan: Plan, model: PlannedLens) -> Scene:
     """The scene with its cameras replaced by the plan's (ids cam01..; [selection] k dropped if too big)."""
     sel = scene.selection
     if sel.k is not None and sel.k > plan.n:
@@ -160,7 +160,7 @@ class Objective:
     """Expected MSE of a plan over fixed target samples, for the k cameras the head would choose."""
 
     scene: Scene
-    model: CameraModel
+    model: PlannedLens
     samples: np.ndarray  # (M, 2)
     k: int | None = None  # None: all cameras
     config: MetricConfig = MetricConfig()

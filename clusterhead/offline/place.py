@@ -29,7 +29,7 @@ class PlaceSettings:
     n: int
     k: int | None  # None: all n cameras report
     mounts: np.ndarray | None  # candidate mount points (C, 2); None: anywhere on the boundary
-    model: pl.CameraModel
+    model: pl.PlannedLens
     seed: int = 0
     restarts: int = 3
     samples: int | None = None  # None: TARGET_SAMPLES
@@ -54,10 +54,10 @@ class PlaceResult:
                 "target_samples": len(self.samples), "elapsed_s": elapsed_s}
 
 
-def default_camera_model(scene: Scene, fov: float | None, height: float | None, tilt: float | None) -> pl.CameraModel:
+def default_camera_model(scene: Scene, fov: float | None, height: float | None, tilt: float | None) -> pl.PlannedLens:
     """The flags' lens and mount, else the scene's first camera's (the paper's camera without one)."""
     first = scene.cameras[0] if scene.cameras else None
-    return pl.CameraModel(
+    return pl.PlannedLens(
         fov if fov is not None else (first.fov if first else math.radians(47.0)),
         first.sigma_o if first else 1.0, first.zeta if first else 0.0012,
         height if height is not None else (first.height if first else None),
@@ -94,7 +94,7 @@ def _planning_config(scene: Scene) -> MetricConfig:
     return MetricConfig(scene.selection.occlusion_model, pl.PLANNING_QUADRATURE_POINTS)
 
 
-def _report_objective(scene: Scene, model: pl.CameraModel, samples: np.ndarray, k: int | None) -> pl.Objective:
+def _report_objective(scene: Scene, model: pl.PlannedLens, samples: np.ndarray, k: int | None) -> pl.Objective:
     config = MetricConfig(scene.selection.occlusion_model, scene.selection.quadrature_points or DEFAULT_POINTS)
     return pl.Objective(scene, model, samples, k, config, DEFAULT_BEARING_RESOLUTION)
 
@@ -146,7 +146,7 @@ def evaluate(scene: Scene, k: int | None, seed: int = 0, samples: int | None = N
     return PlaceResult(scene, pl.plan_of_cameras(scene.cameras), mse, se, baselines, points, k or n)
 
 
-def heat_map(result: PlaceResult, model: pl.CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def heat_map(result: PlaceResult, model: pl.PlannedLens) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Expected RMS (units) over a grid of the floor: at each cell the MSE with the prior re-centred
     there (planning settings); NaN outside the room and inside static occluders."""
     scene = result.scene
@@ -165,7 +165,7 @@ def heat_map(result: PlaceResult, model: pl.CameraModel) -> tuple[np.ndarray, np
     return xs, ys, values.reshape(gx.shape)
 
 
-def write_outputs(result: PlaceResult, model: pl.CameraModel, out: Path, rerun_sink: str | None) -> Path:
+def write_outputs(result: PlaceResult, model: pl.PlannedLens, out: Path, rerun_sink: str | None) -> Path:
     """OUT.toml (atomically), OUT.png beside it, and the Rerun view when asked; returns the PNG's path."""
     save_scene(result.scene, out, header=f"Cameras planned by `clusterhead place`: expected RMS "
                                          f"{math.sqrt(result.expected_mse):.4g} {result.scene.units}.")

@@ -26,7 +26,7 @@ def fig9():
 
 def _model(scene, fov=None):
     c = scene.cameras[0]
-    return pl.CameraModel(c.fov if fov is None else fov, c.sigma_o, c.zeta, c.height, 0.0)
+    return pl.PlannedLens(c.fov if fov is None else fov, c.sigma_o, c.zeta, c.height, 0.0)
 
 
 def _open_room(scene):
