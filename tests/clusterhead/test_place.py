@@ -137,7 +137,7 @@ def test_evaluate_is_given_alone(four_camera_lab, tmp_path, capsys):
     assert code == 2 and "-n" in err and err.count("\n") == 1
 
 
-@pytest.mark.slow
+@pytest.mark.process  # the Rerun SDK starts a process
 def test_rerun_saves_a_recording_of_the_plan(quick, tmp_path, capsys):
     rrd = tmp_path / "plan.rrd"
     code, stdout, err = _place(capsys, FIG9, "-n", 2, "--restarts", 1, "-o", tmp_path / "plan.toml",
