@@ -128,8 +128,7 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
     if len(scene.cameras) == settings.n:
         baselines["scene"] = report.mean_of_cameras(scene.cameras)
     out = pl.scene_with_plan(scene, plan, settings.model)
-    if k is not None:
-        out = replace(out, selection=replace(out.selection, k=k))
+    out = replace(out, selection=replace(out.selection, k=k or settings.n))  # what it was planned for
     return PlaceResult(out, plan, mse, se, baselines, samples, k or settings.n)
 
 

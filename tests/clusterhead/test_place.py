@@ -65,6 +65,7 @@ def test_plan_beats_both_baselines_and_its_file_round_trips(quick, four_camera_l
                                atol=1e-8)
     assert all(planned.room.contains(c.position)[0] for c in planned.cameras)
     assert planned.static_occluders and planned.moving_occluders.priors  # the room is the input's
+    assert planned.selection.k == 2  # what it was planned for, so --evaluate and the head use it
     again = tmp_path / "again.toml"
     save_scene(planned, again)
     assert scene_to_toml(load_scene(again)) == scene_to_toml(planned)
@@ -83,6 +84,7 @@ def test_candidate_mounts_file_places_cameras_only_there(quick, tmp_path, capsys
     assert report["k"] == 2 and report["baselines"]["scene"] is None
     allowed = {(0.0, 114.0), (264.0, 114.0), (132.0, 0.0), (132.0, 228.0)}
     assert {tuple(c["position"]) for c in report["cameras"]} <= allowed
+    assert load_scene(out).selection.k == 2  # k = n: all cameras (the scene's k = 3 is not the plan's)
 
 
 @pytest.mark.parametrize("argv, names", [
