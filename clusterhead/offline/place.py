@@ -99,12 +99,19 @@ def _report_objective(scene: Scene, model: pl.PlannedLens, samples: np.ndarray, 
     return pl.Objective(scene, model, samples, k, config, DEFAULT_BEARING_RESOLUTION)
 
 
+def _targets(scene: Scene, m: int, rng: np.random.Generator) -> np.ndarray:
+    try:
+        return pl.sample_targets(scene, m, rng)
+    except pl.PlacementError as exc:
+        raise UserError(str(exc), source=scene.source, field="target") from None
+
+
 def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | None = None) -> PlaceResult:
     """Plan `settings.n` cameras for `scene`; the expected MSE of the plan and of the baselines on
     one target sample, on the scene's own metric settings."""
     k = None if settings.k is None or settings.k >= settings.n else settings.k
     rng = np.random.default_rng(settings.seed)
-    samples = pl.sample_targets(scene, settings.samples or TARGET_SAMPLES, rng)
+    samples = _targets(scene, settings.samples or TARGET_SAMPLES, rng)
     objective = pl.Objective(scene, settings.model, samples, k, _planning_config(scene))
     boundary = pl.Boundary(scene.room.boundary)
     mounts = pl.Mounts(boundary, settings.mounts)
@@ -137,7 +144,7 @@ def evaluate(scene: Scene, k: int | None, seed: int = 0, samples: int | None = N
     stream of the seed than the plan's): what the printed expected MSE is checked against."""
     n = len(scene.cameras)
     k = None if k is None or k >= n else k
-    points = pl.sample_targets(scene, samples or TARGET_SAMPLES, np.random.default_rng([seed, 1]))
+    points = _targets(scene, samples or TARGET_SAMPLES, np.random.default_rng([seed, 1]))
     model = default_camera_model(scene, None, None, None)
     report = _report_objective(scene, model, points, k)
     mse, se = pl.mean_and_se(report.per_sample_cameras(scene.cameras))
