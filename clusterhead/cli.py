@@ -17,7 +17,7 @@ from clusterhead.blas import limit_blas_threads
 
 COMMANDS: dict[str, str] = {name: f"clusterhead.commands.{name}" for name in
                             ("select", "evaluate", "simulate", "run", "replay", "demo", "keys", "router", "score",
-                             "track")}
+                             "track", "place")}
 """Command name -> its module, in the order `clusterhead --help` lists them."""
 
 
