@@ -421,6 +421,10 @@ class PinholeCamera:
         Raises BeyondHorizonError for a pixel whose ray never meets the plane.
         """
         at = np.atleast_2d(np.asarray(at_xy, float))
+        if len(at) == 1 and row is not None:
+            fast = self._lateral_offset_one(column, row, at, target_height, min_depth)
+            if fast is not None:
+                return fast
         col = np.broadcast_to(np.asarray(column, float), (len(at),))
         v = np.full(len(at), np.nan) if row is None else np.broadcast_to(np.asarray(row, float), (len(at),)).copy()
         unknown = np.isnan(v)
@@ -455,3 +459,88 @@ class PinholeCamera:
             z = (r[0, 2] * dh - xu * depth) / scale
             slope = -xu[:, None] * (r[2, :2] / scale)[None, :]
         return z, slope
+
+    def _lateral_offset_one(self, column, row, at: np.ndarray, target_height: float | None,
+                            min_depth: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """`lateral_offset` of one pixel with its row known at one point (1, 2), in Python floats:
+        the same IEEE operations in the same order (so the same bits), without numpy's per-call
+        cost (a localizer asks once per answer per step). None: not that case (a NaN row, a tilted
+        sensor, a lens that diverges), the general path then answers."""
+        c, v = np.asarray(column, float), np.asarray(row, float)
+        if c.size != 1 or v.size != 1:
+            return None
+        col, rw = float(c.reshape(-1)[0]), float(v.reshape(-1)[0])
+        if math.isnan(rw):
+            return None
+        k = self._constants()
+        x = (col - self.cx) / self.fx
+        y = (rw - self.cy) / self.fy
+        if k.lens is not None:
+            if k.sensor_tilt:
+                return None
+            xu, yu = x, y
+            try:
+                for _ in range(UNDISTORT_ITERATIONS):
+                    radial, dx, dy = lens_terms(xu, yu, k.lens)
+                    xu = (x - dx) / radial
+                    yu = (y - dy) / radial
+            except (ZeroDivisionError, OverflowError):
+                return None
+        else:
+            xu, yu = x, y
+        dh = 0.0 if target_height is None else float(target_height) - k.height
+        if dh != 0.0:
+            up = xu * k.r02 + yu * k.r12 + k.r22
+            if not (up * dh > 0) and math.isfinite(col):
+                return None  # the general path raises BeyondHorizonError with its message
+        forward = float(k.axis @ (at[0] - self.centre[:2]))  # numpy's dot, as the general path
+        depth = forward * k.cos_tilt - k.sin_tilt * dh
+        depth = depth if not depth < min_depth else min_depth
+        if k.scale is None:
+            z = -xu * depth
+            s0, s1 = -xu * k.slope0, -xu * k.slope1
+        else:
+            z = (k.r02 * dh - xu * depth) / k.scale
+            s0, s1 = -xu * k.slope0, -xu * k.slope1
+        return np.array([z]), np.array([[s0, s1]])
+
+    def _constants(self) -> "_Constants":
+        k = self.__dict__.get("_k")
+        if k is None:
+            k = _Constants.of(self)
+            object.__setattr__(self, "_k", k)
+        return k
+
+
+@dataclass(frozen=True)
+class _Constants:
+    """Per-camera numbers `lateral_offset` asks for on every call, computed as it computes them."""
+
+    lens: list | None  # the 14 coefficients as Python floats; None: no lens
+    sensor_tilt: bool
+    height: float
+    r02: float
+    r12: float
+    r22: float
+    axis: np.ndarray
+    cos_tilt: float
+    sin_tilt: float
+    scale: float | None  # |r0_xy| of a rolled camera; None without roll
+    slope0: float
+    slope1: float
+
+    @staticmethod
+    def of(cam: PinholeCamera) -> "_Constants":
+        d = cam._lens
+        theta, tilt, roll = cam.pose()
+        r = cam.rotation
+        axis = np.array([math.cos(theta), math.sin(theta)])
+        if roll == 0.0:
+            scale = None
+            slope = math.cos(tilt) * axis
+        else:
+            scale = math.hypot(r[0, 0], r[0, 1])
+            slope = r[2, :2] / scale
+        return _Constants(d.tolist() if d.any() else None, bool(d[12] or d[13]), float(cam.centre[2]),
+                          float(r[0, 2]), float(r[1, 2]), float(r[2, 2]), axis, math.cos(tilt), math.sin(tilt),
+                          scale, float(slope[0]), float(slope[1]))

@@ -129,8 +129,19 @@ def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int
 def answer_pinholes(room: RoomModel, answers: Sequence[Answer],
                     models: Mapping[int, CameraModel]) -> dict[int, PinholeCamera]:
     """The one camera model of each camera that saw (built once per tick, asked at every step)."""
-    return {a.camera: localization.pinhole(with_intrinsics(room.scene.cameras[a.camera], models[a.camera]))
-            for a in answers if a.column is not None}
+    return {a.camera: _pinhole_of(room.scene.cameras[a.camera], models[a.camera]) for a in answers
+            if a.column is not None}
+
+
+def _pinhole_of(camera: Camera, model: CameraModel) -> PinholeCamera:
+    """`localization.pinhole` of the camera with the model's intrinsics, made once per model (kept
+    on it beside the scene camera it was made of: a frame's models serve hundreds of localizations)."""
+    kept = model.__dict__.get("_pinhole")
+    if kept is not None and kept[0] is camera:
+        return kept[1]
+    pin = localization.pinhole(with_intrinsics(camera, model))
+    object.__setattr__(model, "_pinhole", (camera, pin))
+    return pin
 
 
 def _lines_are_affine(answers: Sequence[Answer], pinholes: Mapping[int, PinholeCamera]) -> bool:
