@@ -222,15 +222,12 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
     seen_mask = np.array([a.column is not None for a in answers], bool)
     if localizer in ("linear", "visibility"):
         if localizer == "linear":
-            def estimate(z):
-                return localization.linear_estimate(metric, idx, z, seen_mask)
+            estimate = localization.linear_estimator(metric, idx, seen_mask)
         else:
             cams = room.cameras
             a, noise = cams.a[idx], cams.noise_variance(prior.mean)[idx]
-
-            def estimate(z):
-                return localization.visibility_aware_estimate(cams.position[idx], a, noise, prior, z, seen_mask,
-                                                              indices=idx)
+            estimate = localization.visibility_aware_estimator(cams.position[idx], a, noise, prior, seen_mask,
+                                                               indices=idx)
         mu = np.asarray(prior.mean, float)
         if relinearize and seen_mask.any():
             pins = answer_pinholes(room, answers, models)

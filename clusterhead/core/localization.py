@@ -81,21 +81,34 @@ def axis_depth(camera: Camera, point: np.ndarray) -> float:
 def linear_estimate(metric: Metric, subset, z: np.ndarray, seen: np.ndarray) -> LinearEstimate:
     """The paper's linear estimator over `subset` (scene indices); z in length units (ignored
     where not seen)."""
+    return linear_estimator(metric, subset, seen)(z)
+
+
+def linear_estimator(metric: Metric, subset, seen: np.ndarray) -> Callable[[np.ndarray], LinearEstimate]:
+    """`linear_estimate` as a function of z alone: its gain and covariance (which do not depend on
+    z) made once, for a localizer that re-linearizes z at its own estimate."""
     idx = np.asarray(list(subset), int)
     mu = np.asarray(metric.target.mean, float)
     if len(idx) == 0:
-        return LinearEstimate(mu.copy(), metric.sigma_x.copy(), (), np.zeros((2, 0)))
+        return lambda z: LinearEstimate(mu.copy(), metric.sigma_x.copy(), (), np.zeros((2, 0)))
     cams = metric.room.cameras
     seen = np.asarray(seen, bool)
     a = cams.a[idx]
     expected = ((mu - cams.position[idx]) * a).sum(1)  # a_i^T (mu - c_i)
-    centred = np.where(seen, np.asarray(z, float) - expected, 0.0)
     b = metric.cross_covariance(idx)
     k = metric.z_covariance(idx)
     gain = solve_psd(k, b)  # Sigma_z^-1 Sigma_xz^T
-    mean = mu + gain.T @ (centred - metric.z_mean_offset(idx))
+    offset = metric.z_mean_offset(idx)
     cov = metric.sigma_x - b.T @ gain
-    return LinearEstimate(mean, 0.5 * (cov + cov.T), tuple(int(i) for i in idx[seen]), gain.T * seen[None, :])
+    cov = 0.5 * (cov + cov.T)
+    used = tuple(int(i) for i in idx[seen])
+    gain_seen = gain.T * seen[None, :]
+
+    def estimate(z: np.ndarray) -> LinearEstimate:
+        centred = np.where(seen, np.asarray(z, float) - expected, 0.0)
+        return LinearEstimate(mu + gain.T @ (centred - offset), cov.copy(), used, gain_seen.copy())
+
+    return estimate
 
 
 def visibility_aware_estimate(positions: np.ndarray, a: np.ndarray, noise_variance: np.ndarray,
@@ -105,22 +118,34 @@ def visibility_aware_estimate(positions: np.ndarray, a: np.ndarray, noise_varian
 
     positions, a: (n, 2); noise_variance: (n,) sigma_v^2; z, seen: (n,).
     """
+    return visibility_aware_estimator(positions, a, noise_variance, prior, seen, indices)(z)
+
+
+def visibility_aware_estimator(positions: np.ndarray, a: np.ndarray, noise_variance: np.ndarray,
+                               prior: GaussianPrior, seen: np.ndarray,
+                               indices=None) -> Callable[[np.ndarray], LinearEstimate]:
+    """`visibility_aware_estimate` as a function of z alone (its gain and covariance made once)."""
     seen = np.asarray(seen, bool)
     mu = np.asarray(prior.mean, float)
     sigma = np.asarray(prior.cov, float)
     used = np.flatnonzero(seen)
     ids = tuple(int(i) for i in (used if indices is None else np.asarray(indices)[used]))
     if len(used) == 0:
-        return LinearEstimate(mu.copy(), sigma.copy(), (), np.zeros((2, len(seen))))
+        return lambda z: LinearEstimate(mu.copy(), sigma.copy(), (), np.zeros((2, len(seen))))
     h = a[used]
-    innovation = np.asarray(z, float)[used] - ((mu - positions[used]) * h).sum(1)
+    expected = ((mu - positions[used]) * h).sum(1)
     s = h @ sigma @ h.T + np.diag(noise_variance[used])
     gain = np.linalg.solve(s, h @ sigma).T  # Sigma H^T S^-1
-    mean = mu + gain @ innovation
     cov = sigma - gain @ h @ sigma
+    cov = 0.5 * (cov + cov.T)
     full = np.zeros((2, len(seen)))
     full[:, used] = gain
-    return LinearEstimate(mean, 0.5 * (cov + cov.T), ids, full)
+
+    def estimate(z: np.ndarray) -> LinearEstimate:
+        innovation = np.asarray(z, float)[used] - expected
+        return LinearEstimate(mu + gain @ innovation, cov.copy(), ids, full.copy())
+
+    return estimate
 
 
 RELINEARIZATIONS = 8
