@@ -388,6 +388,20 @@ def _prior_log(points: np.ndarray, mu: np.ndarray, sx_inv: np.ndarray, inside_ro
     return lp
 
 
+def _rows_on(camera: CameraModel, points: np.ndarray, target_height: float | None, height_sd: float,
+             first: bool) -> tuple[np.ndarray, np.ndarray]:
+    """`camera.project_rows` of the points; those of a first pass's grid kept on the camera model
+    (every subset scored on one prior shares that grid: the rows are the same numbers)."""
+    if not first:
+        return camera.project_rows(points, target_height, height_sd)
+    kept = camera.__dict__.get("_first_rows")
+    if kept is not None and kept[0] is points and kept[1] == target_height and kept[2] == height_sd:
+        return kept[3]
+    rows = camera.project_rows(points, target_height, height_sd)
+    object.__setattr__(camera, "_first_rows", (points, target_height, height_sd, rows))
+    return rows
+
+
 def _seen_probability(g: _Grid, visibility: VisibilityFn, smooth_visibility: VisibilityFn | None,
                       cfg: BayesConfig) -> np.ndarray:
     p_seen = visibility(g.points)
@@ -440,7 +454,7 @@ def bayes_estimate(prior: GaussianPrior, observations: Sequence[Observation], vi
             return prior_log
         if projections is None:
             projections = [_projection(o, points, target_height) if o.seen else None for o in observations]
-        row_proj = [o.camera.project_rows(points, target_height, height_sd)
+        row_proj = [_rows_on(o.camera, points, target_height, height_sd, points is grid.points)
                     if height_sd is not None and o.seen and o.row is not None else None for o in observations]
         return _answers_log_posterior(prior_log, observations, p_seen[keep], cfg, projections, row_proj)
 
