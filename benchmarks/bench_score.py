@@ -22,6 +22,9 @@ import time
 from pathlib import Path
 
 from clusterhead.blas import limit_blas_threads
+from clusterhead.cli import build_parser
+from clusterhead.commands.score import protocol_from_args
+from clusterhead.offline.score import frame_people, load_inputs, run_score
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path("/work/shared/data/wildtrack-even")
@@ -42,10 +45,6 @@ def _calibrate(data: Path, out: Path) -> float:
 
 
 def bench(data: Path, frames: int) -> dict:
-    from clusterhead.cli import build_parser
-    from clusterhead.commands.score import protocol_from_args
-    from clusterhead.offline.score import frame_people, load_inputs, run_score
-
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "wt"
         calibrate_s = _calibrate(data, out)
