@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
+import numba
 import numpy as np
 
 from camnet.camera import BeyondHorizonError, PinholeCamera
@@ -27,7 +28,7 @@ from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observat
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import Metric, solve_psd
 from clusterhead.core.occlusion import OccluderTables, stadium_probability
-from camnet.scene import Camera, GaussianPrior, point_in_polygon
+from camnet.scene import Camera, GaussianPrior
 
 LOCALIZERS = ("linear", "visibility", "bayes")
 
@@ -183,8 +184,27 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderTables, cams: Sequence[int
 
 
 def inside_polygon_fn(scene):
-    boundary = scene.room.boundary
-    return lambda points: point_in_polygon(points, boundary)
+    """points -> (G,) bool: inside the room (`camnet.scene.point_in_polygon`'s even-odd rule, the same
+    comparisons and the same arithmetic per edge, compiled: the Bayes grids ask it per subset)."""
+    boundary = np.asarray(scene.room.boundary, float)
+    x0, y0 = np.ascontiguousarray(boundary[:, 0]), np.ascontiguousarray(boundary[:, 1])
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    return lambda points: _inside_even_odd(np.ascontiguousarray(points, float), x0, y0, x1, y1)
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _inside_even_odd(points, x0, y0, x1, y1):
+    out = np.empty(points.shape[0], np.bool_)
+    for g in range(points.shape[0]):
+        px, py = points[g, 0], points[g, 1]
+        count = 0
+        for e in range(x0.shape[0]):
+            if (y0[e] > py) != (y1[e] > py):
+                xint = x0[e] + (py - y0[e]) * (x1[e] - x0[e]) / (y1[e] - y0[e])
+                if px < xint:
+                    count += 1
+        out[g] = count % 2 == 1
+    return out
 
 
 def prepare_bayes(room: RoomModel, metric: Metric, cams: Sequence[int], models: Mapping[int, CameraModel],
