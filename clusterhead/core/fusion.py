@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
+import numba
 import numpy as np
 
 from camnet.camera import BeyondHorizonError, PinholeCamera
@@ -27,7 +28,7 @@ from clusterhead.core.bayes import BayesConfig, CameraModel, FirstPass, Observat
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import Metric, solve_psd
 from clusterhead.core.occlusion import OccluderTables, stadium_probability
-from camnet.scene import Camera, GaussianPrior, point_in_polygon
+from camnet.scene import Camera, GaussianPrior
 
 LOCALIZERS = ("linear", "visibility", "bayes")
 
@@ -129,8 +130,19 @@ def answer_lines(room: RoomModel, answers: Sequence[Answer], models: Mapping[int
 def answer_pinholes(room: RoomModel, answers: Sequence[Answer],
                     models: Mapping[int, CameraModel]) -> dict[int, PinholeCamera]:
     """The one camera model of each camera that saw (built once per tick, asked at every step)."""
-    return {a.camera: localization.pinhole(with_intrinsics(room.scene.cameras[a.camera], models[a.camera]))
-            for a in answers if a.column is not None}
+    return {a.camera: _pinhole_of(room.scene.cameras[a.camera], models[a.camera]) for a in answers
+            if a.column is not None}
+
+
+def _pinhole_of(camera: Camera, model: CameraModel) -> PinholeCamera:
+    """`localization.pinhole` of the camera with the model's intrinsics, made once per model (kept
+    on it beside the scene camera it was made of: a frame's models serve hundreds of localizations)."""
+    kept = model.__dict__.get("_pinhole")
+    if kept is not None and kept[0] is camera:
+        return kept[1]
+    pin = localization.pinhole(with_intrinsics(camera, model))
+    object.__setattr__(model, "_pinhole", (camera, pin))
+    return pin
 
 
 def _lines_are_affine(answers: Sequence[Answer], pinholes: Mapping[int, PinholeCamera]) -> bool:
@@ -172,8 +184,27 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderTables, cams: Sequence[int
 
 
 def inside_polygon_fn(scene):
-    boundary = scene.room.boundary
-    return lambda points: point_in_polygon(points, boundary)
+    """points -> (G,) bool: inside the room (`camnet.scene.point_in_polygon`'s even-odd rule, the same
+    comparisons and the same arithmetic per edge, compiled: the Bayes grids ask it per subset)."""
+    boundary = np.asarray(scene.room.boundary, float)
+    x0, y0 = np.ascontiguousarray(boundary[:, 0]), np.ascontiguousarray(boundary[:, 1])
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    return lambda points: _inside_even_odd(np.ascontiguousarray(points, float), x0, y0, x1, y1)
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _inside_even_odd(points, x0, y0, x1, y1):
+    out = np.empty(points.shape[0], np.bool_)
+    for g in range(points.shape[0]):
+        px, py = points[g, 0], points[g, 1]
+        count = 0
+        for e in range(x0.shape[0]):
+            if (y0[e] > py) != (y1[e] > py):
+                xint = x0[e] + (py - y0[e]) * (x1[e] - x0[e]) / (y1[e] - y0[e])
+                if px < xint:
+                    count += 1
+        out[g] = count % 2 == 1
+    return out
 
 
 def prepare_bayes(room: RoomModel, metric: Metric, cams: Sequence[int], models: Mapping[int, CameraModel],
@@ -211,15 +242,12 @@ def localize(localizer: str, room: RoomModel, metric: Metric, answers: Sequence[
     seen_mask = np.array([a.column is not None for a in answers], bool)
     if localizer in ("linear", "visibility"):
         if localizer == "linear":
-            def estimate(z):
-                return localization.linear_estimate(metric, idx, z, seen_mask)
+            estimate = localization.linear_estimator(metric, idx, seen_mask)
         else:
             cams = room.cameras
             a, noise = cams.a[idx], cams.noise_variance(prior.mean)[idx]
-
-            def estimate(z):
-                return localization.visibility_aware_estimate(cams.position[idx], a, noise, prior, z, seen_mask,
-                                                              indices=idx)
+            estimate = localization.visibility_aware_estimator(cams.position[idx], a, noise, prior, seen_mask,
+                                                               indices=idx)
         mu = np.asarray(prior.mean, float)
         if relinearize and seen_mask.any():
             pins = answer_pinholes(room, answers, models)
