@@ -26,7 +26,6 @@ from __future__ import annotations
 import os
 import uuid
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -35,7 +34,7 @@ import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.views.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
-                             WALL, SinkSpec, analytics_off, ellipse, fov_cone, parse_sink, serve_loopback)
+                             WALL, SinkSpec, analytics_off, ellipse, fov_cone, open_sink, parse_sink)
 
 ROOT = "lab"
 LOG_ROOT = "lab_log"
@@ -88,21 +87,10 @@ class LabView:
         self.path = f"{ROOT}/{self.room}"
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=lab_recording_id(lab))
-        self.url: str | None = None  # serve: where viewers connect
-        self._partial: Path | None = None
         self._closed = False
         self._cameras = {c.id: c for c in placement.scene.cameras}
         self._reach = 0.45 * float(np.hypot(*np.ptp(placement.scene.room.boundary, axis=0)))
-        bp = lab_blueprint(rooms)
-        if self.sink.kind == "save":
-            target = Path(self.sink.target)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = target.with_name(f".{target.name}.partial")
-            self.rec.save(str(self._partial), default_blueprint=bp)
-        elif self.sink.kind == "serve":
-            self.url = serve_loopback(self.rec, self.sink.target, bp)
-        else:
-            self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
+        self.url, self._partial = open_sink(self.rec, self.sink, lab_blueprint(rooms))  # url: serve's, for viewers
         self._log_room()
 
     def _log_room(self) -> None:

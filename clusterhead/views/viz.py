@@ -83,6 +83,21 @@ def serve_loopback(rec: rr.RecordingStream, port: int | None, blueprint) -> str:
     return sink.uri
 
 
+def open_sink(rec: rr.RecordingStream, sink: SinkSpec, blueprint) -> tuple[str | None, Path | None]:
+    """Start `rec` on `sink` with its blueprint: (the URL viewers connect to when served, the
+    `.partial` file being written when saved; `close` renames it onto the target)."""
+    if sink.kind == "save":
+        target = Path(sink.target)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f".{target.name}.partial")
+        rec.save(str(partial), default_blueprint=blueprint)
+        return None, partial
+    if sink.kind == "serve":
+        return serve_loopback(rec, sink.target, blueprint), None
+    rec.connect_grpc(sink.target, default_blueprint=blueprint)
+    return None, None
+
+
 def sink_exposure(spec: SinkSpec, insecure: bool = False) -> str | None:
     """A `connect:URL` to another machine sends the recording unencrypted and unauthenticated:
     SinkError unless `insecure` (then the warning to log). None when the sink stays on this machine."""
@@ -175,18 +190,9 @@ class RoomViz:
         self.scene = scene
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        self.url: str | None = None
-        self._partial: Path | None = None  # save: the file being written, renamed onto the target by close()
         bp = blueprint(scene)
-        if self.sink.kind == "save":
-            target = Path(self.sink.target)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = target.with_name(f".{target.name}.partial")
-            self.rec.save(str(self._partial), default_blueprint=bp)
-        elif self.sink.kind == "serve":
-            self.url = serve_loopback(self.rec, self.sink.target, bp)
-        else:
-            self.rec.connect_grpc(self.sink.target, default_blueprint=bp)
+        # url: where viewers connect (serve); _partial: the file being written, renamed onto the target by close()
+        self.url, self._partial = open_sink(self.rec, self.sink, bp)
         self.rec.send_blueprint(bp)
         self._log_room()
 
