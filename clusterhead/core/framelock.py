@@ -27,7 +27,6 @@ class FrameLock:
 
     HISTORY = 8
     HORIZON = 2.0  # s
-    FUTURE_TOLERANCE = SCHEDULE_FUTURE_TOLERANCE  # s: a capture time later than now by more than this is refused
 
     def __init__(self, period: float, margin: float = 0.004, max_margin: float = 0.025):
         self.period = period
@@ -63,7 +62,7 @@ class FrameLock:
             stamps = self.recent.setdefault(cid, deque(maxlen=self.HISTORY))
             if m is None:
                 continue
-            if m.timestamp > now + self.FUTURE_TOLERANCE:
+            if m.timestamp > now + SCHEDULE_FUTURE_TOLERANCE:  # a capture time after now: refused
                 self.refused[cid] += 1
                 refused.append(cid)
             elif all(abs(m.timestamp - t) > 1e-6 for t in stamps):
