@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from camnet.presets import paper_fig6_scene, random_occluder_priors, rotated_cov
-from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
+from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig
+from camnet.polygons import circle_polygon
 from clusterhead.blas import limit_blas_threads
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig, prepare_metric, solve_psd

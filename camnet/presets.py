@@ -18,8 +18,8 @@ from camnet.scene import (
     Scene,
     SelectionConfig,
     StaticOccluder,
-    circle_polygon,
 )
+from camnet.polygons import circle_polygon
 
 PRESETS = ("paper-fig6", "paper-fig9")
 

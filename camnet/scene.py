@@ -20,6 +20,9 @@ from camnet.errors import UserError, read_user_text
 from camnet.fields import FieldReader
 from camnet.scene_people import PeopleModel, default_people, people_lines, read_people
 from camnet.files import atomic_write_text, toml_float, toml_value
+from camnet.polygons import (  # noqa: F401  re-exported: camnet.scene is where readers look first
+    CIRCLE_POLYGON_VERTICES, circle_polygon, distance_to_polygon_edges, point_in_polygon, polygon_area,
+    polygon_centroid)
 from camnet.protocol import ProtocolError, validate_name
 
 UNITS = ("inch", "ft", "m", "cm", "mm")
@@ -30,7 +33,6 @@ SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
 MIN_QUADRATURE_POINTS = 16  # smallest quadrature rule accepted ([selection] quadrature_points, --quadrature-points)
 MIN_FOV_DEG = 0.1  # narrower is no lab camera (a telescope, or a value in radians)
 MAX_QUADRATURE_POINTS = 8192  # largest: the metric's tables grow with it (512 is converged to 1 %, docs/math.md)
-CIRCLE_POLYGON_VERTICES = 256
 
 
 class SceneError(UserError):
@@ -201,50 +203,6 @@ class Scene:
         if moving is not None:
             mo = replace(mo, priors=tuple(moving))
         return replace(self, target=target or self.target, moving_occluders=mo)
-
-
-# ---------------------------------------------------------------------------- geometry helpers
-
-
-def polygon_centroid(poly: np.ndarray) -> np.ndarray:
-    x, y = poly[:, 0], poly[:, 1]
-    xs, ys = np.roll(x, -1), np.roll(y, -1)
-    cross = x * ys - xs * y
-    area = cross.sum() / 2.0
-    if abs(area) < 1e-12:
-        return poly.mean(axis=0)
-    return np.array([((x + xs) * cross).sum(), ((y + ys) * cross).sum()]) / (6.0 * area)
-
-
-def polygon_area(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return float((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() / 2.0)
-
-
-def point_in_polygon(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Even-odd rule, vectorised over points."""
-    px, py = points[:, 0:1], points[:, 1:2]
-    x0, y0 = poly[:, 0], poly[:, 1]
-    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    crosses = (y0 > py) != (y1 > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xint = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-    return (crosses & (px < xint)).sum(axis=1) % 2 == 1
-
-
-def distance_to_polygon_edges(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    a = poly[None, :, :]
-    b = np.roll(poly, -1, axis=0)[None, :, :]
-    p = points[:, None, :]
-    ab = b - a
-    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
-    closest = a + t[..., None] * ab
-    return np.linalg.norm(p - closest, axis=-1).min(axis=1)
-
-
-def circle_polygon(center: np.ndarray, radius: float, n: int = CIRCLE_POLYGON_VERTICES) -> np.ndarray:
-    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    return np.column_stack([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang)])
 
 
 # ---------------------------------------------------------------------------- loading

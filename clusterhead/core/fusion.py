@@ -184,7 +184,7 @@ def unoccluded_fn(room: RoomModel, occluders: OccluderTables, cams: Sequence[int
 
 
 def inside_polygon_fn(scene):
-    """points -> (G,) bool: inside the room (`camnet.scene.point_in_polygon`'s even-odd rule, the same
+    """points -> (G,) bool: inside the room (`camnet.polygons.point_in_polygon`'s even-odd rule, the same
     comparisons and the same arithmetic per edge, compiled: the Bayes grids ask it per subset)."""
     boundary = np.asarray(scene.room.boundary, float)
     x0, y0 = np.ascontiguousarray(boundary[:, 0]), np.ascontiguousarray(boundary[:, 1])

@@ -18,7 +18,8 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import minimize
 
-from camnet.scene import Camera, GaussianPrior, Scene, point_in_polygon, polygon_centroid
+from camnet.scene import Camera, GaussianPrior, Scene
+from camnet.polygons import point_in_polygon, polygon_centroid
 from clusterhead.core.geometry import RoomModel, wrap_angle
 from clusterhead.core.metric import MetricConfig, prepare_metric
 from clusterhead.core.selection import greedy

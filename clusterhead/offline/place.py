@@ -14,7 +14,8 @@ import numpy as np
 
 from camnet.errors import UserError, read_user_text
 from camnet.files import atomic_write_bytes
-from camnet.scene import Scene, point_in_polygon, save_scene
+from camnet.scene import Scene, save_scene
+from camnet.polygons import point_in_polygon
 from clusterhead.core import placement as pl
 from clusterhead.core.geometry import DEFAULT_BEARING_RESOLUTION
 from clusterhead.core.metric import MetricConfig

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from camnet.errors import UserError
-from camnet.scene import Scene, distance_to_polygon_edges, point_in_polygon
+from camnet.scene import Scene
+from camnet.polygons import distance_to_polygon_edges, point_in_polygon
 from recordings.session import GroundTruth
 
 

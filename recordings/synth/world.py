@@ -9,7 +9,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from camnet.scene import Scene, point_in_polygon
+from camnet.scene import Scene
+from camnet.polygons import point_in_polygon
 from recordings.synth.options import METRES, RenderOptions
 from recordings.synth.textures import ceiling_texture, floor_texture, wall_texture
 

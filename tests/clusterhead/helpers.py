@@ -16,7 +16,7 @@ def ring_scene(n: int = 8, radius: float = 100.0, fov_deg: float = 179.0, sigma_
                target_mean=(0.0, 0.0)) -> Scene:
     """n cameras evenly on a circle, facing its centre."""
     center = np.zeros(2)
-    from camnet.scene import circle_polygon
+    from camnet.polygons import circle_polygon
 
     room = Room(circle_polygon(center, radius), (center, radius), "ring")
     cams = []

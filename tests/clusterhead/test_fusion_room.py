@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from camnet.scene import point_in_polygon
+from camnet.polygons import point_in_polygon
 from clusterhead.core.fusion import inside_polygon_fn
 
 

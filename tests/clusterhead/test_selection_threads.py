@@ -14,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from camnet.presets import paper_fig6_scene, paper_fig9_scene, random_occluder_priors, rotated_cov
-from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig, circle_polygon
+from camnet.scene import Camera, GaussianPrior, MovingOccluders, Room, Scene, SelectionConfig
+from camnet.polygons import circle_polygon
 from clusterhead.core import parallel
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import Metric, MetricConfig, _coarse_mask, prepare_metric
