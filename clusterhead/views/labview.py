@@ -6,8 +6,9 @@ heads on different PCs agree without talking to each other) under its own room:
 
     lab                          the floor plan's Y flip (Rerun draws +Y downward; the scene's +Y is up)
     lab/<room>                   the room's place on the floor: a translation (scene units)
-    lab/<room>/walls, cameras, fov     the room's static map
-    lab/<room>/selected[/seen]   the cameras asked at this tick (and those that saw the target)
+    lab/<room>/walls, cameras    the room's static map (every camera a small marker with its id)
+    lab/<room>/selected[/seen]   the FOV cones of the cameras asked at this tick, only those (and
+                                 rings on those that saw the target)
     lab/<room>/estimate[/cov]    the room's estimate and its 2σ ellipse
     lab/<room>/target_prior      the tick's target prior
     lab/<room>/occluder_priors   the tick's moving-occluder priors
@@ -33,7 +34,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
-from clusterhead.views.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
+from clusterhead.views.viz import (APPLICATION_ID, CAMERA, ESTIMATE, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
                              WALL, SinkSpec, analytics_off, ellipse, fov_cone, open_sink, parse_sink)
 
 ROOT = "lab"
@@ -88,6 +89,7 @@ class LabView:
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=lab_recording_id(lab))
         self._closed = False
+        self._now: tuple[int, float | None] | None = None  # the last tick and its timestamp, for events
         self._cameras = {c.id: c for c in placement.scene.cameras}
         self._reach = 0.45 * float(np.hypot(*np.ptp(placement.scene.room.boundary, axis=0)))
         self.url, self._partial = open_sink(self.rec, self.sink, lab_blueprint(rooms))  # url: serve's, for viewers
@@ -101,16 +103,15 @@ class LabView:
         rec.log(f"{self.path}/walls", rr.LineStrips2D([walls], colors=[WALL], radii=[0.8], labels=[self.room],
                                                       show_labels=True), static=True)
         pos = np.array([c.position for c in scene.cameras])
-        rec.log(f"{self.path}/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[3.0]),
-                static=True)
-        rec.log(f"{self.path}/fov", rr.LineStrips2D([fov_cone(c, self._reach) for c in scene.cameras], colors=[FOV],
-                                                    radii=[0.3]), static=True)
+        rec.log(f"{self.path}/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[1.5],
+                                                    show_labels=True), static=True)
 
     def set_time(self, tick: int, timestamp: float | None = None) -> None:
         """`tick`: this head's tick counter; `timestamp` (s, time.time()) lines the rooms up."""
         self.rec.set_time(f"tick_{self.room}", sequence=int(tick))
         if timestamp is not None:
             self.rec.set_time("time", timestamp=float(timestamp))
+        self._now = (int(tick), timestamp)
 
     def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
                       label: str = "", seen: Sequence[str] | None = None) -> None:
@@ -145,6 +146,11 @@ class LabView:
             [ellipse(GaussianPrior(np.asarray(mean, float), np.asarray(cov, float)))], colors=[ESTIMATE], radii=[0.5]))
 
     def log_event(self, text: str, level: str = "INFO") -> None:
+        """The room's event at its last tick's time, whichever thread calls (Rerun's time is per thread)."""
+        if self._now is not None:
+            self.rec.set_time(f"tick_{self.room}", sequence=self._now[0])
+            if self._now[1] is not None:
+                self.rec.set_time("time", timestamp=float(self._now[1]))
         self.rec.log(f"{LOG_ROOT}/{self.room}", rr.TextLog(f"{self.room}: {text}", level=level))
 
     def close(self) -> None:

@@ -2,17 +2,21 @@
 
 Entity layout (all lengths in the scene's units):
 
-    map/room/walls, map/room/static_occluders, map/room/cameras, map/room/fov   static room map
-    map/room/selected            FOV cones of the cameras asked at this tick (highlighted)
+    map/room/walls, map/room/static_occluders   static room map
+    map/room/cameras             every camera: a small grey marker with its id (static)
+    map/room/selected            FOV cones of the cameras asked at this tick, and only those
+    map/room/selected/cameras    bright markers on the asked cameras
     map/room/selected/seen       the asked cameras that saw the target (green rings)
     map/room/target_prior        2σ ellipse of the tick's target prior
     map/room/occluder_priors     2σ ellipses of the moving-occluder priors
     map/room/occluders           drawn (virtual or tracked) moving occluders, when known
     map/room/estimate[/cov]      the estimate and its 2σ covariance ellipse
     map/room/truth               ground truth, when known
-    error/predicted_rmse, error/actual   time series (scene units)
+    error/...                    time series (scene units), each its own fixed colour and name
+                                 (clusterhead.views.palette.SERIES)
     visibility                   bar chart: per-camera probability of seeing the target (scene order)
-    log                          text log: nodes appearing/lost, dropped messages
+    log                          the events (text log) at the tick's time: a change of selection,
+                                 nodes appearing/lost, the head's warnings and errors
     summary                      a replay's result table (markdown)
 
 `map/room` carries a transform flipping Y, because Rerun's 2-D views draw +Y downward and the
@@ -27,6 +31,7 @@ before any recording or `rerun` command of ours runs.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import shutil
@@ -44,14 +49,14 @@ import rerun.blueprint as rrb
 
 from camnet.errors import UserError
 from camnet.scene import Camera, GaussianPrior, Scene
+from clusterhead.views.palette import CAMERA_LABEL, series_style
 
 APPLICATION_ID = "camnet"
 ELLIPSE_SIGMAS = 2.0
 
 WALL = (170, 170, 170)
 STATIC = (90, 90, 110)
-CAMERA = (200, 200, 200)
-FOV = (120, 120, 120, 90)
+CAMERA = CAMERA_LABEL  # a faint marker, its label readable on the viewer's dark theme
 SELECTED = (255, 200, 0)
 SEEN = (120, 255, 120)
 TARGET_PRIOR = (60, 200, 60)
@@ -182,19 +187,34 @@ def blueprint(scene: Scene) -> rrb.Blueprint:
 
 
 class RoomViz:
-    """One Rerun recording of one cluster-head run."""
+    """One Rerun recording of one cluster-head run.
+
+    Events (`log_event`, a change of the asked cameras, and the warnings the `clusterhead` and
+    `camnet` loggers emit while the view is open) land on `log` at the last tick set, from any
+    thread, so a replayed `.rrd` shows them where they happened."""
+
+    FORWARDED_LOGGERS = ("clusterhead", "camnet")
 
     def __init__(self, scene: Scene, sink: SinkSpec | str, *, recording_id: str | None = None,
-                 application_id: str = APPLICATION_ID):
+                 application_id: str = APPLICATION_ID, layout: rrb.Blueprint | None = None,
+                 forward_warnings: bool = True):
         analytics_off()
         self.scene = scene
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        bp = blueprint(scene)
+        bp = layout if layout is not None else blueprint(scene)
         # url: where viewers connect (serve); _partial: the file being written, renamed onto the target by close()
         self.url, self._partial = open_sink(self.rec, self.sink, bp)
         self.rec.send_blueprint(bp)
+        self._cameras = {c.id: c for c in scene.cameras}
+        self._reach = _reach(scene)
+        self._styled: set[str] = set()  # the series whose name and colour are logged
+        self._asked: tuple[str, ...] | None = None  # the last selection, to log its changes only
+        self._now: dict[str, int | float] = {}  # the last tick's times, for events from other threads
         self._log_room()
+        self._handler = _EventHandler(self) if forward_warnings else None
+        for name in self.FORWARDED_LOGGERS if self._handler else ():
+            logging.getLogger(name).addHandler(self._handler)
 
     # ------------------------------------------------------------------ static map
 
@@ -208,26 +228,25 @@ class RoomViz:
                 [np.vstack([o.polygon, o.polygon[:1]]) for o in scene.static_occluders], colors=[STATIC],
                 radii=[1.5], draw_order=2.0), static=True)
         pos = np.array([c.position for c in scene.cameras])
-        rec.log("map/room/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[3.0],
+        rec.log("map/room/cameras", rr.Points2D(pos, labels=list(scene.camera_ids), colors=[CAMERA], radii=[1.5],
                                                show_labels=True, draw_order=5.0), static=True)
-        reach = _reach(scene)
-        rec.log("map/room/fov", rr.LineStrips2D([fov_cone(c, reach) for c in scene.cameras], colors=[FOV],
-                                               radii=[0.3], draw_order=0.5), static=True)
-        rec.log("error/predicted_rmse", rr.SeriesLines(colors=[[255, 160, 0]], names=["predicted RMSE"]), static=True)
-        rec.log("error/actual", rr.SeriesPoints(colors=[[60, 140, 255]], names=["actual error"], marker_sizes=[2.0]),
-                static=True)
-        rec.log("log", rr.TextLog(f"room {scene.room.name}: {len(scene.cameras)} cameras, "
-                                  f"{len(scene.static_occluders)} static occluders, units {scene.units}",
-                                  level="INFO"), static=True)
+        # Static data hides the temporal data of its entity: the room's line has an entity of its own.
+        rec.log("log/room", rr.TextLog(f"room {scene.room.name}: {len(scene.cameras)} cameras, "
+                                       f"{len(scene.static_occluders)} static occluders, units {scene.units}",
+                                       level="INFO"), static=True)
 
     # ------------------------------------------------------------------ per tick
 
     def set_time(self, tick: int, timestamp: float | None = None, **sequences: int) -> None:
         self.rec.set_time("tick", sequence=int(tick))
+        now: dict[str, int | float] = {"tick": int(tick)}
         if timestamp is not None:
             self.rec.set_time("time", timestamp=float(timestamp))
+            now["time"] = float(timestamp)
         for name, value in sequences.items():
             self.rec.set_time(name, sequence=int(value))
+            now[name] = int(value)
+        self._now = now
 
     def log_priors(self, target: GaussianPrior, occluders: Sequence[GaussianPrior]) -> None:
         self.rec.log("map/room/target_prior", rr.LineStrips2D([ellipse(target)], colors=[TARGET_PRIOR], radii=[0.6],
@@ -237,19 +256,25 @@ class RoomViz:
 
     def log_selection(self, camera_ids: Sequence[str], visibility: Mapping[str, float] | None = None,
                       label: str = "", seen: Sequence[str] | None = None) -> None:
-        """Highlight the asked cameras (and, given `seen`, the sight lines of those that saw the
-        target); `visibility` maps camera id -> P(sees target) for the bar chart."""
-        idx = {c.id: c for c in self.scene.cameras}
-        reach = _reach(self.scene)
-        cones = [fov_cone(idx[c], reach) for c in camera_ids if c in idx]
-        self.rec.log("map/room/selected", rr.LineStrips2D(cones, colors=[SELECTED], radii=[0.9], draw_order=4.0,
-                                                         labels=[label] * len(cones) if label else None))
+        """The asked cameras' FOV cones and markers (the others stay faint markers), and, given
+        `seen`, rings on those that saw the target; `visibility` maps camera id -> P(sees target)
+        for the bar chart. A selection unlike the last one is also an event."""
+        idx = self._cameras
+        asked = [c for c in camera_ids if c in idx]
+        self.rec.log("map/room/selected", rr.LineStrips2D([fov_cone(idx[c], self._reach) for c in asked],
+                                                         colors=[SELECTED], radii=[0.9], draw_order=4.0,
+                                                         labels=[label] * len(asked) if label else None))
+        self.rec.log("map/room/selected/cameras", rr.Points2D([idx[c].position for c in asked] or np.zeros((0, 2)),
+                                                             colors=[SELECTED], radii=[3.0], draw_order=4.2))
         if seen is not None:
             self.rec.log("map/room/selected/seen", rr.Points2D(
                 [idx[c].position for c in seen if c in idx] or np.zeros((0, 2)), colors=[SEEN], radii=[4.5],
-                draw_order=4.5))
+                draw_order=4.1))
         if visibility is not None:
             self.rec.log("visibility", rr.BarChart([float(visibility.get(c, 0.0)) for c in self.scene.camera_ids]))
+        if tuple(asked) != self._asked:
+            self._asked = tuple(asked)
+            self.log_event(f"asked {', '.join(asked) or 'no camera'}" + (f" ({label})" if label else ""))
 
     def log_occluders(self, centers: np.ndarray | None, diameter: float) -> None:
         strips = [disc(c, diameter / 2) for c in (centers if centers is not None else [])]
@@ -270,14 +295,32 @@ class RoomViz:
 
     def log_errors(self, predicted_mse: float | None, actual_error: float | None) -> None:
         if predicted_mse is not None and math.isfinite(predicted_mse):
-            self.rec.log("error/predicted_rmse", rr.Scalars([math.sqrt(max(predicted_mse, 0.0))]))
+            self.log_series("error/predicted_rmse", math.sqrt(max(predicted_mse, 0.0)))
         if actual_error is not None and math.isfinite(actual_error):
-            self.rec.log("error/actual", rr.Scalars([float(actual_error)]))
+            self.log_series("error/actual", float(actual_error))
+
+    def style_series(self, path: str, name: str, colour: Sequence[int], points: bool = False) -> None:
+        """Name and colour the series at `path` (once; before its first value)."""
+        self._styled.add(path)
+        style = (rr.SeriesPoints(colors=[colour], names=[name], marker_sizes=[2.0]) if points
+                 else rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]))
+        self.rec.log(path, style, static=True)
 
     def log_series(self, path: str, value: float) -> None:
+        """One value of the series at `path`; its first value also logs its fixed name and colour
+        (clusterhead.views.palette.series_style) unless `style_series` did."""
+        if path not in self._styled:
+            style = series_style(path)
+            self.style_series(path, style.name, style.colour, style.points)
         self.rec.log(path, rr.Scalars([float(value)]))
 
     def log_event(self, text: str, level: str = "INFO") -> None:
+        """An event on `log`, at the last tick's time (whichever thread calls)."""
+        for name, value in self._now.items():
+            if name == "time":
+                self.rec.set_time(name, timestamp=value)
+            else:
+                self.rec.set_time(name, sequence=value)
         self.rec.log("log", rr.TextLog(text, level=level))
 
     def log_document(self, path: str, markdown: str) -> None:
@@ -286,11 +329,32 @@ class RoomViz:
     def close(self) -> None:
         """Flush and close the sink; a saved recording appears at its path only now, complete
         (atomic, like every file a user keeps)."""
+        if self._handler is not None:
+            for name in self.FORWARDED_LOGGERS:
+                logging.getLogger(name).removeHandler(self._handler)
+            self._handler = None
         self.rec.flush(timeout_sec=10.0)
         self.rec.disconnect()
         if self._partial is not None:
             os.replace(self._partial, self.sink.target)
             self._partial = None
+
+
+class _EventHandler(logging.Handler):
+    """The head's warnings and errors (its `logging` records) as events of the view."""
+
+    LEVELS = {logging.WARNING: "WARN", logging.ERROR: "ERROR", logging.CRITICAL: "CRITICAL"}
+
+    def __init__(self, view: RoomViz):
+        super().__init__(level=logging.WARNING)
+        self.view = view
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            level = self.LEVELS.get(record.levelno, "ERROR" if record.levelno > logging.ERROR else "WARN")
+            self.view.log_event(record.getMessage(), level=level)
+        except Exception:  # noqa: BLE001 - a view must never break the head's logging
+            self.handleError(record)
 
 
 class FanOut:

@@ -42,8 +42,8 @@ def test_recording_holds_the_room_the_tick_and_a_blueprint(tmp_path):
     ok, msg = verify_rrd(path)
     assert ok, msg
     text = rrd_print(path)
-    for entity in ("/map/room/walls", "/map/room/cameras", "/map/room/fov", "/map/room/static_occluders",
-                   "/map/room/selected", "/map/room/selected/seen", "/map/room/target_prior", "/map/room/occluder_priors",
+    for entity in ("/map/room/walls", "/map/room/cameras", "/map/room/static_occluders",
+                   "/map/room/selected", "/map/room/selected/cameras", "/map/room/selected/seen", "/map/room/target_prior", "/map/room/occluder_priors",
                    "/map/room/estimate", "/map/room/estimate/cov", "/map/room/truth", "/error/predicted_rmse",
                    "/error/actual", "/visibility", "/log", "/summary"):
         assert f"- {entity} -" in text, entity
@@ -131,3 +131,71 @@ def test_a_viewer_on_another_machine_is_refused_without_insecure():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "--rerun" in r.stderr and "SSH tunnel" in r.stderr
+
+
+@pytest.mark.process  # rerun rrd verify
+def test_replayed_recording_shows_fov_of_asked_cameras_events_at_their_tick_and_one_colour_per_series(tmp_path):
+    """Read back from a real .rrd: only the asked cameras have a FOV cone at a tick (the others are
+    faint markers whose labels read on the dark theme), the selections, the head's warnings and a
+    node event from another thread are events at their tick, and every error series has its own
+    fixed colour and name."""
+    import logging
+    import threading
+
+    from clusterhead.views.palette import MIN_LABEL_CONTRAST, SERIES, label_contrast
+    from tests.support.rrd import at, read_rows, rgba, static
+
+    scene = paper_fig9_scene()
+    position = {c.id: tuple(map(float, c.position)) for c in scene.cameras}
+    asked = {0: ["cam03", "cam09"], 1: ["cam03", "cam09"], 2: ["cam01"]}
+    path = tmp_path / "run.rrd"
+    viz = RoomViz(scene, f"save:{path}")
+    for tick, cams in asked.items():
+        viz.set_time(tick, 1_700_000_000.0 + tick / 15)
+        viz.log_selection(cams, {c.id: 0.5 for c in scene.cameras}, seen=cams[:1])
+        viz.log_errors(25.0, 3.0)
+        viz.log_series("error/estimate_rms", 4.0)
+        for method in ("greedy", "optimal", "closest", "uniform"):
+            viz.log_series(f"error/by_method/{method}", 5.0)
+        if tick == 1:
+            logging.getLogger("clusterhead.live.loop").warning("cam07: answers late (120 ms): not used")
+            node_thread = threading.Thread(target=viz.log_event, args=("node cam05 lost", "WARN"))
+            node_thread.start()
+            node_thread.join()
+    viz.close()
+    logging.getLogger("clusterhead.live.loop").warning("after close: not in the recording")
+    ok, msg = verify_rrd(path)
+    assert ok, msg
+    rows = read_rows(path)
+
+    for tick, cams in asked.items():
+        (fov,) = at(rows, "/map/room/selected", "tick", tick)
+        starts = [tuple(strip[0]) for strip in fov.components["LineStrips2D:strips"]]
+        assert starts == [position[c] for c in cams], tick
+        (markers,) = at(rows, "/map/room/selected/cameras", "tick", tick)
+        assert [tuple(p) for p in markers.components["Points2D:positions"]] == [position[c] for c in cams]
+    strips = [r for r in rows if "LineStrips2D:strips" in r.components]
+    cone_entities = {r.entity for r in strips
+                     if any(tuple(s[0]) in position.values() for s in r.components["LineStrips2D:strips"])}
+    assert cone_entities == {"/map/room/selected"}  # no cone of a camera nobody asked
+    cameras = static(rows, "/map/room/cameras")
+    assert cameras["Points2D:labels"] == list(scene.camera_ids)
+    assert all(label_contrast(rgba(c)[:3]) >= MIN_LABEL_CONTRAST for c in cameras["Points2D:colors"])
+
+    def events(tick):
+        return [(r.components["TextLog:level"][0], r.components["TextLog:text"][0])
+                for r in at(rows, "/log", "tick", tick)]
+
+    assert events(0) == [("INFO", "asked cam03, cam09")]
+    assert ("WARN", "cam07: answers late (120 ms): not used") in events(1)
+    assert ("WARN", "node cam05 lost") in events(1)  # logged from another thread, at the tick's time
+    assert not any("asked" in text for _, text in events(1))  # an unchanged selection is no event
+    assert events(2) == [("INFO", "asked cam01")]
+    assert not any("after close" in str(r.components) for r in rows)
+
+    series = {r.entity: r.components for r in rows if r.static and r.entity.startswith("/error/")}
+    assert set(series) == {f"/{p}" for p in SERIES}
+    colours = [rgba((c.get("SeriesLines:colors") or c.get("SeriesPoints:colors"))[0]) for c in series.values()]
+    names = [(c.get("SeriesLines:names") or c.get("SeriesPoints:names"))[0] for c in series.values()]
+    assert len(set(colours)) == len(colours) and len(set(names)) == len(names)
+    assert series["/error/by_method/greedy"]["SeriesLines:names"] == ["greedy"]
