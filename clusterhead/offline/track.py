@@ -15,6 +15,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -38,6 +39,19 @@ class TrackResult:
 
     summary: dict
     frames: list[dict]  # {"frame": int, "tracks": [{"id", "x", "y"}]}
+
+
+@dataclass(frozen=True)
+class TrackedFrame:
+    """One frame's outcome, for a view (`run_tracking`'s `on_frame`): scene units throughout."""
+
+    frame: int  # the dataset's frame number
+    index: int  # its index among the dataset's frames
+    ids: tuple[int, ...]  # the confirmed tracks reported in this frame
+    means: np.ndarray  # (T, 2)
+    covs: np.ndarray  # (T, 2, 2)
+    truth: np.ndarray  # (P, 2) the annotated people
+    cameras: tuple[str, ...] | None  # the scene cameras that reported (None: all)
 
 
 def box_runs(dataset, frame_index: int, with_rows: bool) -> dict[int, list]:
@@ -87,8 +101,10 @@ class _Chooser:
         return pick(metrics, len(self.scene.cameras), self.k)
 
 
-def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind: str) -> TrackResult:
-    """Track every person of `dataset` (its scene, or `scene`); see the module docstring."""
+def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind: str,
+                 on_frame: Callable[[TrackedFrame], None] | None = None) -> TrackResult:
+    """Track every person of `dataset` (its scene, or `scene`); see the module docstring.
+    `on_frame` (a view) sees each frame's tracks, after the timing."""
     import motmetrics as mm  # 0.3 s: only this command needs it
 
     _check(dataset, scene, k)
@@ -118,6 +134,10 @@ def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind:
         det_acc.update(ids, fresh, _distances(truth, hyp, match))
         pos = np.array([t.position for t in tracks]).reshape(-1, 2)
         trk_acc.update(ids, [t.id for t in tracks], _distances(truth, pos, match))
+        if on_frame is not None:
+            on_frame(TrackedFrame(int(dataset.frames[f]), f, tuple(int(t.id) for t in tracks), pos,
+                                  np.array([t.position_cov for t in tracks]).reshape(-1, 2, 2), truth,
+                                  None if k is None else tuple(scene.cameras[c].id for c in chosen)))
         frames.append({"frame": int(dataset.frames[f]),
                        "tracks": [{"id": int(t.id), "x": float(t.position[0]), "y": float(t.position[1])}
                                   for t in tracks]})

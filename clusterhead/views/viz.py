@@ -300,18 +300,19 @@ class RoomViz:
             self.log_series("error/actual", float(actual_error))
 
     def style_series(self, path: str, name: str, colour: Sequence[int], points: bool = False) -> None:
-        """Name and colour the series at `path` (once; before its first value)."""
+        """Name and colour the series at `path` (static: once, before its first value)."""
         self._styled.add(path)
         style = (rr.SeriesPoints(colors=[colour], names=[name], marker_sizes=[2.0]) if points
                  else rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]))
         self.rec.log(path, style, static=True)
 
-    def log_series(self, path: str, value: float) -> None:
-        """One value of the series at `path`; its first value also logs its fixed name and colour
-        (clusterhead.views.palette.series_style) unless `style_series` did."""
+    def log_series(self, path: str, value: float, name: str | None = None,
+                   colour: Sequence[int] | None = None) -> None:
+        """One value of the series at `path`. Its first value also names and colours it: `name` and
+        `colour` when given, else its fixed style (clusterhead.views.palette.series_style)."""
         if path not in self._styled:
             style = series_style(path)
-            self.style_series(path, style.name, style.colour, style.points)
+            self.style_series(path, name or style.name, colour or style.colour, style.points)
         self.rec.log(path, rr.Scalars([float(value)]))
 
     def log_event(self, text: str, level: str = "INFO") -> None:
