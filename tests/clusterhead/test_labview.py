@@ -9,6 +9,7 @@ import subprocess
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from camnet.scene import load_scene
 from clusterhead.views.labview import LabView, RoomPlacement, lab_recording_id
@@ -120,3 +121,39 @@ def test_the_lab_view_flags_of_clusterhead_run_are_refused_in_one_line_naming_th
         with pytest.raises(UserError) as info:
             _views(scene, sink, settings(*flags))
         assert str(info.value).startswith(says) and "\n" not in str(info.value), str(info.value)
+
+
+@pytest.mark.process  # rerun rrd verify
+def test_the_lab_floor_plan_draws_the_asked_cameras_cones_only_and_events_at_their_tick(tmp_path):
+    """Read back: no cone of a camera nobody asked (each camera a labelled marker that reads on the
+    dark theme), and a node event from another thread lands at the room's tick."""
+    import threading
+
+    from clusterhead.views.palette import MIN_LABEL_CONTRAST, label_contrast
+    from tests.support.rrd import at, read_rows, rgba, static
+
+    scene = room("A", ("cam01", "cam02", "cam03"))
+    position = {c.id: tuple(map(float, c.position)) for c in scene.cameras}
+    path = tmp_path / "A.rrd"
+    view = LabView(RoomPlacement(scene), f"save:{path}", lab="floor1")
+    for tick, asked in enumerate((["cam02"], ["cam01", "cam03"])):
+        view.set_time(tick, 1.7e9 + tick / 15)
+        view.log_selection(asked)
+    lost = threading.Thread(target=view.log_event, args=("node cam02 lost", "WARN"))
+    lost.start()
+    lost.join()
+    view.close()
+    ok, out = verify_rrd(path)
+    assert ok, out
+    rows = read_rows(path)
+    cones = {r.entity for r in rows if any(tuple(s[0]) in position.values()
+                                           for s in r.components.get("LineStrips2D:strips", []))}
+    assert cones == {"/lab/A/selected"}
+    for tick, asked in enumerate((["cam02"], ["cam01", "cam03"])):
+        (row,) = at(rows, "/lab/A/selected", "tick_A", tick)
+        assert [tuple(s[0]) for s in row.components["LineStrips2D:strips"]] == [position[c] for c in asked]
+    cameras = static(rows, "/lab/A/cameras")
+    assert cameras["Points2D:labels"] == ["cam01", "cam02", "cam03"]
+    assert all(label_contrast(rgba(c)[:3]) >= MIN_LABEL_CONTRAST for c in cameras["Points2D:colors"])
+    (event,) = at(rows, "/lab_log/A", "tick_A", 1)
+    assert event.components["TextLog:text"] == ["A: node cam02 lost"]
