@@ -15,12 +15,14 @@ Entity layout (scene units), beside the room view's map (clusterhead.views.viz):
 Timelines: `frame` (the dataset's frame numbers) and `tick` (the frame's index). The error of a
 track is the distance to the annotated person it is matched to, with the scoring's matching (one
 to one, Hungarian, within the scoring distance); an unmatched track has no error that frame.
+`TrackLayer` draws the tracks on any `RoomViz` (a live head's view can take it as it is);
+`TrackView` is the layer on a recording of its own, with its blueprint.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import rerun as rr
@@ -61,15 +63,62 @@ def track_blueprint(scene: Scene) -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed"), collapse_panels=False)
 
 
+class TrackLayer:
+    """Everyone's tracks drawn on a room view (`RoomViz`): the part of `TrackView` a live head's
+    view can reuse (its `log` per tick, after the view's `set_time`)."""
+
+    def __init__(self, room: RoomViz, *, gate: float, trail: int = TRAIL_FRAMES):
+        self.room, self.gate, self.trail = room, float(gate), int(trail)
+        self._trails: dict[int, deque] = {}
+        self._last_seen: dict[int, int] = {}  # id -> the index of the last frame it was reported in
+        self._live: set[int] = set()
+
+    def log(self, index: int, ids: Sequence[int], means: np.ndarray, covs: np.ndarray,
+            truth: np.ndarray | None = None) -> None:
+        """Frame (or tick) `index`'s tracks: ids, (T, 2) means and (T, 2, 2) covariances, scene
+        units; `truth` (P, 2) the people's true positions, when known (then each matched track's error)."""
+        rec, means = self.room.rec, np.asarray(means, float).reshape(-1, 2)
+        colours = [track_colour(i) for i in ids]
+        rec.log("map/room/tracks", rr.Points2D(means, colors=colours, radii=[2.5], labels=[f"#{i}" for i in ids],
+                                               show_labels=True, draw_order=6.0))
+        rec.log("map/room/tracks/cov", rr.LineStrips2D(
+            [ellipse(GaussianPrior(m, c)) for m, c in zip(means, np.asarray(covs, float))], colors=colours,
+            radii=[0.5], draw_order=5.5))
+        self._log_trails(index, ids, means)
+        if truth is not None:
+            truth = np.asarray(truth, float).reshape(-1, 2)
+            rec.log("map/room/truth", rr.Points2D(truth, colors=[TRUTH], radii=[1.2], draw_order=5.8))
+            for i, err in match_errors(means, truth, self.gate).items():
+                self.room.log_series(f"error/track/{ids[i]}", err, name=f"track {ids[i]}", colour=colours[i])
+        self._log_births_and_ends(ids)
+
+    def _log_trails(self, index: int, ids: Sequence[int], means: np.ndarray) -> None:
+        for i, m in zip(ids, means):
+            self._trails.setdefault(i, deque(maxlen=self.trail)).append(tuple(map(float, m)))
+            self._last_seen[i] = index
+        for i in [i for i, seen in self._last_seen.items() if index - seen >= self.trail]:
+            del self._trails[i], self._last_seen[i]
+        shown = [(i, t) for i, t in sorted(self._trails.items()) if len(t) >= 2]
+        self.room.rec.log("map/room/tracks/trails", rr.LineStrips2D(
+            [np.array(t) for _, t in shown], colors=[track_colour(i) for i, _ in shown], radii=[0.6],
+            draw_order=5.0))
+
+    def _log_births_and_ends(self, ids: Sequence[int]) -> None:
+        now = set(ids)
+        born, ended = sorted(now - self._live), sorted(self._live - now)
+        if born:
+            self.room.log_event("new track " + ", ".join(f"#{i}" for i in born))
+        if ended:
+            self.room.log_event("not reported this frame: " + ", ".join(f"#{i}" for i in ended))
+        self._live = now
+
+
 class TrackView:
     """One recording of one `clusterhead track` run."""
 
     def __init__(self, scene: Scene, sink: SinkSpec | str, *, gate: float, trail: int = TRAIL_FRAMES):
         self.room = RoomViz(scene, sink, layout=track_blueprint(scene), forward_warnings=False)
-        self.gate, self.trail = float(gate), int(trail)
-        self._trails: dict[int, deque] = {}
-        self._last_seen: dict[int, int] = {}  # id -> the index of the last frame it was reported in
-        self._live: set[int] = set()
+        self.tracks = TrackLayer(self.room, gate=gate, trail=trail)
 
     @property
     def sink(self) -> SinkSpec:
@@ -77,42 +126,10 @@ class TrackView:
 
     def log_frame(self, f: TrackedFrame) -> None:
         """One frame (`clusterhead.offline.track.run_tracking`'s `on_frame`)."""
-        room, rec = self.room, self.room.rec
-        room.set_time(f.index, None, frame=f.frame)
+        self.room.set_time(f.index, None, frame=f.frame)
         if f.cameras is not None:
-            room.log_selection(f.cameras)
-        colours = [track_colour(i) for i in f.ids]
-        rec.log("map/room/tracks", rr.Points2D(f.means.reshape(-1, 2), colors=colours, radii=[2.5],
-                                               labels=[f"#{i}" for i in f.ids], show_labels=True, draw_order=6.0))
-        rec.log("map/room/tracks/cov", rr.LineStrips2D(
-            [ellipse(GaussianPrior(m, c)) for m, c in zip(f.means, f.covs)], colors=colours, radii=[0.5],
-            draw_order=5.5))
-        self._log_trails(f)
-        if f.truth is not None:
-            rec.log("map/room/truth", rr.Points2D(f.truth.reshape(-1, 2), colors=[TRUTH], radii=[1.2], draw_order=5.8))
-            for i, err in match_errors(f.means.reshape(-1, 2), f.truth.reshape(-1, 2), self.gate).items():
-                room.log_series(f"error/track/{f.ids[i]}", err, name=f"track {f.ids[i]}", colour=colours[i])
-        self._log_births_and_ends(f)
-
-    def _log_trails(self, f: TrackedFrame) -> None:
-        for i, m in zip(f.ids, f.means.reshape(-1, 2)):
-            self._trails.setdefault(i, deque(maxlen=self.trail)).append(tuple(map(float, m)))
-            self._last_seen[i] = f.index
-        for i in [i for i, seen in self._last_seen.items() if f.index - seen >= self.trail]:
-            del self._trails[i], self._last_seen[i]
-        shown = [(i, t) for i, t in sorted(self._trails.items()) if len(t) >= 2]
-        self.room.rec.log("map/room/tracks/trails", rr.LineStrips2D(
-            [np.array(t) for _, t in shown], colors=[track_colour(i) for i, _ in shown], radii=[0.6],
-            draw_order=5.0))
-
-    def _log_births_and_ends(self, f: TrackedFrame) -> None:
-        now = set(f.ids)
-        born, ended = sorted(now - self._live), sorted(self._live - now)
-        if born:
-            self.room.log_event("new track " + ", ".join(f"#{i}" for i in born))
-        if ended:
-            self.room.log_event("not reported this frame: " + ", ".join(f"#{i}" for i in ended))
-        self._live = now
+            self.room.log_selection(f.cameras)
+        self.tracks.log(f.index, f.ids, f.means, f.covs, f.truth)
 
     def close(self) -> None:
         self.room.close()
