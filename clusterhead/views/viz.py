@@ -211,6 +211,7 @@ class RoomViz:
         self._styled: set[str] = set()  # the series whose name and colour are logged
         self._asked: tuple[str, ...] | None = None  # the last selection, to log its changes only
         self._now: dict[str, int | float] = {}  # the last tick's times, for events from other threads
+        self._last_event: tuple[int | float | None, str] | None = None  # its tick and text: said once
         self._log_room()
         self._handler = _EventHandler(self) if forward_warnings else None
         for name in self.FORWARDED_LOGGERS if self._handler else ():
@@ -316,7 +317,13 @@ class RoomViz:
         self.rec.log(path, rr.Scalars([float(value)]))
 
     def log_event(self, text: str, level: str = "INFO") -> None:
-        """An event on `log`, at the last tick's time (whichever thread calls)."""
+        """An event on `log`, at the last tick's time (whichever thread calls). The same event said
+        twice in one tick (the head's warning "node cam03 lost (its liveliness token is gone)", then
+        its node event "node cam03 lost") is logged once."""
+        tick, last = self._now.get("tick"), self._last_event
+        self._last_event = (tick, text)
+        if last is not None and last[0] == tick and (text.startswith(last[1]) or last[1].startswith(text)):
+            return
         for name, value in self._now.items():
             if name == "time":
                 self.rec.set_time(name, timestamp=value)

@@ -159,7 +159,12 @@ def test_replayed_recording_shows_fov_of_asked_cameras_events_at_their_tick_and_
             viz.log_series(f"error/by_method/{method}", 5.0)
         if tick == 1:
             logging.getLogger("clusterhead.live.loop").warning("cam07: answers late (120 ms): not used")
+            logging.getLogger("clusterhead").warning("node cam05 lost (its liveliness token is gone)")
             node_thread = threading.Thread(target=viz.log_event, args=("node cam05 lost", "WARN"))
+            node_thread.start()
+            node_thread.join()
+        if tick == 2:
+            node_thread = threading.Thread(target=viz.log_event, args=("node cam08 appeared",))
             node_thread.start()
             node_thread.join()
     viz.close()
@@ -188,9 +193,10 @@ def test_replayed_recording_shows_fov_of_asked_cameras_events_at_their_tick_and_
 
     assert events(0) == [("INFO", "asked cam03, cam09")]
     assert ("WARN", "cam07: answers late (120 ms): not used") in events(1)
-    assert ("WARN", "node cam05 lost") in events(1)  # logged from another thread, at the tick's time
+    # The head's warning, then its node event from another thread: one event, at the tick's time.
+    assert [e for e in events(1) if "cam05" in e[1]] == [("WARN", "node cam05 lost (its liveliness token is gone)")]
     assert not any("asked" in text for _, text in events(1))  # an unchanged selection is no event
-    assert events(2) == [("INFO", "asked cam01")]
+    assert events(2) == [("INFO", "asked cam01"), ("INFO", "node cam08 appeared")]  # from another thread
     assert not any("after close" in str(r.components) for r in rows)
 
     series = {r.entity: r.components for r in rows if r.static and r.entity.startswith("/error/")}
