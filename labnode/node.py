@@ -49,11 +49,24 @@ from labnode.sources import ResilientSource, SourceStatus, open_source
 log = logging.getLogger(__name__)
 
 __all__ = ["CameraSpec", "CameraStats", "CameraWorker", "MeasurementRing", "Node", "NodeConfig", "load_node_config",
-           "CameraSettingsError"]
+           "CameraSettingsError", "SourceOpenError"]
 
 
 class CameraSettingsError(PermanentError, ValueError):
     """A camera's settings that can never work (the camera stops; the node exits 2 if all do)."""
+
+
+class SourceOpenError(PermanentError):
+    """Cameras whose sources could not be opened at start-up (a device that is not there, a video
+    file missing or undecodable): the node announces nothing and refuses to start, in one line."""
+
+
+def named_failure(camera_id: str, uri: str, exc: BaseException) -> str:
+    """`camera ID: <the source>: why`, the source named once (a source's own message often names it)."""
+    reason = str(exc) or type(exc).__name__
+    target = uri.partition(":")[2].partition("?")[0]
+    named = uri in reason or (target and target in reason)
+    return f"camera {camera_id}: {reason}" if named else f"camera {camera_id}: {uri}: {reason}"
 
 
 @dataclass
@@ -115,6 +128,14 @@ class CameraWorker:
 
     def declare(self, session) -> None:
         self.endpoint.declare(session)
+
+    def open_source(self) -> str | None:
+        """Open the camera's source before anything is announced; why it cannot be opened, or None."""
+        try:
+            self.source.open()
+        except Exception as exc:  # noqa: BLE001 - SourceError, a PermanentError, a driver's own error
+            return named_failure(self.spec.camera_id, self.spec.source, exc)
+        return None
 
     def _on_source_state(self, state: str, status: SourceStatus) -> None:
         if state == "running":
@@ -245,8 +266,10 @@ class Node:
 
     Pass ``session`` to share an existing zenoh session (in-process tests); otherwise the node
     opens its own from ``config`` (peer mode, explicit endpoints; one per camera with keys) and
-    closes them on ``stop()``. ``start()`` raises `camnet.network.NetworkError` for an exposed link
-    without keys, `camnet.keys.KeysError` for a camera without a usable identity.
+    closes them on ``stop()``. ``start()`` opens every camera's source first and raises
+    `SourceOpenError` (having announced nothing) for those that cannot be opened, then
+    `camnet.network.NetworkError` for an exposed link without keys, `camnet.keys.KeysError` for a
+    camera without a usable identity.
     """
 
     def __init__(self, config: NodeConfig, session=None):
@@ -296,25 +319,31 @@ class Node:
                             "(a shared camera is served under its home room's keys)",
                             source=str(Path(keys) / LAB_FILE))
 
-    def _open_sessions(self) -> None:
+    def _session_plan(self) -> list[tuple[CameraWorker | None, Any, tuple[str, ...]]]:
+        """The sessions to open, checked but not opened: (the camera it serves, or None for every
+        camera; its zenoh config; the listen endpoints to log). An exposed link, a bad endpoint or an
+        unusable identity is refused here, before any source is opened."""
         settings = self.network
         self.insecure_warning = check_exposure(settings)
-        if self.insecure_warning:
-            log.warning("%s", self.insecure_warning)
         if settings.keys is None:
-            self._session = zenoh.open(session_config(settings, ""))
-            self._sessions = [self._session]
-            for w in self.workers.values():
-                w.declare(self._session)
-            return
+            return [(None, session_config(settings, ""), ())]
         self.check_identities()
+        plan = []
         for i, w in enumerate(self.workers.values()):
             own = replace(settings, listen=shifted_listen(settings.listen, i))
-            if own.listen and i:
-                log.info("camera %s listens on %s", w.spec.camera_id, ", ".join(own.listen))
-            session = zenoh.open(session_config(own, w.spec.camera_id))
+            plan.append((w, session_config(own, w.spec.camera_id), own.listen if i else ()))
+        return plan
+
+    def _open_sessions(self, plan) -> None:
+        if self.insecure_warning:
+            log.warning("%s", self.insecure_warning)
+        for worker, conf, listen in plan:
+            if listen:
+                log.info("camera %s listens on %s", worker.spec.camera_id, ", ".join(listen))
+            session = zenoh.open(conf)
             self._sessions.append(session)
-            w.declare(session)
+            for w in self.workers.values() if worker is None else (worker,):
+                w.declare(session)
         self._session = self._sessions[0]
 
     def start(self) -> "Node":
@@ -322,20 +351,32 @@ class Node:
             return self
         self.workers = {c.camera_id: CameraWorker(self, c) for c in self.config.cameras}
         try:
-            if self._own_session:
-                self._open_sessions()
+            plan = self._session_plan() if self._own_session else None
+            self._open_sources()
+            if plan is not None:
+                self._open_sessions(plan)
             else:
                 for w in self.workers.values():
                     w.declare(self._session)
         except BaseException:
             self._close_sessions()
+            for w in self.workers.values():
+                w.source.close()
             raise
         for w in self.workers.values():
+            w.source.log_opened()  # said now that the node serves it (a refused start prints its one line only)
             w.start()
         self._started = True
         log.info("node serving %s in room %r%s", ", ".join(self.workers), self.config.room,
                  " (one TLS identity per camera)" if self.config.keys and self._own_session else "")
         return self
+
+    def _open_sources(self) -> None:
+        """Every camera's source open, or SourceOpenError naming each that is not (before any session,
+        token or queryable exists: a node that cannot serve a camera it was given says so, and nothing else)."""
+        failures = [why for w in self.workers.values() if (why := w.open_source())]
+        if failures:
+            raise SourceOpenError("; ".join(failures))
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until every camera's source has ended (or ``timeout``); True if all ended."""

@@ -29,7 +29,7 @@ from camnet.fields import check_number
 from camnet.flags import NETWORK_FLAGS, add_network_arguments, network_settings
 from camnet.network import SETTINGS, NetworkError
 from labnode.config import NETWORK_WORDS
-from labnode.node import CameraSpec, Node, NodeConfig, load_node_config
+from labnode.node import CameraSpec, Node, NodeConfig, SourceOpenError, load_node_config
 from labnode.sources import check_source_uri
 
 log = logging.getLogger("labnode")
@@ -158,6 +158,8 @@ def _start(node, args) -> None:
         raise exc.in_words(network_words(args), source=args.config if from_file else None) from None
     except UserError:  # keys, a measurement log: they name their file or flag
         raise
+    except SourceOpenError as exc:  # a camera that is not there: named with its source, nothing announced
+        raise UserError(str(exc), source=args.config or None, field=None if args.config else "--source") from None
     except P.ProtocolError as exc:
         raise UserError(str(exc), field="--connect/--listen") from None
     except PermanentError as exc:  # a camera's own settings, e.g. an unreadable background image

@@ -4,8 +4,9 @@ anything is opened)."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -123,3 +124,15 @@ def to_bgr(image: np.ndarray) -> np.ndarray:
     if image.shape[2] == 4:
         return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
     return image
+
+
+@contextmanager
+def opencv_warnings_off() -> Iterator[None]:
+    """OpenCV's own WARN lines off while a capture opens ("backend is generally available but can't be
+    used to capture by name"): they repeat, less clearly, the one-line SourceError the source raises."""
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(min(level, cv2.utils.logging.LOG_LEVEL_ERROR))
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(level)

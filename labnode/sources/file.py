@@ -11,7 +11,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
+from labnode.sources.base import Frame, FrameSource, SourceError, opencv_warnings_off, to_bgr
+
+# FFmpeg writes its own errors straight to stderr ("moov atom not found", "overread 8"), repeating less
+# clearly the one line this source raises or logs. OpenCV reads OPENCV_FFMPEG_LOGLEVEL once, when it first
+# uses FFmpeg; -8 is FFmpeg's "quiet". A user who wants FFmpeg's own words sets it (24: warnings).
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+# FFmpeg reads every container OpenCV writes or a lab records; asked for by name, so a file it cannot read
+# is not handed on to OpenCV's fallback AVI parser, which prints its own complaints.
+VIDEO_BACKEND = cv2.CAP_FFMPEG if cv2.videoio_registry.hasBackend(cv2.CAP_FFMPEG) else cv2.CAP_ANY
 
 
 class FileSource(FrameSource):
@@ -27,6 +35,7 @@ class FileSource(FrameSource):
         self.pace = pace
         self.loop = loop
         self._cap = self._open()
+        self._first = self._first_frame()  # decoded now: a file with no readable frame fails to open
         rate = fps or self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(rate) if rate and np.isfinite(rate) and 0 < rate < 1000 else 30.0
         self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
@@ -40,14 +49,25 @@ class FileSource(FrameSource):
     def _open(self) -> cv2.VideoCapture:
         if not self.path.is_file():
             raise SourceError(f"{self.path}: no such video file")
-        cap = cv2.VideoCapture(str(self.path))
+        with opencv_warnings_off():
+            cap = cv2.VideoCapture(str(self.path), VIDEO_BACKEND)
         if not cap.isOpened():
             cap.release()
             raise SourceError(f"{self.path}: OpenCV cannot open this video")
         return cap
 
-    def read(self) -> Frame | None:
+    def _first_frame(self) -> np.ndarray:
         ok, image = self._cap.read()
+        if not ok or image is None:
+            self._cap.release()
+            raise SourceError(f"{self.path}: no frame could be decoded")
+        return image
+
+    def read(self) -> Frame | None:
+        if self._first is not None:
+            ok, image, self._first = True, self._first, None
+        else:
+            ok, image = self._cap.read()
         if not ok:
             # A file that stops well before its announced length was truncated or damaged.
             if self.frame_count and self._index < self.frame_count - 1:

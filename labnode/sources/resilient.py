@@ -1,5 +1,6 @@
 """Keeping a source going: failures are logged and counted, and the source is reopened after a
-back-off, so a bad camera never takes the node down."""
+back-off, so a camera that fails while the node runs never takes the node down (the first open,
+`ResilientSource.open`, is not retried: the node refuses to start without it)."""
 
 from __future__ import annotations
 
@@ -86,17 +87,12 @@ class ResilientSource(FrameSource):
         while not self._stop.is_set():
             if self._src is None:
                 try:
-                    self._src = self._factory()
+                    self._opened(self._factory())
                 except PermanentError:
                     raise  # a setting the source refuses will not fix itself
                 except Exception as exc:  # noqa: BLE001 - SourceError, OpenCV/GLib errors
                     self._fail(exc)
                     continue
-                self._opened_at = time.monotonic()
-                if self.status.frames or self.status.failures:
-                    self.status.reopens += 1
-                self._last_fps, self._last_size = self._src.fps, self._src.size
-                log.info("%s: opened %s (%dx%d @ %.1f fps)", self.name, self._src.uri, *self._src.size, self._src.fps)
             try:
                 frame = self._src.read()
             except Exception as exc:  # noqa: BLE001
@@ -112,6 +108,26 @@ class ResilientSource(FrameSource):
             return frame
         self._set_state("stopped")
         return None
+
+    def open(self) -> None:
+        """Open the source now, once, raising whatever stops it (no retry): a node opens every camera
+        before it announces any, so a camera that was never there is the user's to fix at start-up.
+        Failures after this are retried by `read()`."""
+        if self._src is None:
+            self._opened(self._factory(), say=False)  # said by log_opened, once the node serves it
+
+    def _opened(self, src: FrameSource, say: bool = True) -> None:
+        self._src = src
+        self._opened_at = time.monotonic()
+        if self.status.frames or self.status.failures:
+            self.status.reopens += 1
+        self._last_fps, self._last_size = src.fps, src.size
+        if say:
+            self.log_opened()
+
+    def log_opened(self) -> None:
+        if self._src is not None:
+            log.info("%s: opened %s (%dx%d @ %.1f fps)", self.name, self._src.uri, *self._src.size, self._src.fps)
 
     def stop(self) -> None:
         """Make a blocked/back-off ``read()`` return None soon (thread-safe)."""

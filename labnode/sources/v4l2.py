@@ -10,7 +10,7 @@ import time
 
 import cv2
 
-from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
+from labnode.sources.base import Frame, FrameSource, SourceError, opencv_warnings_off, to_bgr
 from labnode.sources.usb import list_cameras
 
 log = logging.getLogger("labnode.sources")
@@ -42,7 +42,11 @@ class V4L2Source(FrameSource):
         self.uri = f"v4l2:{device}"
         node = resolve_v4l2_device(device)
         self.node = node
-        cap = cv2.VideoCapture(int(node) if node.isdigit() else node, cv2.CAP_V4L2)
+        path = f"/dev/video{node}" if node.isdigit() else node
+        if not os.path.exists(path):
+            raise SourceError(f"{path}: no such device (unplugged? see: labnode list-cameras)")
+        with opencv_warnings_off():
+            cap = cv2.VideoCapture(int(node) if node.isdigit() else node, cv2.CAP_V4L2)
         if not cap.isOpened():
             cap.release()
             raise SourceError(f"{node}: cannot open with V4L2 (unplugged, busy, or no permission on the device?)")
