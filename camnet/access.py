@@ -20,7 +20,7 @@ A subscriber's key expression must lie inside a rule's keys, hence `camnet/<room
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -149,6 +149,26 @@ def lab_rooms(labs: Sequence[Lab], *, shared: Mapping[str, Sequence[str]] | None
     rooms = tuple(RoomMembers(lab.room, tuple(lab.cameras), tuple(shared.get(lab.room, ())),
                               head_identity(lab.room, len(labs))) for lab in labs)
     return LabRooms(rooms, observers, tuple(routers), name)
+
+
+def with_camera(lab: LabRooms, camera: str, home: str, shared_with: Sequence[str] = ()) -> LabRooms:
+    """`lab` with `camera` living in room `home` and in the `shared` of each room of `shared_with`
+    (what `keys init` makes of a scene's `room = "<home>"` camera); LabError naming a room that is
+    not the lab's, or the camera's own."""
+    lab.room(home)
+    for room in shared_with:
+        lab.room(room)
+        if room == home:
+            raise LabError(f"camera {camera!r} lives in room {home!r}: it is not shared with its own room")
+
+    def member(m: RoomMembers) -> RoomMembers:
+        if m.room == home and camera not in m.cameras:
+            return replace(m, cameras=(*m.cameras, camera))
+        if m.room in shared_with and camera not in m.shared:
+            return replace(m, shared=(*m.shared, camera))
+        return m
+
+    return replace(lab, rooms=tuple(member(m) for m in lab.rooms))
 
 
 def _head_keys(lab: LabRooms, members: RoomMembers) -> list[str]:

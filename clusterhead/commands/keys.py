@@ -4,6 +4,8 @@
     clusterhead keys init --scene a.toml --scene b.toml --router r1 --out lab-keys/   (several rooms;
         a scene's cameras of another room, `room = "A"`, become that room's `shared` in lab.json)
     clusterhead keys add --keys lab-keys/ --camera cam17 [--room ROOM]     (or --observer NAME, --router NAME)
+    clusterhead keys add --keys lab-keys/ --camera cam02 --room A --shared-with B   (cam02 lives in A; B's head
+        may query it too: B's `shared` in lab.json)
     clusterhead keys show --keys lab-keys/ [--json]
 """
 
@@ -16,7 +18,7 @@ from pathlib import Path
 
 from camnet.errors import UserError
 from camnet.fields import check_number
-from camnet.access import LabError, init_lab_rooms, lab_rooms, read_lab_rooms, write_lab_rooms
+from camnet.access import LabError, init_lab_rooms, lab_rooms, read_lab_rooms, with_camera, write_lab_rooms
 from camnet.keys import DEFAULT_DAYS, KeysError, Lab, add_identity, init_lab, list_identities, read_lab
 from camnet.scene import load_scene
 
@@ -42,6 +44,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     who.add_argument("--router", metavar="NAME", help="a router's name")
     who.add_argument("--head", action="store_true", help="the head's identity")
     add.add_argument("--room", default=None, help="the new camera's room, in a lab of several rooms")
+    add.add_argument("--shared-with", action="append", default=[], metavar="ROOM",
+                     help="another room whose head may also query the camera (repeatable; the camera still lives "
+                          "in --room, and an existing camera keeps its identity)")
     _common(add)
     show = sub.add_parser("show", help="list the identities with their expiry")
     show.add_argument("--keys", required=True, metavar="DIR", help="the lab's keys folder")
@@ -122,15 +127,22 @@ def _who(args: argparse.Namespace) -> tuple[str, str]:
 def _add(args: argparse.Namespace) -> int:
     name, role = _who(args)
     rooms = _rooms_or_none(args.keys)
+    if args.shared_with and role != "camera":
+        raise UserError("only a camera is shared with another room", field="--shared-with")
     if rooms is None:
         if role == "router":
             raise UserError("a one-room lab has no routers: make a lab of several rooms with keys init",
                             field="--router")
+        if args.shared_with:
+            raise UserError("a one-room lab has no other room to share a camera with: make a lab of several rooms "
+                            "with keys init --scene a.toml --scene b.toml", field="--shared-with")
         if role == "camera" and name not in read_lab(args.keys).cameras:
             print(f"note: {name} is new to lab.json: copy the new lab.json to every PC and restart them")
         ident = add_identity(args.keys, name, role, hosts=tuple(args.host), days=args.days)
+    elif role == "camera" and args.shared_with and rooms.home_of(name) is not None:
+        return _share(args, rooms, name)
     else:
-        _add_to_rooms(args.keys, rooms, name, role, args.room)
+        _add_to_rooms(args.keys, rooms, name, role, args.room, tuple(args.shared_with))
         ident = add_identity(args.keys, name, role, hosts=tuple(args.host), days=args.days, update_lab=False)
     print(f"issued {ident.certificate} and {ident.private_key} ({role}, valid until {ident.not_after:%Y-%m-%d})")
     return 0
@@ -142,16 +154,35 @@ def _rooms_or_none(folder: str):
     return read_lab_rooms(folder) if "rooms" in body else None
 
 
-def _add_to_rooms(folder: str, rooms, name: str, role: str, room: str | None) -> None:
-    """Record a new camera, observer or router in a lab of several rooms (lab.json)."""
+def _share(args: argparse.Namespace, rooms, name: str) -> int:
+    """A camera the lab has, now shared with more rooms: lab.json only (its certificate names the
+    camera, not its rooms, so the camera PC's identity stays)."""
+    _add_to_rooms(args.keys, rooms, name, "camera", args.room, tuple(args.shared_with))
+    home = rooms.home_of(name)
+    print(f"camera {name} (room {home}) shared with room {', '.join(args.shared_with)}: lab.json updated, its "
+          "identity unchanged; copy lab.json to every PC and restart them, and list it in the scene of room "
+          f'{", ".join(args.shared_with)} with room = "{home}"')
+    return 0
+
+
+def _home_room(rooms, name: str, room: str | None) -> str:
+    """The room a camera is added to: --room, which must be its home when the lab already has it."""
+    if room is None:
+        raise UserError(f"the lab has several rooms ({', '.join(m.room for m in rooms.rooms)}): "
+                        "say which with --room", field="--room")
+    home = rooms.home_of(name)
+    if home is not None and home != room:
+        raise UserError(f"camera {name!r} lives in room {home!r}: to let the head of room {room!r} query it too, "
+                        f"give --room {home} --shared-with {room}", field="--room")
+    return room
+
+
+def _add_to_rooms(folder: str, rooms, name: str, role: str, room: str | None,
+                  shared_with: tuple[str, ...] = ()) -> None:
+    """Record a new camera (in its home room, and in the `shared` of the rooms it is shared with),
+    observer or router in a lab of several rooms (lab.json)."""
     if role == "camera":
-        if room is None:
-            raise UserError(f"the lab has several rooms ({', '.join(m.room for m in rooms.rooms)}): "
-                            "say which with --room", field="--room")
-        target = rooms.room(room)
-        members = [replace(m, cameras=(*m.cameras, name)) if m is target and name not in m.cameras else m
-                   for m in rooms.rooms]
-        rooms = replace(rooms, rooms=tuple(members))
+        rooms = with_camera(rooms, name, _home_room(rooms, name, room), shared_with)
     elif role == "observer" and name not in rooms.observers:
         rooms = replace(rooms, observers=(*rooms.observers, name))
     elif role == "router" and name not in rooms.routers:
