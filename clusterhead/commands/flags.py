@@ -6,15 +6,18 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from camnet.errors import UserError
 from camnet.fields import check_number
 from camnet.scene import MIN_QUADRATURE_POINTS, OCCLUSION_MODELS, SELECTION_METHODS
 
 RERUN_SINK_HELP = "Rerun output: save:FILE.rrd | serve[:PORT] | connect[:URL]"
+DEFAULT_LAB = "lab"  # the lab's name when neither --lab nor a lab file gives one
 
 
 def parse_ks(text: str, n_cameras: int | None = None, flag: str = "--k") -> tuple[int, ...]:
@@ -93,8 +96,9 @@ def add_lab_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lab-view", default=None, metavar="SINK",
                         help="also log this room into the lab-level view (every room's estimates on one floor plan, "
                              "merged with the other heads' by --lab): " + RERUN_SINK_HELP.split(": ", 1)[1])
-    parser.add_argument("--lab", default="lab", metavar="NAME",
-                        help="the lab's name: every head of one lab gives the same (default lab)")
+    parser.add_argument("--lab", default=None, metavar="NAME",
+                        help="the lab's name: every head of one lab gives the same (default: the name in --keys "
+                             f"DIR's lab.json, else in ./lab.json, else {DEFAULT_LAB})")
     parser.add_argument("--floor-offset", default="0,0", metavar="X,Y",
                         help="where this room's scene origin sits on the lab's floor plan, scene units (default 0,0)")
 
@@ -115,14 +119,32 @@ def checked_exposure(sink: str, flag: str, insecure: bool = False) -> None:
 def lab_view_settings(args: argparse.Namespace) -> LabViewSettings | None:
     """The lab view the flags ask for (None without --lab-view); a bad value names its flag."""
     if args.lab_view is None:
-        if args.lab != "lab" or args.floor_offset != "0,0":
-            raise UserError("only means something with --lab-view SINK", field="--lab" if args.lab != "lab"
+        if args.lab is not None or args.floor_offset != "0,0":
+            raise UserError("only means something with --lab-view SINK", field="--lab" if args.lab is not None
                             else "--floor-offset")
         return None
     checked_exposure(args.lab_view, "--lab-view", getattr(args, "insecure", False))
-    if not args.lab.strip():
+    lab = args.lab if args.lab is not None else lab_name_from_file(getattr(args, "keys", None))
+    if not lab.strip():
         raise UserError("give the lab's name (the same for every head of the lab)", field="--lab")
-    return LabViewSettings(args.lab_view, args.lab, parse_offset(args.floor_offset))
+    return LabViewSettings(args.lab_view, lab, parse_offset(args.floor_offset))
+
+
+def lab_name_from_file(keys: str | None) -> str:
+    """The lab's name when --lab is not given: from the lab file (`lab.json`, `clusterhead keys init`
+    writes it) of the keys folder, else of the working directory, said in one log line; else
+    DEFAULT_LAB. A lab file that is there but unreadable is one line naming it, not a silent default."""
+    from camnet.access import read_lab_rooms  # cryptography (70 ms), these two: only for a head with a lab view
+    from camnet.keys import LAB_FILE
+
+    for folder in ([Path(keys)] if keys else []) + [Path(".")]:
+        path = folder / LAB_FILE
+        if path.is_file():
+            name = read_lab_rooms(folder).name
+            logging.getLogger("clusterhead").info("lab view: lab %r, from %s (--lab NAME to give another)", name,
+                                                  path if folder != Path(".") else f"./{LAB_FILE}")
+            return name
+    return DEFAULT_LAB
 
 
 def parse_offset(text: str, flag: str = "--floor-offset") -> tuple[float, float]:
