@@ -1,5 +1,6 @@
 """`clusterhead replay SESSION`: the paper's experiment (section 3.2, Fig. 9) on a recorded session,
-through real lab-node processes, with virtual occluders.
+through real lab-node processes, with virtual occluders; `clusterhead replay LOGS --scene SCENE`: a
+live head over measurement logs (`clusterhead.commands.replay_logs`). The path says which.
 
 The flags become `ReplayOptions` for `clusterhead.offline.replay`; a setting the replay cannot meet
 (`ExperimentError`) is refused in one line naming the flag that set it. SIGTERM ends it like Ctrl-C
@@ -21,9 +22,13 @@ from camnet.keys import HEAD, KeysError, load_identity
 from camnet.scene import SELECTION_METHODS
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, parse_ks, parse_methods, rerun_sink
 from clusterhead.core.experiment import ExperimentError
+from clusterhead.commands.replay_logs import run_logs, session_defaults
+from clusterhead.offline.log_replay import input_kind
 from clusterhead.offline.replay import ReplayOptions, replay
 from clusterhead.offline.reports import format_replay_report
 
+DEFAULT_SESSION_KS = "2-7"
+LOG_RATE = 15.0  # ticks/s of a head over measurement logs, as `clusterhead run`'s default
 # ReplayOptions field (ExperimentError.setting) -> the flag that sets it
 OPTION_FLAGS = {
     "ks": "--k", "methods": "--methods", "trials": "--trials", "static_occluders": "--static-occluders",
@@ -59,8 +64,15 @@ def parse_kill(text: str) -> tuple[str, int]:
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("replay", help="replay a recorded session through real node processes (Fig. 9)",
                               description=__doc__.split("\n\n")[0])
-    p.add_argument("session", help="session folder (recordings/<name>/)")
-    p.add_argument("--k", default="2-7", help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7)")
+    p.add_argument("session", metavar="SESSION|LOGS",
+                   help="session folder (recordings/<name>/), or measurement logs (a <camera>.jsonl of labnode run "
+                        "--log-measurements, or a folder of them: a live head over them, with --scene)")
+    p.add_argument("--k", default=None,
+                   help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7); measurement logs: the "
+                        "cameras asked per tick (default: the scene's)")
+    p.add_argument("--scene", default=None, help="measurement logs: the scene file of the room they were logged in")
+    p.add_argument("--rate", type=float, default=LOG_RATE,
+                   help="measurement logs: the head's ticks per second, the logged frame rate (default 15)")
     p.add_argument("--methods", default=",".join(SELECTION_METHODS), help="comma-separated (default: all four)")
     p.add_argument("--trials", type=int, default=100, help="random moving-occluder priors (default 100, as the paper)")
     p.add_argument("--static-occluders", type=int, default=None,
@@ -84,7 +96,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         "on tls/127.0.0.1 with the lab's access control")
     p.add_argument("--bayes-trials", type=int, default=0, metavar="N",
                    help="also localize the first N trials with the Bayesian estimator (about 25 s per trial)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, session_defaults=session_defaults(p))
     return p
 
 
@@ -98,7 +110,8 @@ def checked_sink(args: argparse.Namespace) -> str | None:
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     """The replay's options from its flags (UserError naming the flag when one is bad)."""
-    return replay_options(ks=parse_ks(args.k, flag="--k"), methods=parse_methods(args.methods), trials=args.trials,
+    ks = parse_ks(args.k or DEFAULT_SESSION_KS, flag="--k")
+    return replay_options(ks=ks, methods=parse_methods(args.methods), trials=args.trials,
                           static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                           seed=args.seed, speed=args.speed, show_k=args.show_k, rerun=checked_sink(args),
                           json_path=args.json_path, kill=tuple(parse_kill(k) for k in args.kill_node),
@@ -119,6 +132,11 @@ def _keys(folder: str | None) -> Path | None:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if input_kind(args.session) == "measurements":
+        return run_logs(args, checked_sink(args))
+    for flag, given in (("--scene", args.scene is not None), ("--rate", args.rate != LOG_RATE)):
+        if given:
+            raise UserError("only for measurement logs (a session has its scene and frame rate)", field=flag)
     options = options_from_args(args)
     with flag_errors(), signals_interrupt():  # SIGTERM and SIGINT: the nodes stopped, the folder removed
         report = replay(args.session, options)
