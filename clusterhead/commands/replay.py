@@ -110,7 +110,7 @@ def checked_sink(args: argparse.Namespace) -> str | None:
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     """The replay's options from its flags (UserError naming the flag when one is bad)."""
-    ks = parse_ks(args.k or DEFAULT_SESSION_KS, flag="--k")
+    ks = parse_ks(args.k if args.k is not None else DEFAULT_SESSION_KS, flag="--k")
     return replay_options(ks=ks, methods=parse_methods(args.methods), trials=args.trials,
                           static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                           seed=args.seed, speed=args.speed, show_k=args.show_k, rerun=checked_sink(args),
