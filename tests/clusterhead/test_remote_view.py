@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import urllib.request
@@ -57,7 +58,8 @@ def test_the_documented_web_viewer_stays_on_loopback_and_the_documented_head_run
     grpc, web = free_port(), free_port()
     proc = subprocess.Popen([rerun_cli(), *viewer[1:], "--port", str(grpc), "--web-viewer-port", str(web)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
-                            env={**os.environ, "BROWSER": "true"})  # no browser to open here
+                            env={**os.environ, "BROWSER": "true"},  # no browser to open here
+                            start_new_session=True)  # its own group: the wrapper's viewer child goes with it
     try:
         url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"  # as documented
         wait_until(lambda: page(url) == 200 or proc.poll() is not None, timeout=60, what="the web viewer's page")
@@ -73,5 +75,6 @@ def test_the_documented_web_viewer_stays_on_loopback_and_the_documented_head_run
         assert run.returncode == 0, run.stderr
         assert "ticks" in run.stdout
     finally:
-        proc.terminate()
+        os.killpg(proc.pid, signal.SIGTERM)  # the `rerun` script and the viewer binary it starts
         proc.wait(10)
+        wait_until(lambda: not listening(web) and not listening(grpc), timeout=10, what="the viewer gone")
