@@ -61,6 +61,8 @@ __all__ = [
     "lens_terms",
     "rotation",
     "tilt_matrix",
+    "turn_from_shift",
+    "turn_homography",
     "undistort",
 ]
 
@@ -239,6 +241,29 @@ def floor_pose_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
         horiz /= np.linalg.norm(horiz)
         roll = math.atan2(float(np.cross(horiz, x) @ z), float(horiz @ x))
     return theta, tilt, roll
+
+
+def turn_homography(matrix, pose: tuple[float, float, float], d_theta: float, d_tilt: float) -> np.ndarray:
+    """The pixel homography (3, 3) from the image of a camera at floor `pose` (theta, tilt, roll,
+    radians) with camera matrix `matrix` (3, 3) to its image once turned by `d_theta` (yaw, as
+    theta: positive turns left) and tilted by `d_tilt` (positive looks further down), radians.
+
+    A pure rotation about the optical centre moves every pixel by K R' Rᵀ K⁻¹ whatever its depth,
+    so the view a bumped camera now has is its reference warped by this (the lens is left out:
+    a turn of a few degrees moves a pixel across a few percent of the image)."""
+    theta, tilt, roll = pose
+    k = np.asarray(matrix, float)
+    relative = rotation(theta + d_theta, tilt + d_tilt, roll) @ rotation(theta, tilt, roll).T
+    return k @ relative @ np.linalg.inv(k)
+
+
+def turn_from_shift(dx: float, dy: float, fx: float, fy: float, tilt: float) -> tuple[float, float]:
+    """(d_theta, d_tilt), radians, of the turn that moves the image content near the principal
+    point by (dx, dy) pixels (dx positive to the right, dy down) for a camera tilted by `tilt`:
+    turning left moves the scene right (by fx tan(d_theta) cos(tilt) at the centre), looking
+    further down moves it up. First order in the turn: `turn_homography` is the exact model,
+    this is the step that refines it."""
+    return math.atan(dx / fx) / math.cos(tilt), -math.atan(dy / fy)
 
 
 # ---------------------------------------------------------------------------- the camera

@@ -256,6 +256,8 @@ class NodeInfo(_Payload):
     hostname: str
     scanline: dict[str, Any] = field(default_factory=dict)  # ScanlineConfig in effect (informative)
     foot_rows: bool | None = None  # do the scan rows reach the image's bottom (runs' bottom rows known)? None: not said
+    pan_change_deg: float | None = None  # degrees the camera turned (as theta: + left) since its view reference
+    tilt_change_deg: float | None = None  # degrees it tilted (as tilt: + down) since then; None: not checked
 
     def __post_init__(self):
         validate_name(self.room, "room")
@@ -273,12 +275,18 @@ class NodeInfo(_Payload):
             raise ProtocolError("scanline must be an object")
         if self.foot_rows is not None:
             _bool(self.foot_rows, "foot_rows")
+        if (self.pan_change_deg is None) != (self.tilt_change_deg is None):
+            raise ProtocolError("pan_change_deg and tilt_change_deg come together")
+        for name in ("pan_change_deg", "tilt_change_deg"):
+            if getattr(self, name) is not None:
+                _set(self, name, _finite(getattr(self, name), name, minimum=-180.0))
 
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
         d["resolution"] = list(self.resolution)
-        if d["foot_rows"] is None:
-            del d["foot_rows"]  # not said: the v1 payload of an older node
+        for name in ("foot_rows", "pan_change_deg", "tilt_change_deg"):
+            if d[name] is None:
+                del d[name]  # not said: the v1 payload of an older node (or one without a view reference)
         return d
 
 

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 from camnet import protocol as P
 from camnet.errors import UserError, read_user_toml
 from camnet.fields import FieldReader, number_problem, shown
+from camnet.view_reference import load_view_reference
 from labnode.scanline import ScanlineConfig
 from labnode.sources import check_source_uri, source_option_kinds
 
@@ -28,6 +29,7 @@ class CameraSpec:
     source_options: dict[str, Any] = field(default_factory=dict)
     scanline: ScanlineConfig = field(default_factory=ScanlineConfig)
     background_image: str | None = None  # optional image of the empty scene (else learned)
+    reference: str | None = None  # its view reference file (camnet.view_reference): the node watches for a bump
 
     def __post_init__(self):
         P.validate_name(self.camera_id, "camera id")
@@ -91,7 +93,7 @@ suggests setting are said with a value, as a user writes them in the file."""
 
 TOP_KEYS = ("room", "connect", "listen", "multicast_scouting", "ring_size", "backoff_s", "backoff_max_s",
             "keys", "insecure", "client", "log_measurements", "scanline", "camera")
-CAMERA_KEYS = ("id", "source", "options", "scanline", "background")
+CAMERA_KEYS = ("id", "source", "options", "scanline", "background", "reference")
 _SCANLINE_DEFAULTS = {f.name: f.default for f in fields(ScanlineConfig)}
 
 
@@ -214,10 +216,25 @@ def _read_camera(reader: NodeFileReader, c: Any, where: str, base_scan: Mapping[
         background = str(base_dir / c["background"])
         if not Path(background).is_file():
             raise reader.fail(f"{where}.background", f"no such file {background}")
+    reference = _read_reference(reader, c, where, base_dir, camera_id)
     options = dict(reader.table(c.get("options", {}), f"{where}.options"))
     try:
         reader.option_types(options, source_option_kinds(source), f"{where}.options")
         check_source_uri(source, **options)
-        return CameraSpec(camera_id, source, options, scan, background)
+        return CameraSpec(camera_id, source, options, scan, background, reference)
     except ValueError as exc:
         raise reader.fail(where, str(exc)) from None
+
+
+def _read_reference(reader: NodeFileReader, c: Mapping[str, Any], where: str, base_dir: Path,
+                    camera_id: str) -> str | None:
+    """The camera's view reference file (relative to node.toml), read now so a bad one stops the start."""
+    if "reference" not in c:
+        return None
+    path = base_dir / reader.string(c["reference"], f"{where}.reference")
+    if not path.is_file():
+        raise reader.fail(f"{where}.reference", f"no such file {path}")
+    ref = load_view_reference(path)
+    if ref.camera_id != camera_id:
+        raise reader.fail(f"{where}.reference", f"{path} is camera {ref.camera_id!r}'s reference, not {camera_id!r}'s")
+    return str(path)

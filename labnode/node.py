@@ -35,11 +35,12 @@ from typing import Any
 import zenoh
 
 from camnet import protocol as P
-from camnet.errors import PermanentError
+from camnet.errors import PermanentError, UserError
 from camnet.network import NetworkSettings, check_exposure, endpoint_host, session_config
 from labnode._version import __version__
 from labnode.blind import BlindDetector
 from labnode.config import CameraSpec, NodeConfig, load_node_config
+from labnode.drift import DriftDetector
 from labnode.images import ImageError, read_image
 from labnode.mlog import MeasurementLogWriter
 from labnode.scanline import CameraProcessor, ScanlineConfig, ScanResult, reaches_bottom, sample_rows
@@ -98,6 +99,12 @@ class CameraWorker:
                     from None
         self.processor = CameraProcessor(spec.scanline, background)
         self.blind = BlindDetector()
+        self.drift: DriftDetector | None = None  # the bump watch, when the camera has a view reference
+        if spec.reference:
+            try:
+                self.drift = DriftDetector(spec.camera_id, spec.reference)
+            except UserError as exc:
+                raise CameraSettingsError(f"camera {spec.camera_id}: {exc}") from None
         self.source = ResilientSource(
             lambda: open_source(spec.source, **spec.source_options),
             name=f"camera {spec.camera_id} ({spec.source})",
@@ -132,6 +139,8 @@ class CameraWorker:
     # --- the camera loop
     def start(self) -> None:
         self._thread.start()
+        if self.drift is not None:
+            self.drift.start()
 
     def _run(self) -> None:
         try:
@@ -161,6 +170,8 @@ class CameraWorker:
             result = self.processor.process(frame.image, frame.index, frame.timestamp)
             was_blind = self.blind.blind
             blind = self.blind.update(sample_rows(frame.image, self.spec.scanline), frame.timestamp)
+            if self.drift is not None:
+                self.drift.offer(frame.image)
             self.stats.process_time_s += time.perf_counter() - t0
             if blind != was_blind:
                 self._log_blind(blind)
@@ -203,11 +214,14 @@ class CameraWorker:
             fps=float(self.source.fps or 0.0), version=__version__, hostname=socket.gethostname(),
             scanline=_jsonable(self.spec.scanline.to_dict()),
             foot_rows=reaches_bottom(self.spec.scanline, int(size[1])),
+            **view_change(self.drift),
         )
 
     def stop(self) -> None:
         self.endpoint.stopping = True
         self.source.stop()
+        if self.drift is not None:
+            self.drift.stop()
 
     def join(self, timeout: float | None = None) -> None:
         self._thread.join(timeout)
@@ -217,6 +231,14 @@ class CameraWorker:
         self.endpoint.undeclare()
         if self.mlog is not None:
             self.mlog.close()
+
+
+def view_change(drift: DriftDetector | None) -> dict[str, float]:
+    """NodeInfo's view-change fields: the latest estimate of the bump watch, none without one."""
+    turn = None if drift is None else drift.turn()
+    if turn is None:
+        return {}
+    return {"pan_change_deg": round(turn.pan_deg, 3), "tilt_change_deg": round(turn.tilt_deg, 3)}
 
 
 def _jsonable(d: dict) -> dict:
