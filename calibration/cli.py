@@ -7,8 +7,10 @@
     calibrate import FILE [FILE ...] --scene SCENE --floor SPEC [--world-units m] [--map NAME=ID,...]
     calibrate export --scene SCENE -o calibration.toml
     calibrate dataset wildtrack DIR -o OUT [--intrinsics zero|original] [--frames N]
+    calibrate reference SESSION --scene SCENE [--cameras ID,...] [--out DIR]
+    calibrate repose CAMERA SESSION [--scene SCENE] [--reference FILE]
 
-Every command but export and dataset updates the scene's camera entries in place (atomically, keeping the
+Every command but export, dataset and reference updates the scene's camera entries in place (atomically, keeping the
 user's comments and other keys) unless --dry-run, prints a summary table (or --json), and on bad
 input prints one line and exits with 2, leaving the scene file untouched. See docs/calibration.md.
 Each command is a module of `calibration.commands`; this is only the dispatcher.
@@ -19,11 +21,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from calibration.commands import dataset, export, import_calibration, intrinsics, noise, pose
+from calibration.commands import dataset, export, import_calibration, intrinsics, noise, pose, reference, repose
 from camnet.cli import OneLineParser, interrupt_on_signals
 from camnet.errors import run_cli
 
-COMMANDS = (intrinsics, pose, noise, import_calibration, export, dataset)
+COMMANDS = (intrinsics, pose, noise, import_calibration, export, dataset, reference, repose)
 """The command modules, in the order `calibrate --help` lists them."""
 
 

@@ -45,6 +45,9 @@ COMPARE_WIDTH = 320
 MIN_RESPONSE = 0.05
 """Phase correlation's peak below this: the two images share too little (a covered lens, the lights
 off, a turn beyond the view's overlap): no estimate rather than a wrong one."""
+MIN_MATCH = 0.5
+"""The turned reference and the view must then correlate this well (normalized, -1..1), or the estimate
+is refused: a view that changed (furniture moved, another room) is not a turn."""
 ITERATIONS = 8
 MAX_TURN_DEG = 30.0
 """A turn beyond this is not a bump the pose can be repaired from (the estimate is refused)."""
@@ -99,7 +102,19 @@ def estimate_turn(reference: np.ndarray, current: np.ndarray, ref: ViewReference
             return None
         if abs(dx) < 0.01 and abs(dy) < 0.01:
             break
+    if _match(warped, g1) < MIN_MATCH:
+        return None  # phase correlation locked onto something, but the turned reference is not this view
     return Turn(math.degrees(d_theta), math.degrees(d_tilt), float(response))
+
+
+def _match(a: np.ndarray, b: np.ndarray) -> float:
+    """Normalized correlation of two grey images over their central part (the warp's borders left out)."""
+    h, w = a.shape
+    y, x = h // 8, w // 8
+    a, b = a[y:h - y, x:w - x].ravel(), b[y:h - y, x:w - x].ravel()
+    a, b = a - a.mean(), b - b.mean()
+    den = float(np.sqrt((a @ a) * (b @ b)))
+    return float(a @ b) / den if den > 0 else 0.0
 
 
 def median_background(frames) -> np.ndarray:

@@ -15,6 +15,7 @@ MODULES = {
     "plans": ("FrameSchedule", "grid_points", "inside_with_margin", "placement_plan", "prior_placements", "read_points",
               "trajectory_plan"),
     "render": ("CameraRenderer", "people_paths", "person_objects", "render_session", "sigma_v", "tripod_objects"),
+    "turn": ("render_turning_camera",),
     "views": ("TargetViews", "target_views", "true_scene"),
     "world": ("Box", "Column", "Room3D", "Rod", "Sphere", "trace_objects"),
 }
