@@ -3,8 +3,10 @@
 A liveliness token says a node's process is there, not that its answers are any use: a frozen node
 (SIGSTOP, a hung driver) keeps its token for the zenoh lease while every query times out; a node
 whose clock is off answers with frames the head cannot place in time; a camera with a covered lens
-answers "not seen" for ever. `CameraHealth` turns each asked camera's outcome into "available" or
-"unavailable, and why", and back when the camera answers usefully again. `RateLimiter` keeps the
+answers "not seen" for ever; a camera bumped since calibration (its node says how far it turned,
+`NodeInfo.pan_change_deg`) sees, but with a pose that is no longer the scene's. `CameraHealth`
+turns each asked camera's outcome into "available" or "unavailable, and why", and back when the
+camera answers usefully again (a moved camera: when its node reports it back at its reference). `RateLimiter` keeps the
 log lines about all this to one per cause and interval, with a bounded memory.
 
 Times are seconds on any one clock the caller keeps (the live loop uses `time.monotonic()`).
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
+
+from camnet.view_reference import is_moved, turn_words
 
 OUTCOMES = ("seen", "unseen", "blind", "timeout", "unusable")
 """What one asked camera's answer was: saw the target; answered, not seen; the node says the camera
@@ -25,6 +29,7 @@ REASONS = {
     "unusable": "its answers cannot be used (a clock off, stale frames or error replies)",
     "blind": "its node reports the camera cannot see",
     "never_sees": "it never sees the target while other cameras do (lens covered, region of interest off?)",
+    "moved": "its node reports the camera turned since calibration (calibrate repose)",
 }
 
 
@@ -49,6 +54,7 @@ class Transition:
     camera_id: str
     available: bool
     reason: str
+    detail: str = ""  # for "moved": how, in words ("turned 2.1° left")
 
 
 @dataclass
@@ -58,6 +64,7 @@ class _State:
     unseen: int = 0
     down: str | None = None  # the reason it is unavailable, None when available
     down_since: float = 0.0
+    moved: bool = False  # its node reports its view turned since calibration (kept apart: answers do not end it)
 
 
 @dataclass
@@ -98,8 +105,23 @@ class CameraHealth:
         if s.down is not None and reason is None and self._recovered(s, outcome):
             was, s.down = s.down, None
             s.unseen = 0
-            return Transition(cid, True, was)
+            return None if s.moved else Transition(cid, True, was)
         return None
+
+    def view(self, camera_id: str, pan_deg: float | None, tilt_deg: float | None) -> Transition | None:
+        """A node's report of how far its camera turned (pan, as theta) and tilted since its view
+        reference, degrees (`NodeInfo`); None: the node does not say, and what was known stands.
+        Moved at `MOVED_AT_DEG`, back below `BACK_BELOW_DEG` (camnet.view_reference)."""
+        if pan_deg is None or tilt_deg is None:
+            return None
+        s = self._cams.setdefault(camera_id, _State())
+        moved = is_moved(pan_deg, tilt_deg, s.moved)
+        if moved == s.moved:
+            return None
+        s.moved = moved
+        if moved:
+            return Transition(camera_id, False, "moved", turn_words(pan_deg, tilt_deg))
+        return None if s.down is not None else Transition(camera_id, True, "moved")
 
     def _reason(self, s: _State, outcome: str) -> str | None:
         cfg = self.config
@@ -129,16 +151,18 @@ class CameraHealth:
 
     def unavailable(self) -> dict[str, str]:
         """Camera id -> reason, for the cameras that may not be selected now."""
-        return {cid: s.down for cid, s in self._cams.items() if s.down is not None}
+        return {cid: "moved" if s.moved else s.down for cid, s in self._cams.items()  # type: ignore[misc]
+                if s.down is not None or s.moved}
 
     def usable(self, alive: Iterable[str]) -> set[str]:
         down = self.unavailable()
         return {c for c in alive if c not in down}
 
     def forget(self, keep: Iterable[str]) -> None:
-        """Drop the state of cameras no longer alive (bounded memory under flapping tokens)."""
+        """Drop the state of cameras no longer alive (bounded memory under flapping tokens); a moved
+        camera's is kept (a node restarted under the head is not a repaired pose)."""
         keep = set(keep)
-        for cid in [c for c in self._cams if c not in keep]:
+        for cid in [c for c, s in self._cams.items() if c not in keep and not s.moved]:
             del self._cams[cid]
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Iterable, Mapping
+from typing import Callable, Iterable, Mapping
 
 import zenoh
 
@@ -34,6 +34,7 @@ class Discovery:
         self.homes = dict(homes)
         self.reporter = reporter
         self.infos: dict[str, P.NodeInfo] = {}
+        self.on_view: Callable[[str, P.NodeInfo], None] | None = None  # told every info (its view change)
         self.other_heads: set[str] = set()
         self._answerers: dict[str, dict[str, str]] = {}  # camera -> {zenoh id of an answerer: hostname}
         self._alive: set[str] = set()
@@ -168,6 +169,8 @@ class Discovery:
             self.reporter.drop(f"unexpected info from {cid}", f"it is for {info.camera_id}")
             return
         self.infos[cid] = info
+        if self.on_view is not None:
+            self.on_view(cid, info)
         with self._lock:
             answerers = self._answerers.setdefault(cid, {})
             if len(answerers) < MAX_ANSWERERS:

@@ -65,6 +65,7 @@ class NodeLink:
         self.discovery = Discovery(session, room, self.scene_ids, homes, self.reporter, announce=announce,
                                    head_id=self.head_id)
         self.queries = QueryPath(session, room, homes, self.clocks, self.reporter, health)
+        self.discovery.on_view = self.queries.view_report  # a camera bumped since calibration is not selected
         self.other_heads: set[str] = self.discovery.other_heads  # the same set, kept up to date by discovery
         self.infos: dict[str, P.NodeInfo] = self.discovery.infos
         self._estimates = session.declare_publisher(P.estimate_key(room))

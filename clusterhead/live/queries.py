@@ -194,8 +194,22 @@ class QueryPath:
         with self._lock:
             return {c: r for c, r in self.health.unavailable().items() if c in alive}
 
+    def view_report(self, cid: str, info: P.NodeInfo) -> None:
+        """A node's info says how far its camera turned since calibration: a moved camera is not selected."""
+        with self._lock:
+            t = self.health.view(cid, info.pan_change_deg, info.tilt_change_deg)
+            if t is not None:
+                self._transition(t)
+
     def _transition(self, t: Transition) -> None:
-        if t.available:
+        if t.reason == "moved":
+            if t.available:
+                log.warning("camera %s is back at its calibrated view: available for selection again", t.camera_id)
+            else:
+                log.warning("camera %s %s since calibration: not used; run `calibrate repose %s SESSION` with a "
+                            "short recording of it (docs/calibration.md, \"A bumped camera\")", t.camera_id, t.detail,
+                            t.camera_id)
+        elif t.available:
             log.warning("camera %s is available for selection again", t.camera_id)
         else:
             log.warning("camera %s is unavailable for selection: %s", t.camera_id, REASONS[t.reason])
