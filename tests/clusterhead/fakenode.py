@@ -19,6 +19,7 @@ class Behaviour:
     oversized: bool = False  # answers with a measurement over the protocol's cap
     hostname: str = "pc-fake"
     clock: bool = True  # answers the clock exchange
+    view: tuple[float, float] | None = None  # (pan, tilt) degrees its NodeInfo says the camera turned; None: not said
 
 
 class FakeNode:
@@ -66,7 +67,9 @@ class FakeNode:
 
     def _on_info(self, query) -> None:
         info = P.NodeInfo(room=self.room, camera_id=self.camera_id, resolution=(640, 480), source="fake:",
-                          fps=15.0, version="test", hostname=self.b.hostname)
+                          fps=15.0, version="test", hostname=self.b.hostname,
+                          pan_change_deg=None if self.b.view is None else self.b.view[0],
+                          tilt_change_deg=None if self.b.view is None else self.b.view[1])
         query.reply(P.info_key(self.room, self.camera_id), info.to_bytes())
 
     def _on_clock(self, query) -> None:
