@@ -86,7 +86,10 @@ def run(args) -> int:
     result = repose(cam, ref, reference_image, session_background(session, args.camera))
     update = {args.camera: {"theta_deg": round(math.degrees(result.theta), 6),
                             "tilt_deg": round(math.degrees(result.tilt), 6)}}
-    written = write_scene(scene_path, update, args.dry_run)
+    try:
+        written = write_scene(scene_path, update, args.dry_run)
+    except OSError as exc:  # a disk that fails: the scene is as it was (it is replaced by rename)
+        raise UserError(f"cannot write ({exc.strerror or exc})", source=str(scene_path)) from None
     if written:
         png = png_bytes(result.background)
         writing(ref_path, lambda: write_view_reference(ref_path, result.reference, png))
