@@ -19,6 +19,7 @@ import pytest
 from calibration.repose import png_bytes, reference_of
 from camnet import protocol as P
 from camnet.camera import turn_from_shift, turn_homography
+from camnet.errors import UserError
 from camnet.scene import Intrinsics, load_scene
 from camnet.view_reference import MOVED_AT_DEG, ViewReference, is_moved, load_view_reference, write_view_reference
 from labnode.drift import DriftDetector, estimate_turn
@@ -87,7 +88,7 @@ def test_a_real_video_shifted_by_a_few_pixels(shared_data):
     h, w = frame.shape[:2]
     intr = Intrinsics.from_fov(w, h, math.radians(50.0))
     ref = ViewReference("cam01", Path("unused.png"), w, h, intr.fx, intr.fy, intr.cx, intr.cy, 1.0, 0.0)
-    for dx, dy in ((6.0, 0.0), (-4.0, 3.0), (0.0, -5.0), (1.0, 0.0)):
+    for dx, dy in ((6.0, 0.0), (-4.0, 3.0), (0.0, -5.0), (1.0, 0.0), (24.0, -12.0)):
         shifted = cv2.warpAffine(frame, np.float32([[1, 0, dx], [0, 1, dy]]), (w, h), borderMode=cv2.BORDER_REPLICATE)
         turn = estimate_turn(frame, shifted, ref)
         want_pan, want_tilt = (math.degrees(a) for a in turn_from_shift(dx, dy, intr.fx, intr.fy, 0.0))
@@ -192,3 +193,26 @@ def test_a_node_reports_a_camera_turned_mid_run(tmp_path, turning_sessions, star
     assert "cam05: turned" not in log
     print(f"turn reported {reported_at - turned_at:.1f} s after the frame of the turn was served "
           f"(moved at {MOVED_AT_DEG}°)")
+
+
+def test_node_toml_reference_is_checked_when_read(tmp_path, demo_camera):
+    from labnode.config import load_node_config
+
+    _, _, ref, reference = demo_camera
+    write_view_reference(tmp_path / "refs" / "cam04.toml", replace(ref, image=tmp_path / "refs" / "cam04.png"),
+                         png_bytes(reference))
+    video = tmp_path / "v.avi"
+    video.write_bytes(b"")
+    toml = tmp_path / "node.toml"
+
+    def node_toml(cid: str, reference_key: str) -> None:
+        toml.write_text(f'[[camera]]\nid = "{cid}"\nsource = "file:v.avi"\nreference = "{reference_key}"\n')
+
+    node_toml("cam04", "refs/cam04.toml")
+    assert load_node_config(toml).cameras[0].reference == str(tmp_path / "refs" / "cam04.toml")
+    for cid, key, said in (("cam04", "refs/nope.toml", "camera[0].reference: no such file"),
+                           ("cam05", "refs/cam04.toml", "is camera 'cam04''s reference, not 'cam05''s")):
+        node_toml(cid, key)
+        with pytest.raises(UserError) as e:
+            load_node_config(toml)
+        assert said in str(e.value) and "\n" not in str(e.value)
