@@ -138,6 +138,7 @@ class DriftDetector:
         self._moved = False
         self._stop = threading.Event()
         self._mtime = 0.0
+        self._size_said = False
         self.ref, self._ref_image = self._load()
         self.estimates = 0
         self._thread = threading.Thread(target=self._run, name=f"drift-{camera_id}", daemon=True)
@@ -171,7 +172,12 @@ class DriftDetector:
             return
         self._sampled_at = now
         if image.shape[1] != self.ref.width or image.shape[0] != self.ref.height:
-            return  # another resolution than the reference's: nothing to compare (said once, by `turn`)
+            if not self._size_said:  # another resolution than the reference's: nothing to compare
+                self._size_said = True
+                log.warning("camera %s: its frames are %dx%d px, its view reference %s is %dx%d: the bump watch is "
+                            "off (take the reference at this resolution)", self.camera_id, image.shape[1],
+                            image.shape[0], self.path, self.ref.width, self.ref.height)
+            return
         small = grey_scaled(image, compare_scale(self.ref.width))
         with self._lock:
             self._samples.append(small)
