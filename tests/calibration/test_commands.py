@@ -22,14 +22,15 @@ from .conftest import bytes_of
 
 def test_every_command_is_a_module_with_add_parser_and_run():
     names = {c.__name__.rsplit(".", 1)[1] for c in COMMANDS}
-    assert names == {"intrinsics", "pose", "noise", "import_calibration", "export", "dataset"}
+    assert names == {"intrinsics", "pose", "noise", "import_calibration", "export", "dataset", "reference", "repose"}
     for command in COMMANDS:
         assert callable(command.add_parser) and callable(command.run)
     parser = build_parser()
     for argv in (["intrinsics", "--scene", "s", "--camera", "c", "--images", "d", "--board", "b"],
                  ["pose", "sess", "--scene", "s"], ["noise", "sess", "--scene", "s"],
                  ["import", "f", "--scene", "s"], ["export", "--scene", "s", "-o", "o"],
-                 ["dataset", "wildtrack", "d", "-o", "o"]):
+                 ["dataset", "wildtrack", "d", "-o", "o"], ["reference", "sess", "--scene", "s"],
+                 ["repose", "cam01", "sess"]):
         args = parser.parse_args(argv)
         assert args.func.__module__ == f"calibration.commands.{'import_calibration' if argv[0] == 'import' else argv[0]}"
 
