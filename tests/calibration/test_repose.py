@@ -19,6 +19,8 @@ from camnet.view_reference import load_view_reference, reference_path
 
 from .conftest import REPO, bytes_of
 
+pytestmark = pytest.mark.slow  # every test reads a rendered session (5 s to render, once)
+
 DEMO_SCENE = REPO / "recordings" / "demo" / "scene.toml"
 TURN_DEG, TILT_DEG = -1.7, 0.6
 

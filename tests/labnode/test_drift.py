@@ -22,7 +22,7 @@ from camnet.camera import turn_from_shift, turn_homography
 from camnet.errors import UserError
 from camnet.scene import Intrinsics, load_scene
 from camnet.view_reference import MOVED_AT_DEG, ViewReference, is_moved, load_view_reference, write_view_reference
-from labnode.drift import DriftDetector, estimate_turn
+from labnode.drift import DriftDetector, compare_scale, estimate_turn, grey_scaled
 from recordings.session import read_background
 from tests.labnode.helpers import REPO, get_one
 from tests.support.net import endpoint
@@ -51,6 +51,7 @@ def demo_camera():
     return scene, cam, ref, _render(scene, cam)
 
 
+@pytest.mark.slow  # renders (about a second each)
 @pytest.mark.parametrize("turn_deg, tilt_deg", [(0.0, 0.0), (0.2, 0.0), (1.0, 0.0), (-2.0, 0.0), (1.5, -0.7),
                                                 (0.0, 1.2), (-4.0, 1.0)])
 def test_a_rendered_turn_is_estimated_within_a_tenth_of_a_degree(demo_camera, turn_deg, tilt_deg):
@@ -63,6 +64,7 @@ def test_a_rendered_turn_is_estimated_within_a_tenth_of_a_degree(demo_camera, tu
     assert is_moved(turn.pan_deg, turn.tilt_deg) == (max(abs(turn_deg), abs(tilt_deg)) >= 1.0)
 
 
+@pytest.mark.slow  # renders
 def test_another_room_is_no_turn(demo_camera):
     """A view that is not the reference's turned (here: another camera's) gives no estimate, not a wrong one."""
     scene, cam, ref, reference = demo_camera
@@ -81,6 +83,12 @@ def _real_frame(shared_data: Path) -> np.ndarray:
     return frame
 
 
+def _as_the_node_compares(reference: np.ndarray, now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both images grey and downscaled to the width the node compares at (320 px)."""
+    scale = compare_scale(reference.shape[1])
+    return grey_scaled(reference, scale), grey_scaled(now, scale)
+
+
 def test_a_real_video_shifted_by_a_few_pixels(shared_data):
     """A real camera's frame (pose2sim, a lab with a person on a treadmill) shifted by cv2.warpAffine:
     the turn is the one that moves the centre by that shift, through the camera model."""
@@ -90,7 +98,7 @@ def test_a_real_video_shifted_by_a_few_pixels(shared_data):
     ref = ViewReference("cam01", Path("unused.png"), w, h, intr.fx, intr.fy, intr.cx, intr.cy, 1.0, 0.0)
     for dx, dy in ((6.0, 0.0), (-4.0, 3.0), (0.0, -5.0), (1.0, 0.0), (24.0, -12.0)):
         shifted = cv2.warpAffine(frame, np.float32([[1, 0, dx], [0, 1, dy]]), (w, h), borderMode=cv2.BORDER_REPLICATE)
-        turn = estimate_turn(frame, shifted, ref)
+        turn = estimate_turn(*_as_the_node_compares(frame, shifted), ref)
         want_pan, want_tilt = (math.degrees(a) for a in turn_from_shift(dx, dy, intr.fx, intr.fy, 0.0))
         assert turn is not None
         assert turn.pan_deg == pytest.approx(want_pan, abs=0.03 + 0.05 * abs(want_pan)), (dx, dy)
@@ -106,7 +114,7 @@ def test_a_real_video_turned_through_the_camera_model(shared_data):
     for turn_deg, tilt_deg in ((1.0, 0.0), (-2.5, 0.8), (0.2, 0.0)):
         hom = turn_homography(intr.matrix, ref.pose, math.radians(turn_deg), math.radians(tilt_deg))
         turned = cv2.warpPerspective(frame, hom, (w, h), borderMode=cv2.BORDER_REPLICATE)
-        turn = estimate_turn(frame, turned, ref)
+        turn = estimate_turn(*_as_the_node_compares(frame, turned), ref)
         assert turn is not None
         assert turn.pan_deg == pytest.approx(turn_deg, abs=0.1)
         assert turn.tilt_deg == pytest.approx(tilt_deg, abs=0.1)
@@ -121,6 +129,7 @@ def _reference_for(session, scene_path: Path, camera_id: str, folder: Path) -> P
     return path
 
 
+@pytest.mark.slow  # renders
 def test_the_detector_rereads_a_changed_reference(tmp_path, demo_camera):
     scene, cam, ref, reference = demo_camera
     path = tmp_path / "cam04.toml"
@@ -195,6 +204,7 @@ def test_a_node_reports_a_camera_turned_mid_run(tmp_path, turning_sessions, star
           f"(moved at {MOVED_AT_DEG}°)")
 
 
+@pytest.mark.slow  # renders
 def test_node_toml_reference_is_checked_when_read(tmp_path, demo_camera):
     from labnode.config import load_node_config
 
