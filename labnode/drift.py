@@ -139,6 +139,7 @@ class DriftDetector:
         self._stop = threading.Event()
         self._mtime = 0.0
         self._size_said = False
+        self._failed = ""  # the last failure said
         self.ref, self._ref_image = self._load()
         self.estimates = 0
         self._thread = threading.Thread(target=self._run, name=f"drift-{camera_id}", daemon=True)
@@ -192,7 +193,9 @@ class DriftDetector:
                 self._reload_if_changed()
                 self.estimate()
             except Exception as exc:  # noqa: BLE001 - the watch must not stop the camera
-                log.warning("camera %s: view check failed: %s", self.camera_id, exc)
+                if str(exc) != self._failed:  # once per cause, not once a second
+                    self._failed = str(exc)
+                    log.warning("camera %s: view check failed: %s: %s", self.camera_id, type(exc).__name__, exc)
 
     def _reload_if_changed(self) -> None:
         if _mtime(self.path) == self._mtime:
@@ -203,6 +206,8 @@ class DriftDetector:
             log.warning("camera %s: the view reference changed but cannot be read: %s", self.camera_id, exc)
             return
         log.info("camera %s: view reference %s read again", self.camera_id, self.path)
+        with self._lock:
+            self._samples.clear()  # they may be of the old reference's size
         self._turn, self._moved = None, False
 
     def estimate(self) -> Turn | None:

@@ -226,3 +226,20 @@ def test_node_toml_reference_is_checked_when_read(tmp_path, demo_camera):
         with pytest.raises(UserError) as e:
             load_node_config(toml)
         assert said in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_reference_the_node_cannot_use_is_one_line_exit_2(tmp_path):
+    """An image that is no image, or not of the size its file says: refused at the start, exit 2."""
+    from tests.support.processes import run_module
+
+    ref = ViewReference("cam03", tmp_path / "cam03.png", 320, 240, 368.0, 368.0, 160.0, 120.0, 1.0, 0.0)
+    write_view_reference(tmp_path / "cam03.toml", ref, b"not a png")
+    (tmp_path / "node.toml").write_text('[[camera]]\nid = "cam03"\nsource = "file:%s"\nreference = "cam03.toml"\n'
+                                        % (REPO / "recordings" / "demo" / "cam03.avi"))
+    for png, said in ((b"not a png", "cam03.png: is not a PNG"),
+                      (png_bytes(np.zeros((240, 300, 3), np.uint8)), "the image is 300x240 px, the file says 320x240")):
+        (tmp_path / "cam03.png").write_bytes(png)
+        proc = run_module("labnode", "run", "--config", tmp_path / "node.toml", "--listen", endpoint(), "--duration",
+                          "5", timeout=60)
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(err) == 1 and said in err[0], proc.stderr
