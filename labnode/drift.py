@@ -17,7 +17,8 @@ little), which a single shift would average into a few percent of error; the war
 
 The reference file (`camnet.view_reference`) is read again when it changes on disk, so a camera
 re-posed with `calibrate repose` (which rewrites it) is compared with its new view without a
-restart. Costs: ~10 ms of one core per estimate at 320x240 (one a second), a resize per sample.
+restart. Costs (benchmarks/bench_drift.py): ~15 ms of one core a second at 320x240 (the median and the
+estimate), 0.15 ms per sample on the frame path.
 """
 
 from __future__ import annotations
@@ -120,7 +121,14 @@ def _match(a: np.ndarray, b: np.ndarray) -> float:
 def median_background(frames) -> np.ndarray:
     """The per-pixel median of grey frames (people passing through drop out)."""
     stack = np.stack(list(frames))
-    return np.median(stack, axis=0).astype(np.float32) if len(stack) > 1 else stack[0]
+    n = len(stack)
+    if n == 1:
+        return stack[0]
+    k = n // 2
+    upper = np.partition(stack, k, axis=0)[k]  # a partial sort: ~3x faster than np.median's
+    if n % 2:
+        return upper.astype(np.float32)
+    return ((np.partition(stack, k - 1, axis=0)[k - 1] + upper) / 2).astype(np.float32)
 
 
 class DriftDetector:

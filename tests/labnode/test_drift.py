@@ -15,6 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from calibration.repose import png_bytes, reference_of
 from camnet import protocol as P
@@ -22,7 +24,7 @@ from camnet.camera import turn_from_shift, turn_homography
 from camnet.errors import UserError
 from camnet.scene import Intrinsics, load_scene
 from camnet.view_reference import MOVED_AT_DEG, ViewReference, is_moved, load_view_reference, write_view_reference
-from labnode.drift import DriftDetector, compare_scale, estimate_turn, grey_scaled
+from labnode.drift import DriftDetector, compare_scale, estimate_turn, grey_scaled, median_background
 from recordings.session import read_background
 from tests.labnode.helpers import REPO, get_one
 from tests.support.net import endpoint
@@ -243,3 +245,11 @@ def test_a_reference_the_node_cannot_use_is_one_line_exit_2(tmp_path):
                           "5", timeout=60)
         err = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(err) == 1 and said in err[0], proc.stderr
+
+
+@given(n=st.integers(1, 7), seed=st.integers(0, 2**16))
+@settings(max_examples=30, deadline=None)
+def test_the_background_is_the_per_pixel_median(n, seed):
+    rng = np.random.default_rng(seed)
+    frames = [rng.integers(0, 256, (12, 16)).astype(np.float32) for _ in range(n)]
+    np.testing.assert_allclose(median_background(frames), np.median(np.stack(frames), axis=0))
