@@ -146,6 +146,9 @@ def test_the_detector_rereads_a_changed_reference(tmp_path, demo_camera):
                          png_bytes(turned))
     d._reload_if_changed()
     assert load_view_reference(path).theta == pytest.approx(cam.theta + math.radians(2.0))
+    assert d.turn() is None and d.estimate() is None  # the old samples are gone with the old reference
+    for _ in range(3):
+        d.offer(turned)
     assert d.estimate().pan_deg == pytest.approx(0.0, abs=0.05)
 
 
