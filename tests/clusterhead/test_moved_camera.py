@@ -77,7 +77,9 @@ def test_a_live_head_stops_asking_a_bumped_camera_and_says_so_once(caplog):
     def on_tick(record) -> None:
         records.append(record)
         moved = said("cam03 turned")
-        if moved and "repose" not in times and record.published_ts > moved[0].created + 3.0:
+        if moved and record.published_ts > moved[0].created + 0.2 and set(record.asked) == {"cam01", "cam02", "cam04"}:
+            times["others"] = times.get("others", 0) + 1
+        if times.get("others", 0) >= 8 and "repose" not in times:  # eight ticks without it (however slow they are)
             times["repose"] = time.time()  # re-posed: its node reports it at its (new) reference
             behaviours["cam03"].view = (0.02, 0.01)
         back = said("cam03 is back")
@@ -86,7 +88,7 @@ def test_a_live_head_stops_asking_a_bumped_camera_and_says_so_once(caplog):
 
     threading.Timer(0.3, lambda: nodes.extend(FakeNode(scene.room.name, cid, ep, behaviours[cid]) for cid in ids)).start()
     try:
-        live.main(zenoh_config(listen=[ep]), scene, HeadConfig(k=3), rate=10.0, duration=45.0, stop=stop,
+        live.main(zenoh_config(listen=[ep]), scene, HeadConfig(k=3), rate=10.0, duration=60.0, stop=stop,
                   on_tick=on_tick, tick_mode="timer")
     finally:
         for n in nodes:
@@ -98,4 +100,4 @@ def test_a_live_head_stops_asking_a_bumped_camera_and_says_so_once(caplog):
     assert "repose" in times and stop.is_set(), "the camera never came back"
     while_moved = [r for r in records if moved[0].created + 0.2 < r.published_ts < times["repose"]]
     assert while_moved and all("cam03" not in r.asked for r in while_moved)
-    assert sum(set(r.asked) == {"cam01", "cam02", "cam04"} for r in while_moved) >= 5  # k = 3 of the others
+    assert sum(set(r.asked) == {"cam01", "cam02", "cam04"} for r in while_moved) >= 8  # k = 3 of the others
