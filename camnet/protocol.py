@@ -25,6 +25,7 @@ from camnet.protocol_keys import (  # noqa: F401  the keys are part of this cont
     estimate_key, occluders_key, room_keys, node_keys, measurement_wildcard, info_wildcard, query_wildcard,
     liveliness_wildcard, parse_key, camera_id_from_key, room_from_key)
 from camnet.wirefields import ProtocolError, _bool, _finite, _int, _name_list, _set, _str, validate_name
+from camnet.wiretracks import TrackEstimate, track_list
 
 PROTOCOL_VERSION = 1
 """Major version of the wire format; see the versioning rule in the module docstring."""
@@ -331,6 +332,7 @@ class Estimate(_Payload):
     cameras_asked: tuple[str, ...]
     cameras_seen: tuple[str, ...]
     method: str  # localization method, e.g. "linear", "bayes", "prior"
+    tracks: tuple[TrackEstimate, ...] | None = None  # everyone tracked (camnet.wiretracks); None: not sent
 
     def __post_init__(self):
         validate_name(self.room, "room")
@@ -357,6 +359,8 @@ class Estimate(_Payload):
         _set(self, "cameras_asked", asked)
         _set(self, "cameras_seen", seen)
         _str(self.method, "method", max_len=64)
+        if self.tracks is not None:
+            _set(self, "tracks", track_list(self.tracks, asked))
 
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
@@ -364,6 +368,10 @@ class Estimate(_Payload):
         d["cov"] = [list(r) for r in self.cov]
         d["cameras_asked"] = list(self.cameras_asked)
         d["cameras_seen"] = list(self.cameras_seen)
+        if self.tracks is None:
+            del d["tracks"]  # not sent: the v1 payload of a head that tracks one target
+        else:
+            d["tracks"] = [t.to_dict() for t in self.tracks]
         return d
 
 

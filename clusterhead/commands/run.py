@@ -68,9 +68,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="select in a thread of its own, off the tick's path: each tick takes the newest selection, "
                         "made for the prior of a tick or two before (for a hundred cameras and more, with a core "
                         "to spare; docs/clusterhead.md)")
+    p.add_argument("--people", choices=PEOPLE_MODES, default="auto",
+                   help="track everyone in the room and select cameras for all of them (docs/math.md, 'One camera "
+                        "budget'): auto (default) when the scene has a [people] section, on, or off")
     p.add_argument("--summary-json", default=None, help="write a run summary (latency, counters, node events) here")
     p.set_defaults(func=run)
     return p
+
+
+PEOPLE_MODES = ("auto", "on", "off")
+
+
+def people_enabled(scene: Scene, mode: str) -> bool:
+    """`--people`: auto tracks everyone when the scene describes its people (`[people]`)."""
+    return mode == "on" or (mode == "auto" and scene.people_given is not None)
 
 
 def head_config(scene: Scene, k: int | None, method: str | None, localizer: str, **extra) -> HeadConfig:
@@ -174,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = live.main(conf, scene, config, rate=rate, query_timeout=timeout_ms / 1e3,
                             rerun=None if viz else sink, viz=viz, duration=duration, stop=stop, tick_mode=args.tick,
-                            endpoints=net.listen, selection_thread=args.selection_thread)
+                            endpoints=net.listen, selection_thread=args.selection_thread,
+                            people=people_enabled(scene, args.people))
     except live.ZenohSessionError as exc:
         if viz is not None:
             viz.close()  # main closes its views once the session is open; this one never opened

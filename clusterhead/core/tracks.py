@@ -39,6 +39,7 @@ class PersonTrack:
     hits: int = 1  # detections in a row
     misses: int = 0  # frames in a row without one
     confirmed: bool = False
+    detection: int | None = None  # the index of the detection it took in the last frame (None: missed)
 
     @property
     def position(self) -> np.ndarray:
@@ -69,10 +70,12 @@ class MultiTracker:
         pairs, lone = self._associate(detections)
         for ti, di in pairs:
             self._update(self.tracks[ti], detections[di])
+            self.tracks[ti].detection = di
         matched = {ti for ti, _ in pairs}
         survivors = []
         for i, t in enumerate(self.tracks):
             if i not in matched:
+                t.detection = None
                 t.misses += 1
                 t.hits = 0
                 if not t.confirmed or t.misses >= self.model.death_misses:
@@ -80,8 +83,15 @@ class MultiTracker:
             survivors.append(t)
         for di in lone:
             survivors.append(self._birth(detections[di]))
+            survivors[-1].detection = di
         self.tracks = survivors
         return [t for t in self.tracks if t.confirmed and t.misses == 0]
+
+    def prediction(self, track: PersonTrack, time: float) -> tuple[np.ndarray, np.ndarray]:
+        """A track's position and its covariance predicted to `time` (s), the track left as it is."""
+        ahead = PersonTrack(track.id, track.mean.copy(), track.cov.copy())
+        self._predict(ahead, 0.0 if self.time is None else max(0.0, time - self.time))
+        return ahead.position.copy(), ahead.position_cov
 
     def _predict(self, t: PersonTrack, dt: float) -> None:
         f = np.eye(4)

@@ -29,18 +29,21 @@ import math
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
 from camnet import protocol as P
 from camnet.scene import Scene
+from clusterhead.core.crowd_head import CrowdHead
 from clusterhead.core.fusion import Fix
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, adopt_plan
 from clusterhead.core.tick import (DEFAULT_MAX_AGE, DEFAULT_QUERY_TIMEOUT, AheadPlan, Ask, Asked, Choice, Clock,
                                    LinkHealth, LogLine, TickConfig, TickPolicy, health_line, newer_answers)
 from clusterhead.live.link import NodeEvent, NodeLink, OccluderPriorFeed
 from clusterhead.live.monitor import Monitor
+from clusterhead.live.people import PeopleOutput
 from clusterhead.live.selector import BackgroundSelector
 from clusterhead.live.session import ZenohSessionError, open_session
 from clusterhead.live.summary import MAX_RECORDS, LiveSummary, TickRecord, link_summary
@@ -63,12 +66,15 @@ class LiveLoop:
                  query_timeout: float = DEFAULT_QUERY_TIMEOUT, max_age: float = DEFAULT_MAX_AGE,
                  viz=None, stop: threading.Event | None = None,
                  on_tick: Callable[[TickRecord], None] | None = None, tick_mode: str = "frame",
-                 endpoints: Sequence[str] = (), selector: BackgroundSelector | None = None):
-        """`selector`: select in that thread, off the tick's path (`clusterhead.live.selector`)."""
+                 endpoints: Sequence[str] = (), selector: BackgroundSelector | None = None,
+                 people: PeopleOutput | None = None):
+        """`selector`: select in that thread, off the tick's path (`clusterhead.live.selector`);
+        `people`: everyone's tracks in the estimates and as occluder priors (`clusterhead.live.people`)."""
         config = TickConfig(head.scene.room.name, rate, tick_mode, query_timeout, max_age, tuple(endpoints),
                             select_ahead=selector is None)
         self.policy = TickPolicy(config, read_clock())
         self.head, self.link, self.feed, self.viz, self.selector = head, link, feed, viz, selector
+        self.people = people
         self.stop = stop or threading.Event()
         self.on_tick = on_tick
         self.records: deque[TickRecord] = deque(maxlen=MAX_RECORDS)  # the latest ticks (bounded memory)
@@ -195,6 +201,9 @@ class LiveLoop:
     def _publish(self, now: Clock, plan: TickPlan, fix: Fix, asked: Asked, compute: float, compute_cpu: float) -> None:
         """Publish the Estimate, record the tick, log it to Rerun."""
         pub = self.policy.publish(plan, fix, asked.answers, now)
+        if self.people is not None:
+            pub = replace(pub, estimate=self.people.estimate(pub.estimate))
+            self.people.publish(time.time())
         self.link.publish(pub.estimate)
         tick_cpu = time.thread_time() - self._tick_cpu0 + self._ahead_cpu
         rec = TickRecord(pub.tick, pub.capture_ts, time.time(), compute, plan.camera_ids, pub.estimate.cameras_seen,
@@ -247,7 +256,7 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
          rerun: str | None = None, duration: float | None = None, max_ticks: int | None = None,
          stop: threading.Event | None = None, on_tick: Callable[[TickRecord], None] | None = None,
          tick_mode: str = "frame", endpoints: Sequence[str] = (), monitor: bool = True,
-         viz=None, selection_thread: bool = False) -> LiveSummary:
+         viz=None, selection_thread: bool = False, people: bool = False) -> LiveSummary:
     """Run the head on zenoh configuration `conf` until `stop`, `duration` seconds or `max_ticks`
     (or until its ticks keep failing: then the summary's `failure` says why).
 
@@ -259,9 +268,10 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
     nodes' clocks and probe unavailable cameras in the background (`clusterhead.live.monitor`);
     viz: a view made by the caller (`clusterhead.views.viz.RoomViz`'s methods; instead of
     `rerun`), closed here; selection_thread: select in a thread of its own, off the tick's path
-    (`clusterhead.live.selector`). Raises ZenohSessionError when the session cannot be opened.
+    (`clusterhead.live.selector`); people: track everyone in the room and select for all of them
+    (`clusterhead.core.crowd_head`). Raises ZenohSessionError when the session cannot be opened.
     """
-    head = Head(scene, config)
+    head = CrowdHead(scene, config) if people else Head(scene, config)
     if viz is None and rerun:
         from clusterhead.views.viz import RoomViz  # imports rerun (~0.5 s): only when a view is asked for
 
@@ -279,8 +289,10 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
         link = NodeLink(session, scene.room.name, scene.camera_ids, on_event, homes=scene.shared_cameras)
         feed = OccluderPriorFeed(session, scene.room.name, link.reporter)
         selector = BackgroundSelector(head, 1.0 / rate) if selection_thread else None
+        crowd = PeopleOutput(session, scene.room.name, head, feed) if people else None
         loop = LiveLoop(head, link, feed, rate=rate, query_timeout=query_timeout, max_age=max_age, viz=viz,
-                        stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints, selector=selector)
+                        stop=stop, on_tick=on_tick, tick_mode=tick_mode, endpoints=endpoints, selector=selector,
+                        people=crowd)
         watch = Monitor(link, 1.0 / rate, max_age=max_age).start() if monitor else None
         try:
             loop.run(duration, max_ticks, t_start)
@@ -289,6 +301,8 @@ def main(conf, scene: Scene, config: HeadConfig, *, rate: float = 15.0,
                 selector.close()
             if watch is not None:
                 watch.close()
+            if crowd is not None:
+                crowd.close()
             feed.close()
             link.close()
             if viz is not None:
