@@ -31,15 +31,17 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from camnet import protocol as P
+from camnet.camera import PinholeCamera
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.core.crowd_greedy import greedy_sum_fast
 from clusterhead.core.crowd_selection import summed_mse
+from clusterhead.core.crowd_views import body_columns
 from clusterhead.core.fusion import Fix
 from clusterhead.core.metric import MetricConfig, prepare_metric
 from clusterhead.core.people import PeopleDetector, RunWithFoot
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, symmetric_kl
 from clusterhead.core.selection import Selection
-from clusterhead.core.tracks import Detection, MultiTracker
+from clusterhead.core.tracks import CHI2_2D_99, Detection, MultiTracker
 
 TARGET_TRACK_ID = 0
 """The colour-marked target's track id (the multi-target tracker numbers the others from 1)."""
@@ -96,6 +98,7 @@ class CrowdHead(Head):
         self.reports: tuple[TrackReport, ...] = ()
         self.crowd_last: _CrowdChoice | None = None
         self.crowd_selections = 0  # ticks selected for several people (the others: the paper's tick)
+        self._models: dict[int, PinholeCamera] = {}
         self._floor = np.eye(2) * scene.people.radius ** 2  # a track's prior is never sharper than a body
 
     # ------------------------------------------------------------------ selection
@@ -185,12 +188,9 @@ class CrowdHead(Head):
             cam = self.scene.cameras[index[cid]]
             runs[index[cid]] = scaled_runs(m, cam.intrinsics.width if cam.intrinsics else m.image_width)
         found = self.detector.detect(runs) if runs else []
-        where = fix.mean if fix.informative else plan.prior.mean
-        if found:
-            d = [float(np.hypot(*(p.mean - where))) for p in found]
-            j = int(np.argmin(d))
-            if d[j] <= self.scene.people.gate:
-                found = found[:j] + found[j + 1:]  # the colour-marked target: its own track
+        j = self._target_detection(found, fix if fix.informative else plan.prior, self._target_columns(answers))
+        if j is not None:
+            found = found[:j] + found[j + 1:]  # the colour-marked target: its own track
         self.people.step(plan.time, [Detection(p.mean, p.cov) for p in found])
         ids = self.scene.camera_ids
         reports = [TrackReport(TARGET_TRACK_ID, np.asarray(fix.mean, float).copy(), np.asarray(fix.cov, float).copy(),
@@ -202,6 +202,46 @@ class CrowdHead(Head):
             reports.append(TrackReport(t.id, t.position.copy(), t.position_cov.copy(), seen))
         self.reports = tuple(reports)
         return self.reports
+
+    def _target_columns(self, answers: Mapping[str, P.Measurement | None]) -> dict[int, float]:
+        """Scene camera index -> the target's column (calibrated px) in the answers that saw its colour."""
+        index = {cid: i for i, cid in enumerate(self.scene.camera_ids)}
+        out = {}
+        for cid, m in answers.items():
+            if m is not None and m.seen and cid in index:
+                cam = self.scene.cameras[index[cid]]
+                width = cam.intrinsics.width if cam.intrinsics else m.image_width
+                out[index[cid]] = float(m.center_col) * width / m.image_width
+        return out
+
+    def _target_detection(self, found: Sequence, target, columns: Mapping[int, float]) -> int | None:
+        """The detection that is the colour-marked target: among those whose body covers the target's
+        column in every camera that saw its colour (`columns`; any detection when none did), the
+        nearest to `target` (its fix, else its prior) in the Mahalanobis distance of their summed
+        covariances; with no camera's colour to go by it must be within the 99 % gate or the
+        `[people]` gate (scene units). None when no detection is the target."""
+        if not found:
+            return None
+        mean, cov = np.asarray(target.mean, float), np.asarray(target.cov, float)
+        m2 = np.array([float((p.mean - mean) @ np.linalg.solve(cov + p.cov, p.mean - mean)) for p in found])
+        if columns:
+            covers = np.array([all(self._covers(c, p.mean, col) for c, col in columns.items()) for p in found])
+            if covers.any():
+                return int(np.flatnonzero(covers)[np.argmin(m2[covers])])
+        j = int(np.argmin(m2))
+        near = float(np.hypot(*(found[j].mean - mean))) <= self.scene.people.gate
+        return j if m2[j] <= CHI2_2D_99 or near else None
+
+    def _covers(self, camera: int, xy: np.ndarray, column: float) -> bool:
+        """Does a person standing at `xy` cover `column` (calibrated px, with a bin's slack) in that camera?"""
+        model = self._models.get(camera)
+        if model is None:
+            cam = self.scene.cameras[camera]
+            model = self._models[camera] = PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt,
+                                                                    cam.intrinsics, cam.roll)
+        left, right = body_columns(model, xy, self.scene.people.radius, self.scene.people.height)
+        slack = self.detector.config.column_bin_px
+        return left - slack <= column <= right + slack
 
     def occluder_priors_out(self, room: str, timestamp: float) -> P.OccluderPriors:
         """Every tracked person as a moving-occluder prior (the target too: it occludes others)."""
