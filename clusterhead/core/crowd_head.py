@@ -45,8 +45,9 @@ from clusterhead.core.tracks import CHI2_2D_99, Detection, MultiTracker
 
 TARGET_TRACK_ID = 0
 """The colour-marked target's track id (the multi-target tracker numbers the others from 1)."""
-OTHER_POINTS = 64
-"""Quadrature points of the other people's metrics (the target's uses the head's): enough to rank cameras."""
+OTHER_METRIC = (16, 5, 3)
+"""Quadrature points, coarse and pair lattice nodes of the other people's metrics (the target's uses
+the head's settings): enough to rank cameras, at ~3 ms a person (docs/performance.md)."""
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ class CrowdHead(Head):
             return None
         cfg = self.config
         diameter = 2.0 * self.scene.people.radius
-        configs = [cfg.metric_config()] + [MetricConfig(cfg.occlusion_model, OTHER_POINTS)] * (len(priors) - 1)
+        configs = [cfg.metric_config()] + [MetricConfig(cfg.occlusion_model, *OTHER_METRIC)] * (len(priors) - 1)
         metrics = [prepare_metric(room, p, [q for j, q in enumerate(priors) if j != i], diameter, c)
                    for i, (p, c) in enumerate(zip(priors, configs))]
         chosen, mses = greedy_sum_fast(metrics, room.n, min(cfg.k, room.n))
@@ -164,10 +165,17 @@ class CrowdHead(Head):
 
     def _can_reuse_crowd(self, time_s: float, alive: frozenset, ids: tuple[int, ...],
                          priors: tuple[GaussianPrior, ...]) -> bool:
+        """The last crowd selection holds: same candidates and people, the target's prior within
+        `reuse_kl` of the one it was made for (as the paper's tick), every other person within a
+        body radius of where it was, at most `reselect_after` s ago."""
         last, cfg = self.crowd_last, self.config
-        return (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.plan.alive == alive
+        if not (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.plan.alive == alive
                 and last.ids == ids and 0 <= time_s - last.plan.time <= cfg.reselect_after
-                and all(symmetric_kl(p, q) <= cfg.reuse_kl for p, q in zip(priors, last.priors)))
+                and symmetric_kl(priors[0], last.priors[0]) <= cfg.reuse_kl):
+            return False
+        moved = [float(np.hypot(*(np.asarray(p.mean) - np.asarray(q.mean))))
+                 for p, q in zip(priors[1:], last.priors[1:])]
+        return max(moved, default=0.0) <= self.scene.people.radius
 
     # ------------------------------------------------------------------ fusion and tracking
 

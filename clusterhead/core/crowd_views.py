@@ -22,16 +22,15 @@ RIM_POINTS = 8  # points around the cylinder's rims: its silhouette
 def _intervals(model: PinholeCamera, xy: np.ndarray, radius: float, height: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per person: left and right columns (px), foot row (px), depth (scene units; <= 0: behind)."""
-    cols, depth_min = [], np.full(len(xy), np.inf)
-    for a in np.linspace(0.0, 2 * math.pi, RIM_POINTS, endpoint=False):
-        ring = xy + radius * np.array([math.cos(a), math.sin(a)])
-        for z in (0.0, height):
-            uv, d = model.project(np.column_stack([ring, np.full(len(xy), z)]))
-            cols.append(uv[:, 0])
-            depth_min = np.minimum(depth_min, d)
-    feet, depth = model.project(np.column_stack([xy, np.zeros(len(xy))]))
-    cols = np.array(cols)
-    return cols.min(axis=0), cols.max(axis=0), feet[:, 1], np.where(depth_min > 1e-6, depth, -1.0)
+    m = len(xy)
+    angles = np.linspace(0.0, 2 * math.pi, RIM_POINTS, endpoint=False)
+    ring = xy[None, :, :] + radius * np.column_stack([np.cos(angles), np.sin(angles)])[:, None, :]  # (A, M, 2)
+    rims = np.concatenate([np.concatenate([ring, np.full((RIM_POINTS, m, 1), z)], axis=2) for z in (0.0, height)])
+    pts = np.concatenate([rims.reshape(-1, 3), np.column_stack([xy, np.zeros(m)])])  # the rims, then the feet
+    uv, depth = model.project(pts)
+    cols = uv[:-m, 0].reshape(-1, m)
+    near = depth[:-m].reshape(-1, m).min(axis=0)
+    return cols.min(axis=0), cols.max(axis=0), uv[-m:, 1], np.where(near > 1e-6, depth[-m:], -1.0)
 
 
 def body_columns(model: PinholeCamera, xy: np.ndarray, radius: float, height: float) -> tuple[float, float]:
