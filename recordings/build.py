@@ -2,6 +2,7 @@
 
     python -m recordings.build demo          # recordings/demo/
     python -m recordings.build calib-demo    # recordings/calib-demo/
+    python -m recordings.build walkers       # recordings/walkers/
     python -m recordings.build all --check   # regenerate into a temporary folder and compare bytes
 
 `demo`: the experimental room of the paper (section 3.2, Fig. 8/9): 16 webcams (FOV 47 deg) around a
@@ -14,6 +15,11 @@ as in the paper: not in the pixels. Each camera's measurement carries the paper'
 visited 3 times; the cameras' true theta differs from the nominal scene by up to 2 deg. The session
 holds the nominal scene; `truth.toml` beside it holds the true one (theta, sigma_o = 0.5 in,
 zeta = 1e-4), so calibration tests can check what they recover.
+
+`walkers`: several people (issue 20): the same room seen by 8 of its cameras, 6 walkers on their own
+random-waypoint paths for 12 s, the last wearing the target colour round its waist (the target,
+`RenderOptions.marked_walker`), the others the session's people; the scene's `[people]` section
+holds the walkers' body (radius 6 in, height 1.72 m), so `clusterhead run` tracks everyone.
 """
 
 from __future__ import annotations
@@ -31,13 +37,15 @@ import numpy as np
 from camnet.errors import UserError
 from camnet.presets import paper_fig9_scene
 from camnet.scene import Intrinsics, MovingOccluders, Scene
+from camnet.scene_people import PeopleModel
 
 from recordings.session import Session, load_session
 from recordings.synth import (FrameSchedule, RenderOptions, grid_points, placement_plan, prior_placements,
-                              render_session)
+                              render_session, walkers_plan)
 
 RECORDINGS = Path(__file__).resolve().parent
-NAMES = ("demo", "calib-demo")
+NAMES = ("demo", "calib-demo", "walkers")
+WALKER_CAMERAS = ("cam01", "cam03", "cam05", "cam07", "cam09", "cam11", "cam13", "cam15")
 
 
 @dataclass(frozen=True)
@@ -95,7 +103,24 @@ def calib_recipe() -> Recipe:
     return Recipe("calib-demo", truth, nominal, plan, seed, opts)
 
 
+def walkers_recipe(walkers: int = 6, seconds: float = 12.0) -> Recipe:
+    seed = 2020
+    room = lab_cameras(paper_fig9_scene(np.random.default_rng(9)), np.random.default_rng((2006, 11)))
+    people = PeopleModel(radius=6.0, height=round(1.72 / 0.0254, 2), birth_hits=2, death_misses=15,
+                         gate=round(1.0 / 0.0254, 2), accel_sigma=round(0.3 / 0.0254, 2),
+                         speed_sigma=round(1.0 / 0.0254, 2))
+    scene = replace(room, cameras=tuple(c for c in room.cameras if c.id in WALKER_CAMERAS), static_occluders=(),
+                    moving_occluders=MovingOccluders(12.0, ()), people_given=people,
+                    source="recordings/walkers/scene.toml")
+    opts = RenderOptions(supersample=1, quality=40, render_static_occluders=False, marked_walker=True,
+                         person_diameter=12.0 * 0.0254)
+    plan = walkers_plan(scene, walkers, int(round(seconds * opts.fps)), seed, opts)
+    return Recipe("walkers", scene, None, plan, seed, opts, people=walkers - 1)
+
+
 def recipe(name: str) -> Recipe:
+    if name == "walkers":
+        return walkers_recipe()
     if name == "demo":
         return demo_recipe()
     if name == "calib-demo":

@@ -31,14 +31,12 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from camnet import protocol as P
-from camnet.camera import PinholeCamera
 from camnet.scene import GaussianPrior, Scene
 from clusterhead.core.crowd_greedy import greedy_sum_fast
 from clusterhead.core.crowd_selection import summed_mse
-from clusterhead.core.crowd_views import body_columns
 from clusterhead.core.fusion import Fix
 from clusterhead.core.metric import MetricConfig, prepare_metric
-from clusterhead.core.people import PeopleDetector, RunWithFoot
+from clusterhead.core.people import PeopleDetector, RunWithFoot, body_columns
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, symmetric_kl
 from clusterhead.core.selection import Selection
 from clusterhead.core.tracks import CHI2_2D_99, Detection, MultiTracker
@@ -99,7 +97,6 @@ class CrowdHead(Head):
         self.reports: tuple[TrackReport, ...] = ()
         self.crowd_last: _CrowdChoice | None = None
         self.crowd_selections = 0  # ticks selected for several people (the others: the paper's tick)
-        self._models: dict[int, PinholeCamera] = {}
         self._floor = np.eye(2) * scene.people.radius ** 2  # a track's prior is never sharper than a body
 
     # ------------------------------------------------------------------ selection
@@ -242,14 +239,9 @@ class CrowdHead(Head):
 
     def _covers(self, camera: int, xy: np.ndarray, column: float) -> bool:
         """Does a person standing at `xy` cover `column` (calibrated px, with a bin's slack) in that camera?"""
-        model = self._models.get(camera)
-        if model is None:
-            cam = self.scene.cameras[camera]
-            model = self._models[camera] = PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt,
-                                                                    cam.intrinsics, cam.roll)
-        left, right = body_columns(model, xy, self.scene.people.radius, self.scene.people.height)
+        span = body_columns(self.detector, camera, xy)
         slack = self.detector.config.column_bin_px
-        return left - slack <= column <= right + slack
+        return span is not None and span[0] - slack <= column <= span[1] + slack
 
     def occluder_priors_out(self, room: str, timestamp: float) -> P.OccluderPriors:
         """Every tracked person as a moving-occluder prior (the target too: it occludes others)."""

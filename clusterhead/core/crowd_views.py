@@ -33,12 +33,6 @@ def _intervals(model: PinholeCamera, xy: np.ndarray, radius: float, height: floa
     return cols.min(axis=0), cols.max(axis=0), uv[-m:, 1], np.where(near > 1e-6, depth[-m:], -1.0)
 
 
-def body_columns(model: PinholeCamera, xy: np.ndarray, radius: float, height: float) -> tuple[float, float]:
-    """The leftmost and rightmost image columns (px, unclipped) of a person standing at `xy`."""
-    left, right, _, _ = _intervals(model, np.asarray(xy, float).reshape(1, 2), radius, height)
-    return float(left[0]), float(right[0])
-
-
 def ideal_answers(scene: Scene, people_xy: np.ndarray, marked: int | None, frame_index: int = 0,
                   timestamp: float = 1.0, cameras: Sequence[str] | None = None) -> dict[str, P.Measurement]:
     """Camera id -> the measurement an ideal node sends with people at `people_xy` ((M, 2), scene

@@ -260,3 +260,14 @@ class _View:
             self.pred[r] = foot
             self.pred_scale[r] = max(self.cfg.foot_tolerance * g.height_px[cell], 2.0)
         return True
+
+
+def body_columns(detector: PeopleDetector, camera: int, xy: np.ndarray) -> tuple[float, float] | None:
+    """The column interval (px, at the detector's column bins) that a person standing on the grid
+    cell nearest `xy` covers in scene camera `camera`; None when that camera does not see the cell."""
+    cell = int(np.argmin(((detector.cells - np.asarray(xy, float)) ** 2).sum(axis=1)))
+    g = detector._grids[camera]
+    if not g.seen[cell]:
+        return None
+    binw = detector.config.column_bin_px
+    return float(g.lo[cell] * binw), float(g.hi[cell] * binw)

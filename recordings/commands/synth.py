@@ -18,7 +18,7 @@ from camnet.images import budget_reason
 from camnet.scene import load_scene
 from recordings.session.model import MAX_FPS, MAX_FRAMES, MAX_MARKER_M
 from recordings.synth import (METRES, RenderOptions, grid_points, placement_plan, prior_placements, read_points,
-                              render_session, trajectory_plan)
+                              render_session, trajectory_plan, walkers_plan)
 
 DESCRIPTION = "Deterministic synthetic sessions: a ray-cast room seen by the scene's pinhole cameras."
 
@@ -63,6 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--grid", metavar="NXxNY", help="calibration: the target at a grid of floor points")
     what.add_argument("--points", metavar="CSV", help="calibration: the target at these floor points (x,y per line)")
     what.add_argument("--trajectory", metavar="CSV", help="tracking: the target moves along t,x,y (s, scene units)")
+    what.add_argument("--walkers", type=number(1, MAX_PEOPLE + 1, integer=True), metavar="N",
+                      help="several people: N walkers with their own paths for --seconds, the last wearing the "
+                           "target colour round its waist (the target), the others the session's people")
+    p.add_argument("--seconds", type=number(above=0, maximum=3600, unit="s"), default=10.0,
+                   help="with --walkers: the session's length (default 10)")
     p.add_argument("--out", required=True, help="new session folder")
     p.add_argument("--seed", type=number(0, 2**63 - 1, integer=True), default=0)
     p.add_argument("--people", type=number(0, MAX_PEOPLE, integer=True), default=0,
@@ -119,7 +124,8 @@ def _render_options(args, m: float) -> RenderOptions:
     """The flags as RenderOptions (`m`: scene units per metre; marker flags are in scene units)."""
     sig, zeta = _pair(args.noise, "--noise")
     opts = RenderOptions(size=_size(args.size), fps=args.fps, quality=args.quality, noise_sigma_o=sig,
-                         noise_zeta=zeta, render_static_occluders=not args.no_static_occluders)
+                         noise_zeta=zeta, render_static_occluders=not args.no_static_occluders,
+                         marked_walker=args.walkers is not None)
     if args.marker_diameter is not None:
         opts = replace(opts, marker_diameter=args.marker_diameter / m)
     if args.marker_height is not None:
@@ -181,6 +187,10 @@ def _schedule(args, scene, m: float):
                               args.background_frames)
     if args.trajectory:
         return _trajectory(args, scene)
+    if args.walkers is not None:
+        n = int(round(args.seconds * args.fps))
+        _check_frames(n, args.fps)
+        return walkers_plan(scene, args.walkers, max(n, 1), args.seed, _render_options(args, m))
     return _calibration_points(args, scene, margin)
 
 
@@ -203,7 +213,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     recorded = load_scene(args.record_scene) if args.record_scene else None
     if recorded is not None and set(recorded.camera_ids) != set(scene.camera_ids):
         raise UserError("must have the same camera ids as the rendered scene", source=args.record_scene)
-    s = render_session(args.out, scene, plan, seed=args.seed, people=args.people, opts=opts,
+    if args.walkers is not None and args.people:
+        raise UserError("with --walkers every person is a walker: leave --people out", source="--people")
+    people = args.walkers - 1 if args.walkers is not None else args.people
+    s = render_session(args.out, scene, plan, seed=args.seed, people=people, opts=opts,
                        recorded_scene=recorded, meta={"recipe": _recipe(argv)})
     print(f"wrote {s.path}: {len(s.cameras)} cameras x {s.n_frames} frames ({s.kind})")
     return 0

@@ -14,7 +14,8 @@ MODULES = {
     "options": ("METRES", "TRUTH_FILE", "RenderOptions"),
     "plans": ("FrameSchedule", "grid_points", "inside_with_margin", "placement_plan", "prior_placements", "read_points",
               "trajectory_plan"),
-    "render": ("CameraRenderer", "people_paths", "person_objects", "render_session", "sigma_v", "tripod_objects"),
+    "render": ("CameraRenderer", "marked_walker_objects", "people_paths", "person_diameter", "person_objects",
+               "render_session", "sigma_v", "tripod_objects", "walkers_plan"),
     "views": ("TargetViews", "target_views", "true_scene"),
     "world": ("Box", "Column", "Room3D", "Rod", "Sphere", "trace_objects"),
 }

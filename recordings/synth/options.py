@@ -30,3 +30,5 @@ class RenderOptions:
     sensor_noise: float = 1.6  # DN, plus shot noise
     flicker: float = 0.012  # relative exposure flicker (std)
     render_static_occluders: bool = True
+    marked_walker: bool = False  # the target is a walker wearing the target colour round its waist, not a tripod
+    marked_band: float = 0.3  # m: the height of that colour band, centred on marker_height

@@ -133,6 +133,17 @@ def person_objects(xy: np.ndarray, diameter: float, height: float, look: tuple[i
     return [col, head], _box_corners(np.array([xy[0] - r, xy[1] - r, 0.0]), np.array([xy[0] + r, xy[1] + r, height]))
 
 
+def marked_walker_objects(xy: np.ndarray, diameter: float, opts: RenderOptions, m: float) -> tuple[list, np.ndarray]:
+    """The target as a walker: a person whose clothes carry the target colour in a band of
+    `marked_band` m round `marker_height` (visible from every side, as a vest would be)."""
+    objs, box = person_objects(xy, diameter, opts.person_height * m, (0, 0, 0), m)
+    col = objs[0]
+    lo, hi = (opts.marker_height - opts.marked_band / 2) * m, (opts.marker_height + opts.marked_band / 2) * m
+    trousers, shirt = col.bands[0][1], col.bands[-1][1]
+    bands = ((min(0.85 * m, lo), trousers), (lo, shirt), (hi, TARGET_BGR), (col.top, shirt))
+    return [Column(col.xy, col.radius, col.top, bands), objs[1]], box
+
+
 def people_paths(scene: Scene, n_people: int, n_frames: int, fps: float, speed: float, diameter: float,
                  rng: np.random.Generator) -> np.ndarray:
     """(F, M, 2) smooth random-waypoint walks inside the room."""
@@ -155,6 +166,22 @@ def people_paths(scene: Scene, n_people: int, n_frames: int, fps: float, speed: 
                 pos = pos + delta / dist * v
             out[f, k] = pos
     return out
+
+
+def person_diameter(scene: Scene, opts: RenderOptions) -> float:
+    """The walkers' diameter (scene units): the option's, else the scene's moving occluders', else 0.3 m."""
+    m = METRES[scene.units]
+    return opts.person_diameter * m if opts.person_diameter else (
+        scene.moving_occluders.diameter if scene.moving_occluders.diameter > 0 else 0.3 * m)
+
+
+def walkers_plan(scene: Scene, walkers: int, n_frames: int, seed: int, opts: RenderOptions) -> FrameSchedule:
+    """A session of `walkers` people with their own random-waypoint paths, the last of them the
+    colour-marked target (render it with `marked_walker` and `people = walkers - 1`: the others are
+    the first walkers - 1 paths of the same stream, `people_paths`, so every path is drawn alike)."""
+    paths = people_paths(scene, walkers, n_frames, opts.fps, opts.person_speed * METRES[scene.units],
+                         person_diameter(scene, opts), np.random.default_rng((seed, 3)))
+    return FrameSchedule("tracking", np.zeros((0, 2)), np.full(n_frames, -1, np.int64), paths[:, -1].copy())
 
 
 def sigma_v(sigma_o: float, zeta: float, d: np.ndarray) -> np.ndarray:
@@ -196,8 +223,7 @@ def render_session(out: str | Path, scene: Scene, plan: FrameSchedule, *, seed: 
             d = np.linalg.norm(plan.positions - c.position, axis=1)
             offsets[:, j] = np.where(np.isfinite(d), z[:, j] * sigma_v(opts.noise_sigma_o, opts.noise_zeta,
                                                                          np.nan_to_num(d)), 0.0)
-    diameter = opts.person_diameter * m if opts.person_diameter else (
-        scene.moving_occluders.diameter if scene.moving_occluders.diameter > 0 else 0.3 * m)
+    diameter = person_diameter(scene, opts)
     walkers = people_paths(scene, people, F, opts.fps, opts.person_speed * m, diameter,
                            np.random.default_rng((seed, 3))) if people else np.zeros((F, 0, 2))
     looks = np.random.default_rng((seed, 4)).integers(0, 1000, (people, 3))
@@ -240,7 +266,8 @@ def render_session(out: str | Path, scene: Scene, plan: FrameSchedule, *, seed: 
                 if np.isfinite(plan.positions[f]).all():
                     xy = plan.positions[f] + offsets[f, j] * cam.a
                     pi = plan.frame_placement[f]
-                    ob, bb = tripod_objects(xy, opts, m, float(leg_angles[pi if pi >= 0 else 0]))
+                    ob, bb = (marked_walker_objects(xy, diameter, opts, m) if opts.marked_walker else
+                              tripod_objects(xy, opts, m, float(leg_angles[pi if pi >= 0 else 0])))
                     objects += ob
                     bboxes.append(bb)
                 for k in range(people):
