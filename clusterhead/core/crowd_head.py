@@ -197,6 +197,7 @@ class CrowdHead(Head):
         if j is not None:
             found = found[:j] + found[j + 1:]  # the colour-marked target: its own track
         self.people.step(plan.time, [Detection(p.mean, p.cov) for p in found])
+        self._drop_ghosts()
         ids = self.scene.camera_ids
         reports = [TrackReport(TARGET_TRACK_ID, np.asarray(fix.mean, float).copy(), np.asarray(fix.cov, float).copy(),
                                tuple(plan.room.cameras.ids[i] for i in fix.seen))]
@@ -207,6 +208,16 @@ class CrowdHead(Head):
             reports.append(TrackReport(t.id, t.position.copy(), t.position_cov.copy(), seen))
         self.reports = tuple(reports)
         return self.reports
+
+    def _drop_ghosts(self) -> None:
+        """Two people never stand closer than the detector's separation: of two tracks that close,
+        the younger (higher id; a tentative one before a confirmed one) is a ghost of the other."""
+        limit = self.detector.config.separation * self.scene.people.radius
+        kept: list = []
+        for t in sorted(self.people.tracks, key=lambda t: (not t.confirmed, t.id)):
+            if all(float(np.hypot(*(t.position - k.position))) >= limit for k in kept):
+                kept.append(t)
+        self.people.tracks = [t for t in self.people.tracks if any(t is k for k in kept)]
 
     def _target_columns(self, answers: Mapping[str, P.Measurement | None]) -> dict[int, float]:
         """Scene camera index -> the target's column (calibrated px) in the answers that saw its colour."""

@@ -1,5 +1,7 @@
 """``file:PATH``: recorded video through OpenCV, paced at the recorded frame rate or as fast as it
-decodes, optionally looping; a file that stops early is a failure, not an end."""
+decodes, optionally looping, or locked to the wall clock (``wall_clock``: several nodes replaying
+one session show the same frame at the same time, whenever each started); a file that stops early
+is a failure, not an end."""
 
 from __future__ import annotations
 
@@ -16,13 +18,18 @@ from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
 
 class FileSource(FrameSource):
     """Recorded video through OpenCV. ``pace``: deliver at the recorded frame rate (else as fast
-    as decoding goes); ``loop``: start again at the end; ``fps``: override a missing/odd rate."""
+    as decoding goes); ``loop``: start again at the end; ``fps``: override a missing/odd rate;
+    ``wall_clock``: frame ``floor(t * fps) mod frame_count`` is delivered at wall time ``t``
+    (``time.time()``, at each frame period's start; looping, paced), so every node playing a copy of
+    one session on this machine's clock plays it in step."""
 
-    OPTIONS = {"pace": bool, "loop": bool, "fps": float}
+    OPTIONS = {"pace": bool, "loop": bool, "fps": float, "wall_clock": bool}
     TARGET_HINT = "a path, e.g. file:recordings/cam0.mp4"
 
-    def __init__(self, path: str | os.PathLike, *, pace: bool = True, loop: bool = False, fps: float | None = None):
+    def __init__(self, path: str | os.PathLike, *, pace: bool = True, loop: bool = False, fps: float | None = None,
+                 wall_clock: bool = False):
         self.path = Path(path)
+        self.wall_clock = wall_clock
         self.uri = f"file:{path}"
         self.pace = pace
         self.loop = loop
@@ -47,6 +54,8 @@ class FileSource(FrameSource):
         return cap
 
     def read(self) -> Frame | None:
+        if self.wall_clock and self.frame_count > 0:
+            return self._read_on_the_clock()
         ok, image = self._cap.read()
         if not ok:
             # A file that stops well before its announced length was truncated or damaged.
@@ -73,6 +82,21 @@ class FileSource(FrameSource):
         frame = Frame(to_bgr(image), self._index, time.time())
         self._index += 1
         return frame
+
+    def _read_on_the_clock(self) -> Frame:
+        """The frame of the next frame period on the wall clock, sought to when the file is not there."""
+        slot = int(time.time() * self.fps) + 1
+        delay = slot / self.fps - time.time()
+        if delay > 0:
+            self._pause.wait(delay)
+        position = slot % self.frame_count
+        if position != self._index:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, position)
+        ok, image = self._cap.read()
+        if not ok:
+            raise SourceError(f"{self.path}: read failed at frame {position} of {self.frame_count}")
+        self._index = position + 1
+        return Frame(to_bgr(image), position, time.time())
 
     def close(self) -> None:
         self._cap.release()
