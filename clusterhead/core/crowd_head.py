@@ -18,8 +18,10 @@ asked nodes return. Per tick:
 - outputs: `tracks` (`TrackReport`), the target first with id `TARGET_TRACK_ID`, then every
   confirmed person (position predicted to the tick when missed, `cameras_seen` empty).
 
-A selection is kept while the alive set, the tracked ids and every prior stay within the head's
-`reuse_kl` (nats, both ways) of those it was made for, at most `reselect_after` s.
+A crowd selection is kept for CROWD_RESELECT_S while the alive set stays, then while the tracked
+ids stay, the target's prior within the head's `reuse_kl` (nats, both ways) of the one it was made
+for and every other person within a body radius of where it was, at most `reselect_after` s; each
+tick fuses with its own target prior (`tick_prior`), as a reused single-target selection does.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ from clusterhead.core.tracks import CHI2_2D_99, Detection, MultiTracker
 
 TARGET_TRACK_ID = 0
 """The colour-marked target's track id (the multi-target tracker numbers the others from 1)."""
+CROWD_RESELECT_S = 0.2
+"""s: a crowd selection is kept at least this long while the candidates stay (module docstring)."""
 OTHER_METRIC = (16, 5, 3)
 """Quadrature points, coarse and pair lattice nodes of the other people's metrics (the target's uses
 the head's settings): enough to rank cameras, at ~3 ms a person (docs/performance.md)."""
@@ -162,13 +166,17 @@ class CrowdHead(Head):
 
     def _can_reuse_crowd(self, time_s: float, alive: frozenset, ids: tuple[int, ...],
                          priors: tuple[GaussianPrior, ...]) -> bool:
-        """The last crowd selection holds: same candidates and people, the target's prior within
-        `reuse_kl` of the one it was made for (as the paper's tick), every other person within a
-        body radius of where it was, at most `reselect_after` s ago."""
+        """The last crowd selection holds: same candidates, made less than CROWD_RESELECT_S ago
+        (people walk ~20 cm in that time; a selection costs a few ms per person, docs/performance.md);
+        or, up to `reselect_after` s, the same people, the target's prior within `reuse_kl` of the one
+        it was made for (as the paper's tick), every other person within a body radius of where it was."""
         last, cfg = self.crowd_last, self.config
         if not (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.plan.alive == alive
-                and last.ids == ids and 0 <= time_s - last.plan.time <= cfg.reselect_after
-                and symmetric_kl(priors[0], last.priors[0]) <= cfg.reuse_kl):
+                and 0 <= time_s - last.plan.time <= cfg.reselect_after):
+            return False
+        if time_s - last.plan.time < CROWD_RESELECT_S:
+            return True
+        if last.ids != ids or symmetric_kl(priors[0], last.priors[0]) > cfg.reuse_kl:
             return False
         moved = [float(np.hypot(*(np.asarray(p.mean) - np.asarray(q.mean))))
                  for p, q in zip(priors[1:], last.priors[1:])]
