@@ -1,7 +1,7 @@
 """The live head tracking everyone (`clusterhead run --people`, clusterhead.core.crowd_head) with N
 synthetic walkers: ticks per second against the nodes' frame rate.
 
-    python benchmarks/bench_crowd.py [--walkers 16] [--fps 30] [--seconds 15] [--k 3] [--selection-thread]
+    python benchmarks/bench_crowd.py [--walkers 16] [--fps 30] [--seconds 15] [--k 3] [--selection-thread] [--no-people]
 
 The demo room's 16 cameras (recordings/walkers' scene has 8 of them; here all 16, with the same
 `[people]` body) watch N walkers on random-waypoint paths, the last wearing the target colour. What
@@ -77,7 +77,8 @@ def warm_up(scene, k: int) -> None:
         head.finish(plan, ideal_answers(scene, xy, 0, f, 1.0 + f / 30, plan.camera_ids))
 
 
-def bench(walkers: int, fps: float, seconds: float, k: int, selection_thread: bool, warmup: float = 4.0) -> dict:
+def bench(walkers: int, fps: float, seconds: float, k: int, selection_thread: bool, warmup: float = 4.0,
+          people: bool = True) -> dict:
     scene = crowd_scene()
     warm_up(scene, k)
     with tempfile.TemporaryDirectory() as tmp:
@@ -99,12 +100,12 @@ def bench(walkers: int, fps: float, seconds: float, k: int, selection_thread: bo
 
         try:
             summary = live.main(zenoh_config(listen=[ep]), scene, HeadConfig(k=k), rate=fps, duration=seconds + 60,
-                                stop=stop, on_tick=on_tick, people=True, selection_thread=selection_thread)
+                                stop=stop, on_tick=on_tick, people=people, selection_thread=selection_thread)
         finally:
             stop_nodes(nodes)
     span = records[-1].published_ts - records[0].published_ts if len(records) > 1 else float("nan")
     compute = np.array([r.compute_s for r in records]) * 1e3
-    return {"walkers": walkers, "fps": fps, "k": k, "selection_thread": selection_thread,
+    return {"walkers": walkers, "fps": fps, "k": k, "selection_thread": selection_thread, "people": people,
             "ticks_per_s": (len(records) - 1) / span if span > 0 else None,
             "compute_ms_p50": float(np.percentile(compute, 50)), "compute_ms_p90": float(np.percentile(compute, 90)),
             "ticks": len(records), "failed_ticks": summary.failed_ticks}
@@ -117,9 +118,11 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=15.0)
     p.add_argument("--k", type=int, default=3)
     p.add_argument("--selection-thread", action="store_true")
+    p.add_argument("--no-people", action="store_true", help="the head tracks the target alone (the baseline)")
     args = p.parse_args(argv)
     limit_blas_threads()
-    print(json.dumps(bench(args.walkers, args.fps, args.seconds, args.k, args.selection_thread)))
+    print(json.dumps(bench(args.walkers, args.fps, args.seconds, args.k, args.selection_thread,
+                           people=not args.no_people)))
     return 0
 
 

@@ -18,10 +18,11 @@ asked nodes return. Per tick:
 - outputs: `tracks` (`TrackReport`), the target first with id `TARGET_TRACK_ID`, then every
   confirmed person (position predicted to the tick when missed, `cameras_seen` empty).
 
-A crowd selection is kept for CROWD_RESELECT_S while the alive set stays, then while the tracked
-ids stay, the target's prior within the head's `reuse_kl` (nats, both ways) of the one it was made
-for and every other person within a body radius of where it was, at most `reselect_after` s; each
-tick fuses with its own target prior (`tick_prior`), as a reused single-target selection does.
+A crowd selection is kept while the alive set stays and the target's prior is within the head's
+`reuse_kl` (nats, both ways) of the one it was made for: for CROWD_RESELECT_S whatever the others
+do, then while the tracked ids stay and every other person is within a body radius of where it
+was, at most `reselect_after` s; each tick fuses with its own target prior (`tick_prior`), as a
+reused single-target selection does.
 """
 
 from __future__ import annotations
@@ -166,17 +167,20 @@ class CrowdHead(Head):
 
     def _can_reuse_crowd(self, time_s: float, alive: frozenset, ids: tuple[int, ...],
                          priors: tuple[GaussianPrior, ...]) -> bool:
-        """The last crowd selection holds: same candidates, made less than CROWD_RESELECT_S ago
-        (people walk ~20 cm in that time; a selection costs a few ms per person, docs/performance.md);
-        or, up to `reselect_after` s, the same people, the target's prior within `reuse_kl` of the one
-        it was made for (as the paper's tick), every other person within a body radius of where it was."""
+        """The last crowd selection holds: same candidates, the target's prior within `reuse_kl` of
+        the one it was made for (as the paper's tick), and either made less than CROWD_RESELECT_S
+        ago (people walk ~20 cm in that time; a selection costs a few ms per person,
+        docs/performance.md) or, up to `reselect_after` s, the same people, every other person
+        within a body radius of where it was."""
         last, cfg = self.crowd_last, self.config
         if not (cfg.reuse_kl > 0 and cfg.localizer != "linear" and last is not None and last.plan.alive == alive
                 and 0 <= time_s - last.plan.time <= cfg.reselect_after):
             return False
+        if symmetric_kl(priors[0], last.priors[0]) > cfg.reuse_kl:
+            return False  # the target's prior moved: select for it again, as the paper's tick would
         if time_s - last.plan.time < CROWD_RESELECT_S:
             return True
-        if last.ids != ids or symmetric_kl(priors[0], last.priors[0]) > cfg.reuse_kl:
+        if last.ids != ids:
             return False
         moved = [float(np.hypot(*(np.asarray(p.mean) - np.asarray(q.mean))))
                  for p, q in zip(priors[1:], last.priors[1:])]

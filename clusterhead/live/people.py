@@ -11,6 +11,8 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 
+import zenoh
+
 from camnet import protocol as P
 from clusterhead.core.crowd_head import CrowdHead
 from clusterhead.live.occluders import OccluderPriorFeed
@@ -25,8 +27,6 @@ class PeopleOutput:
     """Adds the head's tracks to its estimates and publishes them as occluder priors."""
 
     def __init__(self, session, room: str, head: CrowdHead, feed: OccluderPriorFeed):
-        import zenoh
-
         self.room, self.head, self.feed = room, head, feed
         self.published = 0
         self.deferring = False

@@ -19,9 +19,9 @@ from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
 class FileSource(FrameSource):
     """Recorded video through OpenCV. ``pace``: deliver at the recorded frame rate (else as fast
     as decoding goes); ``loop``: start again at the end; ``fps``: override a missing/odd rate;
-    ``wall_clock``: frame ``floor(t * fps) mod frame_count`` is delivered at wall time ``t``
-    (``time.time()``, at each frame period's start; looping, paced), so every node playing a copy of
-    one session on this machine's clock plays it in step."""
+    ``wall_clock``: the frame of each period of the wall clock, ``floor(t * fps) mod frame_count``
+    at ``time.time()`` = t, stamped with the period's start (looping, paced), so every node playing
+    a copy of one session on this machine's clock plays it in step."""
 
     OPTIONS = {"pace": bool, "loop": bool, "fps": float, "wall_clock": bool}
     TARGET_HINT = "a path, e.g. file:recordings/cam0.mp4"
@@ -39,6 +39,7 @@ class FileSource(FrameSource):
         self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
         self._index = 0
+        self._slot = -1  # wall_clock: the last frame period delivered
         self._t0 = time.monotonic()
         # Pacing waits on an Event, not time.sleep: under libfaketime with FAKETIME_DONT_FAKE_MONOTONIC=1
         # (how a node with a skewed clock is tested) time.sleep fails with EINVAL while timed waits work.
@@ -84,9 +85,11 @@ class FileSource(FrameSource):
         return frame
 
     def _read_on_the_clock(self) -> Frame:
-        """The frame of the next frame period on the wall clock, sought to when the file is not there."""
-        slot = int(time.time() * self.fps) + 1
-        delay = slot / self.fps - time.time()
+        """The frame of the wall clock's current frame period (the next one when this source gave
+        the current one already), stamped with that period's start; sought to when the file is not there."""
+        now = time.time()
+        slot = max(int(now * self.fps), self._slot + 1)
+        delay = slot / self.fps - now
         if delay > 0:
             self._pause.wait(delay)
         position = slot % self.frame_count
@@ -95,8 +98,8 @@ class FileSource(FrameSource):
         ok, image = self._cap.read()
         if not ok:
             raise SourceError(f"{self.path}: read failed at frame {position} of {self.frame_count}")
-        self._index = position + 1
-        return Frame(to_bgr(image), position, time.time())
+        self._index, self._slot = position + 1, slot
+        return Frame(to_bgr(image), position, slot / self.fps)
 
     def close(self) -> None:
         self._cap.release()

@@ -10,7 +10,7 @@ import pytest
 
 from camnet.presets import FIG9_TARGET
 from camnet.scene import load_scene
-from recordings.build import calib_recipe, demo_recipe, folder_bytes, render
+from recordings.build import calib_recipe, demo_recipe, folder_bytes, render, walkers_recipe
 from recordings.session import iter_frames, load_session
 from recordings.synth import sigma_v, target_views
 
@@ -18,6 +18,7 @@ from .conftest import REPO
 
 RECORDINGS = REPO / "recordings"
 DEMO, CALIB = RECORDINGS / "demo", RECORDINGS / "calib-demo"
+WALKERS = RECORDINGS / "walkers"
 
 
 def test_recordings_fit_the_git_budget():
@@ -105,8 +106,9 @@ def test_a_lab_nodes_scanline_finds_the_target(folder):
     assert np.percentile(errors, 90) <= 1.0
 
 
-@pytest.mark.parametrize("recipe,folder,camera", [(demo_recipe, DEMO, "cam05"), (calib_recipe, CALIB, "cam13")],
-                         ids=["demo", "calib-demo"])
+@pytest.mark.parametrize("recipe,folder,camera", [(demo_recipe, DEMO, "cam05"), (calib_recipe, CALIB, "cam13"),
+                                                   (walkers_recipe, WALKERS, "cam09")],
+                         ids=["demo", "calib-demo", "walkers"])
 @pytest.mark.slow  # renders a whole bundled session
 def test_the_recipe_regenerates_the_bundle_bit_for_bit(tmp_path, recipe, folder, camera):
     """One camera of each bundled session, regenerated from its recipe, is byte-identical (the random
