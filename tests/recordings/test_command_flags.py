@@ -40,6 +40,9 @@ def scene_file(tmp_path_factory):
     (["--placements", "100000", "--frames-per-placement", "10000"], "--frames-per-placement",
      "more than a session holds"),
     (["--grid", "2000x2"], "--grid", "1 to 1000"),
+    (["--walkers", "0"], "--walkers", "must be >= 1"),
+    (["--walkers", "3", "--seconds", "-1"], "--seconds", "must be > 0"),
+    (["--walkers", "3", "--people", "2"], "--people", "leave --people out"),
 ])
 def test_synth_numeric_flags_are_refused_in_one_line(scene_file, tmp_path, args, flag, reason):
     r = run_py("-m", "recordings.synth", str(scene_file), *args, "--out", str(tmp_path / "o"))
