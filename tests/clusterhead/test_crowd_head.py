@@ -118,3 +118,15 @@ def test_clusterhead_run_tracks_everyone_when_the_scene_describes_its_people(sce
     bare = replace(scene, people_given=None)
     assert people_enabled(scene, "auto") and not people_enabled(bare, "auto")
     assert people_enabled(bare, "on") and not people_enabled(scene, "off")
+
+
+def test_people_on_with_cameras_the_detector_cannot_use_is_one_line_and_exit_2():
+    import subprocess
+    import sys
+
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"  # no intrinsics
+    proc = subprocess.run([sys.executable, "-m", "clusterhead.cli", "run", "--scene", str(example), "--people", "on",
+                           "--listen", "tcp/127.0.0.1:1", "--duration", "0.1"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "needs intrinsics and a height to see people" in proc.stderr
