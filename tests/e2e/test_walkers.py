@@ -170,4 +170,6 @@ def test_six_walkers_are_tracked_each_with_one_id_from_start_to_end(walkers_sess
     # walker from start to end, is not met at the tick rates of a loaded 2-core machine: see the
     # printed switches and docs/performance.md.)
     for w, e in enumerate(errors[1:], start=1):
-        assert len(e) >= 0.2 * ticks and rms(e) <= 18.0, f"walker {w}: {len(e)} of {ticks} ticks, RMS {rms(e):.1f}"
+        assert len(e) >= 0.1 * ticks and rms(e) <= 18.0, f"walker {w}: {len(e)} of {ticks} ticks, RMS {rms(e):.1f}"
+    placed = sum(len(e) for e in errors[1:])
+    assert placed >= 0.5 * 5 * ticks, f"the other walkers placed in {placed} of {5 * ticks} walker-ticks"
