@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from camnet.camera import floor_normal
 from camnet.scene import Scene
+from clusterhead.core.kernels import compiled
 
 DEFAULT_BEARING_RESOLUTION = math.radians(0.02)
 
@@ -187,7 +187,7 @@ class RoomModel:
         return (dist <= radius) | (phi <= self.cameras.fov / 2 + slack)
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)
+@compiled
 def _static_visibility(points, cams, position, theta, fov, bin_width, n_bins, bin_offset, depth, eps):
     """Compiled loop of RoomModel.static_visibility: FOV, then the depth map along the bearing."""
     out = np.zeros((cams.shape[0], points.shape[0]), np.bool_)

@@ -18,10 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from clusterhead.core.geometry import RoomModel
+from clusterhead.core.kernels import compiled
 from clusterhead.core.occlusion import (
     MODELS,
     OccluderTables,
@@ -292,12 +292,11 @@ class Metric:
         return float(np.trace(self.posterior_covariance(subset)))
 
 
-_jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 # The per-camera kernels below take `rows`, the cameras to compute, and write only those rows of
 # their outputs, so `parallel.for_rows` can split the cameras over threads (the same numbers).
 
 
-@_jit
+@compiled
 def _camera_moments(rows, visible, factor, offsets, a, weights, g, wg, vis, moments):
     """Per camera i: g = p_ii a_i^T x~ and w g at the fine points, E[p_ii] and the moments
     (E[p_ii x~] (2), E[p_ii x~ x~^T] as xx, xy, yy), p_ii = visible * factor; g, wg zero on entry."""
@@ -324,7 +323,7 @@ def _camera_moments(rows, visible, factor, offsets, a, weights, g, wg, vis, mome
         moments[i, 0], moments[i, 1], moments[i, 2], moments[i, 3], moments[i, 4] = m0, m1, mxx, mxy, myy
 
 
-@_jit
+@compiled
 def _coarse_masks(fine_index, fine_weight, pair_fine_index, pair_fine_weight, pair_index, pair_weight, n_coarse):
     """Per fine point, the coarse nodes its value depends on (directly, or through the pair nodes
     it interpolates from; the stencils' nonzero weights), as bits of uint64 words."""
@@ -345,7 +344,7 @@ def _coarse_masks(fine_index, fine_weight, pair_fine_index, pair_fine_weight, pa
     return mask
 
 
-@_jit
+@compiled
 def _needed_coarse_nodes(rows, visible, mask, needed):
     """needed[i, c]: whether coarse node c feeds a fine point camera i sees (the union of the
     points' _coarse_masks); needed is False on entry."""
@@ -361,7 +360,7 @@ def _needed_coarse_nodes(rows, visible, mask, needed):
             needed[i, c] = (acc[c // 64] >> np.uint64(c % 64)) & np.uint64(1) != 0
 
 
-@_jit
+@compiled
 def _occluder_tables(rows, q, visible, fine_index, fine_weight, pair_index, pair_weight,  # noqa: C901 - one pass
                      factor, q_pair, keep_pair, relevant):
     """From q (cameras, coarse nodes, M), per camera i: prod_s (1 - q) at the fine points i sees
@@ -395,7 +394,7 @@ def _occluder_tables(rows, q, visible, fine_index, fine_weight, pair_index, pair
                 keep_pair[i, p, s] = max(1.0 - v, 1e-12)
 
 
-@_jit
+@compiled
 def _pair_stencil(g_j, index, weight):
     """The points camera j sees (g_j != 0) and the pair-lattice stencil there, entry-major
     ((K, points): one stencil entry across all points), for _apply_pair_factors."""
@@ -412,7 +411,7 @@ def _pair_stencil(g_j, index, weight):
     return points, stencil_index, stencil_weight, sub_g
 
 
-@_jit
+@compiled
 def _some_row_plain(log_factor, j, known):
     """Whether a row i other than j and the known ones has a pair factor of 1 (to 1e-9) at every
     pair node (_apply_pair_factors leaves it to wg @ g_j)."""
@@ -422,7 +421,7 @@ def _some_row_plain(log_factor, j, known):
     return False
 
 
-@_jit
+@compiled
 def _exceeds(values, bound):
     """Whether some |value| > bound."""
     for v in values:
@@ -431,7 +430,7 @@ def _exceeds(values, bound):
     return False
 
 
-@_jit
+@compiled
 def _exp_of(e, f):
     """f = exp(e): the Taylor polynomial everywhere (within 2 ulp where |e| < 1/32, twice as fast as
     math.exp; a loop without branches, which vectorises), then math.exp where |e| >= 1/32."""
@@ -446,7 +445,7 @@ def _exp_of(e, f):
                 f[t] = math.exp(e[t])
 
 
-@_jit
+@compiled
 def _apply_pair_factors(rows, column, log_factor, wg, j, points, stencil_index, stencil_weight, sub_g):
     """column[i] = sum_x w p_ii p_jj (a_i^T x~)(a_j^T x~) f_ij(x) for the cameras i != j whose pair
     factor f_ij = p_ij / (p_ii p_jj) is not 1 (log_factor on the pair lattice, interpolated).

@@ -24,10 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from camnet.scene import OCCLUSION_MODELS
+from clusterhead.core.kernels import compiled
 from clusterhead.core.parallel import for_rows
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -35,10 +35,9 @@ _INV_SQRT_2 = 1.0 / math.sqrt(2.0)
 MODELS = OCCLUSION_MODELS  # the names are the scene file's contract (camnet.scene)
 LENS_RESOLUTION = 1e-3  # lens probabilities below this are not computed
 
-# Compiled once per machine and cached beside the sources; error_model="numpy": x / 0 gives inf
-# as in numpy instead of raising (the code guards every division that matters).
-_jit = numba.njit(cache=True, error_model="numpy", nogil=True)
-
+# `compiled` (clusterhead.core.kernels): numba, compiled once per machine and cached beside the
+# sources; error_model="numpy": x / 0 gives inf as in numpy instead of raising (the code guards
+# every division that matters).
 
 @dataclass(frozen=True)
 class OccluderTables:
@@ -94,7 +93,7 @@ _LENS_NODES, _LENS_WEIGHTS = np.polynomial.legendre.leggauss(LENS_NODES)
 _TAIL = 8.5  # beyond 8.5 sigma a Gaussian tail is below 1e-17: taken as 0 (or Φ as 1, exactly)
 
 
-@_jit
+@compiled
 def _ndtr(x):
     if x > _TAIL:
         return 1.0
@@ -103,13 +102,13 @@ def _ndtr(x):
     return 0.5 * math.erfc(-x * _INV_SQRT_2)
 
 
-@_jit
+@compiled
 def _bell(z):
     """exp(-z²/2), 0 beyond the tail."""
     return math.exp(-0.5 * z * z) if abs(z) < _TAIL else 0.0
 
 
-@_jit
+@compiled
 def _asin_clipped(x):
     if x <= -1.0:
         return -0.5 * math.pi
@@ -118,7 +117,7 @@ def _asin_clipped(x):
     return math.asin(x)
 
 
-@_jit
+@compiled
 def _segment_frame(sx, sy, tx, ty):
     """Length and unit direction of the segment s -> t ((1, 0) for a point)."""
     dx, dy = tx - sx, ty - sy
@@ -128,7 +127,7 @@ def _segment_frame(sx, sy, tx, ty):
     return ell, 1.0, 0.0
 
 
-@_jit
+@compiled
 def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_det, reach2, exact):
     """P(centre ~ N((mx, my), [[sxx, sxy], [sxy, syy]]) within r of the segment that starts at
     (sx, sy) and runs `ell` along the unit vector (ex, ey)). inv_det, sqrt_det: of the covariance;
@@ -186,7 +185,7 @@ def _stadium_one(sx, sy, ell, ex, ey, r, mx, my, sxx, sxy, syy, inv_det, sqrt_de
     return min(max(out, 0.0), 1.0)
 
 
-@_jit
+@compiled
 def _stadium_across(ell, r, m_u, m_w, slope, inv_c, inv_w, t_lo, t_hi, narrow):
     """_stadium_one's wide case: Gauss-Legendre across the stadium in t (w = r sin t), `narrow` =
     window / scale choosing the node count."""
@@ -212,21 +211,21 @@ def _stadium_across(ell, r, m_u, m_w, slope, inv_c, inv_w, t_lo, t_hi, narrow):
     return acc * half * _INV_SQRT_2PI * inv_w
 
 
-@_jit
+@compiled
 def _screen_reach2(r, min_std):
     """The stadium screen's squared Mahalanobis reach: (r / sigma_min + 5)^2."""
     reach = r / min_std + 5.0
     return reach * reach
 
 
-@_jit
+@compiled
 def _determinants(moments):
     """1/det and sqrt(det) of each occluder covariance, from its (sxx, sxy, syy) rows."""
     det = moments[:, 0] * moments[:, 2] - moments[:, 1] * moments[:, 1]
     return 1.0 / det, np.sqrt(det)
 
 
-@_jit
+@compiled
 def _stadium_table(start, end, radius, centres, moments, min_std, exact):
     out = np.zeros((start.shape[0], centres.shape[0]))
     inv_det, sqrt_det = _determinants(moments)
@@ -240,7 +239,7 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
     return out
 
 
-@_jit
+@compiled
 def _stadium_grid(rows, cameras, points, needed, radius, centres, moments, min_std, exact, out):
     """out[i] (points, M) for the cameras i in `rows` (camera_stadium_probability; rows split over threads)."""
     inv_det, sqrt_det = _determinants(moments)
@@ -316,13 +315,13 @@ def mahalanobis_distance(points: np.ndarray, occ: OccluderTables) -> np.ndarray:
 SMALL_ANGLE_COS = math.cos(math.radians(45.0))
 
 
-@_jit
+@compiled
 def _beta_star(length, r):
     """asin(min(1, r / ℓ)): the angle at x under which a sight line of length ℓ sees the disc."""
     return math.asin(min(max(r / max(length, r), 0.0), 1.0))
 
 
-@_jit
+@compiled
 def _lens_area_half(half, sin_half, cos_half, min_length, beta_star, r):
     """_lens_area with the half angle φ/2, its sine and cosine and β* given."""
     ell = max(min_length, r)
@@ -336,14 +335,14 @@ def _lens_area_half(half, sin_half, cos_half, min_length, beta_star, r):
     return max(strip + tail, 0.0)
 
 
-@_jit
+@compiled
 def _half_angle(cos_angle):
     """φ/2 and its sine and cosine, from cos φ."""
     c = min(max(cos_angle, -1.0), 1.0)
     return 0.5 * math.acos(c), math.sqrt(0.5 * (1.0 - c)), math.sqrt(0.5 * (1.0 + c))
 
 
-@_jit
+@compiled
 def _lens_area(cos_angle, min_length, r):
     """Area within r of two segments from a common end x, outside the disc around x.
 
@@ -355,7 +354,7 @@ def _lens_area(cos_angle, min_length, r):
     return _lens_area_half(half, sin_half, cos_half, min_length, _beta_star(min_length, r), r)
 
 
-@_jit
+@compiled
 def _lens_shape(tix, tiy, tjx, tjy, shorter, beta_star, r):
     """The lens between sight lines toward (tix, tiy) and (tjx, tjy) (unit vectors from x), the
     shorter of length `shorter` (β* = _beta_star(shorter, r)): (cos of the angle, area, half angle,
@@ -369,13 +368,13 @@ def _lens_shape(tix, tiy, tjx, tjy, shorter, beta_star, r):
     return cos_angle, area, half, reach, bx / norm, by / norm
 
 
-@_jit
+@compiled
 def _density_one(x, y, mx, my, pxx, pxy, pyy, norm):
     dx, dy = x - mx, y - my
     return math.exp(-0.5 * (pxx * dx * dx + 2 * pxy * dx * dy + pyy * dy * dy)) * norm
 
 
-@_jit
+@compiled
 def _lens_probability_one(px, py, cos_angle, area, half, reach, bx, by, r, mx, my, pxx, pxy, pyy, norm, nodes):
     """P(occluder centre in the lens between two sight lines that meet at (px, py)).
 
@@ -412,7 +411,7 @@ def _lens_probability_one(px, py, cos_angle, area, half, reach, bx, by, r, mx, m
     return acc
 
 
-@_jit
+@compiled
 def _lens_area_table(cos_angle, min_length, r):
     out = np.empty(cos_angle.shape[0])
     for e in range(cos_angle.shape[0]):
@@ -420,7 +419,7 @@ def _lens_area_table(cos_angle, min_length, r):
     return out
 
 
-@_jit
+@compiled
 def _sight_angles(length, r):
     out = np.empty(length.shape[0])
     for e in range(length.shape[0]):
@@ -441,7 +440,7 @@ def lens_area(cos_angle: np.ndarray, min_length: np.ndarray, radius: float) -> n
     return flat.reshape(c.shape)
 
 
-@_jit
+@compiled
 def _lens_table(toward_i, toward_j, shorter, r):
     out = np.empty((toward_i.shape[0], 6))
     for e in range(toward_i.shape[0]):
@@ -474,7 +473,7 @@ def lens_geometry(toward_i: np.ndarray, toward_j: np.ndarray, shorter: np.ndarra
     return LensGeometry(t[..., 0], t[..., 1], t[..., 2], t[..., 3], t[..., 4:6])
 
 
-@_jit
+@compiled
 def _lens_probability_table(points, cos_angle, area, half, reach, bisector, r, which, centres, precision, norm):
     out = np.empty(points.shape[0])
     nodes = np.empty((2, 2 * LENS_NODES))
@@ -500,7 +499,7 @@ def lens_probability(points: np.ndarray, lens: LensGeometry, occ: OccluderTables
 # ---------------------------------------------------------------------------- pairs
 
 
-@_jit
+@compiled
 def _lens_matters(peak, h):
     """peak * exp(-h) > LENS_RESOLUTION (h >= 0), without the exp where a bound decides it: exp(h) >=
     1 + h + h²/2 + h³/6, and the margin 1e-12 keeps every decision the exp itself would make."""
@@ -509,7 +508,7 @@ def _lens_matters(peak, h):
     return peak * math.exp(-h) > LENS_RESOLUTION
 
 
-@_jit
+@compiled
 def _pair_log_factor(rows, j, skip, occluders, q, keep, cover, mahalanobis, length, beta_star, toward, points, r,
                      centres, precision, norm, min_std, exact, out):
     """out[i, pt] = log(p_ij / (p_ii p_jj)) at pair-lattice point pt, for camera j and every i

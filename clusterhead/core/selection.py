@@ -13,12 +13,12 @@ import time
 from dataclasses import dataclass
 from itertools import combinations
 
-import numba
 import numpy as np
 
 from camnet.scene import SELECTION_METHODS
 
 from clusterhead.core.geometry import RoomModel, wrap_angle
+from clusterhead.core.kernels import compiled
 from clusterhead.core.metric import Metric
 
 METHODS = SELECTION_METHODS  # the names are the scene file's contract (camnet.scene)
@@ -114,7 +114,7 @@ def optimal(metric: Metric, k: int, incumbent: Selection | None = None) -> Selec
                      time.perf_counter() - t0, int(nodes))
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)
+@compiled
 def _branch_and_bound(kz, b, noise, sigma_x, prior_trace, k, best_mse, tol):  # noqa: C901 - numba kernel: one loop
     """Depth-first branch and bound over k-subsets of the n cameras in order (positions).
 
@@ -256,7 +256,7 @@ def _branch_and_bound(kz, b, noise, sigma_x, prior_trace, k, best_mse, tol):  # 
     return best_mse, best_pos, nodes
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)
+@compiled
 def _push_top(top, m, value, total):
     """Keep top[:m] the m largest values seen (ascending) and return their new sum."""
     if m <= 0 or value <= top[0]:
@@ -270,7 +270,7 @@ def _push_top(top, m, value, total):
     return total
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)
+@compiled
 def _water_filling(p00, p01, p11, budget):
     """completion_bound for one posterior [[p00, p01], [p01, p11]]."""
     mean = 0.5 * (p00 + p11)
