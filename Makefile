@@ -4,13 +4,17 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.camnet-installed
+# The metric's kernels compiled ahead of time (one-shot `clusterhead select` without numba's 0.9 s
+# start; clusterhead/kernels_aot.py): rebuilt when a kernel file changes, ~1 min.
+KERNELS := clusterhead/core/_aot_kernels.json
+KERNEL_SOURCES := $(addprefix clusterhead/core/,kernels.py occlusion.py metric.py geometry.py selection.py)
 OUT    ?= out
 
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: demo test test-fast lint bench venv clean recordings check-recordings
+.PHONY: demo test test-fast lint bench venv kernels clean recordings check-recordings
 
-venv: $(STAMP)
+venv: $(STAMP) $(KERNELS)
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +27,11 @@ $(STAMP): pyproject.toml
 	else echo "note: GenICam support skipped (apt-get install libgirepository1.0-dev libcairo2-dev gir1.2-aravis-0.8)"; fi
 	@$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
 	@touch $@
+
+kernels: $(KERNELS)
+
+$(KERNELS): $(STAMP) $(KERNEL_SOURCES) clusterhead/kernels_aot.py
+	$(PY) -m clusterhead.kernels_aot
 
 # Rerun's usage analytics stay off for everything camnet runs.
 ANALYTICS_OFF = $(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
@@ -46,7 +55,7 @@ test-fast: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
-bench: $(STAMP)
+bench: $(STAMP) $(KERNELS)
 	@$(ANALYTICS_OFF)
 	$(PY) -m benchmarks
 
@@ -59,4 +68,4 @@ check-recordings: $(STAMP)
 	$(PY) -m recordings.build all --check
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis
+	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis clusterhead/core/_aot_kernels*

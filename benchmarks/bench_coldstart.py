@@ -4,12 +4,12 @@
 
 Runs `python -m clusterhead.cli select SCENE -k 9 --json` as a fresh process `--runs` times and
 prints the medians of its wall time and of the `elapsed_ms` it reports, then, in one more child
-process, where the time goes: the interpreter, the command's imports (numpy, numba, the head's
-core), numba's one-time initialization of its compiler context (the first compiled function
-loaded from the cache pays it), the scene, the first metric and selection (the compiled kernels
-loaded from numba's cache) and the same selection warm. `--baseline REV` (default: the tree issue
-22 started from) times the tree of git revision REV too, run by run in turn with the working tree,
-and prints the ratios, so they hold on a busy machine.
+process, where the time goes: the interpreter, the command's imports (numpy, the head's core),
+loading the kernels (the module built ahead of time by `python -m clusterhead.kernels_aot`, `make
+kernels`; numba's JIT, its import and compiler context, when the module is missing or stale: the
+line says which), the scene, the first metric and selection and the same selection warm.
+`--baseline REV` (default: the tree this work started from) times the tree of git revision REV
+too, run by run in turn with the working tree, and prints the ratios, so they hold on a busy machine.
 """
 
 from __future__ import annotations
@@ -33,32 +33,30 @@ from benchmarks.bench_selection import export_tree  # noqa: E402
 
 SCENE = ROOT / "docs" / "examples" / "paper-fig9.toml"
 GOAL_WHOLE_S, GOAL_ELAPSED_MS = 0.5, 300.0
-ISSUE22_BASE = "89cc8da"  # the tree issue 22's work started from
+ISSUE22_BASE = "e5eb63b"  # the tree this round of issue 22 started from: numba loaded by every select
 
 _PHASES = r"""
 import sys, time, json
 t0 = time.perf_counter()
 import numpy
 t1 = time.perf_counter()
-import numba
-t2 = time.perf_counter()
 from clusterhead.commands import select as S
+from clusterhead.core import kernels
+t2 = time.perf_counter()
+kernels.prefer_ahead_of_time()
+kernels._resolve()
 t3 = time.perf_counter()
-from numba.core.registry import cpu_target
-cpu_target.target_context.refresh()
-t4 = time.perf_counter()
 from camnet.scene import load_scene
 scene = load_scene(sys.argv[1]); room, build = S.scene_metric(scene, None, None)
+t4 = time.perf_counter()
+S.select(scene.selection.method, build(), 9)
 t5 = time.perf_counter()
 S.select(scene.selection.method, build(), 9)
 t6 = time.perf_counter()
-S.select(scene.selection.method, build(), 9)
-t7 = time.perf_counter()
 ms = lambda a, b: (b - a) * 1e3
-print(json.dumps({"numpy import": ms(t0, t1), "numba import": ms(t1, t2), "the command's other imports": ms(t2, t3),
-                  "numba's compiler context": ms(t3, t4), "scene": ms(t4, t5),
-                  "first metric + selection (kernels from the cache)": ms(t5, t6),
-                  "warm metric + selection": ms(t6, t7)}))
+print(json.dumps({"numpy import": ms(t0, t1), "the command's imports": ms(t1, t2),
+                  f"kernels loaded ({kernels.mode()}; numba imported: {'numba' in sys.modules})": ms(t2, t3),
+                  "scene": ms(t3, t4), "first metric + selection": ms(t4, t5), "warm metric + selection": ms(t5, t6)}))
 """
 
 

@@ -29,7 +29,9 @@ import numpy as np
 from camnet.files import atomic_write_text
 from camnet.presets import preset_scene
 from camnet.scene import SELECTION_METHODS, Scene, load_scene
+from clusterhead.commands.select import scene_metric
 from clusterhead.core import kernels
+from clusterhead.core.selection import select
 
 EXAMPLE_SCENE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "paper-fig9.toml"
 
@@ -44,9 +46,6 @@ def workload_scenes() -> list[Scene]:
 
 def selections(scenes: list[Scene]) -> list[dict]:
     """Every method at k = 2 and 9 (fewer when the room is smaller), both occlusion models: subset and MSE."""
-    from clusterhead.commands.select import scene_metric
-    from clusterhead.core.selection import select
-
     out = []
     for scene in scenes:
         for model in ("exact", "paper"):
@@ -72,8 +71,10 @@ def _signatures() -> dict[str, list]:
 
 def build(out_dir: Path) -> dict:
     """Compile the exports into out_dir; returns the sidecar written."""
-    import llvmlite.binding as llvm
-    from numba.pycc import CC
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import llvmlite.binding as llvm  # numba's pycc warns of its pending deprecation at import: only when building
+        from numba.pycc import CC
 
     kernels.use_jit()
     selections(workload_scenes())
@@ -98,7 +99,7 @@ def build(out_dir: Path) -> dict:
 def _compile_with_numpy_errors(cc) -> None:
     """cc.compile() with the kernels' error_model="numpy" (pycc's own flags default to Python's,
     which raises on x / 0 where the JIT gives inf)."""
-    from numba.pycc import compiler
+    from numba.pycc import compiler  # imported by build() already (it warns at import)
 
     plain = compiler.Flags
 
@@ -116,28 +117,37 @@ def _compile_with_numpy_errors(cc) -> None:
         compiler.Flags = plain
 
 
-_CHECK = """
+_FRESH = """
 import json, sys
 from pathlib import Path
 from clusterhead.core import kernels
-kernels.prefer_ahead_of_time(Path(sys.argv[1]))
+if sys.argv[1] == "aot":
+    kernels.prefer_ahead_of_time(Path(sys.argv[2]))
 from clusterhead import kernels_aot
 result = kernels_aot.selections(kernels_aot.workload_scenes())
 print(json.dumps({"mode": kernels.mode(), "numba": "numba" in sys.modules, "selections": result}))
 """
 
 
-def check(out_dir: Path, expected: list[dict]) -> list[str]:
-    """The selections ahead of time in a fresh process against `expected` (the JIT's): problems."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[1]),
-                                                                     os.environ.get("PYTHONPATH")])))
-    run = subprocess.run([sys.executable, "-c", _CHECK, str(out_dir)], env=env, check=True, capture_output=True,
-                         text=True)
-    got = json.loads(run.stdout.strip().splitlines()[-1])
+def run_fresh(way: str, out_dir: Path) -> dict:
+    """`selections` in a fresh process, way "jit" or "aot" (the module in out_dir): its mode, whether
+    it imported numba, the selections."""
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    run = subprocess.run([sys.executable, "-c", _FRESH, way, str(out_dir)], env=env, check=True,
+                         capture_output=True, text=True)
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def check(out_dir: Path) -> list[str]:
+    """The selections ahead of time against the JIT's, each in a fresh process: the problems found."""
+    jit, aot = run_fresh("jit", out_dir), run_fresh("aot", out_dir)
     problems = []
-    if got["mode"] != "aot" or got["numba"]:
-        problems.append(f"the fresh process ran in {got['mode']} mode, numba imported: {got['numba']}")
-    for a, b in zip(expected, got["selections"]):
+    if aot["mode"] != "aot" or aot["numba"]:
+        problems.append(f"the ahead-of-time process ran in {aot['mode']} mode, numba imported: {aot['numba']}")
+    if jit["mode"] != "jit":
+        problems.append(f"the JIT process ran in {jit['mode']} mode")
+    for a, b in zip(jit["selections"], aot["selections"], strict=True):
         if a != b:
             problems.append(f"{a} (JIT) != {b} (ahead of time)")
     return problems
@@ -155,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"built {args.out / meta['file']}: {count} exports of {len(meta['exports'])} kernels in "
           f"{time.perf_counter() - t0:.1f} s")
     if args.check:
-        problems = check(args.out, selections(workload_scenes()))
+        problems = check(args.out)
         for line in problems:
             print("mismatch:", line)
         if problems:

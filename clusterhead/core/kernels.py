@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import sys
 import threading
 from pathlib import Path
 from typing import Any, Callable
@@ -35,6 +34,7 @@ OPTIONS = {"cache": True, "error_model": "numpy", "nogil": True}
 AOT_NAME = "_aot_kernels"  # the extension module's name, built into AOT_DIR
 AOT_DIR = Path(__file__).resolve().parent
 SIDECAR = AOT_NAME + ".json"  # the sources' hash and each export's argument types
+SOURCES = ("kernels.py", "occlusion.py", "metric.py", "geometry.py", "selection.py")  # the Makefile's KERNEL_SOURCES
 
 _lock = threading.RLock()
 _registry: list["Kernel"] = []
@@ -145,13 +145,11 @@ def _bind_exports(kernel: Kernel) -> None:
     kernel.exports = [(specs, getattr(module, symbol)) for symbol, specs in exports.get(kernel.key, [])]
 
 
-def sources_hash(files: list[Path] | None = None) -> str:
-    """sha256 of the kernel modules' sources (the registry's files), and of this file."""
-    if files is None:
-        files = sorted({Path(sys.modules[k.__module__].__file__) for k in _registry} | {Path(__file__)})
+def sources_hash() -> str:
+    """sha256 of the files that hold the kernels (SOURCES): the ahead-of-time module's validity."""
     digest = hashlib.sha256()
-    for path in files:
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    for name in SOURCES:
+        digest.update(name.encode() + b"\0" + (AOT_DIR / name).read_bytes())
     return digest.hexdigest()
 
 
@@ -201,7 +199,7 @@ def _matches(spec: list, value: object) -> bool:
 
 def describe_type(numba_type) -> list | None:
     """A numba argument type as a JSON spec `_matches` checks, or None if not supported."""
-    from numba.core import types
+    from numba.core import types  # numba only at build time (kernels_aot), never on the one-shot path
 
     if isinstance(numba_type, types.Array):
         return ["array", str(numba_type.dtype), numba_type.ndim, numba_type.layout, bool(numba_type.mutable)]

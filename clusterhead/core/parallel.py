@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from concurrent.futures import ThreadPoolExecutor
 
 MIN_ROWS = 64  # a part has at least this many rows (fewer cameras stay on the calling thread)
 CHUNKS_PER_THREAD = 4  # chunks per thread taking part (a dispatch costs a few microseconds)
@@ -60,6 +62,8 @@ def threads() -> int:
 def _executor(workers: int) -> ThreadPoolExecutor:
     """The pool of helper threads (made on first use, grown when a larger count is set)."""
     global _pool, _pool_size, _pool_pid
+    from concurrent.futures import ThreadPoolExecutor  # only with threads: a one-shot select never needs it
+
     with _lock:
         if _pool is None or _pool_size < workers or _pool_pid != os.getpid():
             if _pool is not None and _pool_pid == os.getpid():
