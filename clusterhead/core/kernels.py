@@ -12,8 +12,8 @@ At the first call, `_resolve` picks one of two ways for the whole process:
   the Python callers and the compiled callers reach the dispatcher directly, as they did with the
   decorator applied at import;
 - the ahead-of-time module (`prefer_ahead_of_time()`, which the one-shot command calls, and only if
-  `python -m clusterhead.kernels_aot` built it from today's sources: the sidecar's hash of the
-  kernel files must match): numba is never imported; each call whose arguments have the types of
+  `python -m clusterhead.kernels_aot` built it from today's sources: the sidecar's checksums of
+  the kernel files must match): numba is never imported; each call whose arguments have the types of
   an exported signature (dtype, dimensions, layout, writeable) runs the exported function, the same
   numba-compiled code (tests/clusterhead/test_kernels_aot.py holds the results equal, digit for
   digit). A call with other types switches the process to the JIT, which gives the same numbers.
@@ -21,10 +21,10 @@ At the first call, `_resolve` picks one of two ways for the whole process:
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import threading
+import zlib
 from pathlib import Path
 from typing import Any, Callable
 
@@ -146,11 +146,13 @@ def _bind_exports(kernel: Kernel) -> None:
 
 
 def sources_hash() -> str:
-    """sha256 of the files that hold the kernels (SOURCES): the ahead-of-time module's validity."""
-    digest = hashlib.sha256()
+    """CRC-32 and size of each file that holds kernels (SOURCES): the ahead-of-time module's validity
+    (zlib, already loaded with numpy; hashlib's OpenSSL would add 5-10 ms to the one-shot start)."""
+    parts = []
     for name in SOURCES:
-        digest.update(name.encode() + b"\0" + (AOT_DIR / name).read_bytes())
-    return digest.hexdigest()
+        data = (AOT_DIR / name).read_bytes()
+        parts.append(f"{name}:{len(data)}:{zlib.crc32(data):08x}")
+    return " ".join(parts)
 
 
 def _read_sidecar(directory: Path) -> dict:
