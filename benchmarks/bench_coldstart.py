@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -60,13 +61,19 @@ print(json.dumps({"numpy import": ms(t0, t1), "the command's imports": ms(t1, t2
 """
 
 
-def one_run(tree: Path, scene: Path) -> tuple[float, float]:
-    """(whole process s, its elapsed_ms) of one `clusterhead select` in `tree`."""
+def _children_cpu_s() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+def one_run(tree: Path, scene: Path) -> tuple[float, float, float]:
+    """(whole process s, its elapsed_ms, its CPU s) of one `clusterhead select` in `tree`. The CPU
+    time (user + system) is what the wall time would be on a free core: it holds on a busy machine."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu_s()
     out = subprocess.run([sys.executable, "-m", "clusterhead.cli", "select", str(scene), "-k", "9", "--json"],
                          cwd=tree, env=env, check=True, capture_output=True, text=True).stdout
-    return time.perf_counter() - t0, float(json.loads(out)["elapsed_ms"])
+    return time.perf_counter() - t0, float(json.loads(out)["elapsed_ms"]), _children_cpu_s() - c0
 
 
 def phases(tree: Path, scene: Path) -> dict[str, float]:
@@ -95,7 +102,7 @@ def main(argv=None) -> int:
             trees[args.baseline] = export_tree(args.baseline, Path(tmp))
         for tree in trees.values():
             one_run(tree, scene)  # numba's cache compiled and the files in the page cache
-        runs: dict[str, list[tuple[float, float]]] = {name: [] for name in trees}
+        runs: dict[str, list[tuple[float, float, float]]] = {name: [] for name in trees}
         for _ in range(args.runs):
             for name, tree in trees.items():
                 runs[name].append(one_run(tree, scene))
@@ -104,15 +111,17 @@ def main(argv=None) -> int:
               f"(load average {load:.1f})")
         med = {}
         for name, rs in runs.items():
-            whole, elapsed = np.median([r[0] for r in rs]), np.median([r[1] for r in rs])
-            med[name] = (whole, elapsed)
+            whole, elapsed, cpu = (np.median([r[i] for r in rs]) for i in range(3))
+            med[name] = (whole, elapsed, cpu)
             print(f"  {name}: whole process {whole * 1e3:.0f} ms (goal <= {GOAL_WHOLE_S * 1e3:.0f}: ratio "
                   f"{whole / GOAL_WHOLE_S:.2f}), elapsed_ms {elapsed:.0f} (goal <= {GOAL_ELAPSED_MS:.0f}: ratio "
                   f"{elapsed / GOAL_ELAPSED_MS:.2f}); min {min(r[0] for r in rs) * 1e3:.0f} / "
-                  f"{min(r[1] for r in rs):.0f} ms")
+                  f"{min(r[1] for r in rs):.0f} ms; process CPU {cpu * 1e3:.0f} ms (ratio to the goal "
+                  f"{cpu / GOAL_WHOLE_S:.2f})")
         if args.baseline:
-            (w, e), (bw, be) = med["working tree"], med[args.baseline]
-            print(f"  working tree / {args.baseline}: whole process {w / bw:.2f}, elapsed_ms {e / be:.2f}")
+            (w, e, c), (bw, be, bc) = med["working tree"], med[args.baseline]
+            print(f"  working tree / {args.baseline}: whole process {w / bw:.2f}, elapsed_ms {e / be:.2f}, "
+                  f"process CPU {c / bc:.2f}")
         print("  where the time goes (one process, ms):")
         for what, ms in phases(ROOT, scene).items():
             print(f"    {what:52s} {ms:7.1f}")

@@ -44,15 +44,17 @@ _VALUES = st.one_of(_arrays(), st.floats(allow_nan=False), st.integers(-2**62, 2
 @given(_VALUES, _VALUES)
 def test_an_export_takes_exactly_the_values_numba_would_type_as_its_arguments(value, other):
     """The law the dispatch rests on: a value matches the spec of numba's own type for it, and it
-    matches another value's spec only when numba would give both the same type (an array of 'A'
-    layout takes every layout, a readonly one takes writeable arrays too)."""
+    matches another value's spec only when code compiled for that type is valid for it: the same
+    scalar type, or an array of the same dtype and dimensions laid out as the type says ('A' takes
+    every layout; a 1 x 1 array is both 'C' and 'F'), writeable where the type writes."""
     spec, other_spec = kernels.describe_type(numba.typeof(value)), kernels.describe_type(numba.typeof(other))
     assert kernels._matches(spec, value)
     t, u = numba.typeof(value), numba.typeof(other)
     if kernels._matches(other_spec, value):
         if isinstance(u, numba.types.Array):
             assert isinstance(t, numba.types.Array) and (t.dtype, t.ndim) == (u.dtype, u.ndim)
-            assert u.layout in ("A", t.layout) and (t.mutable or not u.mutable)
+            contiguous = {"A": True, "C": value.flags.c_contiguous, "F": value.flags.f_contiguous}[u.layout]
+            assert contiguous and (t.mutable or not u.mutable)
         else:
             assert t == u
 
