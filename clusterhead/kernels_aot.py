@@ -6,9 +6,9 @@ select` that never imports numba).
 Runs every selection method on the two preset rooms and the example scene with both occlusion
 models through numba's JIT, takes the argument types each kernel was compiled for, and exports
 those signatures with `numba.pycc` into one extension module (`clusterhead/core/_aot_kernels*.so`,
-for this machine's CPU, as the JIT compiles) with a sidecar JSON: the hash of the kernels'
-sources, numpy's version and each export's argument types. `clusterhead.core.kernels` loads it
-only while the hash matches, so an edited kernel falls back to the JIT until the next build.
+for this machine's CPU, as the JIT compiles) with a sidecar JSON: the checksums of the kernels'
+sources and of the CPU, numpy's version and each export's argument types. `clusterhead.core.kernels`
+loads it only while they match, so an edited kernel falls back to the JIT until the next build.
 `make venv` builds it; `--check` then runs the same selections ahead of time in a fresh process and
 compares them with the JIT's, digit for digit. About a minute on the 2-core VM.
 """
@@ -91,7 +91,7 @@ def build(out_dir: Path) -> dict:
             exports.setdefault(key, []).append([symbol, specs])
     _compile_with_numpy_errors(cc)
     meta = {"file": Path(cc.output_file).name, "sources": kernels.sources_hash(), "numpy": np.__version__,
-            "exports": exports}
+            "cpu": kernels.cpu_id(), "exports": exports}
     atomic_write_text(out_dir / kernels.SIDECAR, json.dumps(meta, indent=1) + "\n")
     return meta
 

@@ -12,17 +12,19 @@ At the first call, `_resolve` picks one of two ways for the whole process:
   the Python callers and the compiled callers reach the dispatcher directly, as they did with the
   decorator applied at import;
 - the ahead-of-time module (`prefer_ahead_of_time()`, which the one-shot command calls, and only if
-  `python -m clusterhead.kernels_aot` built it from today's sources: the sidecar's checksums of
-  the kernel files must match): numba is never imported; each call whose arguments have the types of
-  an exported signature (dtype, dimensions, layout, writeable) runs the exported function, the same
-  numba-compiled code (tests/clusterhead/test_kernels_aot.py holds the results equal, digit for
-  digit). A call with other types switches the process to the JIT, which gives the same numbers.
+  `python -m clusterhead.kernels_aot` built it from today's sources on this machine: the sidecar's
+  checksums of the kernel files and of the CPU's model and flags must match): numba is never
+  imported; each call whose arguments have the types of an exported signature (dtype, dimensions,
+  layout, writeable) runs the exported function, the same numba-compiled code
+  (tests/clusterhead/test_kernels_aot.py holds the results equal, digit for digit). A call with
+  other types switches the process to the JIT, which gives the same numbers.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import platform
 import threading
 import zlib
 from pathlib import Path
@@ -155,6 +157,20 @@ def sources_hash() -> str:
     return " ".join(parts)
 
 
+def cpu_id() -> str:
+    """This machine's processor model and instruction-set flags (Linux: /proc/cpuinfo), as a
+    checksum: the module is compiled for the building machine's CPU, so a copy on another machine
+    (an image built elsewhere) must fall back to the JIT rather than fault on an instruction."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            lines = [line for line in f.read().split("\n\n")[0].splitlines()
+                     if line.startswith(("model name", "flags", "Features", "CPU part"))]
+        text = "\n".join(lines)
+    except OSError:
+        text = platform.machine() + " " + platform.processor()
+    return f"{platform.machine()}:{zlib.crc32(text.encode()):08x}"
+
+
 def _read_sidecar(directory: Path) -> dict:
     return json.loads((directory / SIDECAR).read_text(encoding="utf-8"))
 
@@ -163,7 +179,7 @@ def _load_aot() -> Any | None:
     """The built module if it is there and was built from today's sources, else None."""
     try:
         meta = _read_sidecar(_aot_dir)
-        if meta.get("sources") != sources_hash() or meta.get("numpy") != np.__version__:
+        if meta.get("sources") != sources_hash() or meta.get("numpy") != np.__version__ or meta.get("cpu") != cpu_id():
             return None
         path = _aot_dir / meta["file"]
         spec = importlib.util.spec_from_file_location(AOT_NAME, path)

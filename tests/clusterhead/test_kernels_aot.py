@@ -82,3 +82,15 @@ def test_the_module_built_ahead_of_time_selects_what_the_jit_selects(tmp_path):
     sidecar.write_text(json.dumps(stale))
     fresh = kernels_aot.run_fresh("aot", tmp_path)
     assert fresh["mode"] == "jit" and fresh["numba"]
+
+
+def test_a_module_built_for_other_sources_another_numpy_or_another_cpu_is_not_loaded(tmp_path, monkeypatch):
+    """The sidecar's checks, before the extension is opened: each mismatch alone means the JIT."""
+    (tmp_path / "broken.so").write_bytes(b"not an extension module")
+    good = {"file": "broken.so", "sources": kernels.sources_hash(), "numpy": np.__version__, "cpu": kernels.cpu_id(),
+            "exports": {}}
+    monkeypatch.setattr(kernels, "_aot_dir", tmp_path)
+    for field, other in (("sources", "x"), ("numpy", "0.0"), ("cpu", "x86_64:00000000"), (None, None)):
+        meta = dict(good) if field is None else {**good, field: other}
+        (tmp_path / kernels.SIDECAR).write_text(json.dumps(meta))
+        assert kernels._load_aot() is None  # a mismatch, or (all matching) a file that is no module
