@@ -35,9 +35,8 @@ _INV_SQRT_2 = 1.0 / math.sqrt(2.0)
 MODELS = OCCLUSION_MODELS  # the names are the scene file's contract (camnet.scene)
 LENS_RESOLUTION = 1e-3  # lens probabilities below this are not computed
 
-# `compiled` (clusterhead.core.kernels): numba, compiled once per machine and cached beside the
-# sources; error_model="numpy": x / 0 gives inf as in numpy instead of raising (the code guards
-# every division that matters).
+# `compiled` (clusterhead.core.kernels): numba, cached beside the sources; error_model="numpy":
+# x / 0 gives inf as in numpy instead of raising (the code guards every division that matters).
 
 @dataclass(frozen=True)
 class OccluderTables:
@@ -240,19 +239,41 @@ def _stadium_table(start, end, radius, centres, moments, min_std, exact):
 
 
 @compiled
+def _fan_screened(sx, sy, cx, cy, spread, mx, my, sxx, sxy, syy, inv_det, min_std, reach2):
+    """Whether _stadium_one's screen refuses occluder (mx, my) on every segment from (sx, sy) to a point
+    within `spread` of (cx, cy), with a margin for rounding (docs/math.md section 8, the fan bound)."""
+    ell, ex, ey = _segment_frame(sx, sy, cx, cy)
+    rx, ry = mx - sx, my - sy
+    m_u, m_w, exx, eyy, exy = rx * ex + ry * ey, ry * ex - rx * ey, ex * ex, ey * ey, ex * ey
+    s_uu, s_ww = exx * sxx + 2 * exy * sxy + eyy * syy, eyy * sxx - 2 * exy * sxy + exx * syy
+    s_uw = exy * (syy - sxx) + (exx - eyy) * sxy
+    du = min(max(m_u - s_uw / s_ww * m_w, 0.0), ell) - m_u
+    low = math.sqrt(max((s_ww * du * du + 2 * s_uw * du * m_w + s_uu * m_w * m_w) * inv_det, 0.0)) - spread / min_std
+    return low > 0.0 and low * low > reach2 * (1.0 + 1e-3)
+
+
+@compiled
 def _stadium_grid(rows, cameras, points, needed, radius, centres, moments, min_std, exact, out):
-    """out[i] (points, M) for the cameras i in `rows` (camera_stadium_probability; rows split over threads)."""
+    """out[i] (points, M) for cameras i in `rows` (split over threads); 0 on entry, kept where the fan bound holds."""
     inv_det, sqrt_det = _determinants(moments)
     reach2 = np.empty(centres.shape[0])
     for s in range(centres.shape[0]):
         reach2[s] = _screen_reach2(radius, min_std[s])
+    cx, cy = points[:, 0].mean(), points[:, 1].mean()
+    spread = np.sqrt(((points[:, 0] - cx) ** 2 + (points[:, 1] - cy) ** 2).max()) if points.shape[0] else 0.0
+    far = np.empty(centres.shape[0], np.bool_)
     for i in rows:
         sx, sy = cameras[i, 0], cameras[i, 1]
+        for s in range(centres.shape[0]):
+            far[s] = not radius > 0.0 or _fan_screened(sx, sy, cx, cy, spread, centres[s, 0], centres[s, 1], moments[
+                s, 0], moments[s, 1], moments[s, 2], inv_det[s], min_std[s], reach2[s])
         for p in range(points.shape[0]):
             if not needed[i, p]:
                 continue
             ell, ex, ey = _segment_frame(sx, sy, points[p, 0], points[p, 1])
             for s in range(centres.shape[0]):
+                if far[s]:
+                    continue
                 out[i, p, s] = _stadium_one(sx, sy, ell, ex, ey, radius, centres[s, 0], centres[s, 1], moments[s, 0],
                                             moments[s, 1], moments[s, 2], inv_det[s], sqrt_det[s], reach2[s], exact)
 
@@ -282,8 +303,7 @@ def stadium_probability(start: np.ndarray, end: np.ndarray, occ: OccluderTables,
     """P(occluder centre within D/2 of segment start→end) for each segment and occluder.
 
     start, end broadcast to (..., 2); returns (..., M). `paper` uses the rectangle of eq. (b).
-    `radius` (default D/2) may be an array broadcasting to the segments' shape (...).
-    """
+    `radius` (default D/2) may be an array broadcasting to the segments' shape (...)."""
     exact = _check_model(model)
     start, end = np.broadcast_arrays(np.asarray(start, float), np.asarray(end, float))
     shape = start.shape[:-1]

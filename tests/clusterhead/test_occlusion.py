@@ -106,3 +106,31 @@ def test_lens_gate_decides_as_the_exp_would(peak, h):
     edge = LENS_RESOLUTION * math.exp(h)  # at the threshold, and one ulp either side
     for p in (edge, math.nextafter(edge, 0.0), math.nextafter(edge, math.inf)):
         assert _lens_matters(p, h) == (p * math.exp(-h) > LENS_RESOLUTION)
+
+
+@st.composite
+def _rooms(draw):
+    """Occluders near and far from a few cameras and a cluster of lattice points, any shape of covariance."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    m = draw(st.integers(1, 8))
+    spread = draw(st.sampled_from([0.05, 1.0, 10.0, 40.0]))
+    stds = rng.uniform(0.3, 15.0, (m, 2)) * np.array([1.0, draw(st.sampled_from([1.0, 0.2, 1e-3]))])
+    covs = np.array([rotated_cov(tuple(s**2), rng.uniform(0, math.pi)) for s in stds])
+    occ = OccluderTables(rng.uniform(-120, 120, (m, 2)), covs, draw(st.sampled_from([0.0, 0.5, 2.0, 12.0])))
+    cams = rng.uniform(-100, 100, (draw(st.integers(1, 5)), 2))
+    pts = rng.uniform(-30, 30, 2) + rng.normal(0.0, spread, (draw(st.integers(1, 40)), 2))
+    return occ, cams, pts, draw(st.sampled_from(["exact", "paper"]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(_rooms())
+def test_the_fan_bound_leaves_every_stadium_table_bit_for_bit(room):
+    """camera_stadium_probability refuses (camera, occluder) pairs by the fan bound (docs/math.md
+    section 8) before evaluating them; the tables stay those of the per-segment kernel, which
+    screens each entry alone: bit for bit, the sign of a zero included."""
+    from clusterhead.core.occlusion import camera_stadium_probability
+
+    occ, cams, pts, model = room
+    grid = camera_stadium_probability(cams, pts, occ, model)
+    full = stadium_probability(cams[:, None, :], pts[None, :, :], occ, model)
+    assert np.array_equal(grid.view(np.int64), full.view(np.int64))
