@@ -42,10 +42,10 @@ t0 = time.perf_counter()
 import numpy
 t1 = time.perf_counter()
 from clusterhead.commands import select as S
+from clusterhead import aot
 from clusterhead.core import kernels
 t2 = time.perf_counter()
-kernels.prefer_ahead_of_time()
-kernels._resolve()
+aot.load() or kernels._resolve()
 t3 = time.perf_counter()
 from camnet.scene import load_scene
 scene = load_scene(sys.argv[1]); room, build = S.scene_metric(scene, None, None)

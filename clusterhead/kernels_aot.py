@@ -29,6 +29,7 @@ import numpy as np
 from camnet.files import atomic_write_text
 from camnet.presets import preset_scene
 from camnet.scene import SELECTION_METHODS, Scene, load_scene
+from clusterhead import aot
 from clusterhead.commands.select import scene_metric
 from clusterhead.core import kernels
 from clusterhead.core.selection import select
@@ -78,7 +79,7 @@ def build(out_dir: Path) -> dict:
 
     kernels.use_jit()
     selections(workload_scenes())
-    cc = CC(kernels.AOT_NAME)
+    cc = CC(aot.AOT_NAME)
     cc.output_dir = str(out_dir)
     cc.target_cpu = llvm.get_host_cpu_name()  # the JIT's target: the same instructions
     cc.verbose = False
@@ -90,9 +91,9 @@ def build(out_dir: Path) -> dict:
             cc.export(symbol, signature)(by_key[key].py_func)
             exports.setdefault(key, []).append([symbol, specs])
     _compile_with_numpy_errors(cc)
-    meta = {"file": Path(cc.output_file).name, "sources": kernels.sources_hash(), "numpy": np.__version__,
-            "cpu": kernels.cpu_id(), "exports": exports}
-    atomic_write_text(out_dir / kernels.SIDECAR, json.dumps(meta, indent=1) + "\n")
+    meta = {"file": Path(cc.output_file).name, "sources": aot.sources_checksum(), "numpy": np.__version__,
+            "cpu": aot.cpu_id(), "exports": exports}
+    atomic_write_text(out_dir / aot.SIDECAR, json.dumps(meta, indent=1) + "\n")
     return meta
 
 
@@ -120,9 +121,10 @@ def _compile_with_numpy_errors(cc) -> None:
 _FRESH = """
 import json, sys
 from pathlib import Path
+from clusterhead import aot
 from clusterhead.core import kernels
 if sys.argv[1] == "aot":
-    kernels.prefer_ahead_of_time(Path(sys.argv[2]))
+    aot.load(Path(sys.argv[2]))
 from clusterhead import kernels_aot
 result = kernels_aot.selections(kernels_aot.workload_scenes())
 print(json.dumps({"mode": kernels.mode(), "numba": "numba" in sys.modules, "selections": result}))
@@ -155,8 +157,8 @@ def check(out_dir: Path) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m clusterhead.kernels_aot", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=kernels.AOT_DIR, help="directory of the module (default: beside "
-                                                                      "clusterhead.core.kernels)")
+    p.add_argument("--out", type=Path, default=aot.AOT_DIR, help="directory of the module (default: "
+                                                                  "clusterhead/core, where clusterhead.aot looks)")
     p.add_argument("--check", action="store_true", help="then compare its selections with the JIT's")
     args = p.parse_args(argv)
     t0 = time.perf_counter()

@@ -9,9 +9,9 @@ import math
 
 from camnet.errors import UserError
 from camnet.scene import load_scene
+from clusterhead import aot
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points
 from clusterhead.commands.select import scene_metric
-from clusterhead.core import kernels
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,7 +25,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    kernels.prefer_ahead_of_time()  # one metric: the kernels built ahead of time, as `select` (no numba start)
+    aot.load()  # one metric: the kernels built ahead of time, as `select` (no numba start)
     scene = load_scene(args.scene)
     ids = [c.strip() for c in args.cameras.split(",") if c.strip()]
     if not ids:

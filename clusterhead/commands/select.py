@@ -11,8 +11,8 @@ from typing import Callable
 
 from camnet.errors import UserError
 from camnet.scene import SELECTION_METHODS, Scene, check_k, load_scene
+from clusterhead import aot
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points
-from clusterhead.core import kernels
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import Metric, MetricConfig, prepare_metric
 from clusterhead.core.quadrature import DEFAULT_POINTS
@@ -40,7 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    kernels.prefer_ahead_of_time()  # one selection: the kernels built ahead of time spare numba's 0.9 s start
+    aot.load()  # one selection: the kernels built ahead of time spare numba's 0.9 s start
     scene = load_scene(args.scene)
     k = args.k if args.k is not None else scene.selection.k
     if k is None:

@@ -11,39 +11,31 @@ At the first call, `_resolve` picks one of two ways for the whole process:
 - the JIT (the default): each kernel becomes numba's dispatcher, in its module's globals too, so
   the Python callers and the compiled callers reach the dispatcher directly, as they did with the
   decorator applied at import;
-- the ahead-of-time module (`prefer_ahead_of_time()`, which the one-shot command calls, and only if
-  `python -m clusterhead.kernels_aot` built it from today's sources on this machine: the sidecar's
-  checksums of the kernel files and of the CPU's model and flags must match): numba is never
-  imported; each call whose arguments have the types of an exported signature (dtype, dimensions,
-  layout, writeable) runs the exported function, the same numba-compiled code
-  (tests/clusterhead/test_kernels_aot.py holds the results equal, digit for digit). A call with
-  other types switches the process to the JIT, which gives the same numbers.
+- the functions compiled ahead of time (`use_ahead_of_time`, which `clusterhead.aot.load` calls for a
+  one-shot command before any kernel runs, with the module `python -m clusterhead.kernels_aot` built
+  from today's sources on this machine): numba is never imported; each call whose arguments have
+  the types of an exported signature (dtype, dimensions, layout, writeable) runs the exported
+  function, the same numba-compiled code (tests/clusterhead/test_kernels_aot.py holds the results
+  equal, digit for digit). A call with other types switches the process to the JIT, which gives the
+  same numbers.
+
+No I/O here: finding, checking and importing the built module is `clusterhead.aot`'s.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import json
-import platform
 import threading
-import zlib
-from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 OPTIONS = {"cache": True, "error_model": "numpy", "nogil": True}
-AOT_NAME = "_aot_kernels"  # the extension module's name, built into AOT_DIR
-AOT_DIR = Path(__file__).resolve().parent
-SIDECAR = AOT_NAME + ".json"  # the sources' hash and each export's argument types
-SOURCES = ("kernels.py", "occlusion.py", "metric.py", "geometry.py", "selection.py")  # the Makefile's KERNEL_SOURCES
+Exports = dict[str, list[tuple[list, Callable]]]  # kernel key -> [(argument specs, exported function)]
 
 _lock = threading.RLock()
 _registry: list["Kernel"] = []
 _mode: str | None = None  # None until the first call: "jit" or "aot"
-_aot_wanted = False
-_aot_dir: Path = AOT_DIR
-_aot_exports: tuple[Any, dict] | None = None  # (the loaded module, the sidecar's exports) in AOT mode
+_exports: Exports = {}  # in AOT mode
 
 
 class Kernel:
@@ -84,7 +76,7 @@ def compiled(function: Callable) -> Callable:
             _jit_one(kernel)
             return kernel.target
         if _mode == "aot":
-            _bind_exports(kernel)
+            kernel.exports = _exports.get(kernel.key, [])
     return kernel
 
 
@@ -97,13 +89,17 @@ def mode() -> str | None:
     return _mode
 
 
-def prefer_ahead_of_time(directory: Path | None = None) -> None:
-    """Use the ahead-of-time module, when it is built and current, if no kernel has run yet."""
-    global _aot_wanted, _aot_dir
+def use_ahead_of_time(exports: Exports) -> bool:
+    """Run the kernels through these exports from now on, if no kernel has run yet (else the JIT
+    stays: the same numbers); whether they are in use."""
+    global _mode, _exports
     with _lock:
-        _aot_wanted = True
-        if directory is not None:
-            _aot_dir = Path(directory)
+        if _mode is None:
+            _exports = dict(exports)
+            for kernel in _registry:
+                kernel.exports = _exports.get(kernel.key, [])
+            _mode = "aot"
+        return _mode == "aot"
 
 
 def use_jit() -> None:
@@ -127,69 +123,10 @@ def _jit_one(kernel: Kernel) -> None:
 
 
 def _resolve() -> None:
-    global _mode
+    """The first call with nothing installed ahead of time: the JIT."""
     with _lock:
-        if _mode is not None:
-            return
-        module = _load_aot() if _aot_wanted else None
-        if module is None:
+        if _mode is None:
             use_jit()
-            return
-        global _aot_exports
-        _aot_exports = (module, _read_sidecar(_aot_dir)["exports"])
-        for kernel in _registry:
-            _bind_exports(kernel)
-        _mode = "aot"
-
-
-def _bind_exports(kernel: Kernel) -> None:
-    module, exports = _aot_exports
-    kernel.exports = [(specs, getattr(module, symbol)) for symbol, specs in exports.get(kernel.key, [])]
-
-
-def sources_hash() -> str:
-    """CRC-32 and size of each file that holds kernels (SOURCES): the ahead-of-time module's validity
-    (zlib, already loaded with numpy; hashlib's OpenSSL would add 5-10 ms to the one-shot start)."""
-    parts = []
-    for name in SOURCES:
-        data = (AOT_DIR / name).read_bytes()
-        parts.append(f"{name}:{len(data)}:{zlib.crc32(data):08x}")
-    return " ".join(parts)
-
-
-def cpu_id() -> str:
-    """This machine's processor model and instruction-set flags (Linux: /proc/cpuinfo), as a
-    checksum: the module is compiled for the building machine's CPU, so a copy on another machine
-    (an image built elsewhere) must fall back to the JIT rather than fault on an instruction."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            lines = [line for line in f.read().split("\n\n")[0].splitlines()
-                     if line.startswith(("model name", "flags", "Features", "CPU part"))]
-        text = "\n".join(lines)
-    except OSError:
-        text = platform.machine() + " " + platform.processor()
-    return f"{platform.machine()}:{zlib.crc32(text.encode()):08x}"
-
-
-def _read_sidecar(directory: Path) -> dict:
-    return json.loads((directory / SIDECAR).read_text(encoding="utf-8"))
-
-
-def _load_aot() -> Any | None:
-    """The built module if it is there and was built from today's sources, else None."""
-    try:
-        meta = _read_sidecar(_aot_dir)
-        if meta.get("sources") != sources_hash() or meta.get("numpy") != np.__version__ or meta.get("cpu") != cpu_id():
-            return None
-        path = _aot_dir / meta["file"]
-        spec = importlib.util.spec_from_file_location(AOT_NAME, path)
-        if spec is None or spec.loader is None:
-            return None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
-    except (OSError, ValueError, KeyError, ImportError):
-        return None
 
 
 # ------------------------------------------------------------------ argument types

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from clusterhead import kernels_aot
+from clusterhead import aot, kernels_aot
 from clusterhead.core import kernels
 
 _DTYPES = ("float64", "int64", "bool", "float32")
@@ -76,7 +76,7 @@ def test_the_module_built_ahead_of_time_selects_what_the_jit_selects(tmp_path):
     assert kernels_aot.check(tmp_path) == []  # fresh processes: AOT without numba, every selection equal
 
     # An edited kernel file (another hash): the JIT, not a module built from other sources.
-    sidecar = tmp_path / kernels.SIDECAR
+    sidecar = tmp_path / aot.SIDECAR
     stale = json.loads(sidecar.read_text())
     stale["sources"] = "0" * 64
     sidecar.write_text(json.dumps(stale))
@@ -84,13 +84,13 @@ def test_the_module_built_ahead_of_time_selects_what_the_jit_selects(tmp_path):
     assert fresh["mode"] == "jit" and fresh["numba"]
 
 
-def test_a_module_built_for_other_sources_another_numpy_or_another_cpu_is_not_loaded(tmp_path, monkeypatch):
+def test_a_module_built_for_other_sources_another_numpy_or_another_cpu_is_not_loaded(tmp_path):
     """The sidecar's checks, before the extension is opened: each mismatch alone means the JIT."""
     (tmp_path / "broken.so").write_bytes(b"not an extension module")
-    good = {"file": "broken.so", "sources": kernels.sources_hash(), "numpy": np.__version__, "cpu": kernels.cpu_id(),
+    good = {"file": "broken.so", "sources": aot.sources_checksum(), "numpy": np.__version__, "cpu": aot.cpu_id(),
             "exports": {}}
-    monkeypatch.setattr(kernels, "_aot_dir", tmp_path)
     for field, other in (("sources", "x"), ("numpy", "0.0"), ("cpu", "x86_64:00000000"), (None, None)):
         meta = dict(good) if field is None else {**good, field: other}
-        (tmp_path / kernels.SIDECAR).write_text(json.dumps(meta))
-        assert kernels._load_aot() is None  # a mismatch, or (all matching) a file that is no module
+        (tmp_path / aot.SIDECAR).write_text(json.dumps(meta))
+        assert aot.current_module(tmp_path) is None  # a mismatch, or (all matching) a file that is no module
+        assert not aot.load(tmp_path)
