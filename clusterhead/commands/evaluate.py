@@ -9,6 +9,7 @@ import math
 
 from camnet.errors import UserError
 from camnet.scene import load_scene
+from clusterhead import aot
 from clusterhead.commands.flags import add_metric_arguments, check_quadrature_points
 from clusterhead.commands.select import scene_metric
 
@@ -24,6 +25,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
+    aot.load()  # one metric: the kernels built ahead of time, as `select` (no numba start)
     scene = load_scene(args.scene)
     ids = [c.strip() for c in args.cameras.split(",") if c.strip()]
     if not ids:
