@@ -1,14 +1,14 @@
-"""Several people from the runs the nodes send: occupancy of a floor grid, greedy (docs/math.md, section 9).
+"""Several people from the runs the nodes send: occupancy of a floor grid (docs/math.md, section 9).
 
 The generative model, Fleuret et al.'s Probabilistic Occupancy Map (PAMI 2008) brought down to the
 1-D scan-line: a person is a vertical cylinder (the scene's `[people]` radius and height) standing
 on a floor cell; in each camera that sees the cell it covers a column interval, and its feet are at
-one image row. A camera's foreground columns should be the union of the intervals of the people
-it sees, and each run's bottom row the foot row of the nearest (lowest in the image) person in it.
-The set of occupied cells is found greedily: add the cell that lowers the mismatch cost most
-(predicted foreground on background columns, foreground nobody explains, a run's bottom row far
-from its lowest person's feet), stop when no cell lowers it by more than a threshold. Pure numpy,
-no I/O; the grid's projections are computed once per scene.
+one image row. A camera's foreground columns should be the union of the intervals of the people it
+sees; each run's bottom row the foot row of its lowest person, and its left and right ends the
+outermost silhouette edges of the people in it. The set of occupied cells is the one of least
+mismatch cost (background covered, foreground unexplained, foot rows and run ends missed, a price
+per person), found by a lazy greedy and passes of moves, compiled (clusterhead.core.people_kernel).
+Pure, no I/O; the grid's projections are computed once per scene.
 """
 
 from __future__ import annotations
@@ -22,30 +22,45 @@ import numpy as np
 from camnet.camera import PinholeCamera
 from camnet.errors import UserError
 from camnet.scene import Scene
+from clusterhead.core import people_kernel as kernel
 
 RunWithFoot = tuple[float, float, "float | None"]  # (start, end) columns px, end exclusive; bottom row px or None
+MAX_PEOPLE = 512  # per frame: a bound of the search, far above any room's crowd
 
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    """The greedy's weights; defaults tuned on WILDTRACK's even half (docs/results.md).
+    """The cost's weights; defaults tuned on WILDTRACK's even half (docs/results.md, "Several people").
 
-    Costs are per person width in a camera: `background_cost` per covered background column,
-    `unexplained_cost` per foreground column left unexplained, `foot_cost` times the squared foot-row
-    residual in units of `foot_tolerance` (a fraction of the person's height in pixels), capped at
-    `foot_cap`. A cell is added while it lowers the cost by more than `min_gain`. `grid_step` is
-    the cell size as a fraction of the radius; `column_bin_px` the column resolution of the match.
+    `background_cost` per pixel of a person's silhouette core on background columns,
+    `unexplained_cost` per foreground pixel no silhouette covers; `foot_cost` times the squared
+    foot-row residual in units of `foot_tolerance` (a fraction of the person's height in pixels,
+    at least 2 px), capped at `foot_cap`; `edge_cost` the same for a run's two ends against its
+    outermost people's silhouette edges (`edge_tolerance`: a fraction of the width). A person costs
+    `min_gain`: a cell is added while it lowers the rest by more than that. `grid_step` is the
+    cell size as a fraction of the radius, `column_bin_px` the column resolution; the silhouette
+    explains foreground out to `outer_radius` radii and is charged for background inside 1 radius.
+    Two people are at least `separation` radii apart; `refine_passes` passes of moves (each person
+    put back on the best free cell within `move_radius` radii) follow the greedy. A track's
+    prediction (`detect(..., priors=)`) lowers a person's price by up to `prior_gain`.
     """
 
-    background_cost: float = 2.0
-    unexplained_cost: float = 1.0
-    foot_cost: float = 1.0
+    background_cost: float = 0.2
+    unexplained_cost: float = 0.01875
+    foot_cost: float = 2.0
     foot_tolerance: float = 0.01
     foot_cap: float = 4.0
-    min_gain: float = 1.5
+    edge_cost: float = 0.5
+    edge_tolerance: float = 0.1
+    edge_cap: float = 4.0
+    min_gain: float = 5.0
     grid_step: float = 0.4
     column_bin_px: float = 4.0
-    separation: float = 1.6  # minimum distance of two people, in radii
+    separation: float = 1.6
+    outer_radius: float = 1.0
+    refine_passes: int = 0
+    move_radius: float = 1.2
+    prior_gain: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -59,17 +74,20 @@ class DetectedPerson:
 
 
 @dataclass(frozen=True)
-class _CameraGrid:
-    """One camera's view of every grid cell: column interval in bins [lo, hi), foot row, pixel height."""
+class _Tables:
+    """Every camera's view of every grid cell, (C, G): silhouette bins [lo, hi) of the core (1 radius)
+    and of the outer silhouette, the centre bin, foot row, height and core edges in pixels, seen."""
 
-    lo: np.ndarray  # (G,) int
-    hi: np.ndarray  # (G,) int
-    foot_row: np.ndarray  # (G,) px
-    height_px: np.ndarray  # (G,) px
-    seen: np.ndarray  # (G,) bool
-    bins: int
-    image_width: int
-    image_height: int
+    lo_core: np.ndarray
+    hi_core: np.ndarray
+    lo_outer: np.ndarray
+    hi_outer: np.ndarray
+    col: np.ndarray
+    seen: np.ndarray
+    foot: np.ndarray
+    height_px: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
 
 
 class PeopleDetector:
@@ -90,173 +108,141 @@ class PeopleDetector:
         ys = np.arange(area[2] + step / 2, area[3], step)
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         cells = np.column_stack([gx.ravel(), gy.ravel()])
-        self.cells = cells[scene.room.contains(cells)]
+        inside = scene.room.contains(cells)
+        self.cells = np.ascontiguousarray(cells[inside])
+        self._grid_origin, self._grid_shape = (float(xs[0]) if len(xs) else 0.0, float(ys[0]) if len(ys) else 0.0), \
+            (len(xs), len(ys))
+        self._cell_of = np.full(len(cells), -1, np.int64)  # grid (ix * ny + iy) -> cell index, -1 outside the room
+        self._cell_of[np.flatnonzero(inside)] = np.arange(int(inside.sum()))
         self.step = step
-        self._grids = [self._camera_grid(i) for i in range(len(scene.cameras))]
+        self.bins = [int(math.ceil(c.intrinsics.width / self.config.column_bin_px)) if c.intrinsics else 1
+                     for c in scene.cameras]
+        self._tables = self._project_cells()
+        self._weights = self._weight_vector()
 
-    def _camera_grid(self, index: int) -> _CameraGrid:
+    # ------------------------------------------------------------------ the grid, once per scene
+
+    def _project_cells(self) -> _Tables:
+        per_camera = [self._camera_table(i) for i in range(len(self.scene.cameras))]
+        return _Tables(*(np.ascontiguousarray(np.stack([t[k] for t in per_camera])) for k in range(10)))
+
+    def _camera_table(self, index: int) -> tuple[np.ndarray, ...]:
         cam = self.scene.cameras[index]
         if cam.intrinsics is None or cam.height is None:
             raise UserError(f"camera {cam.id!r} needs intrinsics and a height to see people",
                             source=self.scene.source, field=f"cameras[{index}]")
         model = PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt, cam.intrinsics, cam.roll)
         width, height = cam.intrinsics.width, cam.intrinsics.height
-        cols, depth_ok = [], np.ones(len(self.cells), bool)
-        for angle in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):  # the cylinder's rims: its silhouette
-            ring = self.cells + self.radius * np.array([math.cos(angle), math.sin(angle)])
+        binw, bins = self.config.column_bin_px, self.bins[index]
+        feet, feet_depth = model.project(np.column_stack([self.cells, np.zeros(len(self.cells))]))
+        head, head_depth = model.project(np.column_stack([self.cells, np.full(len(self.cells), self.height)]))
+        seen = (feet_depth > 1e-6) & (head_depth > 1e-6) & (head[:, 1] < height) & (feet[:, 1] > 0)
+        edges = []
+        for radius in (self.radius, self.radius * self.config.outer_radius):
+            left, right, ok = self._silhouette(model, radius)
+            left, right = np.clip(left, 0, width), np.clip(right, 0, width)
+            seen &= ok & (right - left >= 1.0)
+            lo = np.clip(np.floor(left / binw).astype(np.int64), 0, bins - 1)
+            hi = np.clip(np.maximum(np.ceil(right / binw).astype(np.int64), lo + 1), 1, bins)
+            edges.append((lo, hi, left, right))
+        (lo_c, hi_c, left, right), (lo_o, hi_o, _, _) = edges
+        col = np.clip(((left + right) / 2 / binw).astype(np.int64), 0, bins - 1)
+        return (lo_c, hi_c, lo_o, hi_o, col, seen, np.minimum(feet[:, 1], height - 1.0),
+                np.maximum(feet[:, 1] - head[:, 1], 1.0), left, right)
+
+    def _silhouette(self, model: PinholeCamera, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The cylinder's column extent: its two rims' projections, 8 points each."""
+        cols, ok = [], np.ones(len(self.cells), bool)
+        for angle in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
+            ring = self.cells + radius * np.array([math.cos(angle), math.sin(angle)])
             for z in (0.0, self.height):
                 uv, depth = model.project(np.column_stack([ring, np.full(len(self.cells), z)]))
                 cols.append(uv[:, 0])
-                depth_ok &= depth > 1e-6
+                ok &= depth > 1e-6
         cols = np.array(cols)
-        feet, _ = model.project(np.column_stack([self.cells, np.zeros(len(self.cells))]))
-        head, _ = model.project(np.column_stack([self.cells, np.full(len(self.cells), self.height)]))
-        left, right = np.clip(cols.min(axis=0), 0, width), np.clip(cols.max(axis=0), 0, width)
-        binw = self.config.column_bin_px
-        bins = int(math.ceil(width / binw))
-        lo = np.floor(left / binw).astype(int)
-        hi = np.maximum(np.ceil(right / binw).astype(int), lo + 1)
-        seen = depth_ok & (right - left >= 1.0) & (head[:, 1] < height) & (feet[:, 1] > 0)
-        return _CameraGrid(np.clip(lo, 0, bins - 1), np.clip(hi, 1, bins), feet[:, 1],
-                           np.maximum(feet[:, 1] - head[:, 1], 1.0), seen, bins, int(width), int(height))
+        return cols.min(axis=0), cols.max(axis=0), ok
+
+    def _weight_vector(self) -> np.ndarray:
+        cfg, w = self.config, np.zeros(kernel.N_WEIGHTS)
+        w[kernel.BACKGROUND] = cfg.background_cost * cfg.column_bin_px
+        w[kernel.UNEXPLAINED] = cfg.unexplained_cost * cfg.column_bin_px
+        w[kernel.FOOT], w[kernel.FOOT_TOL], w[kernel.FOOT_CAP] = cfg.foot_cost, cfg.foot_tolerance, cfg.foot_cap
+        w[kernel.EDGE], w[kernel.EDGE_TOL], w[kernel.EDGE_CAP] = cfg.edge_cost, cfg.edge_tolerance, cfg.edge_cap
+        w[kernel.PERSON] = cfg.min_gain
+        w[kernel.SEPARATION] = cfg.separation * self.radius
+        w[kernel.MOVE_RADIUS] = cfg.move_radius * self.radius
+        w[kernel.PASSES] = cfg.refine_passes
+        return w
 
     # ------------------------------------------------------------------ one frame
 
-    def detect(self, runs: Mapping[int, Sequence[RunWithFoot]]) -> list[DetectedPerson]:
+    def detect(self, runs: Mapping[int, Sequence[RunWithFoot]],
+               priors: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> list[DetectedPerson]:
         """People of one frame; `runs`: scene camera index -> every foreground run of that camera
-        (a camera not in it did not report; one with an empty list saw nobody)."""
-        cfg = self.config
-        views = [_View.of(self._grids[c], rs, cfg, self.scene.cameras[c].id) for c, rs in runs.items()]
-        cams = list(runs)
-        gains = self._gains(views)
-        cand = np.flatnonzero(gains < -0.5 * cfg.min_gain)  # gains only shrink as people are added (docs/math.md)
-        stale = gains[cand]  # each candidate's gain when last computed: a lower bound of its gain now
-        people: list[DetectedPerson] = []
-        min_d2 = (cfg.separation * self.radius) ** 2
-        while cand.size:
-            pick = self._lazy_best(views, cand, stale)
-            if pick is None:
-                break
-            best, gain = pick
-            cell = int(cand[best])
-            explained = tuple(cams[k] for k, v in enumerate(views) if v.add(cell))
-            people.append(DetectedPerson(self.cells[cell].copy(), self._cov(), float(-gain), explained))
-            d2 = ((self.cells[cand] - self.cells[cell]) ** 2).sum(axis=1)
-            keep = (d2 >= min_d2) & (stale < -0.5 * cfg.min_gain)
-            cand, stale = cand[keep], stale[keep]
-        return people
+        (a camera not in it did not report; one with an empty list saw nobody). `priors`: the
+        tracks' predicted (mean, cov) floor positions, which make a person cheaper where one is
+        expected (`prior_gain`; none by default)."""
+        fg, run_of_bin, ends, active = self._frame(runs)
+        t = self._tables
+        bonus = self._prior_bonus(priors)
+        chosen = kernel.solve(fg, run_of_bin, ends, active, t.lo_core, t.hi_core, t.lo_outer, t.hi_outer, t.col,
+                              t.seen, t.foot, t.height_px, t.left, t.right, self.cells, bonus, self._weights,
+                              MAX_PEOPLE)
+        cov = self._cov()
+        return [DetectedPerson(self.cells[g].copy(), cov.copy(), 0.0,
+                               tuple(int(c) for c in np.flatnonzero(active & t.seen[:, g]))) for g in chosen]
 
-    def _lazy_best(self, views: list[_View], cand: np.ndarray, stale: np.ndarray,
-                   batch: int = 1024) -> tuple[int, float] | None:
-        """The candidate of least gain now, by lazy evaluation: refresh the `batch` best stale
-        gains; the best refreshed one wins when no stale gain left is below it (stale gains are
-        lower bounds). None when the best gain no longer pays (above −min_gain). Updates `stale`."""
-        while True:
-            if stale.size > batch:
-                top = np.argpartition(stale, batch)[:batch]
-                rest = np.ones(stale.size, bool)
-                rest[top] = False
-                floor = float(stale[rest].min())
-            else:
-                top, floor = np.arange(stale.size), np.inf
-            stale[top] = self._gains(views, cand[top])
-            j = int(top[np.argmin(stale[top])])
-            if stale[j] <= floor:
-                return (j, float(stale[j])) if stale[j] <= -self.config.min_gain else None
+    def _frame(self, runs: Mapping[int, Sequence[RunWithFoot]]):
+        """The kernel's per-frame arrays: foreground bins, each bin's run, the runs' (left, right,
+        bottom) pixels (bottom NaN when unknown), and which cameras reported."""
+        n_cams, n_bins = len(self.scene.cameras), max(self.bins)
+        binw = self.config.column_bin_px
+        fg = np.zeros((n_cams, n_bins), np.bool_)
+        run_of_bin = np.full((n_cams, n_bins), -1, np.int64)
+        ends = np.full((n_cams, max([len(r) for r in runs.values()] + [1]), 3), np.nan)
+        active = np.zeros(n_cams, np.bool_)
+        for c, camera_runs in runs.items():
+            active[c] = True
+            width = self.scene.cameras[c].intrinsics.width
+            for j, run in enumerate(camera_runs):
+                start, end = float(run[0]), float(run[1])
+                if not (0 <= start < end <= width):
+                    raise UserError(f"camera {self.scene.cameras[c].id!r}: run [{start:g}, {end:g}) is outside "
+                                    f"its image (0 to {width:g} px)")
+                a, b = int(start // binw), min(int(math.ceil(end / binw)), self.bins[c])
+                fg[c, a:b] = True
+                run_of_bin[c, a:b] = j
+                ends[c, j, 0], ends[c, j, 1] = start, end
+                if len(run) > 2 and run[2] is not None:
+                    ends[c, j, 2] = float(run[2])
+        return fg, run_of_bin, ends, active
+
+    def _prior_bonus(self, priors: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Per cell: `prior_gain` × the largest prior density there relative to its peak (3-sigma windows)."""
+        bonus = np.zeros(len(self.cells))
+        gain = self.config.prior_gain
+        if gain <= 0 or not priors:
+            return bonus
+        nx, ny = self._grid_shape
+        (x0, y0), step = self._grid_origin, self.step
+        for mean, cov in priors:
+            cov = np.asarray(cov, float) + np.eye(2) * (self.step ** 2 / 12.0)
+            half = 3.0 * np.sqrt(np.diag(cov))
+            ix = np.arange(max(0, int((mean[0] - half[0] - x0) / step)),
+                           min(nx, int((mean[0] + half[0] - x0) / step) + 2))
+            iy = np.arange(max(0, int((mean[1] - half[1] - y0) / step)),
+                           min(ny, int((mean[1] + half[1] - y0) / step) + 2))
+            if not len(ix) or not len(iy):
+                continue
+            idx = self._cell_of[(ix[:, None] * ny + iy[None, :]).ravel()]
+            idx = idx[idx >= 0]
+            d = self.cells[idx] - np.asarray(mean, float)
+            m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)
+            np.maximum.at(bonus, idx, gain * np.exp(-0.5 * m2))
+        return bonus
 
     def _cov(self) -> np.ndarray:
         """A detection's covariance: the grid's quantization plus a fraction of the radius (the
         cylinder's axis is not the feet's midpoint): an approximation, docs/math.md section 9."""
         s2 = self.step ** 2 / 12.0 + (0.25 * self.radius) ** 2
         return np.eye(2) * s2
-
-    def _gains(self, views: list[_View], cand: np.ndarray | None = None) -> np.ndarray:
-        n = len(self.cells) if cand is None else len(cand)
-        total = np.zeros(n)
-        for v in views:
-            total += v.delta(cand)
-        return total
-
-
-class _View:
-    """One camera's observed runs and the current explanation of them (mutable, one frame)."""
-
-    def __init__(self, grid: _CameraGrid, fg: np.ndarray, run_of_bin: np.ndarray, bottoms: np.ndarray,
-                 cfg: DetectorConfig):
-        self.grid, self.fg, self.run_of_bin, self.bottoms, self.cfg = grid, fg, run_of_bin, bottoms, cfg
-        self.covered = np.zeros(grid.bins, bool)
-        self.pred = np.full(len(bottoms), -np.inf)  # per run: the lowest predicted foot row
-        self.pred_scale = np.ones(len(bottoms))
-        self._prefix()
-        centre = (grid.lo + grid.hi) // 2
-        self.cell_run = np.where(grid.seen, run_of_bin[np.clip(centre, 0, grid.bins - 1)], -1)
-
-    @staticmethod
-    def of(grid: _CameraGrid, runs: Sequence[RunWithFoot], cfg: DetectorConfig, camera_id: str) -> _View:
-        fg = np.zeros(grid.bins, bool)
-        run_of_bin = np.full(grid.bins, -1)
-        bottoms = np.full(len(runs), np.nan)
-        width = grid.image_width
-        for j, run in enumerate(runs):
-            start, end = float(run[0]), float(run[1])
-            if not (0 <= start < end <= width):
-                raise UserError(f"camera {camera_id!r}: run [{start:g}, {end:g}) is outside its image "
-                                f"(0 to {width:g} px)")
-            a, b = int(start // cfg.column_bin_px), min(int(math.ceil(end / cfg.column_bin_px)), grid.bins)
-            fg[a:b] = True
-            run_of_bin[a:b] = j
-            if len(run) > 2 and run[2] is not None:
-                bottoms[j] = float(run[2])
-        return _View(grid, fg, run_of_bin, bottoms, cfg)
-
-    def _prefix(self) -> None:
-        open_fg = self.fg & ~self.covered
-        open_bg = ~self.fg & ~self.covered
-        self.p_fg = np.concatenate(([0], np.cumsum(open_fg)))
-        self.p_bg = np.concatenate(([0], np.cumsum(open_bg)))
-
-    def _foot_cost(self, residual_rows: np.ndarray, scale: np.ndarray) -> np.ndarray:
-        return np.minimum((residual_rows / scale) ** 2, self.cfg.foot_cap)
-
-    def delta(self, cand: np.ndarray | None) -> np.ndarray:
-        """The cost change of adding each candidate cell (negative: it explains this camera's runs)."""
-        g, cfg = self.grid, self.cfg
-        sl = slice(None) if cand is None else cand
-        lo, hi, seen = g.lo[sl], g.hi[sl], g.seen[sl]
-        width = (hi - lo).astype(float)
-        new_fg = self.p_fg[hi] - self.p_fg[lo]
-        new_bg = self.p_bg[hi] - self.p_bg[lo]
-        out = (cfg.background_cost * new_bg - cfg.unexplained_cost * new_fg) / width
-        run = self.cell_run[sl]
-        has = (run >= 0) & seen
-        if has.any():
-            r = run[has]
-            b = self.bottoms[r]
-            known = np.isfinite(b)
-            if known.any():
-                r, b = r[known], b[known]
-                idx = np.flatnonzero(has)[known]
-                foot = np.minimum(g.foot_row[sl][idx], g.image_height - 1.0)
-                scale = np.maximum(cfg.foot_tolerance * g.height_px[sl][idx], 2.0)
-                old_pred = self.pred[r]
-                old = np.where(np.isfinite(old_pred),
-                               self._foot_cost(b - np.where(np.isfinite(old_pred), old_pred, 0.0), self.pred_scale[r]),
-                               cfg.foot_cap)
-                lower = foot > old_pred
-                new = np.where(lower, self._foot_cost(b - foot, scale), old)
-                out[idx] += cfg.foot_cost * (new - old)
-        return np.where(seen, out, 0.0)
-
-    def add(self, cell: int) -> bool:
-        """Put a person on `cell`: its columns are explained; True when this camera sees it."""
-        g = self.grid
-        if not g.seen[cell]:
-            return False
-        self.covered[g.lo[cell]:g.hi[cell]] = True
-        self._prefix()
-        r = self.cell_run[cell]
-        foot = min(g.foot_row[cell], g.image_height - 1.0)
-        if r >= 0 and foot > self.pred[r]:
-            self.pred[r] = foot
-            self.pred_scale[r] = max(self.cfg.foot_tolerance * g.height_px[cell], 2.0)
-        return True

@@ -1,0 +1,286 @@
+"""The people detector's compiled search (clusterhead.core.people; docs/math.md section 9).
+
+One frame: the cost of a set of occupied floor cells against every reporting camera's runs, and the
+search that lowers it: a lazy greedy that adds the cell of most negative cost change, then passes
+of moves (take each person out, put it back on the best free cell within a radius, or leave it
+out) and adds. Everything here is numba-compiled and calls nothing outside this file (numba's
+cache checks only the caller's file).
+
+The tables (`Tables`, one array per field, (C, G): C cameras, G cells) are the grid's projection,
+computed once per scene by clusterhead.core.people; per frame the caller passes the foreground
+bins, the run of each bin and the runs' (left, right, bottom) pixels.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# The weights vector's entries (DetectorConfig, converted to per-bin and per-person units).
+BACKGROUND, UNEXPLAINED, FOOT, FOOT_TOL, FOOT_CAP, EDGE, EDGE_TOL, EDGE_CAP, PERSON, SEPARATION, MOVE_RADIUS, \
+    PASSES = range(12)
+N_WEIGHTS = 12
+_NONE = 1e18  # "no person in this run yet"
+
+
+@numba.njit(cache=True, nogil=True)
+def _prefix(fg, cov_core, cov_outer, open_fg, open_bg, c):
+    """Prefix counts of camera c's foreground bins no silhouette covers and background bins no core covers."""
+    a = 0
+    b = 0
+    open_fg[c, 0] = 0
+    open_bg[c, 0] = 0
+    for i in range(fg.shape[1]):
+        if fg[c, i] and cov_outer[c, i] == 0:
+            a += 1
+        if (not fg[c, i]) and cov_core[c, i] == 0:
+            b += 1
+        open_fg[c, i + 1] = a
+        open_bg[c, i + 1] = b
+
+
+@numba.njit(cache=True, nogil=True)
+def _capped_square(residual, scale, cap):
+    v = (residual / scale) ** 2
+    return v if v < cap else cap
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st):
+    """Per camera and run: the lowest foot row of the people in it and the leftmost and rightmost
+    silhouette edges, each with its tolerance: st[c, r] = (foot, scale, left, scale, right, scale)."""
+    for c in range(st.shape[0]):
+        for r in range(st.shape[1]):
+            st[c, r, 0] = -_NONE
+            st[c, r, 2] = _NONE
+            st[c, r, 4] = -_NONE
+    for i in range(n):
+        g = members[i]
+        for c in range(st.shape[0]):
+            r = cell_run[c, g]
+            if not active[c] or r < 0:
+                continue
+            if foot[c, g] > st[c, r, 0]:
+                st[c, r, 0] = foot[c, g]
+                st[c, r, 1] = max(w[FOOT_TOL] * height_px[c, g], 2.0)
+            scale = max(w[EDGE_TOL] * (right[c, g] - left[c, g]), 2.0)
+            if left[c, g] < st[c, r, 2]:
+                st[c, r, 2] = left[c, g]
+                st[c, r, 3] = scale
+            if right[c, g] > st[c, r, 4]:
+                st[c, r, 4] = right[c, g]
+                st[c, r, 5] = scale
+
+
+@numba.njit(cache=True, nogil=True)
+def _delta(g, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs, foot, height_px,
+           left, right, st, bonus, w):
+    """The cost change of putting a person on cell g (negative: it explains the runs)."""
+    total = w[PERSON] - bonus[g]
+    for c in range(open_fg.shape[0]):
+        if not active[c] or not seen[c, g]:
+            continue
+        new_bg = open_bg[c, hi_core[c, g]] - open_bg[c, lo_core[c, g]]
+        new_fg = open_fg[c, hi_outer[c, g]] - open_fg[c, lo_outer[c, g]]
+        total += w[BACKGROUND] * new_bg - w[UNEXPLAINED] * new_fg
+        r = cell_run[c, g]
+        if r < 0:
+            continue
+        bottom = runs[c, r, 2]
+        f = foot[c, g]
+        if bottom == bottom and f > st[c, r, 0]:  # known bottom row, and this person would be the lowest
+            scale = max(w[FOOT_TOL] * height_px[c, g], 2.0)
+            old = w[FOOT_CAP]
+            if st[c, r, 0] > -_NONE:
+                old = _capped_square(bottom - st[c, r, 0], st[c, r, 1], w[FOOT_CAP])
+            total += w[FOOT] * (_capped_square(bottom - f, scale, w[FOOT_CAP]) - old)
+        if w[EDGE] > 0.0:
+            scale = max(w[EDGE_TOL] * (right[c, g] - left[c, g]), 2.0)
+            if left[c, g] < st[c, r, 2]:
+                old = w[EDGE_CAP] if st[c, r, 2] >= _NONE else _capped_square(runs[c, r, 0] - st[c, r, 2], st[c, r, 3],
+                                                                              w[EDGE_CAP])
+                total += w[EDGE] * (_capped_square(runs[c, r, 0] - left[c, g], scale, w[EDGE_CAP]) - old)
+            if right[c, g] > st[c, r, 4]:
+                old = w[EDGE_CAP] if st[c, r, 4] <= -_NONE else _capped_square(runs[c, r, 1] - st[c, r, 4], st[c, r, 5],
+                                                                               w[EDGE_CAP])
+                total += w[EDGE] * (_capped_square(runs[c, r, 1] - right[c, g], scale, w[EDGE_CAP]) - old)
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
+def _apply(g, sign, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen):
+    """Add (sign 1) or remove (−1) cell g's silhouettes from the coverage counts."""
+    for c in range(fg.shape[0]):
+        if not active[c] or not seen[c, g]:
+            continue
+        for b in range(lo_core[c, g], hi_core[c, g]):
+            cov_core[c, b] += sign
+        for b in range(lo_outer[c, g], hi_outer[c, g]):
+            cov_outer[c, b] += sign
+        _prefix(fg, cov_core, cov_outer, open_fg, open_bg, c)
+
+
+@numba.njit(cache=True, nogil=True)
+def _within(cells, a, b, d):
+    dx = cells[a, 0] - cells[b, 0]
+    dy = cells[a, 1] - cells[b, 1]
+    return dx * dx + dy * dy < d * d
+
+
+@numba.njit(cache=True, nogil=True)
+def _free(cells, h, members, n, d):
+    for j in range(n):
+        if _within(cells, h, members[j], d):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def candidates(fg, run_of_bin, active, col, seen, cell_run):
+    """Cells inside the visual hull's centre lines: seen by a reporting camera, and on a foreground
+    bin in every reporting camera that sees them. Fills `cell_run` (the run under each cell's centre)."""
+    C, G = col.shape
+    ok = np.zeros(G, np.bool_)
+    for g in range(G):
+        good = True
+        any_seen = False
+        for c in range(C):
+            cell_run[c, g] = -1
+        for c in range(C):
+            if not active[c] or not seen[c, g]:
+                continue
+            j = run_of_bin[c, col[c, g]]
+            if j < 0:
+                good = False
+                break
+            cell_run[c, g] = j
+            any_seen = True
+        ok[g] = good and any_seen
+    return np.flatnonzero(ok)
+
+
+@numba.njit(cache=True, nogil=True)
+def _lazy_pick(cand, stale, alive, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs,
+               foot, height_px, left, right, st, bonus, w):
+    """The lazy greedy's step: refresh the least stale gain until the least is fresh; -1 when none
+    is negative. Stale gains are taken as lower bounds (docs/math.md section 9, approximation ii)."""
+    fresh = np.zeros(len(cand), np.bool_)
+    while True:
+        k = -1
+        best = 0.0
+        for j in range(len(cand)):
+            if alive[j] and stale[j] < best:
+                best = stale[j]
+                k = j
+        if k < 0 or fresh[k]:
+            return k
+        stale[k] = _delta(cand[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
+                          runs, foot, height_px, left, right, st, bonus, w)
+        fresh[k] = True
+
+
+@numba.njit(cache=True, nogil=True)
+def solve(fg, run_of_bin, runs, active, lo_core, hi_core, lo_outer, hi_outer, col, seen, foot, height_px, left, right,
+          cells, bonus, w, max_people):
+    """The occupied cells (indices) of one frame: lazy greedy, then `w[PASSES]` passes of moves."""
+    C, B = fg.shape
+    G = col.shape[1]
+    cov_core = np.zeros((C, B), np.int32)
+    cov_outer = np.zeros((C, B), np.int32)
+    open_fg = np.zeros((C, B + 1), np.int64)
+    open_bg = np.zeros((C, B + 1), np.int64)
+    for c in range(C):
+        _prefix(fg, cov_core, cov_outer, open_fg, open_bg, c)
+    cell_run = np.empty((C, G), np.int64)
+    pool = candidates(fg, run_of_bin, active, col, seen, cell_run)
+    st = np.zeros((C, runs.shape[1], 6))
+    members = np.empty(max_people, np.int64)
+    n = 0
+    _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
+    stale = np.empty(len(pool))
+    for k in range(len(pool)):
+        stale[k] = _delta(pool[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
+                          runs, foot, height_px, left, right, st, bonus, w)
+    cand = pool[stale < 0.0]
+    stale = stale[stale < 0.0]
+    alive = np.ones(len(cand), np.bool_)
+    sep = w[SEPARATION]
+    while n < max_people:
+        pick = _lazy_pick(cand, stale, alive, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen,
+                          cell_run, runs, foot, height_px, left, right, st, bonus, w)
+        if pick < 0:
+            break
+        g = cand[pick]
+        members[n] = g
+        n += 1
+        _apply(g, 1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)
+        _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
+        for j in range(len(cand)):
+            if alive[j] and _within(cells, cand[j], g, sep):
+                alive[j] = False
+    for _ in range(int(w[PASSES])):
+        n, changed = _moves(members, n, cand, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core,
+                            lo_outer, hi_outer, seen, cell_run, runs, foot, height_px, left, right, st, cells, bonus, w,
+                            max_people)
+        if not changed:
+            break
+    return members[:n].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _moves(members, n, cand, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer,
+           seen, cell_run, runs, foot, height_px, left, right, st, cells, bonus, w, max_people):
+    """One pass: each person taken out and put back on the best free cell within MOVE_RADIUS (or
+    left out when no cell pays), then the greedy adds again. Returns (n, whether anything changed)."""
+    sep, reach = w[SEPARATION], w[MOVE_RADIUS]
+    changed = False
+    i = 0
+    while i < n:
+        g = members[i]
+        members[i] = members[n - 1]
+        n -= 1
+        _apply(g, -1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)
+        _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
+        best = g
+        value = _delta(g, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs, foot,
+                       height_px, left, right, st, bonus, w)
+        for k in range(len(cand)):
+            h = cand[k]
+            if h == g or not _within(cells, h, g, reach) or not _free(cells, h, members, n, sep):
+                continue
+            v = _delta(h, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs, foot,
+                       height_px, left, right, st, bonus, w)
+            if v < value - 1e-9:
+                value = v
+                best = h
+        if value < 0.0:
+            changed = changed or best != g
+            members[n] = members[i]
+            members[i] = best
+            n += 1
+            _apply(best, 1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer,
+                   seen)
+            _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
+            i += 1
+        else:
+            changed = True  # left out; members[i] now holds the former last person: look at it next
+    while n < max_people:
+        best = -1
+        value = 0.0
+        for k in range(len(cand)):
+            h = cand[k]
+            if not _free(cells, h, members, n, sep):
+                continue
+            v = _delta(h, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs, foot,
+                       height_px, left, right, st, bonus, w)
+            if v < value:
+                value = v
+                best = h
+        if best < 0:
+            break
+        changed = True
+        members[n] = best
+        n += 1
+        _apply(best, 1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)
+        _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
+    return n, changed
