@@ -9,7 +9,7 @@ import json
 from camnet.errors import UserError
 from camnet.scene import load_scene
 from clusterhead.core.crowd_selection import CROWD_SELECTORS
-from clusterhead.offline.track import RUN_KINDS, run_tracking, write_tracks
+from clusterhead.offline.track import OBJECTIVES, RUN_KINDS, run_tracking, write_tracks
 
 
 def _cameras(text: str) -> int | None:
@@ -29,6 +29,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="every camera reports (all, the default) or only the K the selector chooses per frame")
     p.add_argument("--selector", choices=CROWD_SELECTORS, default="greedy",
                    help="how the K cameras are chosen from the tracks' predictions (default greedy)")
+    p.add_argument("--objective", choices=OBJECTIVES, default="found",
+                   help="what greedy and optimal choose by: the expected number of people found (default) "
+                        "or the summed occlusion-aware MSE")
     p.add_argument("--runs", choices=RUN_KINDS, default="boxes",
                    help="the runs a perfect mask gives, with each run's feet row (boxes) or without")
     p.add_argument("--out", required=True, metavar="TRACKS.jsonl", help="one line per frame: its tracks")
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("the dataset names no scene: give --scene", source=str(args.dataset))
     if args.cameras is not None and args.cameras < 1:
         raise UserError(f"must be 'all' or at least 1, got {args.cameras}", source="--cameras")
-    result = run_tracking(dataset, scene, args.cameras, args.selector, args.runs)
+    result = run_tracking(dataset, scene, args.cameras, args.selector, args.runs, args.objective)
     write_tracks(args.out, result.frames)
     s = result.summary
     if args.json:

@@ -60,7 +60,7 @@ class DetectorConfig:
     outer_radius: float = 1.0
     refine_passes: int = 0
     move_radius: float = 1.2
-    prior_gain: float = 0.0
+    prior_gain: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -181,7 +181,7 @@ class PeopleDetector:
         """People of one frame; `runs`: scene camera index -> every foreground run of that camera
         (a camera not in it did not report; one with an empty list saw nobody). `priors`: the
         tracks' predicted (mean, cov) floor positions, which make a person cheaper where one is
-        expected (`prior_gain`; none by default)."""
+        expected (`prior_gain`)."""
         fg, run_of_bin, ends, active = self._frame(runs)
         t = self._tables
         bonus = self._prior_bonus(priors)
@@ -218,7 +218,9 @@ class PeopleDetector:
         return fg, run_of_bin, ends, active
 
     def _prior_bonus(self, priors: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-        """Per cell: `prior_gain` × the largest prior density there relative to its peak (3-sigma windows)."""
+        """Per cell: `prior_gain` × the largest prior density there relative to its peak (3-sigma
+        windows), faded for a prior wider than a person's footprint (sqrt det cov > (2 r)²): a
+        track unseen for long says little about where its person is now."""
         bonus = np.zeros(len(self.cells))
         gain = self.config.prior_gain
         if gain <= 0 or not priors:
@@ -238,8 +240,24 @@ class PeopleDetector:
             idx = idx[idx >= 0]
             d = self.cells[idx] - np.asarray(mean, float)
             m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)
-            np.maximum.at(bonus, idx, gain * np.exp(-0.5 * m2))
+            sharp = min(1.0, (2.0 * self.radius) ** 2 / math.sqrt(max(float(np.linalg.det(cov)), 1e-12)))
+            np.maximum.at(bonus, idx, gain * sharp * np.exp(-0.5 * m2))
         return bonus
+
+    def views(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """How every camera sees a person standing at each of `points` ((T, 2), scene units), from
+        the nearest grid cell: (seen, left px, right px, foot row px), each (C, T); a point off the
+        grid is seen by no camera."""
+        pts = np.asarray(points, float).reshape(-1, 2)
+        nx, ny = self._grid_shape
+        ix = np.rint((pts[:, 0] - self._grid_origin[0]) / self.step).astype(np.int64)
+        iy = np.rint((pts[:, 1] - self._grid_origin[1]) / self.step).astype(np.int64)
+        on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        cell = np.full(len(pts), -1, np.int64)
+        cell[on] = self._cell_of[ix[on] * ny + iy[on]]
+        g = np.maximum(cell, 0)
+        t = self._tables
+        return t.seen[:, g] & (cell >= 0)[None, :], t.left[:, g], t.right[:, g], t.foot[:, g]
 
     def _cov(self) -> np.ndarray:
         """A detection's covariance: the grid's quantization plus a fraction of the radius (the

@@ -83,6 +83,18 @@ class MultiTracker:
         self.tracks = survivors
         return [t for t in self.tracks if t.confirmed and t.misses == 0]
 
+    def predicted(self, time: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every confirmed track's predicted floor position (mean, cov) at `time` (s), without
+        advancing the tracker: the detector's priors for that frame (clusterhead.core.people)."""
+        dt = 0.0 if self.time is None else max(0.0, time - self.time)
+        out = []
+        for t in self.tracks:
+            if t.confirmed:
+                ghost = PersonTrack(t.id, t.mean.copy(), t.cov.copy())
+                self._predict(ghost, dt)
+                out.append((ghost.position.copy(), ghost.position_cov.copy()))
+        return out
+
     def _predict(self, t: PersonTrack, dt: float) -> None:
         f = np.eye(4)
         f[0, 2] = f[1, 3] = dt
@@ -97,14 +109,17 @@ class MultiTracker:
         n_t, n_d = len(self.tracks), len(detections)
         if n_t == 0 or n_d == 0:
             return [], list(range(n_d))
-        cost = np.full((n_t, n_d), _FAR)
-        for i, t in enumerate(self.tracks):
-            for j, d in enumerate(detections):
-                nu = d.mean - t.position
-                s = t.position_cov + d.cov
-                m2 = float(nu @ np.linalg.solve(s, nu))
-                if m2 <= CHI2_2D_99 or float(np.hypot(*nu)) <= self.model.gate:
-                    cost[i, j] = m2 + float(np.log(np.linalg.det(s)))
+        pos = np.array([t.position for t in self.tracks])  # (T, 2)
+        pcov = np.array([t.position_cov for t in self.tracks])  # (T, 2, 2)
+        dmean = np.array([d.mean for d in detections], float)  # (D, 2)
+        dcov = np.array([d.cov for d in detections], float)  # (D, 2, 2)
+        nu = dmean[None, :, :] - pos[:, None, :]  # (T, D, 2)
+        s = pcov[:, None] + dcov[None, :]  # (T, D, 2, 2)
+        det = s[..., 0, 0] * s[..., 1, 1] - s[..., 0, 1] * s[..., 1, 0]
+        m2 = (s[..., 1, 1] * nu[..., 0] ** 2 - (s[..., 0, 1] + s[..., 1, 0]) * nu[..., 0] * nu[..., 1]
+              + s[..., 0, 0] * nu[..., 1] ** 2) / det  # the Mahalanobis distance², the 2x2 inverse written out
+        allowed = (m2 <= CHI2_2D_99) | (np.hypot(nu[..., 0], nu[..., 1]) <= self.model.gate)
+        cost = np.where(allowed, m2 + np.log(det), _FAR)
         rows, cols = linear_sum_assignment(cost)
         pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if cost[i, j] < _FAR]
         used = {j for _, j in pairs}

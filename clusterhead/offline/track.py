@@ -21,6 +21,7 @@ import numpy as np
 from camnet.errors import UserError
 from camnet.files import atomic_write_text
 from camnet.scene import METRES_PER_UNIT, GaussianPrior, Scene
+from clusterhead.core.crowd_coverage import find_probabilities, greedy_found, optimal_found
 from clusterhead.core.crowd_selection import crowd_metrics, greedy_sum, optimal_sum, static_cameras
 from clusterhead.core.geometry import RoomModel
 from clusterhead.core.metric import MetricConfig
@@ -28,6 +29,7 @@ from clusterhead.core.people import PeopleDetector
 from clusterhead.core.tracks import Detection, MultiTracker
 
 RUN_KINDS = ("boxes", "boxes-no-rows")
+OBJECTIVES = ("found", "mse")  # what greedy and optimal choose by (clusterhead.core.crowd_coverage, crowd_selection)
 MATCH_M = 0.5  # the scoring distance, metres
 SELECTION_POINTS = 64  # the metric's prior quadrature per person: enough to rank cameras
 
@@ -63,10 +65,11 @@ def box_runs(dataset, frame_index: int, with_rows: bool) -> dict[int, list]:
 
 
 class _Chooser:
-    """Which cameras report in a frame: all, or K chosen by a selector from the tracks' predictions."""
+    """Which cameras report in a frame: all, or K chosen by a selector from the tracks' predictions,
+    by the expected number of people found (`found`) or the summed occlusion-aware MSE (`mse`)."""
 
-    def __init__(self, scene: Scene, k: int | None, selector: str):
-        self.scene, self.k, self.selector = scene, k, selector
+    def __init__(self, scene: Scene, k: int | None, selector: str, objective: str = "found"):
+        self.scene, self.k, self.selector, self.objective = scene, k, selector, objective
         self.all = tuple(range(len(scene.cameras)))
         if k is None:
             return
@@ -75,19 +78,24 @@ class _Chooser:
         self.static = static_cameras(self.room, scene.target, k, self.config)
         self.diameter = 2.0 * scene.people.radius
 
-    def choose(self, tracker: MultiTracker) -> tuple[int, ...]:
+    def choose(self, tracker: MultiTracker, detector: PeopleDetector, now: float) -> tuple[int, ...]:
         if self.k is None:
             return self.all
-        if self.selector == "static" or not tracker.tracks:
+        predicted = tracker.predicted(now)
+        if self.selector == "static" or not predicted:
             return self.static
+        if self.objective == "found":
+            q = find_probabilities(*detector.views(np.array([m for m, _ in predicted])))
+            return (greedy_found if self.selector == "greedy" else optimal_found)(q, self.k)
         floor = np.eye(2) * self.scene.people.radius ** 2
-        priors = [GaussianPrior(t.position.copy(), t.position_cov + floor) for t in tracker.tracks]
+        priors = [GaussianPrior(m.copy(), c + floor) for m, c in predicted]
         metrics = crowd_metrics(self.room, priors, self.diameter, self.config)
         pick = greedy_sum if self.selector == "greedy" else optimal_sum
         return pick(metrics, len(self.scene.cameras), self.k)
 
 
-def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind: str) -> TrackResult:
+def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind: str,
+                 objective: str = "found") -> TrackResult:
     """Track every person of `dataset` (its scene, or `scene`); see the module docstring."""
     import motmetrics as mm  # 0.3 s: only this command needs it
 
@@ -98,7 +106,7 @@ def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind:
     area = (float(gt[:, 0].min()), float(gt[:, 0].max()), float(gt[:, 1].min()), float(gt[:, 1].max()))
     detector = PeopleDetector(scene, area=area)
     tracker = MultiTracker(scene.people)
-    chooser = _Chooser(scene, k, selector)
+    chooser = _Chooser(scene, k, selector, objective)
     fps = dataset.fps or 1.0
     match = MATCH_M / METRES_PER_UNIT[scene.units]
     det_acc, trk_acc = mm.MOTAccumulator(auto_id=True), mm.MOTAccumulator(auto_id=True)
@@ -108,10 +116,11 @@ def run_tracking(dataset, scene: Scene, k: int | None, selector: str, runs_kind:
         ids = dataset.person[dataset.rows_of(f)].tolist()
         all_runs = box_runs(dataset, f, runs_kind == "boxes")
         t0 = time.perf_counter()
-        chosen = [c for c in chooser.choose(tracker) if c in to_dataset]
+        now = float(dataset.frames[f]) / fps
+        chosen = [c for c in chooser.choose(tracker, detector, now) if c in to_dataset]
         cameras_used.update(chosen)
-        found = detector.detect({c: all_runs[to_dataset[c]] for c in chosen})
-        tracks = tracker.step(float(dataset.frames[f]) / fps, [Detection(p.mean, p.cov) for p in found])
+        found = detector.detect({c: all_runs[to_dataset[c]] for c in chosen}, priors=tracker.predicted(now))
+        tracks = tracker.step(now, [Detection(p.mean, p.cov) for p in found])
         elapsed += time.perf_counter() - t0
         hyp = np.array([p.mean for p in found]).reshape(-1, 2)
         fresh = [f * 100_000 + j for j in range(len(hyp))]  # detections carry no id from frame to frame
