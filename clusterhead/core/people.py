@@ -225,23 +225,15 @@ class PeopleDetector:
         gain = self.config.prior_gain
         if gain <= 0 or not priors:
             return bonus
-        nx, ny = self._grid_shape
-        (x0, y0), step = self._grid_origin, self.step
-        for mean, cov in priors:
-            cov = np.asarray(cov, float) + np.eye(2) * (self.step ** 2 / 12.0)
-            half = 3.0 * np.sqrt(np.diag(cov))
-            ix = np.arange(max(0, int((mean[0] - half[0] - x0) / step)),
-                           min(nx, int((mean[0] + half[0] - x0) / step) + 2))
-            iy = np.arange(max(0, int((mean[1] - half[1] - y0) / step)),
-                           min(ny, int((mean[1] + half[1] - y0) / step) + 2))
-            if not len(ix) or not len(iy):
-                continue
-            idx = self._cell_of[(ix[:, None] * ny + iy[None, :]).ravel()]
-            idx = idx[idx >= 0]
-            d = self.cells[idx] - np.asarray(mean, float)
-            m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)
-            sharp = min(1.0, (2.0 * self.radius) ** 2 / math.sqrt(max(float(np.linalg.det(cov)), 1e-12)))
-            np.maximum.at(bonus, idx, gain * sharp * np.exp(-0.5 * m2))
+        means = np.array([m for m, _ in priors], float).reshape(-1, 2)
+        covs = np.array([c for _, c in priors], float).reshape(-1, 2, 2) + np.eye(2) * (self.step ** 2 / 12.0)
+        dets = np.maximum(covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] * covs[:, 1, 0], 1e-12)
+        inv = np.stack([np.stack([covs[:, 1, 1], -covs[:, 0, 1]], -1), np.stack([-covs[:, 1, 0], covs[:, 0, 0]], -1)],
+                       1) / dets[:, None, None]
+        halves = 3.0 * np.sqrt(np.stack([covs[:, 0, 0], covs[:, 1, 1]], -1))
+        gains = gain * np.minimum(1.0, (2.0 * self.radius) ** 2 / np.sqrt(dets))
+        (nx, ny), (x0, y0) = self._grid_shape, self._grid_origin
+        kernel.prior_bonus(self._cell_of, nx, ny, x0, y0, self.step, self.cells, means, inv, halves, gains, bonus)
         return bonus
 
     def views(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -140,43 +140,93 @@ def candidates(fg, run_of_bin, active, col, seen, cell_run):
     """Cells inside the visual hull's centre lines: seen by a reporting camera, and on a foreground
     bin in every reporting camera that sees them. Fills `cell_run` (the run under each cell's centre)."""
     C, G = col.shape
-    ok = np.zeros(G, np.bool_)
-    for g in range(G):
-        good = True
-        any_seen = False
-        for c in range(C):
+    ok = np.ones(G, np.bool_)
+    any_seen = np.zeros(G, np.bool_)
+    for c in range(C):  # camera by camera: each table row is read in order
+        for g in range(G):
             cell_run[c, g] = -1
-        for c in range(C):
-            if not active[c] or not seen[c, g]:
+            if not active[c] or not seen[c, g] or not ok[g]:
                 continue
             j = run_of_bin[c, col[c, g]]
             if j < 0:
-                good = False
-                break
-            cell_run[c, g] = j
-            any_seen = True
-        ok[g] = good and any_seen
-    return np.flatnonzero(ok)
+                ok[g] = False
+            else:
+                cell_run[c, g] = j
+                any_seen[g] = True
+    return np.flatnonzero(ok & any_seen)
 
 
 @numba.njit(cache=True, nogil=True)
-def _lazy_pick(cand, stale, alive, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs,
-               foot, height_px, left, right, st, bonus, w):
-    """The lazy greedy's step: refresh the least stale gain until the least is fresh; -1 when none
-    is negative. Stale gains are taken as lower bounds (docs/math.md section 9, approximation ii)."""
-    fresh = np.zeros(len(cand), np.bool_)
+def prior_bonus(cell_of, nx, ny, x0, y0, step, cells, means, inv_covs, halves, gains, out):
+    """out[g] = max over priors of gains[p] · exp(−½ Mahalanobis²) within each prior's 3-sigma box."""
+    for p in range(means.shape[0]):
+        i0 = max(0, int((means[p, 0] - halves[p, 0] - x0) / step))
+        i1 = min(nx, int((means[p, 0] + halves[p, 0] - x0) / step) + 2)
+        j0 = max(0, int((means[p, 1] - halves[p, 1] - y0) / step))
+        j1 = min(ny, int((means[p, 1] + halves[p, 1] - y0) / step) + 2)
+        a, b, d = inv_covs[p, 0, 0], inv_covs[p, 0, 1] + inv_covs[p, 1, 0], inv_covs[p, 1, 1]
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                g = cell_of[i * ny + j]
+                if g < 0:
+                    continue
+                dx = cells[g, 0] - means[p, 0]
+                dy = cells[g, 1] - means[p, 1]
+                v = gains[p] * np.exp(-0.5 * (a * dx * dx + b * dx * dy + d * dy * dy))
+                if v > out[g]:
+                    out[g] = v
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_push(keys, vals, size, key, val):
+    """Push (key, val) on the binary min-heap held in keys[:size], vals[:size]; returns the new size."""
+    i = size
+    keys[i] = key
+    vals[i] = val
+    while i > 0:
+        parent = (i - 1) // 2
+        if keys[parent] <= keys[i]:
+            break
+        keys[parent], keys[i] = keys[i], keys[parent]
+        vals[parent], vals[i] = vals[i], vals[parent]
+        i = parent
+    return size + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_pop(keys, vals, size):
+    """Remove the least key; returns (key, val, new size)."""
+    key, val = keys[0], vals[0]
+    size -= 1
+    keys[0] = keys[size]
+    vals[0] = vals[size]
+    i = 0
     while True:
-        k = -1
-        best = 0.0
-        for j in range(len(cand)):
-            if alive[j] and stale[j] < best:
-                best = stale[j]
-                k = j
-        if k < 0 or fresh[k]:
-            return k
-        stale[k] = _delta(cand[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
-                          runs, foot, height_px, left, right, st, bonus, w)
-        fresh[k] = True
+        a, b, m = 2 * i + 1, 2 * i + 2, i
+        if a < size and keys[a] < keys[m]:
+            m = a
+        if b < size and keys[b] < keys[m]:
+            m = b
+        if m == i:
+            break
+        keys[m], keys[i] = keys[i], keys[m]
+        vals[m], vals[i] = vals[i], vals[m]
+        i = m
+    return key, val, size
+
+
+@numba.njit(cache=True, nogil=True)
+def _negative_heap(gains):
+    """A min-heap of the negative gains, each with its rank among them (its index in `cand`)."""
+    keys = np.empty(len(gains) + 1)
+    vals = np.empty(len(gains) + 1, np.int64)
+    size = 0
+    j = 0
+    for k in range(len(gains)):
+        if gains[k] < 0.0:
+            size = _heap_push(keys, vals, size, gains[k], j)
+            j += 1
+    return keys, vals, size
 
 
 @numba.njit(cache=True, nogil=True)
@@ -197,20 +247,30 @@ def solve(fg, run_of_bin, runs, active, lo_core, hi_core, lo_outer, hi_outer, co
     members = np.empty(max_people, np.int64)
     n = 0
     _run_state(members, n, active, cell_run, foot, height_px, left, right, w, st)
-    stale = np.empty(len(pool))
+    gains = np.empty(len(pool))
     for k in range(len(pool)):
-        stale[k] = _delta(pool[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
+        gains[k] = _delta(pool[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
                           runs, foot, height_px, left, right, st, bonus, w)
-    cand = pool[stale < 0.0]
-    stale = stale[stale < 0.0]
+    cand = pool[gains < 0.0]
+    # lazy greedy (docs/math.md section 9, approximation ii): a min-heap of stale gains, each taken
+    # as a lower bound of the gain now; the least is refreshed until it is fresh, then taken
+    keys, vals, size = _negative_heap(gains)
+    stamp = np.full(len(cand), -1, np.int64)
     alive = np.ones(len(cand), np.bool_)
     sep = w[SEPARATION]
-    while n < max_people:
-        pick = _lazy_pick(cand, stale, alive, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen,
-                          cell_run, runs, foot, height_px, left, right, st, bonus, w)
-        if pick < 0:
-            break
-        g = cand[pick]
+    while n < max_people and size > 0:
+        key, k, size = _heap_pop(keys, vals, size)
+        if key >= 0.0:
+            break  # the least gain no longer pays
+        if not alive[k]:
+            continue
+        if stamp[k] != n:  # stale: refresh and put back
+            stamp[k] = n
+            size = _heap_push(keys, vals, size, _delta(cand[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer,
+                                                       hi_outer, seen, cell_run, runs, foot, height_px, left, right,
+                                                       st, bonus, w), k)
+            continue
+        g = cand[k]
         members[n] = g
         n += 1
         _apply(g, 1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)

@@ -96,12 +96,21 @@ class MultiTracker:
         return out
 
     def _predict(self, t: PersonTrack, dt: float) -> None:
+        f, q = self._motion(dt)
+        t.mean = f @ t.mean
+        t.cov = f @ t.cov @ f.T + q
+
+    def _motion(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The constant-velocity transition and its white-acceleration noise over `dt` (s), kept for the last dt."""
+        cached = getattr(self, "_motion_cache", None)
+        if cached is not None and cached[0] == dt:
+            return cached[1], cached[2]
         f = np.eye(4)
         f[0, 2] = f[1, 3] = dt
         q = self.model.accel_sigma ** 2 * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
                                                     [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
-        t.mean = f @ t.mean
-        t.cov = f @ t.cov @ f.T + q
+        self._motion_cache = (dt, f, q)
+        return f, q
 
     def _associate(self, detections: Sequence[Detection]) -> tuple[list[tuple[int, int]], list[int]]:
         """Hungarian assignment on the Mahalanobis distance of the innovation; a pair is allowed when
