@@ -137,3 +137,40 @@ def test_the_people_section_is_read_and_written():
         parse_scene(SCENE + "[people]\nradius = -1\n")
     with pytest.raises(UserError, match="people.speed"):
         parse_scene(SCENE + "[people]\nspeed = 1\n")
+
+
+def test_a_track_s_prediction_makes_a_person_cheaper_there_and_a_diffuse_one_does_not(detector):
+    nearest = int(np.argmin(np.hypot(*(detector.cells - [500.0, 500.0]).T)))
+    mean = detector.cells[nearest]
+    sharp = detector._prior_bonus([(mean, np.eye(2) * 100.0)])
+    assert sharp[nearest] == pytest.approx(detector.config.prior_gain, rel=0.05)
+    far = np.hypot(*(detector.cells - mean).T) > 60.0  # 6 sigma
+    assert np.all(sharp[far] == 0.0)
+    diffuse = detector._prior_bonus([(mean, np.eye(2) * 1e8)])  # a track unseen for a long time
+    assert diffuse.max() < 0.01 * detector.config.prior_gain
+    assert np.all(detector._prior_bonus([]) == 0.0)
+
+
+def test_priors_at_the_people_keep_the_answer(scene, detector):
+    people = [(420.0, 380.0), (450.0, 700.0), (700.0, 350.0), (800.0, 800.0)]
+    runs = {c: true_runs(scene, c, people) for c in (0, 1)}
+    priors = [(np.array(p) + 10.0, np.eye(2) * 400.0) for p in people]
+    assert _matched(detector.detect(runs, priors=priors), people, 20.0)
+
+
+def test_moves_after_the_greedy_keep_a_crowd_found(scene):
+    from clusterhead.core.people import DetectorConfig
+
+    moving = PeopleDetector(scene, config=DetectorConfig(refine_passes=3))
+    people = [(420.0, 380.0), (450.0, 700.0), (700.0, 350.0), (800.0, 800.0)]
+    found = moving.detect({c: true_runs(scene, c, people) for c in (0, 1)})
+    assert _matched(found, people, 20.0), [p.mean for p in found]
+
+
+def test_views_are_the_grid_s_projection_and_off_grid_is_unseen(scene, detector):
+    seen, left, right, foot = detector.views(np.array([[620.0, 430.0], [-5000.0, 0.0]]))
+    cam = scene.cameras[0]
+    model = PinholeCamera.from_floor(cam.position, cam.height, cam.theta, cam.tilt, cam.intrinsics, cam.roll)
+    uv, _ = model.project(np.array([[620.0, 430.0, 0.0]]))
+    assert seen[0, 0] and abs(foot[0, 0] - uv[0, 1]) < 3.0 and left[0, 0] < uv[0, 0] < right[0, 0]
+    assert not seen[:, 1].any()

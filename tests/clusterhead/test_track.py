@@ -67,6 +67,9 @@ def test_k_cameras_chosen_per_frame(dataset, tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["cameras"] == 3 and s["selector"] == "greedy" and 0.0 < s["recall"] <= 1.0
+    r = _track(str(dataset), "--cameras", "3", "--objective", "mse", "--out", str(tmp_path / "m.jsonl"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["cameras"] == 3  # the summed occlusion-aware MSE still chooses when asked
 
 
 def _empty_dataset(dataset: Path, tmp_path: Path) -> Path:

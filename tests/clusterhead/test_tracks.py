@@ -66,3 +66,21 @@ def test_every_detection_is_either_claimed_or_starts_a_track(points):
     tracker.step(0.0, [det(x, y) for x, y in points])
     assert len(tracker.tracks) == len(points)
     assert len({t.id for t in tracker.tracks}) == len(points)
+
+
+def test_predicted_is_the_next_step_s_prediction_and_does_not_advance():
+    tracker = MultiTracker(MODEL)
+    for k in range(3):
+        tracker.step(float(k), [det(100 + 80 * k, 200), det(900, 900 - 50 * k)])
+    before = [(t.mean.copy(), t.cov.copy()) for t in tracker.tracks]
+    (a_mean, a_cov), (b_mean, b_cov) = tracker.predicted(3.0)
+    assert all(np.array_equal(m, t.mean) and np.array_equal(c, t.cov) for (m, c), t in zip(before, tracker.tracks))
+    assert np.hypot(*(a_mean - [340, 200])) < 20 and np.hypot(*(b_mean - [900, 750])) < 20  # walking on
+    assert np.all(np.linalg.eigvalsh(a_cov) > 0) and a_cov.shape == (2, 2)
+    expected = []
+    for t in tracker.tracks:
+        f, q = tracker._motion(1.0)
+        expected.append((f @ t.mean)[:2])
+    assert np.allclose([a_mean, b_mean], expected)
+    tracker.step(3.0, [det(1500, 100)])  # a newcomer: tentative, so not a prior
+    assert len(tracker.predicted(4.0)) == 2
