@@ -174,3 +174,10 @@ def test_views_are_the_grid_s_projection_and_off_grid_is_unseen(scene, detector)
     uv, _ = model.project(np.array([[620.0, 430.0, 0.0]]))
     assert seen[0, 0] and abs(foot[0, 0] - uv[0, 1]) < 3.0 and left[0, 0] < uv[0, 0] < right[0, 0]
     assert not seen[:, 1].any()
+
+
+def test_without_rows_two_people_apart_in_both_cameras_are_found_by_the_run_ends(scene, detector):
+    people = [(420.0, 380.0), (700.0, 650.0)]
+    runs = {c: true_runs(scene, c, people, with_rows=False) for c in (0, 1)}
+    assert all(r[2] is None for rs in runs.values() for r in rs)
+    assert _matched(detector.detect(runs), people, 25.0)
