@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 from camnet.fields import FieldReader
 
-DEFAULTS_M = {"radius": 0.18, "height": 1.83, "gate": 1.0, "accel_sigma": 0.15, "speed_sigma": 1.0}
+DEFAULTS_M = {"radius": 0.18, "height": 1.83, "gate": 1.5, "accel_sigma": 0.15, "speed_sigma": 1.0}
 """Default lengths in metres (`accel_sigma` in m/s², `speed_sigma` in m/s)."""
 DEFAULT_COUNTS = {"birth_hits": 2, "death_misses": 3}
 

@@ -37,8 +37,7 @@ class DetectorConfig:
     foot-row residual in units of `foot_tolerance` (a fraction of the person's height in pixels,
     at least 2 px), capped at `foot_cap`; `edge_cost` the same for a run's two ends against its
     outermost people's silhouette edges (`edge_tolerance`: a fraction of the width). A person costs
-    `min_gain`: a cell is added while it lowers the rest by more than that (`min_gain_without_rows`
-    in a frame where no run has a bottom row: there is less evidence per person to pay with). `grid_step` is the
+    `min_gain`: a cell is added while it lowers the rest by more than that. `grid_step` is the
     cell size as a fraction of the radius, `column_bin_px` the column resolution; the silhouette
     explains foreground out to `outer_radius` radii and is charged for background inside 1 radius.
     Two people are at least `separation` radii apart; `refine_passes` passes of moves (each person
@@ -55,7 +54,6 @@ class DetectorConfig:
     edge_tolerance: float = 0.1
     edge_cap: float = 4.0
     min_gain: float = 5.0
-    min_gain_without_rows: float = 3.0
     grid_step: float = 0.4
     column_bin_px: float = 4.0
     separation: float = 1.6
@@ -187,12 +185,9 @@ class PeopleDetector:
         fg, run_of_bin, ends, active = self._frame(runs)
         t = self._tables
         bonus = self._prior_bonus(priors)
-        weights = self._weights
-        if not np.isfinite(ends[:, :, 2]).any():
-            weights = weights.copy()
-            weights[kernel.PERSON] = self.config.min_gain_without_rows
         chosen = kernel.solve(fg, run_of_bin, ends, active, t.lo_core, t.hi_core, t.lo_outer, t.hi_outer, t.col,
-                              t.seen, t.foot, t.height_px, t.left, t.right, self.cells, bonus, weights, MAX_PEOPLE)
+                              t.seen, t.foot, t.height_px, t.left, t.right, self.cells, bonus, self._weights,
+                              MAX_PEOPLE)
         cov = self._cov()
         return [DetectedPerson(self.cells[g].copy(), cov.copy(), 0.0,
                                tuple(int(c) for c in np.flatnonzero(active & t.seen[:, g]))) for g in chosen]

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from camnet.scene_people import default_people
 from clusterhead.core.tracks import Detection, MultiTracker
 
-MODEL = default_people(0.01)  # cm: radius 26, gate 100, birth after 2 hits, death after 3 misses
+MODEL = default_people(0.01)  # cm: radius 18, gate 150, birth after 2 hits, death after 3 misses
 COV = np.eye(2) * 25.0
 
 
