@@ -58,6 +58,7 @@ class MultiTracker:
     tracks: list[PersonTrack] = field(default_factory=list)
     time: float | None = None
     next_id: int = 1
+    association: str = "distance"  # the assignment's cost of a gated pair: "distance" or "mahalanobis"
 
     def step(self, time: float, detections: Sequence[Detection]) -> list[PersonTrack]:
         """Advance to `time` (s) and absorb that frame's detections; returns the confirmed tracks
@@ -113,8 +114,12 @@ class MultiTracker:
         return f, q
 
     def _associate(self, detections: Sequence[Detection]) -> tuple[list[tuple[int, int]], list[int]]:
-        """Hungarian assignment on the Mahalanobis distance of the innovation; a pair is allowed when
-        it is within the 99 % gate or within `gate` (scene units) of the prediction."""
+        """Hungarian assignment among the allowed pairs: a pair is allowed when it is within the 99 %
+        Mahalanobis gate or within `gate` (scene units) of the prediction. Its cost is the
+        innovation's length (`association` "distance", the default) or its Mahalanobis distance²
+        plus log det S ("mahalanobis"). On WILDTRACK's even half, whose annotated positions jump by
+        up to 3 m in 1 s, the length gave IDF1 0.80 against 0.79: the filter's covariance does not
+        know the jumps, and weighing by it lets a confident track take a neighbour's detection."""
         n_t, n_d = len(self.tracks), len(detections)
         if n_t == 0 or n_d == 0:
             return [], list(range(n_d))
@@ -127,8 +132,10 @@ class MultiTracker:
         det = s[..., 0, 0] * s[..., 1, 1] - s[..., 0, 1] * s[..., 1, 0]
         m2 = (s[..., 1, 1] * nu[..., 0] ** 2 - (s[..., 0, 1] + s[..., 1, 0]) * nu[..., 0] * nu[..., 1]
               + s[..., 0, 0] * nu[..., 1] ** 2) / det  # the Mahalanobis distance², the 2x2 inverse written out
-        allowed = (m2 <= CHI2_2D_99) | (np.hypot(nu[..., 0], nu[..., 1]) <= self.model.gate)
-        cost = np.where(allowed, m2 + np.log(det), _FAR)
+        length = np.hypot(nu[..., 0], nu[..., 1])
+        allowed = (m2 <= CHI2_2D_99) | (length <= self.model.gate)
+        pair_cost = length if self.association == "distance" else m2 + np.log(det)
+        cost = np.where(allowed, pair_cost, _FAR)
         rows, cols = linear_sum_assignment(cost)
         pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if cost[i, j] < _FAR]
         used = {j for _, j in pairs}

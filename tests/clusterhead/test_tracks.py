@@ -84,3 +84,17 @@ def test_predicted_is_the_next_step_s_prediction_and_does_not_advance():
     assert np.allclose([a_mean, b_mean], expected)
     tracker.step(3.0, [det(1500, 100)])  # a newcomer: tentative, so not a prior
     assert len(tracker.predicted(4.0)) == 2
+
+
+def test_the_assignment_cost_is_the_innovation_s_length_or_its_mahalanobis_distance():
+    """A confident track (long history) and a newcomer (wide velocity spread) both near two
+    detections: by length each takes its nearest; both options keep the gate."""
+    for association in ("distance", "mahalanobis"):
+        tracker = MultiTracker(MODEL, association=association)
+        for k in range(4):
+            tracker.step(float(k), [det(100.0, 100.0)])
+        tracker.step(4.0, [det(100.0, 100.0), det(400.0, 100.0)])  # a newcomer at 400
+        out = tracker.step(5.0, [det(130.0, 100.0), det(400.0, 110.0), det(5000.0, 5000.0)])
+        first = [t for t in out if t.id == 1][0]
+        assert abs(first.position[0] - 130.0) < 15.0, association  # its nearest detection
+        assert len(tracker.tracks) == 3  # the far one is nobody's: a new tentative track
