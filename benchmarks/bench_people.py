@@ -24,7 +24,12 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from calibration.cli import main as calibrate  # noqa: E402
 from clusterhead.blas import limit_blas_threads  # noqa: E402
+from clusterhead.core.people import PeopleDetector  # noqa: E402
+from clusterhead.core.tracks import Detection, MultiTracker  # noqa: E402
+from clusterhead.offline.track import box_runs  # noqa: E402
+from recordings.dataset import load_dataset  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,11 +39,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=1, help="passes over those frames (fresh tracker each)")
     args = p.parse_args(argv)
     limit_blas_threads()
-    from recordings.dataset import load_dataset
-    from clusterhead.core.people import PeopleDetector
-    from clusterhead.core.tracks import Detection, MultiTracker
-    from clusterhead.offline.track import box_runs
-
     path = args.dataset or _small_dataset()
     d = load_dataset(path)
     scene = d.scene
@@ -78,8 +78,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _small_dataset() -> str:
-    from calibration.cli import main as calibrate
-
     out = Path(tempfile.mkdtemp(prefix="bench_people_")) / "three"
     if calibrate(["dataset", "wildtrack", str(REPO / "tests" / "data" / "wildtrack"), "-o", str(out)]) != 0:
         raise SystemExit("could not make the small dataset")
