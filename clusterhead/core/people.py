@@ -69,7 +69,7 @@ class DetectedPerson:
 
     mean: np.ndarray  # (2,)
     cov: np.ndarray  # (2, 2)
-    gain: float  # the cost its addition removed (evidence, dimensionless)
+    gain: float  # its evidence: what the cost would rise by without it, the others kept (dimensionless)
     cameras: tuple[int, ...]  # scene indices of the cameras whose runs it explains
 
 
@@ -185,12 +185,13 @@ class PeopleDetector:
         fg, run_of_bin, ends, active = self._frame(runs)
         t = self._tables
         bonus = self._prior_bonus(priors)
-        chosen = kernel.solve(fg, run_of_bin, ends, active, t.lo_core, t.hi_core, t.lo_outer, t.hi_outer, t.col,
-                              t.seen, t.foot, t.height_px, t.left, t.right, self.cells, bonus, self._weights,
-                              MAX_PEOPLE)
+        chosen, evidence = kernel.solve(fg, run_of_bin, ends, active, t.lo_core, t.hi_core, t.lo_outer, t.hi_outer,
+                                        t.col, t.seen, t.foot, t.height_px, t.left, t.right, self.cells, bonus,
+                                        self._weights, MAX_PEOPLE)
         cov = self._cov()
-        return [DetectedPerson(self.cells[g].copy(), cov.copy(), 0.0,
-                               tuple(int(c) for c in np.flatnonzero(active & t.seen[:, g]))) for g in chosen]
+        return [DetectedPerson(self.cells[g].copy(), cov.copy(), float(e),
+                               tuple(int(c) for c in np.flatnonzero(active & t.seen[:, g])))
+                for g, e in zip(chosen, evidence)]
 
     def _frame(self, runs: Mapping[int, Sequence[RunWithFoot]]):
         """The kernel's per-frame arrays: foreground bins, each bin's run, the runs' (left, right,

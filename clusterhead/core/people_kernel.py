@@ -232,7 +232,8 @@ def _negative_heap(gains):
 @numba.njit(cache=True, nogil=True)
 def solve(fg, run_of_bin, runs, active, lo_core, hi_core, lo_outer, hi_outer, col, seen, foot, height_px, left, right,
           cells, bonus, w, max_people):
-    """The occupied cells (indices) of one frame: lazy greedy, then `w[PASSES]` passes of moves."""
+    """The occupied cells (indices) of one frame: lazy greedy, then `w[PASSES]` passes of moves;
+    and each one's evidence (the cost its removal would add)."""
     C, B = fg.shape
     G = col.shape[1]
     cov_core = np.zeros((C, B), np.int32)
@@ -284,7 +285,27 @@ def solve(fg, run_of_bin, runs, active, lo_core, hi_core, lo_outer, hi_outer, co
                             max_people)
         if not changed:
             break
-    return members[:n].copy()
+    evidence = _evidence(members, n, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer,
+                         hi_outer, seen, cell_run, runs, foot, height_px, left, right, st, bonus, w)
+    return members[:n].copy(), evidence
+
+
+@numba.njit(cache=True, nogil=True)
+def _evidence(members, n, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer,
+              seen, cell_run, runs, foot, height_px, left, right, st, bonus, w):
+    """Per person: what the cost would rise by if it were taken out, the others kept (its evidence)."""
+    out = np.empty(n)
+    for i in range(n):
+        g = members[i]
+        members[i] = members[n - 1]
+        _apply(g, -1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)
+        _run_state(members, n - 1, active, cell_run, foot, height_px, left, right, w, st)
+        out[i] = -_delta(g, active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run, runs, foot,
+                         height_px, left, right, st, bonus, w)
+        members[n - 1] = members[i]
+        members[i] = g
+        _apply(g, 1, active, fg, cov_core, cov_outer, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

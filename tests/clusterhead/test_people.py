@@ -181,3 +181,11 @@ def test_without_rows_two_people_apart_in_both_cameras_are_found_by_the_run_ends
     runs = {c: true_runs(scene, c, people, with_rows=False) for c in (0, 1)}
     assert all(r[2] is None for rs in runs.values() for r in rs)
     assert _matched(detector.detect(runs), people, 25.0)
+
+
+def test_each_person_s_evidence_is_what_leaving_it_out_would_cost(scene, detector):
+    people = [(420.0, 380.0), (450.0, 700.0), (700.0, 350.0), (800.0, 800.0)]
+    found = detector.detect({c: true_runs(scene, c, people) for c in (0, 1)})
+    assert all(p.gain > 0.0 for p in found)  # each pays for its price: the greedy would not keep it otherwise
+    alone = detector.detect({0: true_runs(scene, 0, [people[0]])})
+    assert alone[0].gain > detector.config.min_gain  # one clear view: foot row, both ends, every column
