@@ -10,7 +10,7 @@ from camnet.errors import UserError
 from camnet.scene import load_scene
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, rerun_sink
 from clusterhead.core.crowd_selection import CROWD_SELECTORS
-from clusterhead.offline.track import RUN_KINDS, run_tracking, write_tracks
+from clusterhead.offline.track import OBJECTIVES, RUN_KINDS, run_tracking, write_tracks
 
 
 def _cameras(text: str) -> int | None:
@@ -30,6 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="every camera reports (all, the default) or only the K the selector chooses per frame")
     p.add_argument("--selector", choices=CROWD_SELECTORS, default="greedy",
                    help="how the K cameras are chosen from the tracks' predictions (default greedy)")
+    p.add_argument("--objective", choices=OBJECTIVES, default="found",
+                   help="what greedy and optimal choose by: the expected number of people found (default) "
+                        "or the summed occlusion-aware MSE")
     p.add_argument("--runs", choices=RUN_KINDS, default="boxes",
                    help="the runs a perfect mask gives, with each run's feet row (boxes) or without")
     p.add_argument("--out", required=True, metavar="TRACKS.jsonl", help="one line per frame: its tracks")
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         checked_exposure(sink, "--rrd" if args.rrd is not None else "--rerun")
     view = _TrackViewOnce(scene, sink) if sink else None
     try:
-        result = run_tracking(dataset, scene, args.cameras, args.selector, args.runs,
+        result = run_tracking(dataset, scene, args.cameras, args.selector, args.runs, args.objective,
                               on_frame=view.log_frame if view else None)
     finally:
         if view is not None:

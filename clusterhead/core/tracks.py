@@ -59,6 +59,7 @@ class MultiTracker:
     tracks: list[PersonTrack] = field(default_factory=list)
     time: float | None = None
     next_id: int = 1
+    association: str = "distance"  # the assignment's cost of a gated pair: "distance" or "mahalanobis"
 
     def step(self, time: float, detections: Sequence[Detection]) -> list[PersonTrack]:
         """Advance to `time` (s) and absorb that frame's detections; returns the confirmed tracks
@@ -93,28 +94,58 @@ class MultiTracker:
         self._predict(ahead, 0.0 if self.time is None else max(0.0, time - self.time))
         return ahead.position.copy(), ahead.position_cov
 
+    def predicted(self, time: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every confirmed track's predicted floor position (mean, cov) at `time` (s), without
+        advancing the tracker: the detector's priors for that frame (clusterhead.core.people)."""
+        dt = 0.0 if self.time is None else max(0.0, time - self.time)
+        out = []
+        for t in self.tracks:
+            if t.confirmed:
+                ghost = PersonTrack(t.id, t.mean.copy(), t.cov.copy())
+                self._predict(ghost, dt)
+                out.append((ghost.position.copy(), ghost.position_cov.copy()))
+        return out
+
     def _predict(self, t: PersonTrack, dt: float) -> None:
+        f, q = self._motion(dt)
+        t.mean = f @ t.mean
+        t.cov = f @ t.cov @ f.T + q
+
+    def _motion(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The constant-velocity transition and its white-acceleration noise over `dt` (s), kept for the last dt."""
+        cached = getattr(self, "_motion_cache", None)
+        if cached is not None and cached[0] == dt:
+            return cached[1], cached[2]
         f = np.eye(4)
         f[0, 2] = f[1, 3] = dt
         q = self.model.accel_sigma ** 2 * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
                                                     [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
-        t.mean = f @ t.mean
-        t.cov = f @ t.cov @ f.T + q
+        self._motion_cache = (dt, f, q)
+        return f, q
 
     def _associate(self, detections: Sequence[Detection]) -> tuple[list[tuple[int, int]], list[int]]:
-        """Hungarian assignment on the Mahalanobis distance of the innovation; a pair is allowed when
-        it is within the 99 % gate or within `gate` (scene units) of the prediction."""
+        """Hungarian assignment among the allowed pairs: a pair is allowed when it is within the 99 %
+        Mahalanobis gate or within `gate` (scene units) of the prediction. Its cost is the
+        innovation's length (`association` "distance", the default) or its Mahalanobis distance²
+        plus log det S ("mahalanobis"). On WILDTRACK's even half, whose annotated positions jump by
+        up to 3 m in 1 s, the length gave IDF1 0.80 against 0.79: the filter's covariance does not
+        know the jumps, and weighing by it lets a confident track take a neighbour's detection."""
         n_t, n_d = len(self.tracks), len(detections)
         if n_t == 0 or n_d == 0:
             return [], list(range(n_d))
-        cost = np.full((n_t, n_d), _FAR)
-        for i, t in enumerate(self.tracks):
-            for j, d in enumerate(detections):
-                nu = d.mean - t.position
-                s = t.position_cov + d.cov
-                m2 = float(nu @ np.linalg.solve(s, nu))
-                if m2 <= CHI2_2D_99 or float(np.hypot(*nu)) <= self.model.gate:
-                    cost[i, j] = m2 + float(np.log(np.linalg.det(s)))
+        pos = np.array([t.position for t in self.tracks])  # (T, 2)
+        pcov = np.array([t.position_cov for t in self.tracks])  # (T, 2, 2)
+        dmean = np.array([d.mean for d in detections], float)  # (D, 2)
+        dcov = np.array([d.cov for d in detections], float)  # (D, 2, 2)
+        nu = dmean[None, :, :] - pos[:, None, :]  # (T, D, 2)
+        s = pcov[:, None] + dcov[None, :]  # (T, D, 2, 2)
+        det = s[..., 0, 0] * s[..., 1, 1] - s[..., 0, 1] * s[..., 1, 0]
+        m2 = (s[..., 1, 1] * nu[..., 0] ** 2 - (s[..., 0, 1] + s[..., 1, 0]) * nu[..., 0] * nu[..., 1]
+              + s[..., 0, 0] * nu[..., 1] ** 2) / det  # the Mahalanobis distance², the 2x2 inverse written out
+        length = np.hypot(nu[..., 0], nu[..., 1])
+        allowed = (m2 <= CHI2_2D_99) | (length <= self.model.gate)
+        pair_cost = length if self.association == "distance" else m2 + np.log(det)
+        cost = np.where(allowed, pair_cost, _FAR)
         rows, cols = linear_sum_assignment(cost)
         pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if cost[i, j] < _FAR]
         used = {j for _, j in pairs}

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from camnet.scene_people import default_people
 from clusterhead.core.tracks import Detection, MultiTracker
 
-MODEL = default_people(0.01)  # cm: radius 26, gate 100, birth after 2 hits, death after 3 misses
+MODEL = default_people(0.01)  # cm: radius 18, gate 150, birth after 2 hits, death after 3 misses
 COV = np.eye(2) * 25.0
 
 
@@ -66,3 +66,35 @@ def test_every_detection_is_either_claimed_or_starts_a_track(points):
     tracker.step(0.0, [det(x, y) for x, y in points])
     assert len(tracker.tracks) == len(points)
     assert len({t.id for t in tracker.tracks}) == len(points)
+
+
+def test_predicted_is_the_next_step_s_prediction_and_does_not_advance():
+    tracker = MultiTracker(MODEL)
+    for k in range(3):
+        tracker.step(float(k), [det(100 + 80 * k, 200), det(900, 900 - 50 * k)])
+    before = [(t.mean.copy(), t.cov.copy()) for t in tracker.tracks]
+    (a_mean, a_cov), (b_mean, b_cov) = tracker.predicted(3.0)
+    assert all(np.array_equal(m, t.mean) and np.array_equal(c, t.cov) for (m, c), t in zip(before, tracker.tracks))
+    assert np.hypot(*(a_mean - [340, 200])) < 20 and np.hypot(*(b_mean - [900, 750])) < 20  # walking on
+    assert np.all(np.linalg.eigvalsh(a_cov) > 0) and a_cov.shape == (2, 2)
+    expected = []
+    for t in tracker.tracks:
+        f, q = tracker._motion(1.0)
+        expected.append((f @ t.mean)[:2])
+    assert np.allclose([a_mean, b_mean], expected)
+    tracker.step(3.0, [det(1500, 100)])  # a newcomer: tentative, so not a prior
+    assert len(tracker.predicted(4.0)) == 2
+
+
+def test_the_assignment_cost_is_the_innovation_s_length_or_its_mahalanobis_distance():
+    """A confident track (long history) and a newcomer (wide velocity spread) both near two
+    detections: by length each takes its nearest; both options keep the gate."""
+    for association in ("distance", "mahalanobis"):
+        tracker = MultiTracker(MODEL, association=association)
+        for k in range(4):
+            tracker.step(float(k), [det(100.0, 100.0)])
+        tracker.step(4.0, [det(100.0, 100.0), det(400.0, 100.0)])  # a newcomer at 400
+        out = tracker.step(5.0, [det(130.0, 100.0), det(400.0, 110.0), det(5000.0, 5000.0)])
+        first = [t for t in out if t.id == 1][0]
+        assert abs(first.position[0] - 130.0) < 15.0, association  # its nearest detection
+        assert len(tracker.tracks) == 3  # the far one is nobody's: a new tentative track
