@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime as dt
 import ipaddress
 import json
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -215,12 +216,7 @@ def _load_certificate(path: Path) -> x509.Certificate:
 
 
 def _load_ca(folder: Path):
-    cert = _load_certificate(folder / "ca.pem")
-    try:
-        key = serialization.load_pem_private_key(_read(folder / "ca.key", "CA private key"), password=None)
-    except ValueError:
-        raise KeysError("is not a PEM private key", source=str(folder / "ca.key")) from None
-    return cert, key
+    return _load_certificate(folder / "ca.pem"), _load_private_key(folder / "ca.key", "CA private key")
 
 
 def read_lab(folder: str | Path) -> Lab:
@@ -244,14 +240,57 @@ def _role(cert: x509.Certificate) -> str:
     return str(units[0].value) if units else ""
 
 
+def _reissue(folder: Path, name: str, role: str) -> str:
+    """The command that issues `name` a new pair (what a refusal tells the user to run)."""
+    flag = "--head" if name == HEAD or role == "head" else f"--{role if role in ROLES else 'camera'} {name}"
+    return f"`clusterhead keys add --keys {folder} {flag}`"
+
+
+def _load_private_key(path: Path, what: str = "private key"):
+    """The private key at `path`, refused when others can read it (a key readable by the group or
+    the world is a key someone may have copied: its certificate can no longer prove who speaks)."""
+    mode = _mode(path, what)
+    if mode & 0o077:
+        raise KeysError(f"{what} can be read by others (mode {mode:04o}, expected {PRIVATE:04o}): "
+                        f"`chmod 600 {path}` if nobody copied it, else issue a new pair", source=str(path))
+    try:
+        return serialization.load_pem_private_key(_read(path, what), password=None)
+    except (ValueError, TypeError):
+        raise KeysError(f"is not a PEM {what} (without a password)", source=str(path)) from None
+
+
+def _mode(path: Path, what: str) -> int:
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except FileNotFoundError:
+        _read(path, what)  # the one wording of a missing file
+        raise
+    except OSError as exc:
+        raise KeysError(f"cannot read {what} ({exc.strerror})", source=str(path)) from None
+
+
+def _check_validity(cert: x509.Certificate, path: Path, name: str, role: str,
+                    now: dt.datetime | None = None) -> None:
+    """A certificate outside its validity period is refused, whichever side it is on: a peer would
+    refuse the link anyway, silently, with every retry (a clock set wrong shows here too)."""
+    now = now or dt.datetime.now(dt.timezone.utc)
+    if cert.not_valid_after_utc <= now:
+        raise KeysError(f"expired on {cert.not_valid_after_utc:%Y-%m-%d %H:%M} UTC: issue a new one with "
+                        f"{_reissue(path.parent, name, role)}", source=str(path))
+    if cert.not_valid_before_utc > now:
+        raise KeysError(f"is not valid before {cert.not_valid_before_utc:%Y-%m-%d %H:%M} UTC (this machine's clock "
+                        f"says {now:%Y-%m-%d %H:%M} UTC): set the clock right, or issue a new one with "
+                        f"{_reissue(path.parent, name, role)}", source=str(path))
+
+
 def load_identity(folder: str | Path, name: str) -> Identity:
-    """The identity `name` of a keys folder, checked: its files exist, its certificate is signed by
-    the folder's CA, names `name` and has not expired."""
+    """The identity `name` of a keys folder, checked: its files exist, its private key is private
+    (0600) and belongs to its certificate, the certificate is signed by the folder's CA, names
+    `name` and is valid now. Each refusal is one KeysError naming the file."""
     folder = Path(folder)
     cert_path, key_path, ca_path = folder / f"{name}.pem", folder / f"{name}.key", folder / "ca.pem"
     cert = _load_certificate(cert_path)
     ca = _load_certificate(ca_path)
-    _read(key_path, "private key")
     try:
         cert.verify_directly_issued_by(ca)
     except (ValueError, TypeError, Exception) as exc:  # cryptography raises InvalidSignature or ValueError
@@ -260,12 +299,17 @@ def load_identity(folder: str | Path, name: str) -> Identity:
     common = _common_name(cert)
     if common != name:
         raise KeysError(f"names {common!r}, not {name!r}", source=str(cert_path))
+    key = _load_private_key(key_path)
+    if _public_bytes(key.public_key()) != _public_bytes(cert.public_key()):
+        raise KeysError(f"is not the private key of {cert_path.name} (another identity's key?): copy {name}'s own "
+                        f"pair, or issue a new one with {_reissue(folder, name, _role(cert))}", source=str(key_path))
     ident = Identity(name, _role(cert), cert_path, key_path, ca_path, cert.not_valid_after_utc)
-    if ident.expired:
-        raise KeysError(f"expired on {ident.not_after:%Y-%m-%d %H:%M} UTC: issue a new one with "
-                        f"`clusterhead keys add --{'camera' if ident.role == 'camera' else 'observer'} {name}`",
-                        source=str(cert_path))
+    _check_validity(cert, cert_path, name, ident.role)
     return ident
+
+
+def _public_bytes(public_key) -> bytes:
+    return public_key.public_bytes(serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo)
 
 
 def list_identities(folder: str | Path) -> list[tuple[str, str, dt.datetime, str]]:

@@ -74,7 +74,7 @@ def test_a_foreign_certificate_is_refused(keys, tmp_path):
 def test_an_expired_certificate_is_refused_and_shown(keys):
     past = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=10)
     add_identity(keys, "cam02", "camera", days=1, not_before=past)
-    with pytest.raises(KeysError, match="expired on .*`clusterhead keys add --camera cam02`"):
+    with pytest.raises(KeysError, match=r"expired on .*`clusterhead keys add --keys .*lab-keys --camera cam02`"):
         load_identity(keys, "cam02")
     shown = {name: (role, status) for name, role, _, status in list_identities(keys)}
     assert shown["cam02"][1].startswith("expired")
@@ -84,3 +84,29 @@ def test_an_expired_certificate_is_refused_and_shown(keys):
 def test_missing_keys_say_how_to_make_them(tmp_path):
     with pytest.raises(KeysError, match="clusterhead keys init"):
         load_identity(tmp_path, "cam01")
+
+
+def test_a_private_key_others_can_read_is_refused_with_the_fix(keys):
+    (keys / "cam01.key").chmod(0o640)
+    with pytest.raises(KeysError, match=r"can be read by others \(mode 0640, expected 0600\): `chmod 600 ") as err:
+        load_identity(keys, "cam01")
+    assert str(err.value).startswith(str(keys / "cam01.key")) and "\n" not in str(err.value)
+    (keys / "ca.key").chmod(0o644)
+    with pytest.raises(KeysError, match="ca.key: CA private key can be read by others"):
+        add_identity(keys, "cam03", "camera")
+
+
+def test_a_certificate_not_yet_valid_is_refused(keys):
+    add_identity(keys, "cam02", "camera", days=10, not_before=dt.datetime.now(dt.timezone.utc) + dt.timedelta(days=2))
+    with pytest.raises(KeysError, match=r"cam02.pem: is not valid before .* UTC \(this machine's clock says"):
+        load_identity(keys, "cam02")
+
+
+def test_the_private_key_of_another_identity_is_refused(keys):
+    shutil.copy(keys / "cam02.key", keys / "cam01.key")
+    with pytest.raises(KeysError, match=r"cam01.key: is not the private key of cam01.pem") as err:
+        load_identity(keys, "cam01")
+    assert "--camera cam01" in str(err.value)
+    (keys / "head.key").write_text("not a key\n")
+    with pytest.raises(KeysError, match=r"head.key: is not a PEM private key"):
+        load_identity(keys, "head")
