@@ -66,6 +66,7 @@ class CameraStats:
     info_queries: int = 0
     clock_queries: int = 0
     malformed_queries: int = 0
+    refused_queries: int = 0  # past the endpoint's query budget (a query storm): not answered
     frame_errors: int = 0  # frames that could not be processed or published (logged, rate-limited)
     process_time_s: float = 0.0  # total scan-line time
 

@@ -84,6 +84,57 @@ class RateLimitedLog:
             self._log.warning(msg + " (%d so far)", *args, n)
 
 
+class WindowedLog:
+    """Log the first occurrence at once, then at most one line per `every` s with how many came
+    since: a storm of bad or excess queries is said once, not once per query (nor once per doubling)."""
+
+    def __init__(self, logger: logging.Logger = log, every: float = 10.0):
+        self.count = 0
+        self._log, self._every = logger, every
+        self._told_at: float | None = None
+        self._since = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.count += 1
+            self._since += 1
+            if self._told_at is not None and now - self._told_at < self._every:
+                return
+            since, self._since, self._told_at = self._since, 0, now
+        if self.count == 1:
+            self._log.warning(msg, *args)
+        else:
+            self._log.warning(msg + " (%d like this in the last %.0f s, %d in all)", *args, since, self._every,
+                              self.count)
+
+
+MAX_QUERIES_PER_S = 2000.0  # one camera's answers (all three kinds); a head asks once a tick, at most 1000 ticks/s
+
+
+class QueryBudget:
+    """A token bucket: at most `rate` answers a second (bursts of one second's worth), so a query
+    storm from a local process costs the node a counter per query, not a lookup and a reply, and
+    the camera loop keeps its frame rate."""
+
+    def __init__(self, rate: float = MAX_QUERIES_PER_S):
+        self.rate = float(rate)
+        self._tokens = self.rate
+        self._at = time.monotonic()
+        self._lock = threading.Lock()
+
+    def take(self) -> bool:
+        with self._lock:
+            now = time.monotonic()
+            self._tokens = min(self.rate, self._tokens + (now - self._at) * self.rate)
+            self._at = now
+            if self._tokens < 1.0:
+                return False
+            self._tokens -= 1.0
+            return True
+
+
 class EndpointStats:
     """What one camera's endpoint counted (fields shared with the node's CameraStats)."""
 
@@ -92,6 +143,7 @@ class EndpointStats:
     info_queries = 0
     clock_queries = 0
     malformed_queries = 0
+    refused_queries = 0  # past the endpoint's query budget: not answered
 
 
 class CameraEndpoint:
@@ -103,7 +155,8 @@ class CameraEndpoint:
     """
 
     def __init__(self, room: str, camera_id: str, ring: MeasurementRing, info: Callable[[], P.NodeInfo | None],
-                 stats: Any = None, clock: Callable[[], float] = time.time):
+                 stats: Any = None, clock: Callable[[], float] = time.time,
+                 max_queries_per_s: float = MAX_QUERIES_PER_S):
         self.room, self.camera_id = room, camera_id
         self.ring = ring
         self.info = info
@@ -115,7 +168,9 @@ class CameraEndpoint:
         self._queryables: list = []
         self._token = None
         self._token_lock = threading.Lock()
-        self._bad_query_log = RateLimitedLog(log)
+        self._bad_query_log = WindowedLog(log)
+        self._refused_log = WindowedLog(log)
+        self.budget = QueryBudget(max_queries_per_s)
 
     def declare(self, session) -> None:
         room, cam = self.room, self.camera_id
@@ -175,8 +230,19 @@ class CameraEndpoint:
         self._bad_query_log("camera %s: dropped malformed %s query: %s", self.camera_id, what, reason)
         self._reply_error(query, "bad_request", reason)
 
+    def _within_budget(self) -> bool:
+        """Whether this query may be answered; past the budget it is counted, told once, left unanswered."""
+        if self.budget.take():
+            return True
+        self.stats.refused_queries += 1
+        self._refused_log("camera %s: more than %.0f queries/s: the excess is not answered (a local process "
+                          "flooding this node's queries?)", self.camera_id, self.budget.rate)
+        return False
+
     def _on_measurement_query(self, query) -> None:
         self.stats.queries += 1
+        if not self._within_budget():
+            return
         try:
             req = P.parse_request(query.payload, query.parameters)
         except P.ProtocolError as exc:
@@ -199,6 +265,8 @@ class CameraEndpoint:
 
     def _on_info_query(self, query) -> None:
         self.stats.info_queries += 1
+        if not self._within_budget():
+            return
         if self._has_payload(query):
             self._malformed(query, "info", "info queries take no payload")
             return
@@ -212,6 +280,8 @@ class CameraEndpoint:
         """The clock exchange: the node's receive and send times, on its own time.time() clock."""
         received = self.clock()
         self.stats.clock_queries += 1
+        if not self._within_budget():
+            return
         if self._has_payload(query):
             self._malformed(query, "clock", "clock queries take no payload")
             return

@@ -197,7 +197,9 @@ def health_line(ticks_per_s: float, candidates: set[str], link: LinkHealth, fail
             + (", ".join(f"{c} {s.offset * 1e3:+.1f} ms (rtt {s.round_trip * 1e3:.1f})"
                          for c, s in sorted(link.clocks.items())) or "not measured"))
     if link.other_heads:
-        text += f"; other heads of this room {', '.join(sorted(link.other_heads))} (stop all but one)"
+        heads = sorted(link.other_heads)
+        more = f" and {len(heads) - 4} more" if len(heads) > 4 else ""  # junk head tokens must not make it a page
+        text += f"; other heads of this room {', '.join(heads[:4])}{more} (stop all but one)"
     return LogLine(logging.INFO, text)
 
 

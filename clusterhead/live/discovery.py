@@ -60,15 +60,19 @@ class Discovery:
             self.reporter.drop("bad liveliness key", exc)
             return
         home = self.room_of(cam)
+        appeared = sample.kind == zenoh.SampleKind.PUT
         if room != home:
-            self._elsewhere(room, cam, home)
+            self._elsewhere(room, cam, home, appeared)
             return
         if self.scene_ids and cam not in self.scene_ids:
             self.reporter.reason("node not in scene")
-            self.reporter.warn(("phantom", cam), "node %s is alive but not in the scene: ignored (add it to the "
-                               "scene, or fix the node's camera id)", cam)
+            if appeared:  # its token going is no news
+                self.reporter.warn_unknown(
+                    "phantom", cam, "node %s is alive but not in the scene: ignored (add it to the scene, or fix the "
+                    "node's camera id)", cam, many=f"%d more tokens of nodes alive in room {self.room!r} but not in "
+                    "the scene (%s): ignored (many ids at once: a local process declaring junk tokens?)")
             return
-        self._token(cam, sample.kind == zenoh.SampleKind.PUT)
+        self._token(cam, appeared)
 
     def _token(self, cam: str, appeared: bool) -> None:
         with self._lock:
@@ -92,17 +96,23 @@ class Discovery:
         self.reporter.event(cam, "appeared" if appeared else "lost")
         self._changed.set()
 
-    def _elsewhere(self, room: str, cam: str, home: str) -> None:
+    def _elsewhere(self, room: str, cam: str, home: str, appeared: bool) -> None:
         """A token under a room the scene does not serve this camera in: named, ignored."""
         self.reporter.reason("node in another room")
+        if not appeared:
+            return
+        many = ("%d more tokens of this head's cameras alive in other rooms (%s): ignored (many at once: a local "
+                "process declaring junk tokens?)")
         if home != self.room:
-            self.reporter.warn(("room", room, cam), "node %s is alive in room %r, but the scene shares it from room "
-                               "%r (its cameras entry's room): ignored; start the node with --room %s, or fix the "
-                               "scene", cam, room, home, home)
+            self.reporter.warn_unknown(
+                "room", f"{room}/{cam}", "node %s is alive in room %r, but the scene shares it from room %r (its "
+                "cameras entry's room): ignored; start the node with --room %s, or fix the scene", cam, room, home,
+                home, many=many)
         elif cam in self.scene_ids or not self.scene_ids:
-            self.reporter.warn(("room", room, cam), "node %s is alive in room %r, but this head serves room %r (the "
-                               "scene's [room] name): ignored; start the node with --room %s, or give its cameras "
-                               "entry room = %r (a shared camera)", cam, room, self.room, self.room, room)
+            self.reporter.warn_unknown(
+                "room", f"{room}/{cam}", "node %s is alive in room %r, but this head serves room %r (the scene's "
+                "[room] name): ignored; start the node with --room %s, or give its cameras entry room = %r (a "
+                "shared camera)", cam, room, self.room, self.room, room, many=many)
 
     def alive(self) -> set[str]:
         with self._lock:
@@ -127,11 +137,15 @@ class Discovery:
         if sample.kind == zenoh.SampleKind.PUT:
             if len(self.other_heads) < MAX_OTHER_HEADS:
                 self.other_heads.add(other)
-            self.reporter.warn(("head", other), "another cluster head serves room %r: %s (this one is %s); two heads "
-                               "publish interleaved estimates: stop one of them", self.room, other, self.head_id)
-        else:
+            self.reporter.warn_unknown(
+                "head", other, "another cluster head serves room %r: %s (this one is %s); two heads publish "
+                "interleaved estimates: stop one of them", self.room, other, self.head_id,
+                many=f"%d more tokens of other cluster heads in room {self.room!r} (%s): two heads publish "
+                "interleaved estimates, and many at once is a local process declaring junk tokens")
+        elif other in self.other_heads:
             self.other_heads.discard(other)
-            log.info("the other cluster head %s of room %r is gone", other, self.room)
+            self.reporter.warn_unknown("head gone", other, "the other cluster head %s of room %r is gone", other,
+                                       self.room, many="%d more other cluster heads gone (%s)", level=logging.INFO)
 
     def on_foreign_estimate(self, sample) -> None:
         with self.reporter.lock:

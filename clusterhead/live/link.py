@@ -121,6 +121,7 @@ class NodeLink:
         self._estimates.put(estimate.to_bytes())
 
     def close(self) -> None:
+        self.reporter.unknown.flush()  # the unknown ids counted since the last line are said before the summary
         self.queries.close()
         for h in reversed(self._handles):
             try:

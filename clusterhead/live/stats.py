@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from clusterhead.core.health import RateLimiter
+from clusterhead.live.aggregate import AggregatedWarnings
 
 log = logging.getLogger("clusterhead")
 
@@ -57,6 +58,7 @@ class LinkReporter:
         self.stats = LinkStats()
         self.events: deque[NodeEvent] = deque(maxlen=MAX_EVENTS)
         self.limiter = RateLimiter(WARN_EVERY)
+        self.unknown = AggregatedWarnings(log, WARN_EVERY)  # ids the head does not know: said once, however many
         self.lock = threading.Lock()
         self._on_event = on_event
 
@@ -67,6 +69,10 @@ class LinkReporter:
             return
         suffix = f" ({held} more like this in the last {WARN_EVERY:.0f} s)" if held else ""
         log.warning(message + suffix, *args)
+
+    def warn_unknown(self, kind: str, item: str, message: str, *args, many: str, level: int = logging.WARNING) -> None:
+        """A warning about an id the head does not know, said once however many come (`AggregatedWarnings`)."""
+        self.unknown.warn(kind, item, message, *args, many=many, level=level)
 
     def drop(self, what: str, exc: Exception | str) -> None:
         """A payload dropped as malformed: counted by kind (`what` up to " from "), warned about."""
