@@ -3,7 +3,9 @@
 Each line is a wire payload byte for byte (`camnet.protocol`): the camera's `NodeInfo` each time
 its source opens, then one `Measurement` per frame, in publishing order. Lines are appended and
 flushed one by one, so a crash loses at most the line being written; a torn (incomplete) line is
-skipped with a warning when the log is read. The node does not know its own clock offset (the
+skipped with a warning when the log is read (the first bad line by its number, the others in one
+line: a damaged log is said once), and a node that appends to a log a crash left torn starts on a
+new line, so its first payload is whole. The node does not know its own clock offset (the
 head measures it, `clock_offsets_ms` in its summary), so no offset is written.
 
 `labnode replay-measurements` serves such logs again (`labnode.replay`).
@@ -40,8 +42,14 @@ class MeasurementLogWriter:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = self.path.open("ab", buffering=0)  # unbuffered: every line reaches the OS at once
+            torn = _ends_mid_line(self.path)
+            if torn:
+                self._f.write(b"\n")  # the torn line stays on its own, skipped when read; the next one is whole
         except OSError as exc:
             raise LogError(f"cannot open the measurement log ({exc.strerror})", source=str(self.path)) from None
+        if torn:
+            log.warning("%s: ended mid-line (a crash or a full disk?): appending on a new line; the torn line is "
+                        "skipped when the log is read", self.path)
         self._lock = threading.Lock()
         self.lines = 0
         self.failed = False
@@ -61,6 +69,19 @@ class MeasurementLogWriter:
     def close(self) -> None:
         with self._lock:
             self._f.close()
+
+
+def _ends_mid_line(path: Path) -> bool:
+    """Whether the file is non-empty and its last byte is not a newline."""
+    with path.open("rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return False
+        f.seek(-1, 2)
+        return f.read(1) != b"\n"
+
+
+MAX_NAMED_LINES = 5  # bad lines' numbers in the one line about the others
 
 
 @dataclass(frozen=True)
@@ -96,13 +117,17 @@ def read_log(path: str | Path) -> CameraLog:
     torn_tail = lines[-1] != b""
     body = lines if torn_tail else lines[:-1]
     info, measurements, payloads, skipped, camera = None, [], [], 0, None
+    others: list[int] = []  # bad lines after the first, said together
     for number, line in enumerate(body, start=1):
         try:
             what = P.decode(line)
         except P.ProtocolError as exc:
             skipped += 1
-            kind = "torn last line" if number == len(body) and torn_tail else "bad line"
-            log.warning("%s:%d: skipped a %s (%s)", path, number, kind, exc)
+            if skipped == 1:
+                kind = "torn last line" if number == len(body) and torn_tail else "bad line"
+                log.warning("%s:%d: skipped a %s (%s)", path, number, kind, exc)
+            else:
+                others.append(number)
             continue
         if isinstance(what, P.NodeInfo):
             camera = _check_camera(path, what, camera)
@@ -115,6 +140,10 @@ def read_log(path: str | Path) -> CameraLog:
             skipped += 1
             log.warning("%s:%d: skipped a %r payload (a measurement log holds info and measurements)",
                         path, number, what.TYPE)
+    if others:
+        named = ", ".join(map(str, others[:MAX_NAMED_LINES])) + (", ..." if len(others) > MAX_NAMED_LINES else "")
+        log.warning("%s: skipped %d more bad line(s) (line %s): the log is damaged; the %d good measurements are "
+                    "served", path, len(others), named, len(measurements))
     if not measurements:
         raise LogError("holds no measurement (is it a camnet measurement log?)", source=str(path))
     return CameraLog(path, camera[1], camera[0], info, tuple(measurements), tuple(payloads), skipped)

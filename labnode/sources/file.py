@@ -1,8 +1,12 @@
 """``file:PATH``: recorded video through OpenCV, paced at the recorded frame rate or as fast as it
-decodes, optionally looping; a file that stops early is a failure, not an end."""
+decodes, optionally looping. A file that stops before the length its header announces (cut short,
+damaged mid-file) is said once and then ends there (or loops over what it has): reopening it
+would give the same frames and the same end, over and over. A file that changed while it played
+(the disk filled up, a copy died) is a failure: it may come back."""
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -12,6 +16,11 @@ import cv2
 import numpy as np
 
 from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
+
+# FFmpeg's own lines about a damaged frame ("[mjpeg @ 0x...] overread 8") say nothing a user can act
+# on, once per frame; the one line of `FileSource` does. OPENCV_FFMPEG_LOGLEVEL=32 brings them back.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+log = logging.getLogger("labnode.sources")
 
 
 class FileSource(FrameSource):
@@ -32,6 +41,7 @@ class FileSource(FrameSource):
         self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
         self._index = 0
+        self._short_told = False  # the early end is said once, not at every loop
         self._t0 = time.monotonic()
         # Pacing waits on an Event, not time.sleep: under libfaketime with FAKETIME_DONT_FAKE_MONOTONIC=1
         # (how a node with a skewed clock is tested) time.sleep fails with EINVAL while timed waits work.
@@ -40,6 +50,7 @@ class FileSource(FrameSource):
     def _open(self) -> cv2.VideoCapture:
         if not self.path.is_file():
             raise SourceError(f"{self.path}: no such video file")
+        self._opened_stat = self._file_stat()
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
             cap.release()
@@ -49,11 +60,13 @@ class FileSource(FrameSource):
     def read(self) -> Frame | None:
         ok, image = self._cap.read()
         if not ok:
-            # A file that stops well before its announced length was truncated or damaged.
-            if self.frame_count and self._index < self.frame_count - 1:
-                raise SourceError(f"{self.path}: read failed at frame {self._index} of {self.frame_count}")
             if self._index == 0:
                 raise SourceError(f"{self.path}: no frame could be decoded")
+            if self.frame_count and self._index < self.frame_count - 1:
+                if self._file_stat() != self._opened_stat:
+                    raise SourceError(f"{self.path}: read failed at frame {self._index} of {self.frame_count} "
+                                      "(the file changed while it played)")
+                self._tell_short()
             if not self.loop:
                 return None
             self._cap.release()
@@ -73,6 +86,23 @@ class FileSource(FrameSource):
         frame = Frame(to_bgr(image), self._index, time.time())
         self._index += 1
         return frame
+
+    def _file_stat(self) -> tuple[int, int] | None:
+        try:
+            st = self.path.stat()
+        except OSError:
+            return None
+        return st.st_size, st.st_mtime_ns
+
+    def _tell_short(self) -> None:
+        """A file that stops well before its announced length was cut short or damaged: said once."""
+        if self._short_told:
+            return
+        self._short_told = True
+        then = "looping over" if self.loop else "ending after"
+        log.warning("%s: the video ends at frame %d of the %d its header announces (cut short or damaged?): %s the "
+                    "%d frames it has; record it again, or cut the session to them", self.path, self._index,
+                    self.frame_count, then, self._index)
 
     def close(self) -> None:
         self._cap.release()
