@@ -26,8 +26,8 @@ from typing import Any, Mapping, Sequence
 
 from camnet.files import atomic_write_text
 from camnet.keys import DEFAULT_DAYS, HEAD, LAB_FILE, Identity, KeysError, Lab, add_identity, init_lab
-from camnet.protocol import (KEY_PREFIX, estimate_key, head_wildcard, liveliness_key, liveliness_wildcard, node_keys,
-                             occluders_key, room_keys, validate_name)
+from camnet.protocol import (KEY_PREFIX, ProtocolError, estimate_key, head_wildcard, liveliness_key,
+                             liveliness_wildcard, node_keys, occluders_key, room_keys, validate_name)
 
 READS = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
 ANSWERS = ["put", "delete", "reply", "liveliness_token", "declare_queryable"]
@@ -243,7 +243,7 @@ def read_lab_rooms(folder: str | Path) -> LabRooms:
     except FileNotFoundError:
         raise KeysError("no lab file here (make the lab's keys with `clusterhead keys init --scene SCENE --out DIR`)",
                         source=str(path)) from None
-    except LabError as exc:
+    except (LabError, ProtocolError) as exc:  # ProtocolError: a room or camera id no zenoh key can hold
         raise KeysError(str(exc), source=str(path)) from None
     except (ValueError, KeyError, TypeError):
         raise KeysError("is not a camnet lab file (room, cameras, observers; or rooms)", source=str(path)) from None

@@ -19,7 +19,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 
 def validate_name(name: object, what: str = "name") -> str:
     """Room and camera ids become key-expression chunks: 1-64 chars of [A-Za-z0-9_.-], no wildcards."""
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):  # fullmatch: `$` lets a final newline by
         raise ProtocolError(
             f"{what} {name!r} must be 1-64 characters of letters, digits, '_', '.', '-' "
             "and start with a letter or digit"

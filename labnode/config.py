@@ -170,7 +170,7 @@ def _read_settings(reader: NodeFileReader, data: Mapping[str, Any], base_dir: Pa
     """The top-level settings the file gives (the rest keep NodeConfig's defaults)."""
     out: dict[str, Any] = {}
     if "room" in data:
-        out["room"] = reader.string(data["room"], "room")
+        out["room"] = _name(reader, reader.string(data["room"], "room"), "room", "room")
     for key in ("multicast_scouting", "insecure", "client"):
         if key in data:
             out[key] = reader.boolean(data[key], key)
@@ -192,12 +192,20 @@ def _read_settings(reader: NodeFileReader, data: Mapping[str, Any], base_dir: Pa
     return out
 
 
+def _name(reader: NodeFileReader, name: str, key: str, what: str) -> str:
+    """A room or camera id (a zenoh key chunk), or one line naming the file and its key."""
+    try:
+        return P.validate_name(name, what)
+    except P.ProtocolError as exc:
+        raise reader.fail(key, str(exc)) from None
+
+
 def _read_camera(reader: NodeFileReader, c: Any, where: str, base_scan: Mapping[str, Any],
                  base_dir: Path) -> CameraSpec:
     """One [[camera]] table; relative paths (file: sources, background) are relative to the file."""
     c = reader.table(c, where)
     reader.keys(c, where, CAMERA_KEYS)
-    camera_id = reader.string(reader.require(c, where, "id"), f"{where}.id")
+    camera_id = _name(reader, reader.string(reader.require(c, where, "id"), f"{where}.id"), f"{where}.id", "camera id")
     source = reader.string(reader.require(c, where, "source"), f"{where}.source")
     own_scan = reader.table(c.get("scanline", {}), f"{where}.scanline")
     reader.scanline_types(own_scan, f"{where}.scanline")

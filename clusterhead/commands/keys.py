@@ -18,6 +18,7 @@ from camnet.errors import UserError
 from camnet.fields import check_number
 from camnet.access import LabError, init_lab_rooms, lab_rooms, read_lab_rooms, write_lab_rooms
 from camnet.keys import DEFAULT_DAYS, KeysError, Lab, add_identity, init_lab, list_identities, read_lab
+from camnet.protocol import ProtocolError, validate_name
 from camnet.scene import load_scene
 
 
@@ -73,6 +74,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _init(args: argparse.Namespace) -> int:
+    for flag, names in (("--observer", args.observer), ("--router", args.router)):
+        for name in names:
+            _named(name, flag)
     scenes = [load_scene(path) for path in args.scene]
     labs = [Lab(scene.room.name, tuple(c for c in scene.camera_ids if c not in scene.shared_cameras),
                 tuple(args.observer)) for scene in scenes]
@@ -115,8 +119,16 @@ def _check_homes(scenes, labs: list[Lab]) -> None:
 def _who(args: argparse.Namespace) -> tuple[str, str]:
     for role in ("camera", "observer", "router"):
         if getattr(args, role):
-            return getattr(args, role), role
+            return _named(getattr(args, role), f"--{role}"), role
     return "head", "head"
+
+
+def _named(name: str, flag: str) -> str:
+    """A flag's name: it becomes a certificate's common name and a zenoh key chunk (else one line naming the flag)."""
+    try:
+        return validate_name(name, "identity")
+    except ProtocolError as exc:
+        raise UserError(str(exc), field=flag) from None
 
 
 def _add(args: argparse.Namespace) -> int:

@@ -23,7 +23,7 @@ from camnet.files import atomic_write_text
 from camnet.flags import NetworkSettings, add_network_arguments, network_settings, nonnegative_float
 from camnet.keys import HEAD
 from camnet.network import check_exposure, session_config
-from camnet.scene import SELECTION_METHODS, Scene, load_scene
+from camnet.scene import SELECTION_METHODS, Scene, check_k, load_scene
 from clusterhead.core.tick import DEFAULT_QUERY_TIMEOUT, TICK_MODES
 from clusterhead.live import loop as live
 from clusterhead.commands.flags import (LabViewSettings, add_lab_view_arguments, add_rerun_arguments, checked_exposure,
@@ -34,6 +34,7 @@ from clusterhead.core.planning import HeadConfig, HeadConfigError
 HELP = "run the cluster head live: discover nodes, select, query, localize, publish"
 HEAD_FAILED_EXIT_CODE = 3  # the ticks kept failing: a service manager should restart it (and a person look)
 RATE_RANGE = (0.1, 1000.0)  # ticks/s
+DEFAULT_K = 3  # cameras asked per tick when neither --k nor the scene says (all of a smaller scene)
 TIMEOUT_MS_RANGE = (1.0, 10_000.0)  # ms
 MAX_DURATION = 366 * 86400.0  # s
 RERUN_PORT = "9876"  # Rerun's gRPC port when serve: names none
@@ -45,7 +46,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("run", help=HELP, description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True, help="scene file (TOML)")
     p.add_argument("--k", type=int, default=None,
-                   help="cameras to ask per tick (default: the scene's [selection] k, else 3)")
+                   help="cameras to ask per tick (default: the scene's [selection] k, else 3, or all of a "
+                        "smaller scene)")
     p.add_argument("--method", choices=SELECTION_METHODS, default=None,
                    help="selection method (default: the scene's, else greedy)")
     p.add_argument("--localizer", choices=LOCALIZERS, default="bayes", help="localizer (default bayes)")
@@ -76,9 +78,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def head_config(scene: Scene, k: int | None, method: str | None, localizer: str, **extra) -> HeadConfig:
     """The head's settings: the flags, else the scene's `[selection]`; a bad value names its flag."""
     sel = scene.selection
-    k = k if k is not None else (sel.k or 3)
-    if k > len(scene.cameras):
-        raise UserError(f"k = {k} is larger than the number of cameras ({len(scene.cameras)})", field="--k")
+    if k is not None:  # a k the user gave, larger than the scene's cameras: said, as `select` says it
+        check_k(scene, k, "--k")
+    else:  # the scene's [selection] k (checked when it loaded), else 3, or all the cameras of a smaller scene
+        k = sel.k or min(DEFAULT_K, len(scene.cameras))
     try:
         return HeadConfig(k=k, method=method or sel.method, localizer=localizer,
                           occlusion_model=sel.occlusion_model, quadrature_points=sel.quadrature_points, **extra)

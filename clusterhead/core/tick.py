@@ -78,6 +78,7 @@ class TickConfig:
     max_age: float = DEFAULT_MAX_AGE  # s
     endpoints: tuple[str, ...] = ()  # what the head listens on (named when no node shows up)
     select_ahead: bool = True  # select the next tick right after publishing (False: a selector thread does)
+    k: int | None = None  # cameras asked per tick (named when fewer candidates than k are left: all are asked)
 
     def __post_init__(self) -> None:
         if self.tick_mode not in TICK_MODES:
@@ -229,8 +230,10 @@ class TickPolicy:
         if candidates == self.last_candidates:
             return Begin()
         self.last_candidates = set(candidates)
+        k = self.config.k
+        fewer = f" (fewer than k = {k}: every one is asked)" if k and 0 < len(candidates) < k else ""
         return Begin(frozenset(candidates),
-                     (LogLine(logging.INFO, f"candidates: {', '.join(sorted(candidates)) or 'none'}"),))
+                     (LogLine(logging.INFO, f"candidates: {', '.join(sorted(candidates)) or 'none'}{fewer}"),))
 
     def choose(self, now: Clock, candidates: set[str], occluders: tuple) -> Choice:
         """The plan made ahead holds while the candidates and the occluder priors are those it was

@@ -66,7 +66,7 @@ class LiveLoop:
                  endpoints: Sequence[str] = (), selector: BackgroundSelector | None = None):
         """`selector`: select in that thread, off the tick's path (`clusterhead.live.selector`)."""
         config = TickConfig(head.scene.room.name, rate, tick_mode, query_timeout, max_age, tuple(endpoints),
-                            select_ahead=selector is None)
+                            select_ahead=selector is None, k=head.config.k)
         self.policy = TickPolicy(config, read_clock())
         self.head, self.link, self.feed, self.viz, self.selector = head, link, feed, viz, selector
         self.stop = stop or threading.Event()

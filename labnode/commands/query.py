@@ -50,6 +50,12 @@ def run(args) -> int:
         raise UserError("give --connect ENDPOINT of the node (e.g. tcp/127.0.0.1:7447)", field="--connect")
     positive_float(args.timeout, "--timeout")
     leaf = "info" if args.info else "clock" if args.clock else "query"
+    for flag, name, what in (("--room", room, "room"), ("--camera", args.camera, "camera id")):
+        if name != "*":
+            try:
+                P.validate_name(name, what)
+            except P.ProtocolError as exc:
+                raise UserError(str(exc), field=flag) from None
     try:
         key = _key(room, args.camera, leaf)
         payload = P.MeasurementRequest(timestamp=args.timestamp).to_bytes() if leaf == "query" else None

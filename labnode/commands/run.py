@@ -111,6 +111,11 @@ def _file_options(args) -> dict:
 def node_config_from_args(args):
     """The NodeConfig the flags describe, or one line naming the bad flag."""
     check_numbers(args)
+    if getattr(args, "room", None) is not None:
+        try:
+            P.validate_name(args.room, "room")
+        except P.ProtocolError as exc:
+            raise UserError(str(exc), field="--room") from None
     overrides, file_opts = {**_overrides(args), "network_words": network_words(args)}, _file_options(args)
     if args.config:
         if args.camera or args.source:
