@@ -139,6 +139,9 @@ def check_session_against_scene(session, scene: Scene, cameras: list[str] | None
     says how to give the placements).
     """
     src = str(session.path)
+    if not any(cam.n_frames for cam in session.cameras):
+        raise UserError("holds no frame (every camera's n_frames = 0: an empty recording): record the session again",
+                        source=src, field="cameras")
     if session.ground_truth is None and timed is None:
         raise NoGroundTruth("has no ground truth (target floor positions)", source=src)
     if session.scene is not None and session.scene.units != scene.units:

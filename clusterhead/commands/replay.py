@@ -60,7 +60,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser("replay", help="replay a recorded session through real node processes (Fig. 9)",
                               description=__doc__.split("\n\n")[0])
     p.add_argument("session", help="session folder (recordings/<name>/)")
-    p.add_argument("--k", default="2-7", help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7)")
+    p.add_argument("--k", default=None, help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7, those "
+                   "the session has cameras for)")
     p.add_argument("--methods", default=",".join(SELECTION_METHODS), help="comma-separated (default: all four)")
     p.add_argument("--trials", type=int, default=100, help="random moving-occluder priors (default 100, as the paper)")
     p.add_argument("--static-occluders", type=int, default=None,
@@ -98,7 +99,8 @@ def checked_sink(args: argparse.Namespace) -> str | None:
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     """The replay's options from its flags (UserError naming the flag when one is bad)."""
-    return replay_options(ks=parse_ks(args.k, flag="--k"), methods=parse_methods(args.methods), trials=args.trials,
+    ks = parse_ks(args.k, flag="--k") if args.k is not None else None  # None: the default, clamped to the session
+    return replay_options(ks=ks, methods=parse_methods(args.methods), trials=args.trials,
                           static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                           seed=args.seed, speed=args.speed, show_k=args.show_k, rerun=checked_sink(args),
                           json_path=args.json_path, kill=tuple(parse_kill(k) for k in args.kill_node),

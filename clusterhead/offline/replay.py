@@ -78,7 +78,7 @@ class ReplayOptions:
     """How to replay. A value out of range is an `ExperimentError` naming its field (the command
     that made the options maps it to its flag)."""
 
-    ks: tuple[int, ...] = DEFAULT_KS
+    ks: tuple[int, ...] | None = None  # None: DEFAULT_KS, those the session has cameras for
     methods: tuple[str, ...] = METHODS
     trials: int = 100
     static_occluders: int | None = None
@@ -196,9 +196,15 @@ def _set_up(session_path: str | os.PathLike, options: ReplayOptions) -> _Setup:
     gt = session.ground_truth
     if scene0 is None:
         raise UserError("the session has no scene", source=str(session_path), field="scene")
+    if not any(cam.n_frames for cam in session.cameras):
+        raise UserError("holds no frame (every camera's n_frames = 0: an empty recording): record it again",
+                        source=str(session_path), field="cameras")
     if gt is None or len(gt.placements) == 0:
         raise UserError("the session has no placements in its ground truth (a replay needs them)",
                         source=str(session_path), field="ground_truth")
+    if options.ks is None:  # the default sizes, clamped as `simulate` and `score` clamp theirs
+        n = len(session.cameras)
+        options = replace(options, ks=tuple(k for k in DEFAULT_KS if k <= n) or (n,))
     _check_options(session, options)
     pids, frames = placement_frames(gt)
     virtual = draw_virtual(scene0, gt.real_static_occluders, options.static_occluders, options.moving_occluders,

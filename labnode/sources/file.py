@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from labnode.sources.base import Frame, FrameSource, SourceError, to_bgr
+from labnode.sources.base import Frame, FrameSource, SourceError, SourceSettingsError, to_bgr
 
 # FFmpeg's own lines about a damaged frame ("[mjpeg @ 0x...] overread 8") say nothing a user can act
 # on, once per frame; the one line of `FileSource` does. OPENCV_FFMPEG_LOGLEVEL=32 brings them back.
@@ -61,6 +61,9 @@ class FileSource(FrameSource):
         ok, image = self._cap.read()
         if not ok:
             if self._index == 0:
+                if self._file_stat() == self._opened_stat:  # the same file again gives no frame again
+                    raise SourceSettingsError(f"{self.path}: no frame could be decoded (an empty or unreadable "
+                                              "video): record it again")
                 raise SourceError(f"{self.path}: no frame could be decoded")
             if self.frame_count and self._index < self.frame_count - 1:
                 if self._file_stat() != self._opened_stat:

@@ -99,6 +99,8 @@ class ResilientSource(FrameSource):
                 log.info("%s: opened %s (%dx%d @ %.1f fps)", self.name, self._src.uri, *self._src.size, self._src.fps)
             try:
                 frame = self._src.read()
+            except PermanentError:
+                raise  # what the source found will not fix itself (an empty video)
             except Exception as exc:  # noqa: BLE001
                 self._fail(exc)
                 continue
