@@ -133,6 +133,10 @@ def node_config_from_args(args):
                         field="--source")
     cams = []
     for cam, uri in zip(args.camera, args.source):
+        try:
+            P.validate_name(cam, "camera id")  # named by the flag alone: the id may hold a newline
+        except P.ProtocolError as exc:
+            raise UserError(str(exc), field="--camera") from None
         opts = dict(file_opts) if uri.startswith("file:") else {}
         try:
             check_source_uri(uri, **opts)
