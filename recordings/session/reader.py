@@ -13,6 +13,7 @@ import numpy as np
 
 from camnet.errors import read_user_toml
 from camnet.fields import FieldReader, shape_str
+from camnet.protocol import ProtocolError, validate_name
 from camnet.scene import Scene, load_scene, scene_from_dict
 from camnet.scene import METRES_PER_UNIT
 from recordings.avi import read_frame_bytes, scan_avi
@@ -215,6 +216,10 @@ def _read_camera(c: _Check, folder: Path, d: Mapping[str, Any], key: str, status
                  check_videos: bool) -> CameraRecording:
     c.keys(d, key, _CAMERA_KEYS)
     cid = c.string(c.require(d, key, "id"), f"{key}.id")
+    try:
+        validate_name(cid, "camera id")  # it names the camera's zenoh keys on replay (as the writer checks)
+    except ProtocolError as exc:
+        raise c.fail(f"{key}.id", str(exc)) from None
     video = c.relpath(folder, c.require(d, key, "video"), f"{key}.video")
     n = c.integer(c.require(d, key, "n_frames"), f"{key}.n_frames", minimum=0, maximum=MAX_FRAMES)
     width = c.integer(c.require(d, key, "width"), f"{key}.width", minimum=1, maximum=MAX_IMAGE_SIDE)

@@ -134,6 +134,11 @@ def _entry_points(tmp: Path, name: str) -> list[tuple[list[str], str, str]]:
     bad_camera.write_text(scene_text.replace('id = "cam01"', f'id = "{_toml_string(name)}"', 1))
     node_room = tmp / "node-room.toml"
     node_room.write_text(f'room = "{_toml_string(name)}"\n[[camera]]\nid = "cam01"\nsource = "{video}"\n')
+    session = tmp / "session"  # its session.toml and scene only: the ids are read before the videos
+    session.mkdir()
+    (session / "scene.toml").write_text(scene_text)
+    (session / "session.toml").write_text((DEMO / "session.toml").read_text().replace(
+        'id = "cam01"', f'id = "{_toml_string(name)}"', 1))
     node_camera = tmp / "node-camera.toml"
     node_camera.write_text(f'room = "lab"\n[[camera]]\nid = "{_toml_string(name)}"\nsource = "{video}"\n')
     return [
@@ -144,6 +149,7 @@ def _entry_points(tmp: Path, name: str) -> list[tuple[list[str], str, str]]:
         (["labnode", "query", "--camera", name, "--connect", f"tcp/127.0.0.1:{free_port()}"], "--camera: camera id "),
         (["clusterhead.cli", "run", "--scene", str(bad_room), *listen], f"{bad_room}: room.name: room name "),
         (["clusterhead.cli", "select", str(bad_camera), "-k", "2"], f"{bad_camera}: cameras[0].id: camera id "),
+        (["clusterhead.cli", "replay", str(session)], f"{session / 'session.toml'}: cameras[0].id: camera id "),
         (["clusterhead.cli", "keys", "add", "--keys", str(tmp / "keys"), "--camera", name], "--camera: identity "),
     ]
 
