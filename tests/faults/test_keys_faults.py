@@ -162,3 +162,19 @@ def test_unusable_keys_stop_node_and_head_in_one_line_naming_the_file(fault, lab
         assert len(lines) == 1, f"{who}: {err}"
         assert str(path) in lines[0] and reason in lines[0], f"{who}: {lines[0]}"
         assert "Traceback" not in err and "serving" not in out + err and "INSECURE" not in err
+
+
+FAKETIME_LIB = Path("/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1")
+
+
+@pytest.mark.skipif(not FAKETIME_LIB.is_file(), reason="libfaketime (Debian package faketime) is needed")
+@pytest.mark.parametrize("shift, reason", [("+1000d", "expired on "), ("-2d", "is not valid before ")])
+def test_good_keys_on_a_machine_whose_clock_is_wrong_are_refused_saying_the_clock(shift, reason, lab_keys):
+    """The lab's own, valid keys on a PC whose clock is years ahead or days behind: the node says
+    what its clock says instead of failing every TLS handshake in silence."""
+    env = {**python_env(), "LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME": shift, "DONT_FAKE_MONOTONIC": "1"}
+    proc = subprocess.run(_node_argv(lab_keys, f"tls/127.0.0.1:{free_port()}"), capture_output=True, text=True,
+                          timeout=60, env=env, cwd=REPO)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+    assert lines[0].startswith(f"error: {lab_keys / 'cam01.pem'}: {reason}"), lines[0]
