@@ -1,7 +1,8 @@
 """A local process that storms one camera's queryables (issue 24's query storm): `python -m
 tests.faults.storm_peer ENDPOINT ROOM CAMERA SECONDS` connects to ENDPOINT and, from four threads,
 sends measurement, info and clock queries (every seventh one malformed) as fast as it can without
-waiting for the answers; it prints one JSON line: the queries sent and the answers received."""
+waiting for the answers; it prints one JSON line: the queries sent and the replies received (a
+query that timed out may have two: zenoh's timeout and a late answer)."""
 
 from __future__ import annotations
 

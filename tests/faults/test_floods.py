@@ -15,6 +15,7 @@ import pytest
 
 from camnet import protocol as P
 from camnet.network import zenoh_config
+from labnode.serving import MAX_QUERIES_PER_S
 
 from tests.support.net import free_port
 from tests.support.processes import python_env, reap, start_logged
@@ -97,6 +98,7 @@ def test_a_query_storm_at_a_node_leaves_its_frame_rate_and_is_said_once(tmp_path
     session = zenoh.open(zenoh_config(listen=[head_ep]))
     sub = session.declare_subscriber(P.measurement_key("storm", CAMERAS[0]), lambda s: stamps.append(time.monotonic()))
     node = _node(tmp_path, head_ep, node_ep)
+    started = time.monotonic()
 
     def rate(seconds: float) -> float:
         n = len(stamps)
@@ -116,6 +118,7 @@ def test_a_query_storm_at_a_node_leaves_its_frame_rate_and_is_said_once(tmp_path
         after = rate(2.0)
     finally:
         reap([node])
+        ran_s = time.monotonic() - started
         sub.undeclare()
         session.close()
     counts = json.loads(out.strip().splitlines()[-1])
@@ -125,7 +128,11 @@ def test_a_query_storm_at_a_node_leaves_its_frame_rate_and_is_said_once(tmp_path
     assert rss_end - rss_start <= RSS_GROWTH_MB, (rss_start, rss_end)
     received = stats["queries"] + stats["info_queries"] + stats["clock_queries"]
     assert received >= 1000 and stats["malformed_queries"] >= 100, stats  # the storm did reach the node
-    assert counts["answers"] <= counts["sent"]
+    assert counts["answers"] > 0  # the node kept answering
+    answered = received - stats["refused_queries"]
+    assert answered <= MAX_QUERIES_PER_S * (ran_s + 1), (answered, ran_s)  # bounded, however fast the storm
+    refused_lines = [line for line in log.splitlines() if "queries/s: the excess is not answered" in line]
+    assert len(refused_lines) == (1 if stats["refused_queries"] else 0), refused_lines
     warnings = [line for line in log.splitlines() if "WARNING" in line]
     assert len(warnings) <= 2, warnings  # the malformed queries said once (and any excess once)
     assert "Traceback" not in log and node.returncode == 0
