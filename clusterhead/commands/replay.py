@@ -27,7 +27,6 @@ from clusterhead.offline.log_replay import input_kind
 from clusterhead.offline.replay import ReplayOptions, replay
 from clusterhead.offline.reports import format_replay_report
 
-DEFAULT_SESSION_KS = "2-7"
 LOG_RATE = 15.0  # ticks/s of a head over measurement logs, as `clusterhead run`'s default
 # ReplayOptions field (ExperimentError.setting) -> the flag that sets it
 OPTION_FLAGS = {
@@ -68,8 +67,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="session folder (recordings/<name>/), or measurement logs (a <camera>.jsonl of labnode run "
                         "--log-measurements, or a folder of them: a live head over them, with --scene)")
     p.add_argument("--k", default=None,
-                   help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7); measurement logs: the "
-                        "cameras asked per tick (default: the scene's)")
+                   help="subset sizes: a range 2-7, a list 2,3,5 or a mix (default 2-7, those the session has "
+                        "cameras for); measurement logs: the cameras asked per tick (default: the scene's)")
     p.add_argument("--scene", default=None, help="measurement logs: the scene file of the room they were logged in")
     p.add_argument("--rate", type=float, default=LOG_RATE,
                    help="measurement logs: the head's ticks per second, the logged frame rate (default 15)")
@@ -110,7 +109,7 @@ def checked_sink(args: argparse.Namespace) -> str | None:
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     """The replay's options from its flags (UserError naming the flag when one is bad)."""
-    ks = parse_ks(args.k if args.k is not None else DEFAULT_SESSION_KS, flag="--k")
+    ks = parse_ks(args.k, flag="--k") if args.k is not None else None  # None: the default, clamped to the session
     return replay_options(ks=ks, methods=parse_methods(args.methods), trials=args.trials,
                           static_occluders=args.static_occluders, moving_occluders=args.moving_occluders,
                           seed=args.seed, speed=args.speed, show_k=args.show_k, rerun=checked_sink(args),

@@ -78,6 +78,7 @@ class TickConfig:
     max_age: float = DEFAULT_MAX_AGE  # s
     endpoints: tuple[str, ...] = ()  # what the head listens on (named when no node shows up)
     select_ahead: bool = True  # select the next tick right after publishing (False: a selector thread does)
+    k: int | None = None  # cameras asked per tick (named when fewer candidates than k are left: all are asked)
 
     def __post_init__(self) -> None:
         if self.tick_mode not in TICK_MODES:
@@ -197,7 +198,9 @@ def health_line(ticks_per_s: float, candidates: set[str], link: LinkHealth, fail
             + (", ".join(f"{c} {s.offset * 1e3:+.1f} ms (rtt {s.round_trip * 1e3:.1f})"
                          for c, s in sorted(link.clocks.items())) or "not measured"))
     if link.other_heads:
-        text += f"; other heads of this room {', '.join(sorted(link.other_heads))} (stop all but one)"
+        heads = sorted(link.other_heads)
+        more = f" and {len(heads) - 4} more" if len(heads) > 4 else ""  # junk head tokens must not make it a page
+        text += f"; other heads of this room {', '.join(heads[:4])}{more} (stop all but one)"
     return LogLine(logging.INFO, text)
 
 
@@ -227,8 +230,10 @@ class TickPolicy:
         if candidates == self.last_candidates:
             return Begin()
         self.last_candidates = set(candidates)
+        k = self.config.k
+        fewer = f" (fewer than k = {k}: every one is asked)" if k and 0 < len(candidates) < k else ""
         return Begin(frozenset(candidates),
-                     (LogLine(logging.INFO, f"candidates: {', '.join(sorted(candidates)) or 'none'}"),))
+                     (LogLine(logging.INFO, f"candidates: {', '.join(sorted(candidates)) or 'none'}{fewer}"),))
 
     def choose(self, now: Clock, candidates: set[str], occluders: tuple) -> Choice:
         """The plan made ahead holds while the candidates and the occluder priors are those it was

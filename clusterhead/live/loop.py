@@ -71,7 +71,7 @@ class LiveLoop:
         """`selector`: select in that thread, off the tick's path (`clusterhead.live.selector`);
         `people`: everyone's tracks in the estimates and as occluder priors (`clusterhead.live.people`)."""
         config = TickConfig(head.scene.room.name, rate, tick_mode, query_timeout, max_age, tuple(endpoints),
-                            select_ahead=selector is None)
+                            select_ahead=selector is None, k=head.config.k)
         self.policy = TickPolicy(config, read_clock())
         self.head, self.link, self.feed, self.viz, self.selector = head, link, feed, viz, selector
         self.people = people

@@ -1,10 +1,14 @@
 """``file:PATH``: recorded video through OpenCV, paced at the recorded frame rate or as fast as it
 decodes, optionally looping, or locked to the wall clock (``wall_clock``: several nodes replaying
-one session show the same frame at the same time, whenever each started); a file that stops early
-is a failure, not an end."""
+one session show the same frame at the same time, whenever each started). A file that stops
+before the length its header announces (cut short, damaged mid-file) is said once and then ends
+there (or loops over what it has): reopening it would give the same frames and the same end, over
+and over. A file that changed while it played (the disk filled up, a copy died) is a failure: it
+may come back."""
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -13,7 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from labnode.sources.base import Frame, FrameSource, SourceError, opencv_warnings_off, to_bgr
+from labnode.sources.base import (Frame, FrameSource, SourceError, SourceSettingsError, opencv_warnings_off,
+                                  to_bgr)
 
 # FFmpeg writes its own errors straight to stderr ("moov atom not found", "overread 8"), repeating less
 # clearly the one line this source raises or logs. OpenCV reads OPENCV_FFMPEG_LOGLEVEL once, when it first
@@ -22,6 +27,7 @@ os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 # FFmpeg reads every container OpenCV writes or a lab records; asked for by name, so a file it cannot read
 # is not handed on to OpenCV's fallback AVI parser, which prints its own complaints.
 VIDEO_BACKEND = cv2.CAP_FFMPEG if cv2.videoio_registry.hasBackend(cv2.CAP_FFMPEG) else cv2.CAP_ANY
+log = logging.getLogger("labnode.sources")
 
 
 class FileSource(FrameSource):
@@ -49,6 +55,7 @@ class FileSource(FrameSource):
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
         self._index = 0
         self._slot = -1  # wall_clock: the last frame period delivered
+        self._short_told = False  # the early end is said once, not at every loop
         self._t0 = time.monotonic()
         # Pacing waits on an Event, not time.sleep: under libfaketime with FAKETIME_DONT_FAKE_MONOTONIC=1
         # (how a node with a skewed clock is tested) time.sleep fails with EINVAL while timed waits work.
@@ -57,6 +64,7 @@ class FileSource(FrameSource):
     def _open(self) -> cv2.VideoCapture:
         if not self.path.is_file():
             raise SourceError(f"{self.path}: no such video file")
+        self._opened_stat = self._file_stat()
         with opencv_warnings_off():
             cap = cv2.VideoCapture(str(self.path), VIDEO_BACKEND)
         if not cap.isOpened():
@@ -81,30 +89,45 @@ class FileSource(FrameSource):
         else:
             ok, image = self._cap.read()
         if not ok:
-            # A file that stops well before its announced length was truncated or damaged.
-            if self.frame_count and self._index < self.frame_count - 1:
-                raise SourceError(f"{self.path}: read failed at frame {self._index} of {self.frame_count}")
-            if self._index == 0:
-                raise SourceError(f"{self.path}: no frame could be decoded")
-            if not self.loop:
+            image = self._after_the_last_frame()
+            if image is None:
                 return None
-            self._cap.release()
-            self._cap = self._open()
-            self._index = 0
-            self._t0 = time.monotonic()
-            ok, image = self._cap.read()
-            if not ok:
-                raise SourceError(f"{self.path}: read failed after rewinding")
         if self.pace:
-            due = self._t0 + self._index / self.fps
-            delay = due - time.monotonic()
-            if delay > 0:
-                self._pause.wait(delay)
-            elif delay < -1.0:  # fell far behind (suspended, overloaded): do not burst to catch up
-                self._t0 = time.monotonic() - self._index / self.fps
+            self._wait_until_due()
         frame = Frame(to_bgr(image), self._index, time.time())
         self._index += 1
         return frame
+
+    def _after_the_last_frame(self) -> np.ndarray | None:
+        """No frame came: the end (None), a failure, or with `loop` the first frame again."""
+        if self._index == 0:
+            if self._file_stat() == self._opened_stat:  # the same file again gives no frame again
+                raise SourceSettingsError(f"{self.path}: no frame could be decoded (an empty or unreadable "
+                                          "video): record it again")
+            raise SourceError(f"{self.path}: no frame could be decoded")
+        if self.frame_count and self._index < self.frame_count - 1:
+            if self._file_stat() != self._opened_stat:
+                raise SourceError(f"{self.path}: read failed at frame {self._index} of {self.frame_count} "
+                                  "(the file changed while it played)")
+            self._tell_short()
+        if not self.loop:
+            return None
+        self._cap.release()
+        self._cap = self._open()
+        self._index = 0
+        self._t0 = time.monotonic()
+        ok, image = self._cap.read()
+        if not ok:
+            raise SourceError(f"{self.path}: read failed after rewinding")
+        return image
+
+    def _wait_until_due(self) -> None:
+        due = self._t0 + self._index / self.fps
+        delay = due - time.monotonic()
+        if delay > 0:
+            self._pause.wait(delay)
+        elif delay < -1.0:  # fell far behind (suspended, overloaded): do not burst to catch up
+            self._t0 = time.monotonic() - self._index / self.fps
 
     def _read_on_the_clock(self) -> Frame:
         """The frame of the wall clock's current frame period (the next one when this source gave
@@ -122,6 +145,23 @@ class FileSource(FrameSource):
             raise SourceError(f"{self.path}: read failed at frame {position} of {self.frame_count}")
         self._index, self._slot = position + 1, slot
         return Frame(to_bgr(image), position, slot / self.fps)
+
+    def _file_stat(self) -> tuple[int, int] | None:
+        try:
+            st = self.path.stat()
+        except OSError:
+            return None
+        return st.st_size, st.st_mtime_ns
+
+    def _tell_short(self) -> None:
+        """A file that stops well before its announced length was cut short or damaged: said once."""
+        if self._short_told:
+            return
+        self._short_told = True
+        then = "looping over" if self.loop else "ending after"
+        log.warning("%s: the video ends at frame %d of the %d its header announces (cut short or damaged?): %s the "
+                    "%d frames it has; record it again, or cut the session to them", self.path, self._index,
+                    self.frame_count, then, self._index)
 
     def close(self) -> None:
         self._cap.release()

@@ -95,6 +95,8 @@ class ResilientSource(FrameSource):
                     continue
             try:
                 frame = self._src.read()
+            except PermanentError:
+                raise  # what the source found will not fix itself (an empty video)
             except Exception as exc:  # noqa: BLE001
                 self._fail(exc)
                 continue
