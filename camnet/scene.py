@@ -29,6 +29,7 @@ UNITS = ("inch", "ft", "m", "cm", "mm")
 _DIGITS = 10  # decimals a scene file keeps (its values are measured to far less)
 METRES_PER_UNIT = {"inch": 0.0254, "ft": 0.3048, "m": 1.0, "cm": 0.01, "mm": 0.001}
 OCCLUSION_MODELS = ("exact", "paper")
+TARGET_POSITIONS = ("prior", "uniform")  # room design's targets: from [target]'s Gaussian, or uniform over the floor
 SELECTION_METHODS = ("greedy", "optimal", "closest", "uniform")
 MIN_QUADRATURE_POINTS = 16  # smallest quadrature rule accepted ([selection] quadrature_points, --quadrature-points)
 MIN_FOV_DEG = 0.1  # narrower is no lab camera (a telescope, or a value in radians)
@@ -156,6 +157,7 @@ class Scene:
     target_height: float | None = None  # [target] height as given (scene units); see `target_centre_height`
     people_given: PeopleModel | None = None  # [people] as given; see `people`
     target_height_sd: float | None = None  # [target] height_sd (scene units): rows inform the Bayes fix when given
+    target_positions: str = "prior"  # [target] positions: where room design draws targets (TARGET_POSITIONS)
 
     @property
     def people(self) -> PeopleModel:
@@ -279,8 +281,9 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
         static.append(StaticOccluder(poly, h))
 
     target_data = r.table(r.require(data, "", "target"), "target")
-    r.keys(target_data, "target", ("mean", "cov", "height", "height_sd"))
-    target = r.gaussian({k: v for k, v in target_data.items() if k not in ("height", "height_sd")}, "target")
+    r.keys(target_data, "target", ("mean", "cov", "height", "height_sd", "positions"))
+    target = r.gaussian({k: v for k, v in target_data.items() if k in ("mean", "cov")}, "target")
+    positions = r.string(target_data.get("positions", "prior"), "target.positions", TARGET_POSITIONS)
     target_height, height_sd = (r.number(target_data[k], f"target.{k}", positive=True) if k in target_data else None
                                 for k in ("height", "height_sd"))
     if not room.contains(np.asarray(target.mean, float)[None, :])[0]:
@@ -301,7 +304,7 @@ def scene_from_dict(data: Mapping[str, Any], source: str = "<scene>") -> Scene:
     selection = _read_selection(r, data.get("selection", {}), len(cameras))
     people = read_people(r, data["people"], METRES_PER_UNIT[units]) if "people" in data else None
     return Scene(units, room, cameras, tuple(static), target, MovingOccluders(diameter, priors),
-                 selection, source, target_height, people, target_height_sd=height_sd)
+                 selection, source, target_height, people, target_height_sd=height_sd, target_positions=positions)
 
 
 def _read_room(r: _Reader, data: Any) -> Room:
@@ -503,6 +506,8 @@ def scene_to_toml(scene: Scene, header: str = "") -> str:
     out += ["", "[target]", f"mean = {_vec(scene.target.mean)}", f"cov = {_mat(scene.target.cov)}"]
     out += [f"{k} = {_fmt(v)}" for k, v in (("height", scene.target_height), ("height_sd", scene.target_height_sd))
             if v is not None]
+    if scene.target_positions != "prior":
+        out.append(f'positions = "{scene.target_positions}"')
     out += ["", "[moving_occluders]", f"diameter = {_fmt(scene.moving_occluders.diameter)}"]
     for p in scene.moving_occluders.priors:
         out += ["", "[[moving_occluders.priors]]", f"mean = {_vec(p.mean)}", f"cov = {_mat(p.cov)}"]

@@ -141,12 +141,17 @@ def even_boundary_plan(scene: Scene, n: int) -> Plan:
 
 
 def sample_targets(scene: Scene, m: int, rng: np.random.Generator) -> np.ndarray:
-    """m target positions from the scene's target prior, inside the room and outside every static
-    occluder (a draw that falls elsewhere is drawn again)."""
+    """m target positions inside the room and outside every static occluder (a draw that falls
+    elsewhere is drawn again): from the scene's target prior, or uniformly over the floor when the
+    scene says `[target] positions = "uniform"`."""
     out: list[np.ndarray] = []
     mean, cov = np.asarray(scene.target.mean, float), np.asarray(scene.target.cov, float)
+    lo, hi = scene.room.boundary.min(axis=0), scene.room.boundary.max(axis=0)
     for _ in range(1000):
-        x = rng.multivariate_normal(mean, cov, size=max(m, 16))
+        if scene.target_positions == "uniform":
+            x = rng.uniform(lo, hi, size=(max(m, 16), 2))
+        else:
+            x = rng.multivariate_normal(mean, cov, size=max(m, 16))
         ok = point_in_polygon(x, scene.room.boundary)
         for occ in scene.static_occluders:
             ok &= ~point_in_polygon(x, occ.polygon)

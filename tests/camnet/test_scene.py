@@ -115,6 +115,20 @@ def test_round_trip(make, tmp_path):
     assert scene_to_toml(back) == scene_to_toml(load_scene(path))
 
 
+def test_target_positions_round_trips_and_a_bad_value_is_one_line():
+    """`[target] positions` (room design's targets): "prior" by default and not written then;
+    "uniform" kept through a save; anything else refused naming the field and the choices."""
+    assert parse_scene(GOOD, "r.toml").target_positions == "prior"
+    assert "positions" not in scene_to_toml(parse_scene(GOOD, "r.toml"))
+    uniform = GOOD.replace("[target]\n", '[target]\npositions = "uniform"\n', 1)
+    scene = parse_scene(uniform, "r.toml")
+    assert scene.target_positions == "uniform"
+    assert parse_scene(scene_to_toml(scene), "back.toml").target_positions == "uniform"
+    with pytest.raises(SceneError) as info:
+        parse_scene(GOOD.replace("[target]\n", '[target]\npositions = "everywhere"\n', 1), "r.toml")
+    assert str(info.value) == "r.toml: target.positions: must be one of prior, uniform, got 'everywhere'"
+
+
 def test_update_cameras_keeps_comments_and_is_atomic(tmp_path):
     path = tmp_path / "room.toml"
     path.write_text("# my lab, do not lose this comment\n" + GOOD)

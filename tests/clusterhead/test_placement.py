@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from camnet.polygons import point_in_polygon
 from camnet.scene import load_scene
 from clusterhead.core import placement as pl
 from clusterhead.core.metric import MetricConfig, information_form_mse
@@ -76,6 +77,21 @@ def test_samples_are_seeded_and_inside_the_room_outside_the_occluders(fig9):
     b = pl.sample_targets(fig9, 200, np.random.default_rng(3))
     np.testing.assert_array_equal(a, b)
     assert fig9.room.contains(a).all()
+
+
+def test_uniform_positions_cover_the_floor_not_the_prior(fig9):
+    """`[target] positions = "uniform"`: samples spread over the whole floor (the prior's 2-sigma
+    ellipse holds a small part of them), still inside the room and outside every occluder."""
+    uniform = replace(fig9, target_positions="uniform")
+    x = pl.sample_targets(uniform, 2000, np.random.default_rng(5))
+    assert fig9.room.contains(x).all()
+    for occ in fig9.static_occluders:
+        assert not point_in_polygon(x, occ.polygon).any()
+    d = x - fig9.target.mean
+    mahalanobis2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(fig9.target.cov), d)
+    assert (mahalanobis2 < 4.0).mean() < 0.2  # a Gaussian draw would put 86 % there
+    lo, hi = fig9.room.boundary.min(0), fig9.room.boundary.max(0)
+    assert (x.min(0) - lo < 0.05 * (hi - lo)).all() and (hi - x.max(0) < 0.05 * (hi - lo)).all()
 
 
 @settings(max_examples=12, deadline=None)
