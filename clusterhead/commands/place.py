@@ -10,14 +10,19 @@ import json
 import math
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
-from camnet.cli import number
+from camnet.cli import number, signals_interrupt
 from camnet.errors import UserError
 from camnet.scene import MIN_FOV_DEG, load_scene
 from clusterhead.commands.flags import add_rerun_arguments, checked_exposure, rerun_sink
-from clusterhead.offline.place import (PlaceSettings, default_camera_model, evaluate, place, read_mounts,
-                                       write_outputs)
+from clusterhead.core import placement as pl
+from clusterhead.core.parallel import available_cpus
+from clusterhead.offline.place import (SERIAL, Parallel, PlaceSettings, default_camera_model, evaluate, place,
+                                       read_mounts, write_outputs)
+from clusterhead.offline.workers import process_pool
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -44,6 +49,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="seed of the target sample and the restarts (default 0)")
     p.add_argument("--restarts", type=number(minimum=1, integer=True), default=3,
                    help="local searches: from the coarse plan, evenly spaced cameras, then perturbations (default 3)")
+    p.add_argument("--workers", type=number(minimum=1, integer=True), default=None,
+                   help="processes the target samples are split over (default: all cores; the numbers are the same)")
     p.add_argument("-o", "--output", default=None, metavar="OUT.toml",
                    help="the scene with the planned cameras (OUT.png beside it: the plan and its error map)")
     add_rerun_arguments(p)
@@ -68,7 +75,18 @@ def _progress_bar(total: int, enabled: bool):
         from tqdm import tqdm  # optional: no progress bar without it
     except ImportError:
         return None
-    return tqdm(total=total, desc="placing", unit="step", file=sys.stderr)
+    return tqdm(total=total, desc="placing", unit="eval", file=sys.stderr, leave=False)
+
+
+@contextmanager
+def _sample_pool(workers: int | None) -> Iterator[Parallel]:
+    """The target samples' process pool (one worker: this process)."""
+    count = max(1, workers or available_cpus())
+    if count == 1:
+        yield SERIAL
+        return
+    with process_pool(count) as pool:
+        yield (pool.map, count)
 
 
 def _check_mode(args: argparse.Namespace) -> None:
@@ -88,7 +106,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if k is not None and k > len(scene.cameras):
         raise UserError(f"k = {k} is larger than the {len(scene.cameras)} cameras of {scene.source}", field="-k")
     t0 = time.perf_counter()
-    report = evaluate(scene, k, args.seed).as_json(time.perf_counter() - t0)
+    with _sample_pool(args.workers) as parallel:
+        report = evaluate(scene, k, args.seed, parallel=parallel).as_json(time.perf_counter() - t0)
     if args.json:
         print(json.dumps(report))
     else:
@@ -101,6 +120,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    with signals_interrupt():  # SIGTERM and SIGINT (even inherited ignored): the workers stopped, exit 130
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     _check_mode(args)
     if args.evaluate is not None:
         return run_evaluate(args)
@@ -116,15 +140,17 @@ def run(args: argparse.Namespace) -> int:
     model = default_camera_model(scene, None if args.fov_deg is None else math.radians(args.fov_deg), args.height,
                                  None if args.tilt_deg is None else math.radians(args.tilt_deg))
     settings = PlaceSettings(args.n, args.k, mounts, model, args.seed, args.restarts)
-    bar = _progress_bar(args.n + args.restarts, True)
     t0 = time.perf_counter()
-    try:
-        result = place(scene, settings, progress=bar.update if bar is not None else None)
-    finally:
-        if bar is not None:
-            bar.close()
     out = Path(args.output)
-    png = write_outputs(result, model, out, sink)
+    with _sample_pool(args.workers) as parallel:
+        bar = _progress_bar(pl.search_steps(args.n, args.restarts, pl.Mounts(pl.Boundary(scene.room.boundary), mounts)),
+                            True)
+        try:
+            result = place(scene, settings, progress=bar.update if bar is not None else None, parallel=parallel)
+        finally:
+            if bar is not None:
+                bar.close()
+        png = write_outputs(result, model, out, sink, parallel)
     report = result.as_json(time.perf_counter() - t0)
     if args.json:
         print(json.dumps(report))

@@ -12,8 +12,8 @@ optimum. Pure math: no I/O, no clock.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
@@ -161,9 +161,32 @@ def sample_targets(scene: Scene, m: int, rng: np.random.Generator) -> np.ndarray
     raise PlacementError("the target prior puts (almost) no mass inside the room")
 
 
+SampleChunk = tuple  # (scene, cameras, samples, k, config, bearing_resolution): one `sample_mse` task
+ChunkMap = Callable[[Callable[[SampleChunk], np.ndarray], list[SampleChunk]], Iterable[np.ndarray]]
+
+
+def sample_mse(task: SampleChunk) -> np.ndarray:
+    """MSE at each of some target samples (units²), the prior re-centred there: all cameras
+    report, or the greedy k. A module-level function of plain data, so a process pool can run it."""
+    scene, cameras, samples, k, config, bearing_resolution = task
+    n = len(cameras)
+    room = RoomModel(replace(scene, cameras=tuple(cameras)), bearing_resolution)
+    k = n if k is None else min(k, n)
+    cov = np.asarray(scene.target.cov, float)
+    out = np.empty(len(samples))
+    for j, x in enumerate(samples):
+        metric = prepare_metric(room, GaussianPrior(np.asarray(x, float), cov), scene.moving_occluders.priors,
+                                scene.moving_occluders.diameter, config)
+        out[j] = metric.mse(range(n)) if k >= n else greedy(metric, k).mse
+    return out
+
+
 @dataclass(frozen=True)
 class Objective:
-    """Expected MSE of a plan over fixed target samples, for the k cameras the head would choose."""
+    """Expected MSE of a plan over fixed target samples, for the k cameras the head would choose.
+
+    `map_chunks` (a process pool's `map`, say) evaluates the samples in `chunks` parts side by
+    side; each sample's MSE is computed alone, so the values are the same however they are split."""
 
     scene: Scene
     model: PlannedLens
@@ -171,6 +194,8 @@ class Objective:
     k: int | None = None  # None: all cameras
     config: MetricConfig = MetricConfig()
     bearing_resolution: float = PLANNING_BEARING_RESOLUTION
+    map_chunks: ChunkMap | None = field(default=None, compare=False)
+    chunks: int = 1
 
     def per_sample(self, plan: Plan, samples: np.ndarray | None = None) -> np.ndarray:
         """MSE at each target sample (units²)."""
@@ -178,18 +203,12 @@ class Objective:
 
     def per_sample_cameras(self, cameras: Sequence[Camera], samples: np.ndarray | None = None) -> np.ndarray:
         """The same for given cameras (each its own lens: a scene's own, for its baseline)."""
-        scene = self.scene
-        n = len(cameras)
-        room = RoomModel(replace(scene, cameras=tuple(cameras)), self.bearing_resolution)
-        k = n if self.k is None else min(self.k, n)
-        cov = np.asarray(scene.target.cov, float)
         pts = self.samples if samples is None else samples
-        out = np.empty(len(pts))
-        for j, x in enumerate(pts):
-            metric = prepare_metric(room, GaussianPrior(np.asarray(x, float), cov), scene.moving_occluders.priors,
-                                    scene.moving_occluders.diameter, self.config)
-            out[j] = metric.mse(range(n)) if k >= n else greedy(metric, k).mse
-        return out
+        parts = [p for p in np.array_split(pts, max(1, min(self.chunks, len(pts)))) if len(p)]
+        tasks = [(self.scene, tuple(cameras), p, self.k, self.config, self.bearing_resolution) for p in parts]
+        if self.map_chunks is None or len(tasks) == 1:
+            return np.concatenate([sample_mse(t) for t in tasks]) if tasks else np.empty(0)
+        return np.concatenate(list(self.map_chunks(sample_mse, tasks)))
 
     def __call__(self, plan: Plan) -> float:
         return float(self.per_sample(plan).mean())
@@ -224,8 +243,11 @@ class Mounts:
         return self.boundary.point(arc), arc
 
 
+Progress = Callable[[int], object]  # called with the steps just done (search_steps in all)
+
+
 def coarse_plan(objective: Objective, mounts: Mounts, n: int, aim: np.ndarray,
-                progress: Callable[[], None] | None = None) -> Plan:
+                progress: Progress | None = None) -> Plan:
     """Greedy over the candidate mounts (each facing `aim`): add, n times, the mount that lowers the
     expected MSE (on a few samples, with min(k, cameras so far)) the most."""
     cand, arc = mounts.candidates(n)
@@ -245,7 +267,7 @@ def coarse_plan(objective: Objective, mounts: Mounts, n: int, aim: np.ndarray,
                 best, best_value = c, value
         chosen.append(best)
         if progress:
-            progress()
+            progress(1)
     return Plan(cand[chosen], theta[chosen], None if arc is None else arc[chosen])
 
 
@@ -263,7 +285,8 @@ def _decode(x: np.ndarray, positions: np.ndarray, mounts: Mounts) -> Plan:
     return Plan(mounts.boundary.point(x[:n]), x[n:], x[:n])
 
 
-def refine(objective: Objective, start: Plan, mounts: Mounts, max_evaluations: int) -> tuple[Plan, float]:
+def refine(objective: Objective, start: Plan, mounts: Mounts, max_evaluations: int,
+           progress: Progress | None = None) -> tuple[Plan, float]:
     """Powell's method from `start` (arc length along the boundary and axis angle per camera; the
     angles only at fixed candidate mounts). The metric has no usable gradient (FOV edges and the
     occluders' stadiums make it piecewise smooth), hence a derivative-free local search; Powell
@@ -271,8 +294,18 @@ def refine(objective: Objective, start: Plan, mounts: Mounts, max_evaluations: i
     x0 = _encode(start, mounts)
     start_plan = _decode(x0, start.positions, mounts)
     f0 = objective(start_plan)
-    result = minimize(lambda x: objective(_decode(x, start.positions, mounts)), x0, method="Powell",
-                      options={"maxfev": max_evaluations, "xtol": 1e-3, "ftol": 1e-4})
+    used = 0
+
+    def value(x: np.ndarray) -> float:
+        nonlocal used
+        used += 1
+        if progress and used <= max_evaluations:
+            progress(1)
+        return objective(_decode(x, start.positions, mounts))
+
+    result = minimize(value, x0, method="Powell", options={"maxfev": max_evaluations, "xtol": 1e-3, "ftol": 1e-4})
+    if progress and used < max_evaluations:
+        progress(max_evaluations - used)  # converged early: the rest of its budget is done
     if not np.isfinite(result.fun) or result.fun >= f0:
         return start_plan, f0
     return _decode(result.x, start.positions, mounts), float(result.fun)
@@ -286,9 +319,20 @@ def _perturbed(plan: Plan, mounts: Mounts, rng: np.random.Generator) -> Plan:
     return Plan(mounts.boundary.point(s), theta, s)
 
 
+def evaluation_budget(n: int, mounts: Mounts) -> int:
+    """Each local search's objective evaluations: EVALUATIONS_PER_PARAMETER per free parameter."""
+    return EVALUATIONS_PER_PARAMETER * (n if mounts.points is not None else 2 * n)
+
+
+def search_steps(n: int, restarts: int, mounts: Mounts) -> int:
+    """The steps `search` reports to its progress callback: one per camera the coarse search adds,
+    one per evaluation of each local search's budget."""
+    return n + max(1, restarts) * evaluation_budget(n, mounts)
+
+
 def search(objective: Objective, mounts: Mounts, n: int, restarts: int, rng: np.random.Generator,
            aim: np.ndarray, starts: Sequence[Plan] = (), max_evaluations: int | None = None,
-           progress: Callable[[], None] | None = None) -> list[tuple[Plan, float]]:
+           progress: Progress | None = None) -> list[tuple[Plan, float]]:
     """Local optima from `restarts` starts: the coarse plan, then `starts` (e.g. the even boundary
     baseline), then perturbations of the coarse plan; each (plan, its objective), best first."""
     if n < 1:
@@ -299,10 +343,6 @@ def search(objective: Objective, mounts: Mounts, n: int, restarts: int, rng: np.
     seeds = [coarse, *starts][:max(1, restarts)]
     while len(seeds) < restarts:
         seeds.append(_perturbed(coarse, mounts, rng))
-    budget = max_evaluations or EVALUATIONS_PER_PARAMETER * (n if mounts.points is not None else 2 * n)
-    results = []
-    for seed in seeds:
-        results.append(refine(objective, seed, mounts, budget))
-        if progress:
-            progress()
+    budget = max_evaluations or evaluation_budget(n, mounts)
+    results = [refine(objective, seed, mounts, budget, progress) for seed in seeds]
     return sorted(results, key=lambda r: r[1])

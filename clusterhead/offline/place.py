@@ -21,7 +21,10 @@ from clusterhead.core.geometry import DEFAULT_BEARING_RESOLUTION
 from clusterhead.core.metric import MetricConfig
 from clusterhead.core.quadrature import DEFAULT_POINTS
 
+Parallel = tuple  # (map_chunks, chunks) of `placement.Objective`: a pool's map and its worker count
+SERIAL: Parallel = (None, 1)
 TARGET_SAMPLES = 48  # M: the expectation's sample (its standard error is printed beside it)
+SEARCH_SAMPLES = 24  # the local searches score plans on the first this many samples (the report: on all)
 HEAT_MAP_CELLS = 28  # along the room's longer side
 
 
@@ -95,9 +98,10 @@ def _planning_config(scene: Scene) -> MetricConfig:
     return MetricConfig(scene.selection.occlusion_model, pl.PLANNING_QUADRATURE_POINTS)
 
 
-def _report_objective(scene: Scene, model: pl.PlannedLens, samples: np.ndarray, k: int | None) -> pl.Objective:
+def _report_objective(scene: Scene, model: pl.PlannedLens, samples: np.ndarray, k: int | None,
+                      parallel: Parallel) -> pl.Objective:
     config = MetricConfig(scene.selection.occlusion_model, scene.selection.quadrature_points or DEFAULT_POINTS)
-    return pl.Objective(scene, model, samples, k, config, DEFAULT_BEARING_RESOLUTION)
+    return pl.Objective(scene, model, samples, k, config, DEFAULT_BEARING_RESOLUTION, *parallel)
 
 
 def _targets(scene: Scene, m: int, rng: np.random.Generator) -> np.ndarray:
@@ -107,13 +111,17 @@ def _targets(scene: Scene, m: int, rng: np.random.Generator) -> np.ndarray:
         raise UserError(str(exc), source=scene.source, field="target") from None
 
 
-def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | None = None) -> PlaceResult:
+def place(scene: Scene, settings: PlaceSettings, progress: Callable[[int], object] | None = None,
+          parallel: Parallel = SERIAL) -> PlaceResult:
     """Plan `settings.n` cameras for `scene`; the expected MSE of the plan and of the baselines on
-    one target sample, on the scene's own metric settings."""
+    one target sample, on the scene's own metric settings. `parallel`: the samples' pool (the
+    numbers are the same with or without it)."""
     k = None if settings.k is None or settings.k >= settings.n else settings.k
     rng = np.random.default_rng(settings.seed)
     samples = _targets(scene, settings.samples or TARGET_SAMPLES, rng)
-    objective = pl.Objective(scene, settings.model, samples, k, _planning_config(scene))
+    objective = pl.Objective(scene, settings.model, samples[:SEARCH_SAMPLES], k, _planning_config(scene),
+                             pl.PLANNING_BEARING_RESOLUTION,
+                             *parallel)
     boundary = pl.Boundary(scene.room.boundary)
     mounts = pl.Mounts(boundary, settings.mounts)
     even = pl.even_boundary_plan(scene, settings.n)
@@ -127,7 +135,7 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
                           starts, progress=progress)
     except pl.PlacementError as exc:
         raise UserError(str(exc), field="-n") from None
-    report = _report_objective(scene, settings.model, samples, k)
+    report = _report_objective(scene, settings.model, samples, k, parallel)
     # The local searches' results and the baselines they started from, judged on the report's metric
     # (the searches ran on a coarser one), so the plan is never worse than a baseline it started at.
     scored = [(plan, *pl.mean_and_se(report.per_sample(plan))) for plan in [p for p, _ in found] + starts]
@@ -140,20 +148,22 @@ def place(scene: Scene, settings: PlaceSettings, progress: Callable[[], None] | 
     return PlaceResult(out, plan, mse, se, baselines, samples, k or settings.n)
 
 
-def evaluate(scene: Scene, k: int | None, seed: int = 0, samples: int | None = None) -> PlaceResult:
+def evaluate(scene: Scene, k: int | None, seed: int = 0, samples: int | None = None,
+             parallel: Parallel = SERIAL) -> PlaceResult:
     """A scene's own cameras scored as `place` scores a plan, on a fresh target sample (another
     stream of the seed than the plan's): what the printed expected MSE is checked against."""
     n = len(scene.cameras)
     k = None if k is None or k >= n else k
     points = _targets(scene, samples or TARGET_SAMPLES, np.random.default_rng([seed, 1]))
     model = default_camera_model(scene, None, None, None)
-    report = _report_objective(scene, model, points, k)
+    report = _report_objective(scene, model, points, k, parallel)
     mse, se = pl.mean_and_se(report.per_sample_cameras(scene.cameras))
     baselines: dict[str, float | None] = {"even_boundary": report(pl.even_boundary_plan(scene, n)), "scene": mse}
     return PlaceResult(scene, pl.plan_of_cameras(scene.cameras), mse, se, baselines, points, k or n)
 
 
-def heat_map(result: PlaceResult, model: pl.PlannedLens) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def heat_map(result: PlaceResult, model: pl.PlannedLens,
+             parallel: Parallel = SERIAL) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Expected RMS (units) over a grid of the floor: at each cell the MSE with the prior re-centred
     there (planning settings); NaN outside the room and inside static occluders."""
     scene = result.scene
@@ -166,17 +176,19 @@ def heat_map(result: PlaceResult, model: pl.PlannedLens) -> tuple[np.ndarray, np
     inside = point_in_polygon(pts, scene.room.boundary)
     for occ in scene.static_occluders:
         inside &= ~point_in_polygon(pts, occ.polygon)
-    objective = pl.Objective(scene, model, pts[inside], result.k, _planning_config(scene))
+    objective = pl.Objective(scene, model, pts[inside], result.k, _planning_config(scene),
+                             pl.PLANNING_BEARING_RESOLUTION, *parallel)
     values = np.full(len(pts), np.nan)
     values[inside] = np.sqrt(objective.per_sample(result.plan))
     return xs, ys, values.reshape(gx.shape)
 
 
-def write_outputs(result: PlaceResult, model: pl.PlannedLens, out: Path, rerun_sink: str | None) -> Path:
+def write_outputs(result: PlaceResult, model: pl.PlannedLens, out: Path, rerun_sink: str | None,
+                  parallel: Parallel = SERIAL) -> Path:
     """OUT.toml (atomically), OUT.png beside it, and the Rerun view when asked; returns the PNG's path."""
     save_scene(result.scene, out, header=f"Cameras planned by `clusterhead place`: expected RMS "
                                          f"{math.sqrt(result.expected_mse):.4g} {result.scene.units}.")
-    grid = heat_map(result, model)
+    grid = heat_map(result, model, parallel)
     png = out.with_suffix(".png")
     atomic_write_bytes(png, plan_png(result, grid))
     if rerun_sink is not None:

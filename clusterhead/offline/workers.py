@@ -1,6 +1,6 @@
-"""The process pool of the offline runs (`simulate`'s scenes, `score`'s frames): spawned workers of
-one thread each, results in the order of the tasks, and a Ctrl-C or a failed task stops every
-worker at once instead of after the running ones."""
+"""The process pools of the offline runs (`simulate`'s scenes, `score`'s frames, `place`'s target
+samples): spawned workers of one thread each, results in the order of the tasks, and a Ctrl-C or a
+failed task stops every worker at once instead of after the running ones."""
 
 from __future__ import annotations
 
@@ -41,28 +41,36 @@ def _init(initializer: Callable[..., None] | None, initargs: tuple) -> None:
         initializer(*initargs)
 
 
+@contextmanager
+def process_pool(workers: int, *, initializer: Callable[..., None] | None = None,
+                 initargs: tuple[Any, ...] = ()) -> Iterator[ProcessPoolExecutor]:
+    """`workers` spawned one-thread processes kept for the block (tasks many and small, like one
+    objective evaluation each); a Ctrl-C or a failed task inside stops every worker at once."""
+    with single_threaded_children():
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init,
+                                   initargs=(initializer, initargs))
+    try:
+        yield pool
+    except BaseException:  # Ctrl-C or a failed task: stop now, not after the running ones
+        alive = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in alive:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
+
+
 def map_in_pool(fn: Callable[[T], R], tasks: Sequence[T], workers: int, *,
                 initializer: Callable[..., None] | None = None, initargs: tuple[Any, ...] = (),
                 on_done: Callable[[R], None] | None = None) -> list[R]:
     """`[fn(t) for t in tasks]` on `workers` spawned processes (`fn`, `initializer` importable by
     name); `on_done(result)` as each finishes (progress), the list in the tasks' order."""
-    with single_threaded_children():
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init,
-                                   initargs=(initializer, initargs))
-        try:
-            futures = [pool.submit(fn, task) for task in tasks]
-            pending: set[Future] = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    if on_done is not None:
-                        on_done(fut.result())
-            results = [fut.result() for fut in futures]
-        except BaseException:  # Ctrl-C or a failed task: stop now, not after the running ones
-            alive = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in alive:
-                proc.terminate()
-            raise
-        pool.shutdown(wait=True)
-    return results
+    with process_pool(workers, initializer=initializer, initargs=initargs) as pool:
+        futures = [pool.submit(fn, task) for task in tasks]
+        pending: set[Future] = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                if on_done is not None:
+                    on_done(fut.result())
+        return [fut.result() for fut in futures]

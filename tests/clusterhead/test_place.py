@@ -40,7 +40,9 @@ def four_camera_lab(tmp_path):
 
 
 def _place(capsys, *argv):
-    code = cli.main(["place", *map(str, argv)])
+    """The command in this process, its samples in this process too (the pool's sameness is
+    test_placement's)."""
+    code = cli.main(["place", *map(str, argv), "--workers", "1"])
     out = capsys.readouterr()
     return code, out.out, out.err
 

@@ -15,6 +15,7 @@ from camnet.polygons import point_in_polygon
 from camnet.scene import load_scene
 from clusterhead.core import placement as pl
 from clusterhead.core.metric import MetricConfig, information_form_mse
+from clusterhead.offline.workers import process_pool
 
 FIG9 = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
 FAST = MetricConfig(quadrature_points=64)
@@ -124,3 +125,14 @@ def test_search_beats_or_equals_its_starts_and_refuses_bad_sizes(fig9):
     with pytest.raises(pl.PlacementError):
         pl.search(objective, pl.Mounts(mounts.boundary, np.array([[0.0, 10.0]])), 2, 1,
                   np.random.default_rng(1), fig9.target.mean)
+
+
+@pytest.mark.process
+def test_a_process_pool_gives_the_same_per_sample_mse_as_one_process(fig9):
+    """Samples split over spawned workers: each value computed alone, so bit for bit the same."""
+    samples = pl.sample_targets(fig9, 7, np.random.default_rng(2))
+    plan = pl.even_boundary_plan(fig9, 6)
+    serial = pl.Objective(fig9, _model(fig9), samples, 3, FAST)
+    with process_pool(2) as pool:
+        pooled = replace(serial, map_chunks=pool.map, chunks=3)
+        np.testing.assert_array_equal(pooled.per_sample(plan), serial.per_sample(plan))
