@@ -11,9 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from camnet.polygons import point_in_polygon
 from camnet.scene import load_scene
 from clusterhead.core import placement as pl
 from clusterhead.core.metric import MetricConfig, information_form_mse
+from clusterhead.offline.workers import process_pool
 
 FIG9 = Path(__file__).resolve().parents[2] / "docs" / "examples" / "paper-fig9.toml"
 FAST = MetricConfig(quadrature_points=64)
@@ -78,6 +80,21 @@ def test_samples_are_seeded_and_inside_the_room_outside_the_occluders(fig9):
     assert fig9.room.contains(a).all()
 
 
+def test_uniform_positions_cover_the_floor_not_the_prior(fig9):
+    """`[target] positions = "uniform"`: samples spread over the whole floor (the prior's 2-sigma
+    ellipse holds a small part of them), still inside the room and outside every occluder."""
+    uniform = replace(fig9, target_positions="uniform")
+    x = pl.sample_targets(uniform, 2000, np.random.default_rng(5))
+    assert fig9.room.contains(x).all()
+    for occ in fig9.static_occluders:
+        assert not point_in_polygon(x, occ.polygon).any()
+    d = x - fig9.target.mean
+    mahalanobis2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(fig9.target.cov), d)
+    assert (mahalanobis2 < 4.0).mean() < 0.2  # a Gaussian draw would put 86 % there
+    lo, hi = fig9.room.boundary.min(0), fig9.room.boundary.max(0)
+    assert (x.min(0) - lo < 0.05 * (hi - lo)).all() and (hi - x.max(0) < 0.05 * (hi - lo)).all()
+
+
 @settings(max_examples=12, deadline=None)
 @given(st.lists(st.tuples(st.floats(0, 983), st.floats(-math.pi, math.pi)), min_size=1, max_size=3),
        st.floats(0, 983), st.floats(-math.pi, math.pi))
@@ -108,3 +125,14 @@ def test_search_beats_or_equals_its_starts_and_refuses_bad_sizes(fig9):
     with pytest.raises(pl.PlacementError):
         pl.search(objective, pl.Mounts(mounts.boundary, np.array([[0.0, 10.0]])), 2, 1,
                   np.random.default_rng(1), fig9.target.mean)
+
+
+@pytest.mark.process
+def test_a_process_pool_gives_the_same_per_sample_mse_as_one_process(fig9):
+    """Samples split over spawned workers: each value computed alone, so bit for bit the same."""
+    samples = pl.sample_targets(fig9, 7, np.random.default_rng(2))
+    plan = pl.even_boundary_plan(fig9, 6)
+    serial = pl.Objective(fig9, _model(fig9), samples, 3, FAST)
+    with process_pool(2) as pool:
+        pooled = replace(serial, map_chunks=pool.map, chunks=3)
+        np.testing.assert_array_equal(pooled.per_sample(plan), serial.per_sample(plan))
