@@ -1,11 +1,11 @@
 """K cameras for detecting several people at once: the expected number of tracks the chosen
-cameras let the detector place (docs/math.md, section 9, "Choosing the cameras for detection").
+cameras let the detector place (docs/math-people.md, section 9, "Choosing the cameras for detection").
 
 The summed occlusion-aware MSE (clusterhead.core.crowd_selection) ranks cameras by how well they
 localize people already found; in a crowd what the runs detector needs is cameras in which each
 person is separable. From the tracks' predictions: in camera c, track t's feet are "clear" when no
 other track nearer to c (lower foot row) overlaps its silhouette columns (its run's bottom row is
-then its own, which places it alone: docs/math.md section 9), and a fraction of its columns is
+then its own, which places it alone: docs/math-people.md section 9), and a fraction of its columns is
 "open" when no nearer track covers it. Camera c finds t with probability
 q = max(`clear_weight` · clear, `open_weight` · open fraction); t is found when one chosen camera
 finds it (independently): the objective is Σ_t 1 − Π_{c∈S} (1 − q_tc). It is monotone and

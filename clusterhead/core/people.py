@@ -1,4 +1,4 @@
-"""Several people from the runs the nodes send: occupancy of a floor grid (docs/math.md, section 9).
+"""Several people from the runs the nodes send: occupancy of a floor grid (docs/math-people.md, section 9).
 
 The generative model, Fleuret et al.'s Probabilistic Occupancy Map (PAMI 2008) brought down to the
 1-D scan-line: a person is a vertical cylinder (the scene's `[people]` radius and height) standing
@@ -254,7 +254,7 @@ class PeopleDetector:
 
     def _cov(self) -> np.ndarray:
         """A detection's covariance: the grid's quantization plus a fraction of the radius (the
-        cylinder's axis is not the feet's midpoint): an approximation, docs/math.md section 9."""
+        cylinder's axis is not the feet's midpoint): an approximation, docs/math-people.md section 9."""
         s2 = self.step ** 2 / 12.0 + (0.25 * self.radius) ** 2
         return np.eye(2) * s2
 

@@ -1,4 +1,4 @@
-"""The people detector's compiled search (clusterhead.core.people; docs/math.md section 9).
+"""The people detector's compiled search (clusterhead.core.people; docs/math-people.md section 9).
 
 One frame: the cost of a set of occupied floor cells against every reporting camera's runs, and the
 search that lowers it: a lazy greedy that adds the cell of most negative cost change, then passes
@@ -253,7 +253,7 @@ def solve(fg, run_of_bin, runs, active, lo_core, hi_core, lo_outer, hi_outer, co
         gains[k] = _delta(pool[k], active, open_fg, open_bg, lo_core, hi_core, lo_outer, hi_outer, seen, cell_run,
                           runs, foot, height_px, left, right, st, bonus, w)
     cand = pool[gains < 0.0]
-    # lazy greedy (docs/math.md section 9, approximation ii): a min-heap of stale gains, each taken
+    # lazy greedy (docs/math-people.md section 9, approximation ii): a min-heap of stale gains, each taken
     # as a lower bound of the gain now; the least is refreshed until it is fresh, then taken
     keys, vals, size = _negative_heap(gains)
     stamp = np.full(len(cand), -1, np.int64)

@@ -1,7 +1,7 @@
 """Room design: where to mount N cameras so that the localization the head will run is best on
 average over where the target may be (Ercan, Yang, El Gamal, Guibas 2006 uses the same metric).
 
-The objective (docs/math.md, "Placing the cameras"): target positions x_1..x_M drawn once from
+The objective (docs/math-placement.md, "Placing the cameras"): target positions x_1..x_M drawn once from
 the scene's target prior; at each x_j the occlusion-aware MSE of the metric with the target prior
 re-centred at x_j (its covariance as the scene gives it), over all N cameras (k = N) or the greedy
 k (k < N); the expected MSE is the mean over j. A plan is a stationary point of that sample mean
