@@ -4,30 +4,17 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from calibration.cli import main as calibrate
+from tests.clusterhead.conftest import run_track as _track
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "wildtrack"
 HAND_COUNT = {0: 38, 1000: 32, 1990: 29}  # people in annotations_positions/000*.json, counted
 KEYS = {"units", "frames", "cameras", "selector", "MODA", "MODP_cm", "precision", "recall", "IDF1", "MOTA",
         "ms_per_frame"}
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wildtrack") / "three"
-    assert calibrate(["dataset", "wildtrack", str(DATA), "-o", str(out)]) == 0
-    return out
-
-
-def _track(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", "track", *args], capture_output=True, text=True,
-                          timeout=300)
 
 
 def _lines(path: Path) -> list[dict]:

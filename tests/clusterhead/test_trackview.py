@@ -4,14 +4,11 @@ against the ground truth, in a real .rrd read back (clusterhead.views.trackview)
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from calibration.cli import main as calibrate
+from tests.clusterhead.conftest import run_track as _track
 from camnet.presets import paper_fig9_scene
 from clusterhead.offline.track import TrackedFrame
 from clusterhead.views.palette import track_colour
@@ -19,7 +16,6 @@ from clusterhead.views.trackview import TrackView, match_errors
 from clusterhead.views.viz import verify_rrd
 from tests.support.rrd import at, read_rows, rgba, static
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "wildtrack"
 
 pytestmark = pytest.mark.process  # rerun rrd verify, clusterhead track
 
@@ -91,16 +87,6 @@ def test_tracks_trails_truth_errors_and_reporting_cameras_read_back(tmp_path):
     assert "not reported this frame: #2" in texts
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wildtrack") / "three"
-    assert calibrate(["dataset", "wildtrack", str(DATA), "-o", str(out)]) == 0
-    return out
-
-
-def _track(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "clusterhead.cli", "track", *args], capture_output=True, text=True,
-                          timeout=300)
 
 
 def test_track_rerun_on_three_real_frames_holds_the_tracks_file(dataset, tmp_path):
