@@ -1,15 +1,17 @@
 """The clock book: each node's clock offset against the head's (the exchanges are
 `clusterhead.live.monitor`'s, the arithmetic `clusterhead.core.clock`'s), the conversions of
-requests and answers between the two clocks, and when an offset is worth a warning. Bounded:
-past `max_cameras` nodes it starts again (junk camera ids cannot grow it)."""
+requests and answers between the two clocks (at the time of each, along a node's drift), and when
+an offset, a step or a drift is worth a warning. Bounded: past `max_cameras` nodes it starts again
+(junk camera ids cannot grow it)."""
 
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import replace
 
 from camnet import protocol as P
-from clusterhead.core.clock import ClockFilter, ClockSample
+from clusterhead.core.clock import ClockEvent, ClockFilter, ClockSample
 
 
 class ClockBook:
@@ -28,10 +30,26 @@ class ClockBook:
                 self._filters.clear()
             return self._filters.setdefault(cid, ClockFilter()).add(sample)
 
-    def offset(self, cid: str) -> float:
-        """s the node's clock is ahead of the head's (0 until measured)."""
+    def offset(self, cid: str, at: float | None = None) -> float:
+        """s the node's clock is ahead of the head's at head time `at` (default now; 0 until measured)."""
         f = self._filters.get(cid)
-        return f.offset if f is not None else 0.0
+        return f.offset_at(time.time() if at is None else at) if f is not None else 0.0
+
+    def drifts(self) -> dict[str, float]:
+        """Camera -> s/s its node's clock drifts by, for the cameras whose drift is believed."""
+        with self._lock:
+            return {c: f.slope for c, f in self._filters.items() if f.slope}
+
+    def changes(self, cid: str) -> list[ClockEvent]:
+        """The steps and drifts seen in `cid`'s exchanges since last asked (each said once)."""
+        with self._lock:
+            f = self._filters.get(cid)
+            if f is None or not f.events:
+                return []
+            out, f.events = f.events, []
+        if any(e.kind == "step" for e in out):
+            self._warned[cid] = out[-1].offset  # the step's line says the new offset: no second warning
+        return out
 
     def table(self) -> dict[str, ClockSample]:
         """Camera -> its best exchange, for the cameras measured."""

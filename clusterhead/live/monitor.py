@@ -25,7 +25,7 @@ import time
 import zenoh
 
 from camnet import protocol as P
-from clusterhead.core.clock import exchange_sample
+from clusterhead.core.clock import ClockEvent, exchange_sample
 from clusterhead.live.link import NodeLink
 
 log = logging.getLogger("clusterhead")
@@ -156,7 +156,13 @@ class Monitor:
         return answered
 
     def _check(self, cid: str) -> None:
-        """Warn (once per camera, again if it moves by a frame period) about an offset beyond half a frame."""
+        """Warn about a step or a drift of the node's clock (once each; a step is measured again at
+        once, by a burst), and (once per camera, again if it moves by a frame period) about an
+        offset beyond half a frame."""
+        for ev in self.link.clocks.changes(cid):
+            log.warning(clock_change_line(cid, ev, self.frame_period))
+            if ev.kind == "step":
+                self._measured.pop(cid, None)  # the next look measures it afresh
         best = self.link.clocks.off_by(cid, self.frame_period)
         if best is not None:
             log.warning("node %s's clock is %+.1f ms off this head's (more than half a frame period, %.1f ms): the "
@@ -168,3 +174,14 @@ class Monitor:
         if not down:
             return
         self.link.query({c: P.MeasurementRequest() for c in down}, self.timeout, self.max_age, record="probe")
+
+
+def clock_change_line(cid: str, ev: ClockEvent, frame_period: float) -> str:
+    """The one line a person reads about a node's clock that stepped or drifts."""
+    if ev.kind == "step":
+        return (f"node {cid}'s clock stepped {ev.size * 1e3:+.1f} ms (now {ev.offset * 1e3:+.1f} ms off this head's): "
+                f"measured again and corrected; {CHRONY}")
+    ppm = ev.size * 1e6
+    frame = frame_period / abs(ev.size) if ev.size else math.inf
+    return (f"node {cid}'s clock drifts {ppm:+.0f} ppm ({ev.size * 1e3:+.2f} ms/s, a frame period every "
+            f"{frame:.0f} s) against this head's: corrected along the drift; {CHRONY}")

@@ -69,6 +69,7 @@ class LiveSummary:
     clock_exchanges: int = 0  # clock exchanges answered (all nodes)
     clock_exchange_cpu_ms: float = 0.0  # the monitor thread's CPU time in them, ms
     selections_from_thread: int = 0  # ticks that took the selector thread's selection (--selection-thread)
+    clock_drift_ppm: Mapping[str, float] | None = None  # camera -> its node clock's drift, when believed, 1e-6 s/s
 
     def as_dict(self) -> dict:
         return {
@@ -88,6 +89,7 @@ class LiveSummary:
             "clock_exchanges": self.clock_exchanges,
             "clock_exchange_cpu_ms": round(self.clock_exchange_cpu_ms, 3),
             "selections_from_thread": self.selections_from_thread,
+            "clock_drift_ppm": dict(self.clock_drift_ppm or {}),
         }
 
 
@@ -109,7 +111,8 @@ def link_summary(loop, monitor=None) -> LiveSummary:
     clocks = link.clock_table()
     return summarize(list(loop.records), link.stats, list(link.events), policy.failed_ticks, loop.head.reused,
                      ticks=policy.tick,
-                     clock_offsets_ms={c: round(s.offset * 1e3, 3) for c, s in sorted(clocks.items())},
+                     clock_offsets_ms={c: round(link.clocks.offset(c) * 1e3, 3) for c in sorted(clocks)},
+                     clock_drift_ppm={c: round(d * 1e6, 1) for c, d in sorted(link.clocks.drifts().items())},
                      clock_round_trips_ms={c: round(s.round_trip * 1e3, 3) for c, s in sorted(clocks.items())},
                      unavailable=link.unavailable(), other_heads=tuple(sorted(link.other_heads)),
                      duplicates=link.duplicates(), failure=policy.failure,

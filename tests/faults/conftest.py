@@ -111,16 +111,28 @@ class Lab:
 def lab(tmp_path):
     if not (DEMO / "session.toml").is_file():
         pytest.skip("recordings/demo is not in this checkout")
-    before = set(labnode_pids())
     lab = Lab(tmp_path)
     try:
         yield lab
     finally:
         lab.close()
     deadline = time.monotonic() + 10
-    while set(labnode_pids()) - before and time.monotonic() < deadline:
+    while _nodes_of(tmp_path) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not set(labnode_pids()) - before, "labnode processes left running"
+    assert not _nodes_of(tmp_path), "labnode processes left running"
+
+
+def _nodes_of(tmp: Path) -> set[int]:
+    """The running labnode processes whose command line names this test's folder (their config is
+    in it): other tests' nodes, of other sessions on a shared machine, are not this one's to reap."""
+    out = set()
+    for pid in labnode_pids():
+        try:
+            if str(tmp).encode() in Path(f"/proc/{pid}/cmdline").read_bytes():
+                out.add(pid)
+        except OSError:
+            continue
+    return out
 
 
 @pytest.fixture
