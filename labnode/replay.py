@@ -145,7 +145,7 @@ class Replay:
                 self._play_once()
                 if not self.settings.loop or self._stop.is_set():
                     break
-                step = math.ceil(self.span + 1.0)  # whole seconds: the next pass's shift stays exact
+                step = self.loop_step()  # whole seconds: the next pass's shift stays exact
                 self.shift += step
                 self._mono_origin += step / self.settings.speed
                 self.loops += 1
@@ -155,6 +155,16 @@ class Replay:
             for cam in self.cameras:
                 cam.endpoint.set_alive(False)
             self._done.set()
+
+    def loop_step(self) -> int:
+        """Whole seconds from one pass to the next: each camera's first frame comes again one frame
+        interval (its median) after its last, so a log of whole seconds loops without a pause."""
+        need = 0.0
+        for cam in self.cameras:
+            ts = [m.timestamp for m in cam.log.measurements]
+            gaps = sorted(b - a for a, b in zip(ts, ts[1:]))
+            need = max(need, ts[-1] - ts[0] + (gaps[len(gaps) // 2] if gaps else 1.0))
+        return max(1, math.ceil(need - 1e-6))
 
     def _play_once(self) -> None:
         speed, timeline, cams = self.settings.speed, self.timeline, self.cameras
