@@ -11,6 +11,7 @@ head measures it, `clock_offsets_ms` in its summary), so no offset is written.
 
 from __future__ import annotations
 
+import errno
 import logging
 import threading
 from dataclasses import dataclass
@@ -18,10 +19,12 @@ from pathlib import Path
 
 from camnet import protocol as P
 from camnet.errors import UserError
+from recordings.avi import write_all
 
 log = logging.getLogger("labnode.mlog")
 
 SUFFIX = ".jsonl"
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
 
 
 class LogError(UserError):
@@ -47,16 +50,24 @@ class MeasurementLogWriter:
         self.failed = False
 
     def write(self, payload: bytes) -> None:
-        """One line; a full disk is logged once and stops the log, never the camera."""
+        """One line; a full disk is logged once and stops the log, never the camera. The log then
+        ends at its last whole line (a line cut by the disk filling is taken back)."""
         if self.failed:
             return
         with self._lock:
+            end = self._f.tell()
             try:
-                self._f.write(payload + b"\n")
+                write_all(self._f, payload + b"\n")
                 self.lines += 1
             except OSError as exc:
                 self.failed = True
-                log.error("%s: measurement log stopped after %d lines: %s", self.path, self.lines, exc.strerror)
+                try:
+                    self._f.truncate(end)
+                except OSError:
+                    pass
+                what = f"disk full ({exc.strerror})" if exc.errno in DISK_FULL_ERRNOS else exc.strerror or str(exc)
+                log.error("%s: %s: the measurement log stopped after %d lines; the camera goes on serving",
+                          self.path, what, self.lines)
 
     def close(self) -> None:
         with self._lock:

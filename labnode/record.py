@@ -30,6 +30,7 @@ import numpy as np
 
 from camnet.errors import UserError
 from camnet.scene import load_scene
+from labnode.reserve import DiskReserve
 from labnode.sources import FrameSource, SourceError, open_source, split_uri
 from recordings.session import GroundTruth, SessionWriter
 
@@ -37,6 +38,7 @@ log = logging.getLogger(__name__)
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
 FAILED_STATUSES = ("lost", "failed", "write failed", "disk full")  # a camera status starting so fails the run
+RESERVE_FILE = ".labnode-record.reserve"  # room held for closing the session on a full disk (labnode.reserve)
 
 
 class SourceProblem(Exception):
@@ -116,6 +118,8 @@ class Recorder:
         self.t_origin = 0.0
         self.writer: SessionWriter | None = None
         self.steps: _Steps | None = None
+        self.reserve: DiskReserve | None = None
+        self.disk_full = False
 
     # -- start
     def open(self) -> None:
@@ -157,6 +161,8 @@ class Recorder:
             for cam in self.cams:
                 h, w = self.first[cam.camera_id].image.shape[:2]
                 self.writer.add_camera(cam.camera_id, w, h)
+            self.reserve = DiskReserve(s.out / RESERVE_FILE)
+            self._hold_room()
             self.steps = _Steps(self.cams) if s.points is not None else None
             deadline = time.monotonic() + s.seconds if s.seconds else None
             for cam in self.cams:
@@ -173,12 +179,13 @@ class Recorder:
                 for c in self.cams:
                     c.thread.join(timeout=0.1)
                 self.writer.sync_if_due()
+                self._hold_room()
         finally:
             self._finish()
         end = self.reason[0] if self.reason else self._end_reason()
         return RecordResult(s.out, tuple((c.camera_id, c.frames) for c in self.cams), end,
                             bool(self.reason) and self.reason[0] == "interrupted",
-                            any(c.status.startswith(FAILED_STATUSES) for c in self.cams))
+                            self.disk_full or any(c.status.startswith(FAILED_STATUSES) for c in self.cams))
 
     def _camera_loop(self, cam: _Camera, deadline: float | None) -> None:
         pending = self.first.pop(cam.camera_id)
@@ -221,11 +228,22 @@ class Recorder:
         cam.last_t = t
         cam.frames += 1
 
+    def _hold_room(self) -> None:
+        """Keep room for closing the session ahead of the frames; the disk filling stops the recording."""
+        try:
+            self.reserve.ensure(sum(c.frames for c in self.cams))
+        except OSError as exc:
+            self._stop_disk_full(exc)
+
+    def _stop_disk_full(self, exc: OSError) -> None:
+        self.disk_full = True
+        if not self.stop.is_set():
+            self.reason.append(f"disk full ({exc.strerror or exc})")
+            self.stop.set()
+
     def _write_failed(self, cam: _Camera, exc: OSError) -> None:
         if exc.errno in DISK_FULL_ERRNOS or exc.errno is None:
-            if not self.stop.is_set():
-                self.reason.append(f"disk full ({exc.strerror or exc})")
-                self.stop.set()
+            self._stop_disk_full(exc)
             cam.status = "disk full"
         else:
             cam.status = f"write failed: {exc}"
@@ -251,6 +269,8 @@ class Recorder:
         if self.steps is not None:
             self._finish_steps()
         end = self.reason[0] if self.reason else self._end_reason()
+        if self.reserve is not None:
+            self.reserve.release()  # the room closing needs, held since the start
         try:
             self.writer.close(end)
         except OSError as exc:

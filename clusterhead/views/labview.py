@@ -23,9 +23,9 @@ the error and clock series belong to the per-room view and are not drawn on the 
 
 from __future__ import annotations
 
-import os
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -33,6 +33,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from camnet.scene import GaussianPrior, Scene
+from clusterhead.views.rrdfile import finish_saved
 from clusterhead.views.viz import (APPLICATION_ID, CAMERA, ESTIMATE, FOV, OCCLUDER_PRIOR, SEEN, SELECTED, TARGET_PRIOR,
                              WALL, SinkSpec, analytics_off, ellipse, fov_cone, open_sink, parse_sink)
 
@@ -152,8 +153,5 @@ class LabView:
         if self._closed:
             return
         self._closed = True
-        self.rec.flush(timeout_sec=10.0)
-        self.rec.disconnect()
-        if self._partial is not None:
-            os.replace(self._partial, self.sink.target)
-            self._partial = None
+        partial, self._partial = self._partial, None
+        finish_saved(self.rec, partial, Path(self.sink.target) if partial is not None else None)

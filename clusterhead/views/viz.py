@@ -28,7 +28,6 @@ before any recording or `rerun` command of ours runs.
 from __future__ import annotations
 
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -44,6 +43,7 @@ import rerun.blueprint as rrb
 
 from camnet.errors import UserError
 from camnet.scene import Camera, GaussianPrior, Scene
+from clusterhead.views.rrdfile import finish_saved
 
 APPLICATION_ID = "camnet"
 ELLIPSE_SIGMAS = 2.0
@@ -285,12 +285,10 @@ class RoomViz:
 
     def close(self) -> None:
         """Flush and close the sink; a saved recording appears at its path only now, complete
-        (atomic, like every file a user keeps)."""
-        self.rec.flush(timeout_sec=10.0)
-        self.rec.disconnect()
-        if self._partial is not None:
-            os.replace(self._partial, self.sink.target)
-            self._partial = None
+        (atomic, like every file a user keeps); a disk that filled meanwhile is one error line
+        (`clusterhead.views.rrdfile`)."""
+        partial, self._partial = self._partial, None
+        finish_saved(self.rec, partial, Path(self.sink.target) if partial is not None else None)
 
 
 class FanOut:
