@@ -126,6 +126,8 @@ class ClockFilter:
             if not tr.drift_reported:
                 tr.drift_reported = True
                 self.events.append(ClockEvent("drift", slope, self.offset_at(sample.at), sample.at))
+        elif tr.drift_reported:  # a drift once believed is followed as it changes (chrony may have stopped it)
+            tr.slope = _provisional_slope(tr.history)
         return self.best
 
     def _step(self, first: ClockSample, second: ClockSample, last: ClockSample, slope: float) -> None:

@@ -82,3 +82,15 @@ def test_noisy_exchanges_of_a_steady_clock_are_no_drift_and_no_step(seed):
         f.add(s)
     assert not f.events and f.slope == 0.0
     assert f.offset == pytest.approx(0.05, abs=0.001)
+
+
+def test_a_drift_that_stops_is_no_longer_followed():
+    f = ClockFilter()
+    rate = 1e-3
+    feed(f, samples(lambda t: rate * t, monitor_times(60)))
+    assert f.slope == pytest.approx(rate, rel=0.15)
+    at60 = rate * 60.0
+    later = [t for t in monitor_times(300) if t > 60.0]  # chrony takes over: the offset holds still
+    feed(f, samples(lambda t: at60, later))
+    assert abs(f.slope) < 50e-6 and not [e for e in f.events if e.kind == "step"]
+    assert f.offset_at(310.0) == pytest.approx(at60, abs=0.002)
