@@ -1,4 +1,5 @@
-"""`python -m benchmarks [NAME ...]`: run every benchmarks/bench_*.py (or the named ones)."""
+"""`python -m benchmarks [NAME ...]`: run every benchmarks/bench_*.py (or the named ones); the
+hour-long ones (ONLY_WHEN_NAMED) only when named."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from pathlib import Path
 
 from clusterhead.blas import limit_blas_threads
 
+ONLY_WHEN_NAMED = ("bench_soak",)  # an hour by default: `python -m benchmarks soak`
+
 
 def main(argv: list[str]) -> int:
     limit_blas_threads()
@@ -19,6 +22,8 @@ def main(argv: list[str]) -> int:
     wanted = [a for a in argv if not a.startswith("-")]
     if wanted:
         names = [n for n in names if n in wanted or n.removeprefix("bench_") in wanted]
+    else:
+        names = [n for n in names if n not in ONLY_WHEN_NAMED]
     failed = []
     for name in names:
         print(f"\n=== {name} ===", flush=True)
