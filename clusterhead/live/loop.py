@@ -43,7 +43,7 @@ from clusterhead.live.link import NodeEvent, NodeLink, OccluderPriorFeed
 from clusterhead.live.monitor import Monitor
 from clusterhead.live.selector import BackgroundSelector
 from clusterhead.live.session import ZenohSessionError, open_session
-from clusterhead.live.summary import MAX_RECORDS, LiveSummary, TickRecord, link_summary
+from clusterhead.live.summary import MAX_RECORDS, LiveSummary, TickRecord, TickTimes, link_summary
 
 __all__ = ["DEFAULT_MAX_AGE", "DEFAULT_QUERY_TIMEOUT", "LiveLoop", "LiveSummary", "ZenohSessionError", "TickRecord",
            "main"]
@@ -72,6 +72,7 @@ class LiveLoop:
         self.stop = stop or threading.Event()
         self.on_tick = on_tick
         self.records: deque[TickRecord] = deque(maxlen=MAX_RECORDS)  # the latest ticks (bounded memory)
+        self.times = TickTimes()  # the summary's latencies and compute times, flat in memory
         self.deadline: float | None = None  # time.monotonic() when the run ends (waits never pass it)
         self._tracker_lock = selector.tracker_lock if selector is not None else contextlib.nullcontext()
         self._tick_cpu0 = 0.0  # the loop thread's CPU clock when the tick began
@@ -201,6 +202,7 @@ class LiveLoop:
                          asked.query_ts, asked.answers_ts, compute_cpu, tick_cpu, pub.frames,
                          (float(fix.mean[0]), float(fix.mean[1])))
         self.records.append(rec)
+        self.times.add(rec)
         if self.on_tick:
             self.on_tick(rec)
         if self.viz is not None:

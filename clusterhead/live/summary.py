@@ -11,7 +11,8 @@ import numpy as np
 
 from clusterhead.live.stats import LinkStats, NodeEvent
 
-MAX_RECORDS = 100_000  # ticks kept for the summary's percentiles (about 2 h at 15 Hz)
+MAX_RECORDS = 1_000  # whole tick records kept, the latest (about 1 KB each: a week's would be gigabytes)
+TIMES_KEPT = 100_000  # ticks the summary's percentiles are over, the latest (about 2 h at 15 Hz; 16 bytes each)
 
 
 @dataclass
@@ -93,12 +94,39 @@ class LiveSummary:
         }
 
 
+class TickTimes:
+    """The latest `size` ticks' capture->published latency and compute time (s), in a ring of two
+    preallocated arrays: a long run's memory stays flat (a soak measures it, benchmarks/bench_soak.py)."""
+
+    def __init__(self, size: int = TIMES_KEPT):
+        self._latency = np.full(size, np.nan)  # NaN: the tick used no capture
+        self._compute = np.zeros(size)
+        self._n = 0
+
+    def add(self, rec: TickRecord) -> None:
+        i = self._n % len(self._compute)
+        self._latency[i] = rec.published_ts - rec.capture_ts if rec.capture_ts is not None else np.nan
+        self._compute[i] = rec.compute_s
+        self._n += 1
+
+    def latencies(self) -> np.ndarray:
+        lat = self._latency[:min(self._n, len(self._latency))]
+        return lat[~np.isnan(lat)]
+
+    def computes(self) -> np.ndarray:
+        return self._compute[:min(self._n, len(self._compute))].copy()
+
+
 def summarize(records: Sequence[TickRecord], stats: LinkStats, events: Sequence[NodeEvent],
-              failed_ticks: int = 0, selections_reused: int = 0, ticks: int | None = None, **extra) -> LiveSummary:
+              failed_ticks: int = 0, selections_reused: int = 0, ticks: int | None = None,
+              times: TickTimes | None = None, **extra) -> LiveSummary:
     """The summary; `ticks` (default: the records') counts every published tick, the percentiles
-    are over the records kept (the last MAX_RECORDS)."""
-    lat = np.array([r.published_ts - r.capture_ts for r in records if r.capture_ts is not None])
-    comp = np.array([r.compute_s for r in records])
+    are over `times` (the last TIMES_KEPT ticks) or, without it, over `records`."""
+    if times is not None:
+        lat, comp = times.latencies(), times.computes()
+    else:
+        lat = np.array([r.published_ts - r.capture_ts for r in records if r.capture_ts is not None])
+        comp = np.array([r.compute_s for r in records])
     return LiveSummary(len(records) if ticks is None else ticks, Percentiles.of_seconds(lat),
                        Percentiles.of_seconds(comp), stats, tuple(events), failed_ticks, selections_reused, **extra)
 
@@ -110,7 +138,7 @@ def link_summary(loop, monitor=None) -> LiveSummary:
     link, policy = loop.link, loop.policy
     clocks = link.clock_table()
     return summarize(list(loop.records), link.stats, list(link.events), policy.failed_ticks, loop.head.reused,
-                     ticks=policy.tick,
+                     ticks=policy.tick, times=getattr(loop, "times", None),
                      clock_offsets_ms={c: round(link.clocks.offset(c) * 1e3, 3) for c in sorted(clocks)},
                      clock_drift_ppm={c: round(d * 1e6, 1) for c, d in sorted(link.clocks.drifts().items())},
                      clock_round_trips_ms={c: round(s.round_trip * 1e3, 3) for c, s in sorted(clocks.items())},
