@@ -71,10 +71,13 @@ class SoakResult:
     load: tuple[float, float] = (0.0, 0.0)  # 5-minute load average at the start and at the end
     cpus: int = 0
 
+    def baseline(self) -> Sample:
+        """The sample at the end of the first window (minute 1): what growth is measured from."""
+        return min(self.samples, key=lambda s: abs(s.t - self.settings.window))
+
     def rss_growth(self) -> tuple[float, list[float]]:
         """(head, per node) RSS growth, the end of the first window to the last sample (fraction)."""
-        base = min(self.samples, key=lambda s: abs(s.t - self.settings.window))
-        last = self.samples[-1]
+        base, last = self.baseline(), self.samples[-1]
         nodes = [b and (e - b) / b for b, e in zip(base.nodes_kb, last.nodes_kb)]
         return (last.head_kb - base.head_kb) / base.head_kb, nodes
 
@@ -89,7 +92,7 @@ class SoakResult:
         dev = self.rate_deviation()
         worst = max(nodes) if nodes else 0.0
         return {"head_rss_growth": round(head, 4), "node_rss_growth_max": round(worst, 4),
-                "head_rss_mb": [round(self.samples[0].head_kb / 1024, 1), round(self.samples[-1].head_kb / 1024, 1)],
+                "head_rss_mb": [round(self.baseline().head_kb / 1024, 1), round(self.samples[-1].head_kb / 1024, 1)],
                 "node_rss_mb_max": round(max(self.samples[-1].nodes_kb) / 1024, 1) if nodes else 0.0,
                 "rate_first": round(self.rates[0], 3) if self.rates else None,
                 "rate_min": round(min(self.rates), 3) if self.rates else None,
