@@ -29,6 +29,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -81,6 +83,19 @@ class SoakResult:
         nodes = [b and (e - b) / b for b, e in zip(base.nodes_kb, last.nodes_kb)]
         return (last.head_kb - base.head_kb) / base.head_kb, nodes
 
+    def growth_per_hour(self) -> tuple[float, list[float]]:
+        """(head, per node) RSS slope after the first window (least squares), as a fraction of the
+        first window's RSS an hour: what a short run says of an hour-long one."""
+        after = [s for s in self.samples if s.t >= self.settings.window]
+        base = self.baseline()
+        if len(after) < 3 or after[-1].t - after[0].t <= 0:
+            return math.nan, []
+        t = np.array([s.t for s in after]) / 3600.0
+        head = np.polyfit(t, [s.head_kb for s in after], 1)[0] / base.head_kb
+        nodes = [np.polyfit(t, [s.nodes_kb[i] for s in after], 1)[0] / (base.nodes_kb[i] or 1)
+                 for i in range(len(base.nodes_kb))]
+        return float(head), [float(x) for x in nodes]
+
     def rate_deviation(self) -> float:
         """The largest |rate - first rate| / first rate over the later windows (fraction)."""
         if len(self.rates) < 2 or not self.rates[0]:
@@ -89,9 +104,12 @@ class SoakResult:
 
     def figures(self) -> dict:
         head, nodes = self.rss_growth()
+        head_slope, node_slopes = self.growth_per_hour()
         dev = self.rate_deviation()
         worst = max(nodes) if nodes else 0.0
         return {"head_rss_growth": round(head, 4), "node_rss_growth_max": round(worst, 4),
+                "head_rss_growth_per_hour": round(head_slope, 4),
+                "node_rss_growth_per_hour_max": round(max(node_slopes), 4) if node_slopes else None,
                 "head_rss_mb": [round(self.baseline().head_kb / 1024, 1), round(self.samples[-1].head_kb / 1024, 1)],
                 "node_rss_mb_max": round(max(self.samples[-1].nodes_kb) / 1024, 1) if nodes else 0.0,
                 "rate_first": round(self.rates[0], 3) if self.rates else None,
@@ -267,6 +285,8 @@ def main(argv=None) -> int:
     print(f"head RSS {f['head_rss_mb'][0]} -> {f['head_rss_mb'][1]} MB ({f['head_rss_growth']:+.1%}), nodes' "
           f"largest growth {f['node_rss_growth_max']:+.1%} (goal <= {RSS_GROWTH_GOAL:.0%}): "
           f"{'met' if f['rss_goal_met'] else 'NOT met'}")
+    print(f"RSS slope after minute 1, as a share of it an hour: head {f['head_rss_growth_per_hour']:+.1%}, nodes' "
+          f"largest {f['node_rss_growth_per_hour_max']:+.1%}")
     print(f"tick rate first window {f['rate_first']}/s, range {f['rate_min']}-{f['rate_max']}, largest deviation "
           f"{f['rate_deviation']:.2%} (goal <= {RATE_GOAL:.0%}): {'met' if f['rate_goal_met'] else 'NOT met'}")
     print(f"load (5 min) {result.load[0]:.1f} -> {result.load[1]:.1f}; wrote {args.out / 'soak.json'}, "

@@ -11,7 +11,7 @@ import numpy as np
 
 from clusterhead.live.stats import LinkStats, NodeEvent
 
-MAX_RECORDS = 1_000  # whole tick records kept, the latest (about 1 KB each: a week's would be gigabytes)
+MAX_RECORDS = 256  # whole tick records kept, the latest (about 1.5 KB each: a week's would be gigabytes)
 TIMES_KEPT = 100_000  # ticks the summary's percentiles are over, the latest (about 2 h at 15 Hz; 16 bytes each)
 
 

@@ -4,7 +4,10 @@ node's RSS (/proc) must not grow and the tick rate a real subscriber counts must
 
 The hour-long run is the benchmark's (docs/performance.md, "Soak"); here the bounds are a short
 run's on a shared 2-core machine: RSS growth within 10% from the end of the first window to the
-end, every window's rate within 10% of the first's and at least 60% of the frame rate."""
+end, every window's rate within 10% of the first's and at least 60% of the frame rate. A minute's
+RSS slope is no projection of an hour's (the head grows about 1.5 MB in its first two minutes,
+then stays flat): the loop's own objects are held flat tick by tick in
+tests/clusterhead/test_loop_memory.py."""
 
 from __future__ import annotations
 

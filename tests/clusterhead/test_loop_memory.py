@@ -1,0 +1,47 @@
+"""The live loop holds no more memory after thousands of ticks than after hundreds: what a head
+running for weeks needs (the soak measures the process, benchmarks/bench_soak.py; this measures
+the Python objects the loop keeps, with tracemalloc, on the fake clock of test_loop_driver)."""
+
+from __future__ import annotations
+
+import tracemalloc
+from pathlib import Path
+
+import pytest
+
+
+from .test_loop_driver import Cameras, drive, scene  # noqa: F401 - the fixture
+
+REPO = Path(__file__).resolve().parents[2]
+TICKS = 1000
+MAX_GROWTH = 64 * 1024  # bytes over TICKS ticks (100 000 kept tick records grew it 1.5 KB a tick)
+
+
+class Dropped(list):
+    """A list that keeps nothing (the fake link's record of what it was asked and sent)."""
+
+    def append(self, item) -> None:
+        pass
+
+
+@pytest.mark.slow  # a few thousand ticks of the real head
+def test_a_thousand_more_ticks_keep_no_more_memory(monkeypatch, scene):  # noqa: F811 - the fixture
+    for name in ("unavailable", "clock_table"):  # the health line's questions (every 10 s of the fake clock)
+        monkeypatch.setattr(Cameras, name, lambda self: {}, raising=False)
+    ours = [tracemalloc.Filter(True, f"{REPO}/{pkg}/*") for pkg in ("clusterhead", "camnet")]
+    tracemalloc.start()  # from the first tick: what the loop keeps is traced whenever it was made
+    try:
+        cams, loop = drive(monkeypatch, scene, 0.002, ticks=300)  # warm: the record ring full, the caches made
+        cams.asks, cams.published = Dropped(), Dropped()
+        for _ in range(100):
+            loop.step()
+        before = tracemalloc.take_snapshot().filter_traces(ours)
+        for _ in range(TICKS):
+            loop.step()
+        after = tracemalloc.take_snapshot().filter_traces(ours)
+    finally:
+        tracemalloc.stop()
+    diff = after.compare_to(before, "lineno")
+    growth = sum(d.size_diff for d in diff)
+    assert loop.policy.tick >= 300 + 100 + TICKS - 5
+    assert growth <= MAX_GROWTH, "\n".join(str(d) for d in diff[:8])
