@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -135,8 +136,6 @@ class EstimateCounter:
     """A subscriber of the room's estimates on its own session: arrival times (monotonic s)."""
 
     def __init__(self, endpoint: str, room: str):
-        import zenoh
-
         self.times: list[float] = []
         self._lock = threading.Lock()
         self._session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -224,10 +223,10 @@ def _measure(settings: SoakSettings, result: SoakResult, t0: float, head: int, n
 
 
 def plot(result: SoakResult, path: Path) -> None:
-    import matplotlib
+    import matplotlib  # the plot only, after the run: the soak test and a bare run need no matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after choosing the headless backend
 
     t = [s.t / 60 for s in result.samples]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)

@@ -59,7 +59,7 @@ def complete_in_place(path: Path, rerun_exe: str | None = None) -> str | None:
     "completed" by `rerun rrd merge` (whole chunks and a footer: `rerun rrd verify` passes), else
     "cut" by `rerun rrd route` (the messages as written, the torn last one dropped: it ends whole,
     with no footer); None when neither fits. On any failure the bytes go back."""
-    from clusterhead.views.viz import analytics_off, rerun_cli
+    from clusterhead.views.viz import analytics_off, rerun_cli  # viz imports this module: not at the top
 
     size = path.stat().st_size
     if size == 0 or size > MAX_COMPLETE_BYTES:
