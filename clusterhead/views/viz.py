@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -50,6 +49,7 @@ import rerun.blueprint as rrb
 from camnet.errors import UserError
 from camnet.scene import Camera, GaussianPrior, Scene
 from clusterhead.views.palette import CAMERA_LABEL, series_style
+from clusterhead.views.rrdfile import finish_saved
 
 APPLICATION_ID = "camnet"
 ELLIPSE_SIGMAS = 2.0
@@ -336,16 +336,14 @@ class RoomViz:
 
     def close(self) -> None:
         """Flush and close the sink; a saved recording appears at its path only now, complete
-        (atomic, like every file a user keeps)."""
+        (atomic, like every file a user keeps); a disk that filled meanwhile is one error line
+        (`clusterhead.views.rrdfile`)."""
         if self._handler is not None:
             for name in self.FORWARDED_LOGGERS:
                 logging.getLogger(name).removeHandler(self._handler)
             self._handler = None
-        self.rec.flush(timeout_sec=10.0)
-        self.rec.disconnect()
-        if self._partial is not None:
-            os.replace(self._partial, self.sink.target)
-            self._partial = None
+        partial, self._partial = self._partial, None
+        finish_saved(self.rec, partial, Path(self.sink.target) if partial is not None else None)
 
 
 class _EventHandler(logging.Handler):
