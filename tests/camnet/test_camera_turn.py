@@ -40,7 +40,10 @@ def test_the_shift_at_the_centre_gives_the_turn_to_first_order(tilt, d_theta, d_
     p = h @ np.array([INTR.cx, INTR.cy, 1.0])
     dx, dy = p[0] / p[2] - INTR.cx, p[1] / p[2] - INTR.cy
     got_theta, got_tilt = turn_from_shift(dx, dy, INTR.fx, INTR.fy, tilt)
-    assert abs(got_theta - d_theta) <= 0.05 * abs(d_theta) + 2e-4  # turning left moves the scene right
-    assert abs(got_tilt - d_tilt) <= 0.05 * abs(d_tilt) + 2e-4
+    # First order: what is left is second order in the turn (a pan of a tilted camera also
+    # moves the centre's row by about d_theta² sin(2 tilt) / 4).
+    second_order = 0.5 * (abs(d_theta) + abs(d_tilt)) ** 2
+    assert abs(got_theta - d_theta) <= 0.05 * abs(d_theta) + 2e-4 + second_order  # turning left moves the scene right
+    assert abs(got_tilt - d_tilt) <= 0.05 * abs(d_tilt) + 2e-4 + second_order
     if abs(d_theta) > 1e-3 and abs(d_tilt) < 1e-4:
         assert math.copysign(1, dx) == math.copysign(1, d_theta)
