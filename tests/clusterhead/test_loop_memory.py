@@ -4,6 +4,7 @@ the Python objects the loop keeps, with tracemalloc, on the fake clock of test_l
 
 from __future__ import annotations
 
+import logging
 import tracemalloc
 from pathlib import Path
 
@@ -28,6 +29,11 @@ class Dropped(list):
 def test_a_thousand_more_ticks_keep_no_more_memory(monkeypatch, scene):  # noqa: F811 - the fixture
     for name in ("unavailable", "clock_table"):  # the health line's questions (every 10 s of the fake clock)
         monkeypatch.setattr(Cameras, name, lambda self: {}, raising=False)
+    for name in ("clusterhead", "camnet"):
+        # pytest keeps every record it captures until the test ends: an INFO line per tick, let
+        # through by a level an earlier test left on these loggers, would look like the loop's
+        # memory. Warnings still pass (a warning every tick is a fault of its own).
+        monkeypatch.setattr(logging.getLogger(name), "level", logging.WARNING)
     ours = [tracemalloc.Filter(True, f"{REPO}/{pkg}/*") for pkg in ("clusterhead", "camnet")]
     tracemalloc.start()  # from the first tick: what the loop keeps is traced whenever it was made
     try:

@@ -24,7 +24,8 @@ WALKERS = RECORDINGS / "walkers"
 def test_recordings_fit_the_git_budget():
     total = sum(p.stat().st_size for p in RECORDINGS.rglob("*")
                 if p.is_file() and "__pycache__" not in p.parts and not any(q.startswith(".") for q in p.parts[-2:]))
-    assert total <= 20e6, f"recordings/ holds {total / 1e6:.1f} MB"
+    # 20 MB until the six-walker session (5.5 MB) the several-people end-to-end test replays
+    assert total <= 25e6, f"recordings/ holds {total / 1e6:.1f} MB"
 
 
 def test_demo_is_the_papers_experiment():

@@ -217,17 +217,20 @@ def test_ctrl_c_at_a_step_prompt_keeps_the_steps_done(source_video, tmp_path):
     assert s.ground_truth.placement.tolist() == [-1, -1, -1]
 
 
-def test_a_lost_source_stops_its_camera_and_the_others_go_on(source_video, tmp_path):
+def test_a_source_cut_short_ends_its_camera_and_the_others_go_on(source_video, tmp_path):
+    """A video cut mid-file (its header still announces 150 frames) is damaged input, not a lost
+    camera: said once, its camera ends after the frames it has, the other camera records on."""
     broken = tmp_path / "broken.avi"
     data = source_video.read_bytes()
-    broken.write_bytes(data[: len(data) // 2])  # the header still announces 150 frames
+    broken.write_bytes(data[: len(data) // 2])
     out = tmp_path / "rec"
     r = subprocess.run([sys.executable, "-m", "labnode", "record", "--camera", "cam01", "--source", f"file:{broken}",
                         "--camera", "cam06", "--source", f"file:{source_video}", "--no-pace", "--out", str(out)],
                        cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 1, r.stderr
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("the video ends at frame") == 1, r.stderr
     s = load_session(out)
-    assert s.status == "complete" and s.end_reason.startswith("cam01 lost: ") and "cam06 ended" in s.end_reason
+    assert s.status == "complete" and "cam01 ended" in s.end_reason and "cam06 ended" in s.end_reason
     assert 10 <= s.camera("cam01").n_frames < 150 and s.camera("cam06").n_frames == 150
     assert_frames_are_the_source_frames(s, 10)
 
