@@ -86,6 +86,10 @@ class FileSource(FrameSource):
             return self._read_on_the_clock()
         if self._first is not None:
             ok, image, self._first = True, self._first, None
+            # Decoded at open, delivered now: the recorded rate is paced from the first read, not
+            # from the open (sessions, TLS and tokens come between; a burst would compress the
+            # first frames' timestamps, which a replay's nearest-frame answers read).
+            self._t0 = time.monotonic()
         else:
             ok, image = self._cap.read()
         if not ok:

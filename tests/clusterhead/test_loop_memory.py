@@ -5,6 +5,9 @@ the Python objects the loop keeps, with tracemalloc, on the fake clock of test_l
 from __future__ import annotations
 
 import logging
+import os
+import subprocess
+import sys
 import tracemalloc
 from pathlib import Path
 
@@ -25,8 +28,23 @@ class Dropped(list):
         pass
 
 
-@pytest.mark.slow  # a few thousand ticks of the real head
-def test_a_thousand_more_ticks_keep_no_more_memory(monkeypatch, scene):  # noqa: F811 - the fixture
+IN_FRESH_PROCESS = "CAMNET_LOOP_MEMORY_TEST"
+
+
+@pytest.mark.process
+def test_a_thousand_more_ticks_keep_no_more_memory():
+    """Measured in a fresh interpreter, as a head's process is: a whole test session leaves
+    caches, loggers and imported state behind that are not the loop's (in the full suite an
+    earlier test's state grew the traced memory where a lone run and a real head do not)."""
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        f"{__file__}::test_the_loops_memory_here"], cwd=REPO, capture_output=True, text=True,
+                       timeout=300, env={**os.environ, IN_FRESH_PROCESS: "1"})
+    assert r.returncode == 0 and "1 passed" in r.stdout, r.stdout[-4000:] + r.stderr[-2000:]
+
+
+@pytest.mark.skipif(os.environ.get(IN_FRESH_PROCESS) != "1",
+                    reason="run in a fresh interpreter by test_a_thousand_more_ticks_keep_no_more_memory")
+def test_the_loops_memory_here(monkeypatch, scene):  # noqa: F811 - the fixture
     for name in ("unavailable", "clock_table"):  # the health line's questions (every 10 s of the fake clock)
         monkeypatch.setattr(Cameras, name, lambda self: {}, raising=False)
     for name in ("clusterhead", "camnet"):
