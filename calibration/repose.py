@@ -66,9 +66,9 @@ def calibrated_background(session, camera_id: str) -> np.ndarray:
 
 def reference_of(cam: Camera, intrinsics: Intrinsics, image: Path) -> ViewReference:
     """The reference of a scene camera seen through `intrinsics`, its image at `image`."""
-    i = intrinsics
-    return ViewReference(cam.id, Path(image), int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.cx),
-                         float(i.cy), cam.theta, cam.tilt, cam.roll)
+    i = intrinsics  # the file keeps the camera matrix only (the turn's warp leaves distortion out)
+    lens = Intrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.cx), float(i.cy))
+    return ViewReference(cam.id, Path(image), lens, cam.theta, cam.tilt, cam.roll)
 
 
 def check_reference_pose(cam: Camera, ref: ViewReference, source: str) -> None:

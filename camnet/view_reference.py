@@ -35,6 +35,7 @@ from pathlib import Path
 from camnet.errors import read_user_toml
 from camnet.fields import FieldReader
 from camnet.files import atomic_write_bytes, atomic_write_text, toml_float
+from camnet.scene import Intrinsics
 
 REFERENCES_FOLDER = "references"
 """The folder, beside the scene file, that holds the cameras' references by default."""
@@ -57,15 +58,18 @@ class ViewReference:
 
     camera_id: str
     image: Path  # the reference image (absolute, or relative to the working folder)
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    lens: Intrinsics  # the camera matrix then and the image's size (the scene's own lens record)
     theta: float
     tilt: float
     roll: float = 0.0
+
+    @property
+    def width(self) -> int:
+        return self.lens.width
+
+    @property
+    def height(self) -> int:
+        return self.lens.height
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -73,9 +77,8 @@ class ViewReference:
 
     def matrix(self, scale: float = 1.0) -> list[list[float]]:
         """The camera matrix (3, 3) for the image scaled by `scale` (a node compares downscaled images)."""
-        s = float(scale)
-        return [[self.fx * s, 0.0, (self.cx + 0.5) * s - 0.5], [0.0, self.fy * s, (self.cy + 0.5) * s - 0.5],
-                [0.0, 0.0, 1.0]]
+        s, k = float(scale), self.lens
+        return [[k.fx * s, 0.0, (k.cx + 0.5) * s - 0.5], [0.0, k.fy * s, (k.cy + 0.5) * s - 0.5], [0.0, 0.0, 1.0]]
 
 
 def reference_path(scene_path: str | Path, camera_id: str) -> Path:
@@ -104,8 +107,8 @@ def load_view_reference(path: str | Path) -> ViewReference:
     theta = r.number(r.require(data, "", "theta_deg"), "theta_deg")
     tilt = r.number(data.get("tilt_deg", 0.0), "tilt_deg", minimum=-89.0, maximum=89.0)
     roll = r.number(data.get("roll_deg", 0.0), "roll_deg", minimum=-180.0, maximum=180.0)
-    return ViewReference(camera, image, width, height, fx, fy, cx, cy, math.radians(theta), math.radians(tilt),
-                         math.radians(roll))
+    return ViewReference(camera, image, Intrinsics(width, height, fx, fy, cx, cy), math.radians(theta),
+                         math.radians(tilt), math.radians(roll))
 
 
 def view_reference_text(ref: ViewReference) -> str:
@@ -114,7 +117,8 @@ def view_reference_text(ref: ViewReference) -> str:
              "# then (docs/calibration.md, \"A bumped camera\"); written by calibrate reference / calibrate repose",
              f"camera = \"{ref.camera_id}\"", f"image = \"{ref.image.name}\"",
              f"width = {ref.width}", f"height = {ref.height}"]
-    lines += [f"{k} = {toml_float(v, 6)}" for k, v in (("fx", ref.fx), ("fy", ref.fy), ("cx", ref.cx), ("cy", ref.cy))]
+    k = ref.lens
+    lines += [f"{name} = {toml_float(v, 6)}" for name, v in (("fx", k.fx), ("fy", k.fy), ("cx", k.cx), ("cy", k.cy))]
     lines += [f"{k} = {toml_float(math.degrees(v), 10)}" for k, v in
               (("theta_deg", ref.theta), ("tilt_deg", ref.tilt), ("roll_deg", ref.roll))]
     return "\n".join(lines) + "\n"

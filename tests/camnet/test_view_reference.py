@@ -9,13 +9,14 @@ import pytest
 
 from camnet import protocol as P
 from camnet.errors import UserError
+from camnet.scene import Intrinsics
 from camnet.view_reference import (ViewReference, is_moved, load_view_reference, reference_path,
                                    write_view_reference)
 
 
 def _ref(tmp_path: Path) -> ViewReference:
-    return ViewReference("cam03", tmp_path / "cam03.png", 320, 240, 367.97, 368.1, 158.4, 121.2, math.radians(100.8),
-                         math.radians(2.0), math.radians(-0.5))
+    return ViewReference("cam03", tmp_path / "cam03.png", Intrinsics(320, 240, 367.97, 368.1, 158.4, 121.2),
+                         math.radians(100.8), math.radians(2.0), math.radians(-0.5))
 
 
 def test_a_reference_reads_back_as_written(tmp_path):
@@ -25,8 +26,10 @@ def test_a_reference_reads_back_as_written(tmp_path):
     write_view_reference(path, ref, b"\x89PNG not decoded here")
     back = load_view_reference(path)
     assert back.image == path.parent / "cam03.png" and back.image.read_bytes().startswith(b"\x89PNG")
-    for name in ("camera_id", "width", "height", "fx", "fy", "cx", "cy", "theta", "tilt", "roll"):
+    for name in ("camera_id", "width", "height", "theta", "tilt", "roll"):
         assert getattr(back, name) == pytest.approx(getattr(ref, name), abs=1e-9), name
+    for name in ("fx", "fy", "cx", "cy"):
+        assert getattr(back.lens, name) == pytest.approx(getattr(ref.lens, name), abs=1e-9), name
 
 
 @pytest.mark.parametrize("edit, said", [

@@ -49,7 +49,8 @@ def demo_camera():
     scene = load_scene(DEMO_SCENE)
     cam = next(c for c in scene.cameras if c.id == "cam04")
     i = cam.intrinsics
-    ref = ViewReference(cam.id, Path("unused.png"), i.width, i.height, i.fx, i.fy, i.cx, i.cy, cam.theta, cam.tilt)
+    ref = ViewReference(cam.id, Path("unused.png"), Intrinsics(i.width, i.height, i.fx, i.fy, i.cx, i.cy), cam.theta,
+                        cam.tilt)
     return scene, cam, ref, _render(scene, cam)
 
 
@@ -97,7 +98,7 @@ def test_a_real_video_shifted_by_a_few_pixels(shared_data):
     frame = _real_frame(shared_data)
     h, w = frame.shape[:2]
     intr = Intrinsics.from_fov(w, h, math.radians(50.0))
-    ref = ViewReference("cam01", Path("unused.png"), w, h, intr.fx, intr.fy, intr.cx, intr.cy, 1.0, 0.0)
+    ref = ViewReference("cam01", Path("unused.png"), Intrinsics(w, h, intr.fx, intr.fy, intr.cx, intr.cy), 1.0, 0.0)
     for dx, dy in ((6.0, 0.0), (-4.0, 3.0), (0.0, -5.0), (1.0, 0.0), (24.0, -12.0)):
         shifted = cv2.warpAffine(frame, np.float32([[1, 0, dx], [0, 1, dy]]), (w, h), borderMode=cv2.BORDER_REPLICATE)
         turn = estimate_turn(*_as_the_node_compares(frame, shifted), ref)
@@ -112,7 +113,8 @@ def test_a_real_video_turned_through_the_camera_model(shared_data):
     frame = _real_frame(shared_data)
     h, w = frame.shape[:2]
     intr = Intrinsics.from_fov(w, h, math.radians(50.0))
-    ref = ViewReference("cam01", Path("unused.png"), w, h, intr.fx, intr.fy, intr.cx, intr.cy, 1.0, math.radians(12))
+    ref = ViewReference("cam01", Path("unused.png"), Intrinsics(w, h, intr.fx, intr.fy, intr.cx, intr.cy), 1.0,
+                        math.radians(12))
     for turn_deg, tilt_deg in ((1.0, 0.0), (-2.5, 0.8), (0.2, 0.0)):
         hom = turn_homography(intr.matrix, ref.pose, math.radians(turn_deg), math.radians(tilt_deg))
         turned = cv2.warpPerspective(frame, hom, (w, h), borderMode=cv2.BORDER_REPLICATE)
@@ -237,7 +239,7 @@ def test_a_reference_the_node_cannot_use_is_one_line_exit_2(tmp_path):
     """An image that is no image, or not of the size its file says: refused at the start, exit 2."""
     from tests.support.processes import run_module
 
-    ref = ViewReference("cam03", tmp_path / "cam03.png", 320, 240, 368.0, 368.0, 160.0, 120.0, 1.0, 0.0)
+    ref = ViewReference("cam03", tmp_path / "cam03.png", Intrinsics(320, 240, 368.0, 368.0, 160.0, 120.0), 1.0, 0.0)
     write_view_reference(tmp_path / "cam03.toml", ref, b"not a png")
     (tmp_path / "node.toml").write_text('[[camera]]\nid = "cam03"\nsource = "file:%s"\nreference = "cam03.toml"\n'
                                         % (REPO / "recordings" / "demo" / "cam03.avi"))
