@@ -39,7 +39,7 @@ from clusterhead.core.crowd_greedy import greedy_sum_fast
 from clusterhead.core.crowd_selection import summed_mse
 from clusterhead.core.fusion import Fix
 from clusterhead.core.metric import MetricConfig, prepare_metric
-from clusterhead.core.people import PeopleDetector, RunWithFoot, body_columns
+from clusterhead.core.people import PeopleDetector, RunWithFoot
 from clusterhead.core.planning import Head, HeadConfig, TickPlan, symmetric_kl
 from clusterhead.core.selection import Selection
 from clusterhead.core.tracks import CHI2_2D_99, Detection, MultiTracker
@@ -253,18 +253,22 @@ class CrowdHead(Head):
         mean, cov = np.asarray(target.mean, float), np.asarray(target.cov, float)
         m2 = np.array([float((p.mean - mean) @ np.linalg.solve(cov + p.cov, p.mean - mean)) for p in found])
         if columns:
-            covers = np.array([all(self._covers(c, p.mean, col) for c, col in columns.items()) for p in found])
+            covers = self._cover_columns(np.array([p.mean for p in found]), columns)
             if covers.any():
                 return int(np.flatnonzero(covers)[np.argmin(m2[covers])])
         j = int(np.argmin(m2))
         near = float(np.hypot(*(found[j].mean - mean))) <= self.scene.people.gate
         return j if m2[j] <= CHI2_2D_99 or near else None
 
-    def _covers(self, camera: int, xy: np.ndarray, column: float) -> bool:
-        """Does a person standing at `xy` cover `column` (calibrated px, with a bin's slack) in that camera?"""
-        span = body_columns(self.detector, camera, xy)
+    def _cover_columns(self, points: np.ndarray, columns: Mapping[int, float]) -> np.ndarray:
+        """(P,) bool: does a person standing at each point cover every camera's `columns` entry
+        (calibrated px, with a bin's slack)? One lookup of the detector's tables for all points."""
+        seen, left, right, _ = self.detector.views(points)
         slack = self.detector.config.column_bin_px
-        return span is not None and span[0] - slack <= column <= span[1] + slack
+        covers = np.ones(len(points), bool)
+        for camera, column in columns.items():
+            covers &= seen[camera] & (left[camera] - slack <= column) & (column <= right[camera] + slack)
+        return covers
 
     def occluder_priors_out(self, room: str, timestamp: float) -> P.OccluderPriors:
         """Every tracked person as a moving-occluder prior (the target too: it occludes others)."""

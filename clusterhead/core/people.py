@@ -257,12 +257,3 @@ class PeopleDetector:
         cylinder's axis is not the feet's midpoint): an approximation, docs/math-people.md section 9."""
         s2 = self.step ** 2 / 12.0 + (0.25 * self.radius) ** 2
         return np.eye(2) * s2
-
-
-def body_columns(detector: PeopleDetector, camera: int, xy: np.ndarray) -> tuple[float, float] | None:
-    """The column interval (px) that a person standing on the grid cell nearest `xy` covers in
-    scene camera `camera`; None when that camera does not see the cell."""
-    seen, left, right, _ = detector.views(np.asarray(xy, float).reshape(1, 2))
-    if not seen[camera, 0]:
-        return None
-    return float(left[camera, 0]), float(right[camera, 0])
